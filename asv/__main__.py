@@ -1,0 +1,3 @@
+from asv.cli import main
+
+raise SystemExit(main())

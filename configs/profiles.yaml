@@ -1,0 +1,35 @@
+# Controller profiles: the seed's Control Manager table (AIRobots, "Low Level Supervisory Control").
+# Each profile bounds the trajectory so that the position error stays within e_max_m.
+# g = 9.80665 m/s^2; accelerations below are the table's 0.2 g, 0.1 g, 0.05 g.
+# Yaw row (all profiles): max step 0.1 rad, 0.2 rad/s, 0.2 g rad/s^2, 2000 rad/s^3.
+# PX4 parameters each profile sets (see sim_autopilot and companion control manager):
+#   MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
+#   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), and ASV_CTRL_PROF (the profile index below).
+profiles:
+  - name: cont1
+    index: 1
+    description: free flight, largest limits
+    e_max_m: 0.25
+    max_vel_m_s: [0.5, 0.5, 0.3]
+    max_acc_m_s2: [1.96133, 1.96133, 1.96133]
+    max_jerk_m_s3: [2000, 2000, 2000]
+  - name: cont2
+    index: 2
+    description: near surfaces (approach)
+    e_max_m: 0.15
+    max_vel_m_s: [0.25, 0.25, 0.2]
+    max_acc_m_s2: [0.980665, 0.980665, 0.980665]
+    max_jerk_m_s3: [1000, 1000, 1000]
+  - name: cont3
+    index: 3
+    description: contact and docking, finest tracking
+    e_max_m: 0.1
+    max_vel_m_s: [0.1, 0.1, 0.1]
+    max_acc_m_s2: [0.4903325, 0.4903325, 0.4903325]
+    max_jerk_m_s3: [500, 500, 500]
+yaw:
+  max_step_rad: 0.1
+  max_rate_rad_s: 0.2
+  max_acc_rad_s2: 1.96133
+  max_jerk_rad_s3: 2000
+default: cont1

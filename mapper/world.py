@@ -1,0 +1,223 @@
+"""World files: the plant geometry the simulator flies in and the companion's prior map comes from.
+
+Consumes: a world YAML (schema in docs/DESIGN-notes.md and ../shared/DESIGN.md: ``name``, ``origin``,
+``bounds_ned_m``, ``objects`` of type box / cylinder / plane, with ``surface``, ``object`` and ``known``
+flags).  Produces: a frozen ``World`` and vectorized geometry queries on it (signed distance to every
+object, outward normals), all in local NED metres.  The ground is implicit at z = 0 (NED, z down).
+
+Unknown keys, bad types, non-finite numbers, duplicate names and objects outside no bounds are errors
+naming the file, the line and the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+
+OBJECT_TYPES = ("box", "cylinder", "plane")
+
+
+@dataclass(frozen=True, slots=True)
+class GeoOrigin:
+    """Where local NED (0, 0, 0) is on the Earth (WGS84, AMSL altitude)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class WorldObject:
+    """One piece of plant geometry, local NED metres.
+
+    box: ``center_ned_m``, ``size_m`` (extent along its own x, y, z), ``yaw_rad`` about NED down.
+    cylinder: vertical, ``center_ned_m`` (centre of the cylinder), ``radius_m``, ``height_m``.
+    plane: ``center_ned_m`` is a point on it, ``normal_ned`` its unit normal (the free side).
+    """
+
+    name: str
+    type: str
+    center_ned_m: tuple[float, float, float]
+    size_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+    radius_m: float = 0.0
+    height_m: float = 0.0
+    normal_ned: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    surface: bool = False
+    object: bool = False
+    known: bool = True
+
+    def signed_distance_m(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """Signed distance (m) from each of the (N, 3) points to this object: negative inside."""
+        p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3) - np.asarray(self.center_ned_m)
+        if self.type == "box":
+            c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+            # into the box frame: rotate by -yaw about z
+            local = np.stack([c * p[:, 0] + s * p[:, 1], -s * p[:, 0] + c * p[:, 1], p[:, 2]], axis=1)
+            q = np.abs(local) - np.asarray(self.size_m) / 2.0
+            outside = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+            inside = np.minimum(np.max(q, axis=1), 0.0)
+            return outside + inside
+        if self.type == "cylinder":
+            dr = np.hypot(p[:, 0], p[:, 1]) - self.radius_m
+            dz = np.abs(p[:, 2]) - self.height_m / 2.0
+            q = np.stack([dr, dz], axis=1)
+            return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(np.max(q, axis=1), 0.0)
+        # plane
+        return p @ np.asarray(self.normal_ned)
+
+    def aabb_ned_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds (min, max) of the object; planes are unbounded (+-inf)."""
+        c = np.asarray(self.center_ned_m)
+        if self.type == "box":
+            hx, hy, hz = np.asarray(self.size_m) / 2.0
+            cy, sy = abs(math.cos(self.yaw_rad)), abs(math.sin(self.yaw_rad))
+            h = np.array([cy * hx + sy * hy, sy * hx + cy * hy, hz])
+            return c - h, c + h
+        if self.type == "cylinder":
+            h = np.array([self.radius_m, self.radius_m, self.height_m / 2.0])
+            return c - h, c + h
+        return np.full(3, -np.inf), np.full(3, np.inf)
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    name: str
+    origin: GeoOrigin
+    bounds_min_ned_m: tuple[float, float, float]
+    bounds_max_ned_m: tuple[float, float, float]
+    objects: tuple[WorldObject, ...] = field(default_factory=tuple)
+    source: str = ""
+
+    def object(self, name: str) -> WorldObject:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(f"world {self.name!r} has no object named {name!r}")
+
+    def names(self) -> set[str]:
+        return {o.name for o in self.objects}
+
+    def known_only(self) -> "World":
+        """The prior map handed to the companion: objects with ``known: true``."""
+        return replace(self, objects=tuple(o for o in self.objects if o.known))
+
+    def without(self, names: Iterable[str]) -> "World":
+        drop = set(names)
+        return replace(self, objects=tuple(o for o in self.objects if o.name not in drop))
+
+    def signed_distance_m(self, points_ned_m: np.ndarray, include_ground: bool = True) -> np.ndarray:
+        """Distance (m) from each point to the nearest object (and the ground at z = 0); < 0 inside."""
+        p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
+        d = -p[:, 2] if include_ground else np.full(len(p), np.inf)  # NED: ground at z = 0, up is -z
+        for o in self.objects:
+            d = np.minimum(d, o.signed_distance_m(p))
+        return d
+
+    def nearest_object(self, point_ned_m) -> tuple[WorldObject | None, float]:
+        p = np.asarray(point_ned_m, dtype=float).reshape(1, 3)
+        best, best_d = None, -float(p[0, 2])
+        for o in self.objects:
+            d = float(o.signed_distance_m(p)[0])
+            if d < best_d:
+                best, best_d = o, d
+        return best, best_d
+
+    def normal_at(self, point_ned_m, eps_m: float = 1e-3) -> np.ndarray:
+        """Outward unit normal of the nearest surface at a point (finite differences of the SDF)."""
+        p = np.asarray(point_ned_m, dtype=float).reshape(3)
+        offs = np.eye(3) * eps_m
+        pts = np.concatenate([p + offs, p - offs])
+        d = self.signed_distance_m(pts)
+        g = (d[:3] - d[3:]) / (2 * eps_m)
+        n = np.linalg.norm(g)
+        return g / n if n > 0 else np.array([0.0, 0.0, -1.0])
+
+    def in_bounds(self, points_ned_m: np.ndarray) -> np.ndarray:
+        p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
+        return np.all((p >= self.bounds_min_ned_m) & (p <= self.bounds_max_ned_m), axis=1)
+
+
+def _parse_object(item, source: str, idx: int) -> WorldObject:
+    f = Fields(item, source, f"objects[{idx}]")
+    name = f.str("name")
+    typ = f.str("type", choices=OBJECT_TYPES)
+    kw: dict = dict(name=name, type=typ)
+    if typ == "box":
+        kw["center_ned_m"] = f.vec("center_ned_m", 3)
+        kw["size_m"] = f.vec("size_m", 3, min=0.0, exclusive_min=True)
+        kw["yaw_rad"] = f.float("yaw_rad", 0.0)
+    elif typ == "cylinder":
+        kw["center_ned_m"] = f.vec("center_ned_m", 3)
+        kw["radius_m"] = f.float("radius_m", min=0.0, exclusive_min=True)
+        kw["height_m"] = f.float("height_m", min=0.0, exclusive_min=True)
+    else:
+        kw["center_ned_m"] = f.vec("point_ned_m", 3)
+        n = np.asarray(f.vec("normal_ned", 3))
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-9:
+            raise f.error("normal_ned", "normal must not be zero")
+        kw["normal_ned"] = tuple(float(x) for x in n / norm)
+    kw["surface"] = f.bool("surface", False)
+    kw["object"] = f.bool("object", False)
+    kw["known"] = f.bool("known", True)
+    f.done()
+    return WorldObject(**kw)
+
+
+def parse_world(data, source: str = "<world>") -> World:
+    f = Fields(data, source)
+    name = f.str("name")
+    o = f.sub("origin")
+    origin = GeoOrigin(o.float("lat_deg", min=-90, max=90), o.float("lon_deg", min=-180, max=180),
+                       o.float("alt_m", min=-500, max=9000))
+    o.done()
+    b = f.sub("bounds_ned_m")
+    bmin, bmax = b.vec("min", 3), b.vec("max", 3)
+    if any(lo >= hi for lo, hi in zip(bmin, bmax)):
+        raise b.error("max", f"every max must exceed its min (min {list(bmin)}, max {list(bmax)})")
+    b.done()
+    objects = []
+    seen: set[str] = set()
+    for i, item in enumerate(f.list("objects", [])):
+        obj = _parse_object(item, source, i)
+        if obj.name in seen:
+            raise Fields(item, source, f"objects[{i}]").error("name", f"duplicate object name {obj.name!r}")
+        seen.add(obj.name)
+        objects.append(obj)
+    f.done()
+    return World(name, origin, bmin, bmax, tuple(objects), source)
+
+
+def load_world(path: str | Path) -> World:
+    """Load and validate a world file; raises ``ConfigError`` naming the file, line and field."""
+    return parse_world(load_yaml(path), str(path))
+
+
+def load_world_text(text: str, source: str = "<world>") -> World:
+    return parse_world(load_yaml_text(text, source), source)
+
+
+def ned_to_geodetic(origin: GeoOrigin, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
+    """Local NED → (lat_deg, lon_deg, alt_m AMSL), flat-earth about the origin (fine within a plant)."""
+    r_earth = 6378137.0
+    lat = origin.lat_deg + math.degrees(north_m / r_earth)
+    lon = origin.lon_deg + math.degrees(east_m / (r_earth * math.cos(math.radians(origin.lat_deg))))
+    return lat, lon, origin.alt_m - down_m
+
+
+def geodetic_to_ned(origin: GeoOrigin, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    r_earth = 6378137.0
+    north = math.radians(lat_deg - origin.lat_deg) * r_earth
+    east = math.radians(lon_deg - origin.lon_deg) * r_earth * math.cos(math.radians(origin.lat_deg))
+    return north, east, origin.alt_m - alt_m
+
+
+__all__ = ["ConfigError", "GeoOrigin", "World", "WorldObject", "load_world", "load_world_text",
+           "parse_world", "ned_to_geodetic", "geodetic_to_ned"]
