@@ -5,7 +5,21 @@
 # PX4 parameters each profile sets (see sim_autopilot and companion control manager):
 #   MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
 #   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), and ASV_CTRL_PROF (the profile index below).
+#
+# Each profile may override the yaw row with yaw_max_step_rad / yaw_max_rate_rad_s / yaw_max_acc_rad_s2 /
+# yaw_max_jerk_rad_s3.  Velocity / acceleration / jerk are per axis [x (north), y (east), z (down)].
 profiles:
+  # --- asv addition, NOT in the seed's table: a faster profile for transit flight in known free space.
+  - name: transit
+    index: 0
+    description: "asv addition beyond the seed's table: transit in free space"
+    e_max_m: 0.5
+    max_vel_m_s: [2.0, 2.0, 1.0]
+    max_acc_m_s2: [2.941995, 2.941995, 2.941995]   # 0.3 g
+    max_jerk_m_s3: [6.0, 6.0, 6.0]
+    yaw_max_rate_rad_s: 0.5
+    yaw_max_acc_rad_s2: 1.0
+  # --- the seed's table (Cont.1 / Cont.2 / Cont.3)
   - name: cont1
     index: 1
     description: free flight, largest limits
