@@ -1,0 +1,287 @@
+"""One MAVLink connection over one link: framing, signing, .tlog recording, dispatch, heartbeats,
+autopilot discovery and link-loss detection.
+
+Consumes: a ``Link`` (bytes), our system/component ids, an optional ``Signing`` and ``TlogWriter``.
+Produces: parsed messages dispatched to subscribers (``subscribe(type, fn)``, ``await wait_message``),
+``send(msg)`` / ``send_raw(packet)``, bridge events, link statistics.  Every packet in both directions
+(good packets only) is written to the .tlog with a unix-µs timestamp.
+
+Timing: heartbeats out (1 Hz, MAV_TYPE_ONBOARD_CONTROLLER) and the link-loss timeout run on wall time
+(``time.monotonic``): they are network facts, independent of a simulation's speed.  Event and state
+timestamps use the injected clock (``now_s()``), so the companion reads them in its own time base.
+Spec: MAVLink 2 (https://mavlink.io/en/guide/serialization.html), heartbeat/connection protocol
+(https://mavlink.io/en/services/heartbeat.html).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import time
+from collections import defaultdict
+from typing import Any, Callable, Protocol
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from mavlink_bridge.links import Link  # noqa: E402
+from mavlink_bridge.signing import Signing  # noqa: E402
+from mavlink_bridge.tlog import TlogWriter  # noqa: E402
+from mavlink_bridge.types import BridgeEvent, EventKind, mavlink  # noqa: E402
+
+Handler = Callable[[Any], None]
+
+
+class BridgeClock(Protocol):
+    def now_s(self) -> float: ...
+
+    async def sleep(self, seconds: float) -> None: ...
+
+
+class MonotonicClock:
+    """The default clock: wall-clock monotonic seconds."""
+
+    def now_s(self) -> float:
+        return time.monotonic()
+
+    async def sleep(self, seconds: float) -> None:
+        await asyncio.sleep(max(0.0, seconds))
+
+
+class _LinkFile:
+    """The file pymavlink's MAVLink.send() writes packed messages to."""
+
+    def __init__(self, conn: "MavConnection"):
+        self.conn = conn
+
+    def write(self, buf: bytes) -> None:
+        self.conn._write(bytes(buf))
+
+
+class MavConnection:
+    """A MAVLink endpoint on one link.  ``await open()``, ``send(msg)``, ``await close()``."""
+
+    def __init__(self, link: Link, *, sysid: int = 245, compid: int = 191, signing: Signing | None = None,
+                 tlog: TlogWriter | None = None, clock: BridgeClock | None = None,
+                 heartbeat_hz: float = 1.0, link_timeout_s: float = 3.0, send_heartbeats: bool = True,
+                 on_event: Callable[[BridgeEvent], None] | None = None):
+        if not 1 <= sysid <= 255 or not 1 <= compid <= 255:
+            raise ValueError(f"sysid and compid must be 1..255, got {sysid}/{compid}")
+        if link_timeout_s <= 0 or heartbeat_hz <= 0:
+            raise ValueError("link_timeout_s and heartbeat_hz must be > 0")
+        self.link = link
+        self.sysid = sysid
+        self.compid = compid
+        self.clock = clock or MonotonicClock()
+        self.tlog = tlog
+        self.signing = signing
+        self.heartbeat_hz = heartbeat_hz
+        self.link_timeout_s = link_timeout_s
+        self.send_heartbeats = send_heartbeats
+        self.mav = mavlink.MAVLink(_LinkFile(self), srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        if signing is not None:
+            signing.apply(self.mav)
+        self._subs: dict[str | None, list[Handler]] = defaultdict(list)
+        self._raw_subs: list[Callable[[bytes, Any], None]] = []
+        self._event_subs: list[Callable[[BridgeEvent], None]] = [on_event] if on_event else []
+        self._tasks: list[asyncio.Task] = []
+        self._discovered = asyncio.Event()
+        self.target_system = 0
+        self.target_component = 0
+        self.autopilot_type = 0
+        self.link_ok = False
+        self.last_heartbeat_wall: float | None = None
+        self.last_heartbeat_s: float | None = None
+        self.received = 0
+        self.sent = 0
+        self.bad_packets = 0
+        self.losses = 0
+        self._bad_burst = 0
+        self._closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def open(self) -> None:
+        await self.link.open(self._on_bytes)
+        loop = asyncio.get_running_loop()
+        if self.send_heartbeats:
+            self._tasks.append(loop.create_task(self._heartbeat_loop(), name="mav-heartbeat"))
+        self._tasks.append(loop.create_task(self._link_monitor(), name="mav-link-monitor"))
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):
+                pass
+        self._tasks.clear()
+        await self.link.close()
+        if self.signing is not None:
+            self.signing.save()
+        if self.tlog is not None:
+            self.tlog.flush()
+
+    async def wait_autopilot(self, timeout_s: float) -> None:
+        await asyncio.wait_for(self._discovered.wait(), timeout_s)
+
+    # ------------------------------------------------------------------ subscriptions
+
+    def subscribe(self, msg_type: str | None, handler: Handler) -> Callable[[], None]:
+        """Call ``handler(msg)`` for each good message of ``msg_type`` (None = every message)."""
+        self._subs[msg_type].append(handler)
+
+        def unsubscribe() -> None:
+            try:
+                self._subs[msg_type].remove(handler)
+            except ValueError:
+                pass
+
+        return unsubscribe
+
+    def subscribe_raw(self, handler: Callable[[bytes, Any], None]) -> Callable[[], None]:
+        """``handler(packet_bytes, msg)`` for every good received packet (used for forwarding)."""
+        self._raw_subs.append(handler)
+        return lambda: self._raw_subs.remove(handler) if handler in self._raw_subs else None
+
+    def on_event(self, handler: Callable[[BridgeEvent], None]) -> None:
+        self._event_subs.append(handler)
+
+    def emit(self, kind: EventKind, **detail) -> None:
+        ev = BridgeEvent(kind, self.clock.now_s(), detail)
+        for h in list(self._event_subs):
+            try:
+                h(ev)
+            except Exception:  # a broken listener must not break the link
+                pass
+
+    async def wait_message(self, msg_type: str, pred: Callable[[Any], bool] | None = None,
+                           timeout_s: float = 1.0) -> Any | None:
+        """The next ``msg_type`` message for which ``pred`` holds, or None after ``timeout_s`` (wall)."""
+        fut: asyncio.Future = asyncio.get_running_loop().create_future()
+
+        def handler(msg) -> None:
+            if not fut.done() and (pred is None or pred(msg)):
+                fut.set_result(msg)
+
+        unsub = self.subscribe(msg_type, handler)
+        try:
+            return await asyncio.wait_for(fut, timeout_s)
+        except asyncio.TimeoutError:
+            return None
+        finally:
+            unsub()
+
+    # ------------------------------------------------------------------ sending
+
+    def send(self, msg) -> None:
+        """Pack (and sign) one message with our ids and send it."""
+        self.mav.send(msg)
+
+    def _write(self, packet: bytes) -> None:
+        self.link.send(packet)
+        self.sent += 1
+        if self.tlog is not None:
+            self.tlog.write(packet)
+
+    def send_raw(self, packet: bytes) -> None:
+        """Send an already packed packet unchanged (forwarding another system's traffic)."""
+        self._write(packet)
+
+    # ------------------------------------------------------------------ receiving
+
+    def _on_bytes(self, data: bytes) -> None:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # robust parsing should not raise; never let garbage kill the reader
+            self.bad_packets += 1
+            msgs = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self._bad(m)
+                continue
+            self._dispatch(m)
+
+    def _bad(self, m) -> None:
+        reason = getattr(m, "reason", "")
+        self.bad_packets += 1
+        if "signature" in str(reason).lower():
+            self.emit(EventKind.SIGNATURE_REJECTED, reason=str(reason),
+                      refused=self.signing.refused if self.signing else 0)
+            return
+        self._bad_burst += 1
+        if self._bad_burst in (1, 10, 100, 1000) or self._bad_burst % 10000 == 0:
+            self.emit(EventKind.BAD_PACKET, reason=str(reason)[:120], count=self.bad_packets)
+
+    def _dispatch(self, m) -> None:
+        self.received += 1
+        self._bad_burst = 0
+        packet = m.get_msgbuf()
+        if self.tlog is not None:
+            self.tlog.write(packet)
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            self._heartbeat_in(m)
+        for h in self._raw_subs:
+            h(packet, m)
+        for key in (t, None):
+            for h in list(self._subs.get(key, ())):
+                try:
+                    h(m)
+                except Exception as exc:  # a subscriber bug must not stop the reader
+                    self.emit(EventKind.BAD_PACKET, reason=f"handler error on {t}: {exc!r}"[:200],
+                              count=self.bad_packets)
+
+    def _heartbeat_in(self, m) -> None:
+        src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()
+        is_autopilot = m.autopilot != mavlink.MAV_AUTOPILOT_INVALID and m.type not in (
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+        if not self._discovered.is_set():
+            if not (is_autopilot and src_comp == mavlink.MAV_COMP_ID_AUTOPILOT1):
+                return
+            self.target_system, self.target_component = src_sys, src_comp
+            self.autopilot_type = m.autopilot
+            self._discovered.set()
+            self.last_heartbeat_wall = time.monotonic()
+            self.last_heartbeat_s = self.clock.now_s()
+            self.link_ok = True
+            self.emit(EventKind.CONNECTED, sysid=src_sys, compid=src_comp, autopilot=m.autopilot)
+            return
+        if (src_sys, src_comp) != (self.target_system, self.target_component):
+            return
+        self.last_heartbeat_wall = time.monotonic()
+        self.last_heartbeat_s = self.clock.now_s()
+        if not self.link_ok:
+            self.link_ok = True
+            self.emit(EventKind.LINK_REGAINED, sysid=src_sys)
+
+    async def _heartbeat_loop(self) -> None:
+        period = 1.0 / self.heartbeat_hz
+        while True:
+            if self.link.can_send:
+                self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                    mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    mavlink.MAV_STATE_ACTIVE))
+            if self.signing is not None:
+                self.signing.save()
+            await asyncio.sleep(period)
+
+    async def _link_monitor(self) -> None:
+        while True:
+            await asyncio.sleep(min(0.1, self.link_timeout_s / 5))
+            if self.link_ok and self.last_heartbeat_wall is not None:
+                silent = time.monotonic() - self.last_heartbeat_wall
+                if silent > self.link_timeout_s:
+                    self.link_ok = False
+                    self.losses += 1
+                    self.emit(EventKind.LINK_LOST, silent_s=round(silent, 3), losses=self.losses)
+
+
+def forward(source: MavConnection, sink: MavConnection) -> Callable[[], None]:
+    """Forward every good packet received on ``source`` unchanged to ``sink``; returns an undo."""
+    return source.subscribe_raw(lambda packet, _m: sink.send_raw(packet) if sink.link.can_send else None)
+

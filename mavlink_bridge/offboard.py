@@ -1,0 +1,169 @@
+"""Offboard setpoint streaming with a dead-man.
+
+Consumes: ``Setpoint`` values fed by a producer (trajectory follower, operator goto) and a clock.
+Produces: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask from which fields are set) at
+``rate_hz`` (50 Hz default, in the clock's time base, so a simulation at ``--speed X`` gets the same
+setpoints per simulated second), and events.
+
+Dead-man: each cycle checks the age of the last ``feed()``.  When it is older than ``deadman_s`` the
+streamer STOPS sending (state ``DEADMAN``) and reports it, so the autopilot's own offboard-loss
+failsafe (PX4 ``COM_OF_LOSS_T`` -> ``COM_OBL_RC_ACT``) fires.  It never repeats a stale setpoint
+forever - the flaw users report in MAVSDK's offboard plugin.  Only ``start()`` re-arms it.
+Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
+Spec: PX4 offboard mode (https://docs.px4.io/main/en/flight_modes/offboard.html).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import math
+from typing import Callable
+
+from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock
+from mavlink_bridge.errors import OffboardError
+from mavlink_bridge.types import EventKind, Setpoint, mavlink
+
+
+class StreamState(enum.Enum):
+    IDLE = "idle"            # not streaming (never started, or stopped by the caller)
+    STREAMING = "streaming"
+    DEADMAN = "deadman"      # stopped because the producer went silent
+
+
+class SetpointStreamer:
+    """``feed(sp)`` from the producer; ``await start()`` streams (and switches to OFFBOARD); ``await stop()``."""
+
+    def __init__(self, conn: MavConnection, *, clock: BridgeClock | None = None, rate_hz: float = 50.0,
+                 deadman_s: float = 0.5, set_mode: Callable | None = None, min_wall_interval_s: float = 0.002):
+        self.conn = conn
+        self.clock = clock or MonotonicClock()
+        self.configure(rate_hz=rate_hz, deadman_s=deadman_s)
+        self._set_mode = set_mode            # async fn(name) -> ack; given by System (Action.set_mode)
+        self.min_wall_interval_s = min_wall_interval_s
+        self._sp: Setpoint | None = None
+        self._fed_s: float | None = None
+        self.state = StreamState.IDLE
+        self._task: asyncio.Task | None = None
+        self.sent = 0
+        self.deadman_trips = 0
+        self._t0_s = self.clock.now_s()
+
+    def configure(self, *, rate_hz: float | None = None, deadman_s: float | None = None) -> None:
+        if rate_hz is not None:
+            if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and 2.0 <= rate_hz <= 1000.0):
+                raise ValueError(f"setpoint rate_hz must be in 2..1000 (PX4 needs > 2 Hz), got {rate_hz!r}")
+            self.rate_hz = float(rate_hz)
+        if deadman_s is not None:
+            if not (isinstance(deadman_s, (int, float)) and math.isfinite(deadman_s) and deadman_s > 0):
+                raise ValueError(f"deadman_s must be > 0, got {deadman_s!r}")
+            self.deadman_s = float(deadman_s)
+
+    # ------------------------------------------------------------------ producer side
+
+    def feed(self, sp: Setpoint) -> None:
+        """Give the next setpoint.  ValueError if it is not a valid ``Setpoint`` (nothing changes)."""
+        if not isinstance(sp, Setpoint):
+            raise ValueError(f"feed() takes a Setpoint, got {type(sp).__name__}")
+        # Setpoint validates at construction; re-check in case someone bypassed it with object.__setattr__
+        for v in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2):
+            if v is not None and not all(math.isfinite(x) for x in v):
+                raise ValueError(f"setpoint has a non-finite value: {sp}")
+        for v in (sp.yaw_rad, sp.yaw_rate_rad_s):
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"setpoint has a non-finite value: {sp}")
+        self._sp = sp
+        self._fed_s = self.clock.now_s()
+
+    @property
+    def last_setpoint(self) -> Setpoint | None:
+        return self._sp
+
+    @property
+    def fresh(self) -> bool:
+        return self._fed_s is not None and self.clock.now_s() - self._fed_s <= self.deadman_s
+
+    @property
+    def streaming(self) -> bool:
+        return self.state == StreamState.STREAMING
+
+    # ------------------------------------------------------------------ control
+
+    async def start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
+        """Start streaming the fed setpoint; with ``set_mode`` switch to OFFBOARD after ``warmup_s``
+        of streaming (PX4 refuses OFFBOARD without a stream).  Raises ``OffboardError`` without a
+        fresh setpoint, and ``CommandError``/``CommandTimeout`` if the mode change is refused (streaming
+        is stopped then)."""
+        if not self.fresh:
+            raise OffboardError("feed a setpoint before starting the stream (none fresh within deadman_s)")
+        if self._task is None or self._task.done():
+            self.state = StreamState.STREAMING
+            self._task = asyncio.get_running_loop().create_task(self._run(), name="offboard-stream")
+            self.conn.emit(EventKind.STREAM_STARTED, rate_hz=self.rate_hz, deadman_s=self.deadman_s)
+        if set_mode:
+            if self._set_mode is None:
+                raise OffboardError("no mode setter configured")
+            await self.clock.sleep(warmup_s)
+            if self.state != StreamState.STREAMING:
+                raise OffboardError(f"stream stopped during warm-up ({self.state.value})")
+            try:
+                await self._set_mode("OFFBOARD")
+            except Exception:
+                await self.stop(mode=None)
+                raise
+
+    async def stop(self, *, mode: str | None = None) -> None:
+        """Stop streaming; optionally switch mode first (e.g. ``"AUTO.LOITER"`` to hold)."""
+        if mode is not None and self._set_mode is not None:
+            await self._set_mode(mode)
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+        if self.state == StreamState.STREAMING:
+            self.state = StreamState.IDLE
+            self.conn.emit(EventKind.STREAM_STOPPED, reason="stopped")
+
+    # ------------------------------------------------------------------ stream loop
+
+    def _send(self, sp: Setpoint) -> None:
+        c = self.conn
+        p = sp.pos_ned_m or (0.0, 0.0, 0.0)
+        v = sp.vel_ned_m_s or (0.0, 0.0, 0.0)
+        a = sp.acc_ned_m_s2 or (0.0, 0.0, 0.0)
+        t_ms = int((self.clock.now_s() - self._t0_s) * 1000) & 0xFFFFFFFF
+        c.send(c.mav.set_position_target_local_ned_encode(
+            t_ms, c.target_system, c.target_component, mavlink.MAV_FRAME_LOCAL_NED, sp.type_mask,
+            p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2],
+            sp.yaw_rad or 0.0, sp.yaw_rate_rad_s or 0.0))
+        self.sent += 1
+
+    async def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_s = self.clock.now_s()
+        loop = asyncio.get_running_loop()
+        while True:
+            now = self.clock.now_s()
+            age = None if self._fed_s is None else now - self._fed_s
+            if age is None or age > self.deadman_s:
+                self.state = StreamState.DEADMAN
+                self.deadman_trips += 1
+                self.conn.emit(EventKind.DEADMAN, setpoint_age_s=None if age is None else round(age, 3),
+                               deadman_s=self.deadman_s)
+                self._task = None
+                return
+            if self._sp is not None and self.conn.link.can_send:
+                self._send(self._sp)
+            period = 1.0 / self.rate_hz
+            next_s += period
+            delay = next_s - self.clock.now_s()
+            if delay < -period:           # fell behind (a stall of the loop): do not burst, resync
+                next_s = self.clock.now_s()
+                delay = 0.0
+            t_wall = loop.time()
+            await self.clock.sleep(max(delay, 0.0))
+            if loop.time() - t_wall < self.min_wall_interval_s:   # keep a high --speed from spinning
+                await asyncio.sleep(self.min_wall_interval_s)
