@@ -1,0 +1,227 @@
+# The executive's plan library: how each task primitive of the seed decomposes (AIRobots,
+# "Task Decomposition"). Validated at start (companion/executive/plan_library.py): unknown keys,
+# tasks, motion primitives, arguments or names, and cycles are errors naming file:line: field.
+#
+# tasks:  task primitives with typed parameters (number, bool, string, pose, poses, interval,
+#         surface, object, target). A mission's tasks are checked against these.
+#         The C (constraints) of the seed's TakeOff(C, Pos) ... is the mission task's `constraints`
+#         block; it is inherited by every sub-task and motion primitive below it.
+# plans:  for each task, one or more plans tried in order. `context` is a condition over the task's
+#         parameters and the beliefs (companion/executive/beliefs.py); `for_each` makes one instance
+#         per element of a list (alternative viewpoints, alternative radii). When a plan fails the
+#         next applicable one is tried; when none is left the failure goes up to the parent task.
+#         Steps: do (a motion primitive), achieve (a sub-task), check, wait, believe.
+#         Expressions are a small safe language (companion/executive/expr.py), never Python eval.
+#         String literals inside expressions are quoted: "'center'".
+
+tasks:
+  TakeOff:
+    doc: take off from the current pose and hover at alt_m above home
+    params:
+      alt_m: {type: number, default: 3.0, doc: "hover height above home, metres"}
+  Land:
+    doc: land from the current position, or at pos (a ground point) when given
+    params:
+      pos: {type: pose, default: null}
+  Hover:
+    doc: keep the pose pos (the current one when not given) for duration_s
+    params:
+      pos: {type: pose, default: null}
+      duration_s: {type: number, default: 3.0}
+  MoveTo:
+    doc: move from the current pose to pos, through the path planner
+    params:
+      pos: {type: pose}
+      face: {type: target, default: null, doc: an object to face on arrival}
+  MoveCircular:
+    doc: circle about center with a radius in the interval (largest radius tried first)
+    params:
+      center: {type: target}
+      radius_interval_m: {type: interval}
+      down_m: {type: number, default: null, doc: "NED down of the circle, the current one when null"}
+      turns: {type: number, default: 1.0}
+  Scan:
+    doc: scan the surface at a stand-off (lawnmower coverage, facing it)
+    params:
+      surface: {type: surface}
+      standoff_m: {type: number, default: 2.5}
+      spacing_m: {type: number, default: 1.5}
+  Inspect:
+    doc: observe the object from the first reachable viewpoint, for dwell_s
+    params:
+      object: {type: object}
+      viewpoints: {type: poses}
+      dwell_s: {type: number, default: 3.0}
+  Brake:
+    doc: execute a hard brake from the current position
+    params: {}
+  Approach:
+    doc: approach the surface of target and hover at standoff_m from it
+    params:
+      target: {type: target}
+      standoff_m: {type: number, default: 2.0}
+  Dock:
+    doc: dock to the target surface (contact issue; motion primitive not implemented yet)
+    params:
+      target: {type: surface}
+  UnDock:
+    doc: undock from the current surface (contact issue; not implemented yet)
+    params: {}
+  Manipulate:
+    doc: manipulate an object in contact (contact issue; not implemented yet)
+    params:
+      object: {type: object}
+      action: {type: string, default: turn}
+
+plans:
+  # --- TakeOff ---------------------------------------------------------------------------------
+  - name: takeoff_from_ground
+    task: TakeOff
+    context: landed
+    body:
+      - do: TakeOff
+        args: {alt_m: alt_m}
+  - name: takeoff_already_airborne
+    doc: a restarted companion, or a vehicle already flying, just goes to the hover height
+    task: TakeOff
+    context: airborne
+    body:
+      - do: FlyLinearTo
+        args: {to: "[position_ned_m[0], position_ned_m[1], -alt_m]"}
+
+  # --- Land ------------------------------------------------------------------------------------
+  - name: land_here
+    task: Land
+    context: airborne and pos == None
+    body:
+      - do: Land
+  - name: land_at
+    task: Land
+    context: airborne and pos != None
+    body:
+      - achieve: MoveTo
+        args: {pos: "[pos[0], pos[1], position_ned_m[2]]"}
+      - do: Land
+  - name: already_landed
+    task: Land
+    context: landed and not airborne
+    body:
+      - check: landed
+
+  # --- Hover -----------------------------------------------------------------------------------
+  - name: hover_here
+    task: Hover
+    context: airborne and pos == None
+    body:
+      - do: Hover
+        args: {duration_s: duration_s}
+  - name: hover_at
+    task: Hover
+    context: airborne and pos != None
+    body:
+      - achieve: MoveTo
+        args: {pos: pos}
+      - do: Hover
+        args: {duration_s: duration_s}
+
+  # --- MoveTo ----------------------------------------------------------------------------------
+  - name: move_planned
+    task: MoveTo
+    context: airborne
+    body:
+      - do: FlyLinearTo
+        args: {to: pos, face: face}
+  - name: move_over
+    doc: alternative - climb 2 m above both ends first, then plan again from there
+    task: MoveTo
+    context: airborne and position_ned_m[2] > -12
+    body:
+      - do: FlyLinearTo
+        args: {to: "[position_ned_m[0], position_ned_m[1], min(position_ned_m[2], pos[2]) - 2.0]"}
+      - do: FlyLinearTo
+        args: {to: pos, face: face}
+
+  # --- MoveCircular ----------------------------------------------------------------------------
+  - name: circle_in_interval
+    task: MoveCircular
+    context: airborne
+    for_each: {var: radius_m, in: "linspace(radius_interval_m[1], radius_interval_m[0], 3)"}
+    body:
+      - do: FlyCircular
+        args: {center: center, radius_m: radius_m, down_m: down_m, turns: turns, face_center: "true"}
+      - believe: {circled: center}
+
+  # --- Scan ------------------------------------------------------------------------------------
+  - name: scan_lawnmower
+    task: Scan
+    context: airborne and battery_remaining > 0.25
+    body:
+      - achieve: Approach
+        args: {target: surface, standoff_m: standoff_m}
+      - do: ScanPass
+        args: {surface: surface, standoff_m: standoff_m, spacing_m: spacing_m}
+      - believe: {scanned: surface}
+  - name: scan_wide
+    doc: alternative - one stand-off metre further, rows twice as far apart
+    task: Scan
+    context: airborne
+    body:
+      - do: ScanPass
+        args: {surface: surface, standoff_m: standoff_m + 1.0, spacing_m: spacing_m * 2}
+      - believe: {scanned: surface}
+
+  # --- Inspect ---------------------------------------------------------------------------------
+  - name: inspect_from_viewpoint
+    doc: one instance per viewpoint, in the mission's order; an unreachable one fails over to the next
+    task: Inspect
+    context: airborne
+    for_each: {var: viewpoint, in: viewpoints}
+    body:
+      - achieve: MoveTo
+        args: {pos: viewpoint, face: object}
+      - do: Hover
+        args: {duration_s: dwell_s, face: object}
+      - believe: {inspected: object}
+
+  # --- Brake -----------------------------------------------------------------------------------
+  - name: brake
+    task: Brake
+    body:
+      - do: Brake
+
+  # --- Approach --------------------------------------------------------------------------------
+  - name: approach_surface
+    task: Approach
+    context: airborne
+    body:
+      - do: Approach
+        args: {target: target, standoff_m: standoff_m}
+      - believe: {approached: target}
+  - name: approach_further
+    doc: alternative - stop one metre further out
+    task: Approach
+    context: airborne
+    body:
+      - do: Approach
+        args: {target: target, standoff_m: standoff_m + 1.0}
+      - believe: {approached: target}
+
+  # --- contact tasks: the natural place for the contact issue (marked unavailable at load) -------
+  - name: dock_after_approach
+    task: Dock
+    context: airborne
+    body:
+      - achieve: Approach
+        args: {target: target, standoff_m: 1.0}
+      - do: Docking
+        args: {target: target}
+  - name: undock
+    task: UnDock
+    body:
+      - do: UnDocking
+  - name: manipulate_docked
+    task: Manipulate
+    context: airborne
+    body:
+      - do: Manipulate
+        args: {object: object, action: action}
