@@ -1,0 +1,324 @@
+"""Stereo front end of the mapper: a stereo pair -> disparity -> depth -> points in local NED.
+
+For: turning ``mapper.frames.StereoFrame`` (from ``asv sim`` over zenoh, or a real camera driver) into
+the 3D points and sensor origin the occupancy map integrates (issue 4; the seed's "3D grid map
+continuously updated from stereo").
+
+Consumes: a ``StereoFrame`` (mono8 or bgr8 pair, ``StereoCalibration``, pose at capture, mount), or two
+images.  Produces: disparity (px, NaN = no estimate), depth (m), ``DepthImage`` (depth on the match
+grid with its intrinsics) and ``points_from_frame`` -> ``(points_ned_m (N, 3), origin_ned_m (3,))``,
+the camera -> body -> NED step done by ``mapper.frames.camera_to_ned`` (the one place for it).
+
+Method: OpenCV semi-global matching (Hirschmuller 2008, ``StereoSGBM``; ``MODE_SGBM_3WAY`` by default,
+the fastest mode) or block matching (``StereoBM``), with a uniqueness test, the left-right consistency
+check (``disp12MaxDiff``) and the speckle filter against stereo noise; optionally at a reduced
+resolution (``scale``) for speed, disparity reported in input pixels.  Unrectified pairs are rectified
+with ``cv2.stereoRectify`` / ``initUndistortRectifyMap`` (maps cached per calibration and size) and
+their points rotated back into the original left optical frame.  Depth = fx * B / (d + doffs)
+(Middlebury convention; doffs = 0 for rectified pairs with a shared principal point).  After range
+limits and subsampling, an optional open3d statistical or radius outlier removal.
+
+Pure and synchronous; no clock; the only state is the matcher objects and the rectification cache.
+Note: OpenCV's thread count is process-global; this module does not change it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from mapper.frames import FrameError, StereoCalibration, StereoFrame, camera_pose_ned, camera_to_ned
+
+METHODS = ("sgbm3way", "sgbm", "bm")
+OUTLIER_FILTERS = ("none", "statistical", "radius")
+
+
+@dataclass(frozen=True, slots=True)
+class StereoConfig:
+    """Stereo matching and point extraction.
+
+    method: "sgbm3way" (default, fastest SGM), "sgbm" (5-path SGM) or "bm" (block matching).
+    scale: match at this fraction of the input resolution (0.25..1); 0.5 is 4x fewer pixels.
+    num_disparities_px: disparity search range in *input* pixels (rounded up to a multiple of 16 at
+    the match scale); sets the nearest measurable depth, fx * B / num_disparities_px.
+    min_disparity_px: first disparity searched (input px).  block_size_px: matching window (odd, at
+    the match scale, 3..21).  uniqueness_pct: best cost must beat the second best by this (0..100).
+    speckle_window_px: blobs of disparity smaller than this (px at match scale) are removed; 0 = off.
+    speckle_range_px: disparity variation allowed inside a blob.  lr_max_diff_px: left-right check
+    tolerance (px at match scale); negative = off.  min_depth_m, max_depth_m: points outside are
+    dropped (max also bounds stereo's depth noise, which grows with depth squared).
+    stride_px: keep every stride-th pixel in each direction.  outlier: "none", "statistical" or
+    "radius" (open3d); outlier_neighbours, outlier_std_ratio, outlier_radius_m: their parameters.
+    """
+
+    method: str = "sgbm3way"
+    scale: float = 1.0
+    num_disparities_px: int = 64
+    min_disparity_px: int = 0
+    block_size_px: int = 5
+    uniqueness_pct: int = 10
+    speckle_window_px: int = 100
+    speckle_range_px: int = 2
+    lr_max_diff_px: int = 1
+    min_depth_m: float = 0.3
+    max_depth_m: float = 12.0
+    stride_px: int = 1
+    outlier: str = "none"
+    outlier_neighbours: int = 12
+    outlier_std_ratio: float = 2.0
+    outlier_radius_m: float = 0.15
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field if the configuration is unusable."""
+        if self.method not in METHODS:
+            raise ValueError(f"stereo.method must be one of {METHODS}, got {self.method!r}")
+        if self.outlier not in OUTLIER_FILTERS:
+            raise ValueError(f"stereo.outlier must be one of {OUTLIER_FILTERS}, got {self.outlier!r}")
+        ints = (("num_disparities_px", 16, 1024), ("min_disparity_px", -512, 512), ("block_size_px", 3, 21),
+                ("uniqueness_pct", 0, 100), ("speckle_window_px", 0, 10000), ("speckle_range_px", 0, 64),
+                ("lr_max_diff_px", -1, 64), ("stride_px", 1, 64), ("outlier_neighbours", 1, 200))
+        for name, lo, hi in ints:
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+                raise ValueError(f"stereo.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        if self.block_size_px % 2 == 0:
+            raise ValueError(f"stereo.block_size_px must be odd, got {self.block_size_px}")
+        floats = (("scale", 0.25, 1.0), ("min_depth_m", 0.0, 1e3), ("max_depth_m", 0.01, 1e4),
+                  ("outlier_std_ratio", 0.1, 100.0), ("outlier_radius_m", 1e-3, 100.0))
+        for name, lo, hi in floats:
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+                raise ValueError(f"stereo.{name} must be a number in [{lo}, {hi}], got {v!r}")
+        if self.min_depth_m >= self.max_depth_m:
+            raise ValueError("stereo.min_depth_m must be below stereo.max_depth_m")
+
+
+@dataclass(frozen=True, slots=True)
+class DepthImage:
+    """Depth of the (rectified) left image on the match grid, with the intrinsics of that grid.
+
+    ``depth_m`` (H, W) float32, NaN where there is no estimate; optical-frame z.  ``r_cam_rect``
+    rotates rectified-frame vectors into the frame's original left optical frame (identity when the
+    pair came rectified).  ``origin_ned_m``: the left optical centre at capture, local NED.
+    """
+
+    depth_m: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    r_cam_rect: np.ndarray
+    origin_ned_m: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Rectification:
+    """Rectification maps for one calibration and image size, and the rectified pinhole."""
+
+    map_left: tuple[np.ndarray, np.ndarray]
+    map_right: tuple[np.ndarray, np.ndarray]
+    calibration: StereoCalibration      # of the rectified pair (rectified=True)
+    r_cam_rect: np.ndarray              # rectified left frame -> original left optical frame
+
+
+def depth_from_disparity(disparity_px: np.ndarray, fx_px: float, baseline_m: float,
+                         doffs_px: float = 0.0) -> np.ndarray:
+    """depth = fx * B / (d + doffs), in metres; NaN where the disparity is NaN or d + doffs <= 0."""
+    d = np.asarray(disparity_px, dtype=np.float32) + np.float32(doffs_px)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = np.float32(fx_px * baseline_m) / d
+    z[~(d > 0)] = np.nan
+    return z
+
+
+def rectification_for(calibration: StereoCalibration, width: int, height: int) -> Rectification:
+    """Compute the rectification of an unrectified pair (OpenCV ``stereoRectify``, zero disparity at
+    infinity, alpha 0: only valid pixels).  Raises ``FrameError`` if the calibration is incomplete."""
+    calibration.validate()
+    if calibration.rectified:
+        raise FrameError("calibration says the pair is already rectified")
+    try:
+        k1, k2 = np.asarray(calibration.k_left, float), np.asarray(calibration.k_right, float)
+        d1, d2 = np.asarray(calibration.d_left, float), np.asarray(calibration.d_right, float)
+        r, t = np.asarray(calibration.r, float), np.asarray(calibration.t_m, float).reshape(3, 1)
+        if k1.shape != (3, 3) or k2.shape != (3, 3) or r.shape != (3, 3):
+            raise ValueError("k_left, k_right and r must be 3x3")
+        if not all(np.all(np.isfinite(a)) for a in (k1, k2, d1, d2, r, t)):
+            raise ValueError("calibration holds non-finite numbers")
+        size = (int(width), int(height))
+        r1, r2, p1, p2, _q, _roi1, _roi2 = cv2.stereoRectify(k1, d1, k2, d2, size, r, t,
+                                                             flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+        ml = cv2.initUndistortRectifyMap(k1, d1, r1, p1, size, cv2.CV_16SC2)
+        mr = cv2.initUndistortRectifyMap(k2, d2, r2, p2, size, cv2.CV_16SC2)
+    except (ValueError, TypeError, cv2.error) as exc:
+        raise FrameError(f"cannot rectify with this calibration: {exc}") from None
+    fx = float(p1[0, 0])
+    baseline = float(-p2[0, 3] / p2[0, 0])
+    if not (fx > 0 and baseline > 0):
+        raise FrameError(f"rectification gives fx {fx:.3f} and baseline {baseline:.4f} m: is the right "
+                         "camera on the left (t_m[0] must be negative)?")
+    cal = StereoCalibration(fx=fx, fy=float(p1[1, 1]), cx=float(p1[0, 2]), cy=float(p1[1, 2]),
+                            baseline_m=baseline, rectified=True)
+    return Rectification(ml, mr, cal, r1.T.copy())
+
+
+def _gray(img: np.ndarray) -> np.ndarray:
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim == 2:
+        return img
+    raise FrameError(f"image must be HxW mono or HxWx3 colour, got shape {img.shape}")
+
+
+class StereoMatcher:
+    """Disparity, depth and points from stereo pairs (one ``StereoConfig``; reuse it across frames)."""
+
+    def __init__(self, config: StereoConfig = StereoConfig(), *, cache_size: int = 4) -> None:
+        config.validate()
+        self.config = config
+        s = config.scale
+        self._num_disp = max(16, int(math.ceil(config.num_disparities_px * s / 16.0)) * 16)
+        self._min_disp = int(round(config.min_disparity_px * s))
+        bs = config.block_size_px
+        if config.method == "bm":
+            m = cv2.StereoBM_create(numDisparities=self._num_disp, blockSize=max(5, bs))
+            m.setMinDisparity(self._min_disp)
+            m.setUniquenessRatio(config.uniqueness_pct)
+            m.setTextureThreshold(10)
+        else:
+            mode = cv2.STEREO_SGBM_MODE_SGBM_3WAY if config.method == "sgbm3way" else cv2.STEREO_SGBM_MODE_SGBM
+            m = cv2.StereoSGBM_create(minDisparity=self._min_disp, numDisparities=self._num_disp,
+                                      blockSize=bs, P1=8 * bs * bs, P2=32 * bs * bs, preFilterCap=63,
+                                      uniquenessRatio=config.uniqueness_pct, mode=mode)
+        m.setSpeckleWindowSize(config.speckle_window_px)
+        m.setSpeckleRange(config.speckle_range_px)
+        m.setDisp12MaxDiff(config.lr_max_diff_px)
+        self._matcher = m
+        self._cache: OrderedDict = OrderedDict()
+        self._cache_size = cache_size
+
+    # ---------------------------------------------------------------- disparity
+    def _check_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        for eye, img in (("left", left), ("right", right)):
+            if not isinstance(img, np.ndarray) or img.dtype != np.uint8:
+                raise FrameError(f"{eye} image must be a uint8 numpy array")
+        if left.shape != right.shape:
+            raise FrameError(f"left image is {left.shape}, right is {right.shape}: sizes must match")
+        gl, gr = _gray(left), _gray(right)
+        h, w = gl.shape
+        need = self.config.num_disparities_px + self.config.block_size_px + 2
+        if w < need or h < self.config.block_size_px + 2:
+            raise FrameError(f"images {w}x{h} are too small for {self.config.num_disparities_px} disparities")
+        return gl, gr
+
+    def _match(self, gl: np.ndarray, gr: np.ndarray) -> np.ndarray:
+        """Disparity on the match grid, in match-grid pixels; NaN where invalid."""
+        s = self.config.scale
+        if s != 1.0:
+            size = (max(1, int(round(gl.shape[1] * s))), max(1, int(round(gl.shape[0] * s))))
+            gl = cv2.resize(gl, size, interpolation=cv2.INTER_AREA)
+            gr = cv2.resize(gr, size, interpolation=cv2.INTER_AREA)
+        raw = self._matcher.compute(gl, gr)
+        disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
+        disp[raw < self._min_disp * 16] = np.nan
+        return disp
+
+    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Disparity of a rectified pair at the input resolution, in input pixels (float32, NaN = none).
+        When ``scale`` < 1 the match-grid result is scaled and upsampled (nearest)."""
+        gl, gr = self._check_pair(left, right)
+        disp = self._match(gl, gr)
+        if self.config.scale != 1.0:
+            disp = cv2.resize(disp, (gl.shape[1], gl.shape[0]), interpolation=cv2.INTER_NEAREST)
+            disp *= np.float32(1.0 / self.config.scale)
+        return disp
+
+    # ---------------------------------------------------------------- rectification
+    def rectification(self, calibration: StereoCalibration, width: int, height: int) -> Rectification:
+        """Cached ``rectification_for`` (a few calibrations, least recently used dropped)."""
+        key = (calibration, width, height)
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        rect = rectification_for(calibration, width, height)
+        self._cache[key] = rect
+        while len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return rect
+
+    # ---------------------------------------------------------------- frames
+    def depth_image(self, frame: StereoFrame) -> DepthImage:
+        """Depth of the left image on the match grid; raises ``FrameError`` on an unusable frame."""
+        if not isinstance(frame, StereoFrame):
+            raise FrameError(f"expected a StereoFrame, got {type(frame).__name__}")
+        frame.validate()
+        cal = frame.calibration
+        gl, gr = self._check_pair(frame.left, frame.right)
+        r_cam_rect = np.eye(3)
+        if not cal.rectified:
+            rect = self.rectification(cal, frame.width, frame.height)
+            gl = cv2.remap(gl, rect.map_left[0], rect.map_left[1], cv2.INTER_LINEAR)
+            gr = cv2.remap(gr, rect.map_right[0], rect.map_right[1], cv2.INTER_LINEAR)
+            cal, r_cam_rect = rect.calibration, rect.r_cam_rect
+        s = self.config.scale
+        sx = (round(frame.width * s) / frame.width) if s != 1.0 else 1.0
+        sy = (round(frame.height * s) / frame.height) if s != 1.0 else 1.0
+        disp = self._match(gl, gr)
+        fx, fy = cal.fx * sx, cal.fy * sy
+        cx, cy = (cal.cx + 0.5) * sx - 0.5, (cal.cy + 0.5) * sy - 0.5
+        depth = depth_from_disparity(disp, fx, cal.baseline_m, cal.doffs_px * sx)
+        origin, _ = camera_pose_ned(frame.position_ned_m, frame.q_body_to_ned_wxyz, frame.mount)
+        return DepthImage(depth, fx, fy, cx, cy, r_cam_rect, origin)
+
+    def points_from_frame(self, frame: StereoFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(points_ned_m (N, 3) float64, origin_ned_m (3,)): the measured surface points of a frame in
+        local NED and the left optical centre they were seen from (for ray casting free space).
+        Raises ``FrameError`` on an unusable frame; an empty (0, 3) array when nothing matched."""
+        di = self.depth_image(frame)
+        cfg = self.config
+        z = di.depth_m
+        st = cfg.stride_px
+        if st > 1:
+            z = z[::st, ::st]
+        vs, us = np.nonzero((z >= cfg.min_depth_m) & (z <= cfg.max_depth_m))   # NaN compares false
+        if len(us) == 0:
+            return np.zeros((0, 3)), di.origin_ned_m
+        zz = z[vs, us].astype(np.float64)
+        u = us.astype(np.float64) * st
+        v = vs.astype(np.float64) * st
+        pts = np.stack([(u - di.cx) * zz / di.fx, (v - di.cy) * zz / di.fy, zz], axis=1)
+        if not np.allclose(di.r_cam_rect, np.eye(3)):
+            pts = pts @ di.r_cam_rect.T
+        pts_ned = camera_to_ned(pts, frame.position_ned_m, frame.q_body_to_ned_wxyz, frame.mount)
+        if cfg.outlier != "none" and len(pts_ned) > cfg.outlier_neighbours:
+            pts_ned = remove_outliers(pts_ned, cfg)
+        return pts_ned, di.origin_ned_m
+
+
+def remove_outliers(points: np.ndarray, config: StereoConfig) -> np.ndarray:
+    """open3d statistical or radius outlier removal of (N, 3) points, per ``config.outlier``."""
+    import open3d as o3d
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    if config.outlier == "statistical":
+        _, idx = pc.remove_statistical_outlier(config.outlier_neighbours, config.outlier_std_ratio)
+    elif config.outlier == "radius":
+        _, idx = pc.remove_radius_outlier(config.outlier_neighbours, config.outlier_radius_m)
+    else:
+        return points
+    return np.asarray(points)[np.asarray(idx, dtype=np.intp)]
+
+
+def points_from_frame(frame: StereoFrame, matcher: StereoMatcher | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """``StereoMatcher.points_from_frame`` with a default matcher when none is given (build one and
+    reuse it for a stream of frames: it caches rectification maps)."""
+    return (matcher or StereoMatcher()).points_from_frame(frame)
+
+
+__all__ = ["DepthImage", "Rectification", "StereoConfig", "StereoMatcher", "depth_from_disparity",
+           "points_from_frame", "rectification_for", "remove_outliers"]

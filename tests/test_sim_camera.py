@@ -1,0 +1,304 @@
+"""The simulated stereo camera, the forward range finder and the zenoh sensor publisher.
+
+Real parts: open3d ray casting of the plant world, real zenoh sessions over TCP loopback (peer mode,
+no multicast scouting).  The only stand-in is ``_SlowCamera`` (a camera that waits on an event), used
+to hold a render "in flight" deterministically: it wraps the real camera and renders a real frame.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from mapper.frames import FrameError, StereoFrame, camera_pose_ned, euler_to_quat
+from mapper.world import load_world
+from sim_autopilot.camera import CameraConfig, StereoCamera, forward_range_m, ray_distances_m
+from sim_autopilot.sensor_pub import SensorPublisher, stereo_key
+from sim_autopilot.types import VehicleState
+from tests.conftest import CONFIGS, free_tcp_port
+
+PLANT = CONFIGS / "worlds" / "plant.yaml"
+
+
+def vstate(pos, yaw=0.0, pitch=0.0, roll=0.0, t=0.0) -> VehicleState:
+    return VehicleState(time_s=t, pos_ned_m=tuple(pos), vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0),
+                        q_wxyz=euler_to_quat(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
+                        pitch_rad=pitch, yaw_rad=yaw, on_ground=False, thrust=0.5, battery_voltage_v=16.0,
+                        battery_current_a=1.0, battery_remaining=1.0, collisions=0, in_contact=False,
+                        contact_force_n=0.0)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world(PLANT)
+
+
+@pytest.fixture(scope="module")
+def camera(world):
+    return StereoCamera(world, CameraConfig())
+
+
+# ------------------------------------------------------------------------------------------ camera
+def test_frame_has_contract_size_calibration_and_pose(camera):
+    s = vstate((14.0, 0.0, -4.0), yaw=0.1)
+    f = camera.render(s, 1_234_567)
+    assert (f.width, f.height, f.encoding) == (640, 480, "mono8")
+    assert f.left.shape == (480, 640) and f.right.shape == (480, 640)
+    assert f.calibration.rectified and f.calibration.baseline_m == pytest.approx(0.12)
+    # HFOV 80 deg: fx = 320 / tan(40 deg)
+    assert f.calibration.fx == pytest.approx(320 / math.tan(math.radians(40)))
+    assert f.timestamp_us == 1_234_567
+    assert np.allclose(f.position_ned_m, s.pos_ned_m) and np.allclose(f.q_body_to_ned_wxyz, s.q_wxyz)
+    g = StereoFrame.decode(f.encode())          # the wire format round-trips what the sim sends
+    assert np.array_equal(g.left, f.left) and g.calibration == f.calibration
+
+
+def test_wall_is_textured_and_sky_is_uniform(camera):
+    # facing wall_a from 5 m: the image centre is wall (strong texture), looking up is sky (flat)
+    f = camera.render(vstate((14.7, 0.0, -4.0)), 0)
+    centre = f.left[190:290, 270:370].astype(float)
+    assert centre.std() > 12.0, "the wall must carry texture for stereo matching"
+    up = camera.render(vstate((0.0, 0.0, -3.0), pitch=1.2), 0)   # nose up 69 deg: sky
+    assert up.left[:100].std() < 3.0 and up.left[:100].mean() > 180
+
+
+def test_ray_cast_depth_matches_the_wall_distance(camera, world):
+    s = vstate((14.7, 0.0, -4.0))
+    f, depth = camera.render_with_depth(s, 0)
+    origin, _ = camera_pose_ned(s.pos_ned_m, s.q_wxyz, f.mount)
+    near_face = world.object("wall_a").center_ned_m[0] - 0.2
+    # centre pixel looks straight north at the wall's near face
+    assert depth[240, 320] == pytest.approx(near_face - origin[0], abs=0.01)
+
+
+def test_unknown_objects_are_rendered(world):
+    # pallet_stack is known: false; the simulator must still show it: the depth differs with and without it
+    s = vstate((8.0, -2.0, -1.0))                       # 4 m in front of the pallet stack (north face at 11.4)
+    with_it = StereoCamera(world).render_with_depth(s, 0)[1]
+    without = StereoCamera(world.without(["pallet_stack"])).render_with_depth(s, 0)[1]
+    assert with_it[240, 320] == pytest.approx(11.4 - 8.1, abs=0.02)
+    assert without[240, 320] > with_it[240, 320] + 1.0
+
+
+def test_rendering_is_deterministic_for_a_seed(world):
+    s = vstate((10.0, 3.0, -2.0), yaw=0.4)
+    a = StereoCamera(world, CameraConfig(seed=3)).render(s, 0)
+    b = StereoCamera(world, CameraConfig(seed=3)).render(s, 0)
+    assert np.array_equal(a.left, b.left) and np.array_equal(a.right, b.right)
+
+
+@pytest.mark.parametrize("pos,q", [((float("nan"), 0.0, -2.0), (1.0, 0.0, 0.0, 0.0)),
+                                   ((0.0, 0.0, -2.0), (0.0, 0.0, 0.0, 0.0)),
+                                   ((0.0, 0.0, -2.0), (float("inf"), 0.0, 0.0, 0.0))])
+def test_bad_pose_raises_frame_error(camera, pos, q):
+    import dataclasses
+    s = dataclasses.replace(vstate((0.0, 0.0, -2.0)), pos_ned_m=pos, q_wxyz=q)
+    with pytest.raises(FrameError):
+        camera.render(s, 0)
+
+
+def test_bad_camera_config_is_refused(world):
+    for bad in (CameraConfig(width_px=8), CameraConfig(hfov_deg=200.0), CameraConfig(baseline_m=-0.1),
+                CameraConfig(rate_hz=float("nan"))):
+        with pytest.raises(ValueError):
+            StereoCamera(world, bad)
+
+
+def test_unrectified_config_publishes_full_calibration(world):
+    cam = StereoCamera(world, CameraConfig(right_rpy_rad=(0.0, 0.01, 0.0), distortion=(-0.05, 0.01, 0, 0, 0)))
+    f = cam.render(vstate((14.0, 0.0, -4.0)), 0)
+    assert not f.calibration.rectified
+    f.calibration.validate()                      # every field an unrectified pair needs is there
+    assert f.calibration.t_m[0] == pytest.approx(-0.12, abs=1e-3)   # OpenCV: p_right = R p_left + T
+
+
+# ------------------------------------------------------------------------------------ range finder
+def test_forward_range_reads_the_wall(world):
+    assert forward_range_m(world, vstate((15.0, 0.0, -4.0)), 40.0) == pytest.approx(4.8, abs=1e-6)
+    # yawed 90 deg (east) from (8, 0): the tank (centre (8, 12), radius 2) 10 m away
+    assert forward_range_m(world, vstate((8.0, 0.0, -3.0), yaw=math.pi / 2), 40.0) == pytest.approx(10.0, abs=1e-6)
+    # pitched down 90 deg at 3 m height: the ground
+    assert forward_range_m(world, vstate((0.0, 0.0, -3.0), pitch=-math.pi / 2), 40.0) == pytest.approx(3.0, abs=1e-6)
+    # nothing within range
+    assert forward_range_m(world, vstate((0.0, 0.0, -3.0), yaw=math.pi), 5.0) is None
+
+
+def test_forward_range_agrees_with_the_world_sdf(world):
+    rng = np.random.default_rng(7)
+    lo, hi = np.array(world.bounds_min_ned_m), np.array(world.bounds_max_ned_m)
+    n_hits = 0
+    for _ in range(300):
+        pos = rng.uniform(lo, np.minimum(hi, [hi[0], hi[1], -0.3]))
+        if world.signed_distance_m(pos)[0] < 0.05:
+            continue
+        s = vstate(pos, yaw=rng.uniform(-math.pi, math.pi), pitch=rng.uniform(-1.2, 1.2), roll=rng.uniform(-0.5, 0.5))
+        r = forward_range_m(world, s, 60.0)
+        from mapper.frames import quat_to_rotmat
+        fwd = quat_to_rotmat(s.q_wxyz)[:, 0]
+        if r is None:
+            # sampled along the ray, the SDF never reaches zero within range
+            ts = np.linspace(0, 60.0, 2000)
+            assert np.all(world.signed_distance_m(pos + ts[:, None] * fwd) > -1e-6)
+            continue
+        n_hits += 1
+        hit = pos + r * fwd
+        assert abs(world.signed_distance_m(hit)[0]) < 1e-6      # on a surface
+        before = pos + np.linspace(0, r * 0.999, 200)[:, None] * fwd
+        assert np.all(world.signed_distance_m(before) > -1e-6)   # nothing earlier on the ray
+    assert n_hits > 100
+
+
+def test_forward_range_bad_input_gives_no_reading(world):
+    import dataclasses
+    assert forward_range_m(world, dataclasses.replace(vstate((0, 0, -2)), pos_ned_m=(math.nan, 0, -2)), 10.0) is None
+    assert forward_range_m(world, vstate((15.0, 0.0, -4.0)), float("nan")) is None
+
+
+def test_camera_depth_agrees_with_analytic_ray_casting(camera, world):
+    # the open3d scene (tessellated) and the analytic caster see the same world
+    s = vstate((3.0, -6.0, -2.5), yaw=0.35, pitch=-0.1)
+    f, depth = camera.render_with_depth(s, 0)
+    origin, r_nc = camera_pose_ned(s.pos_ned_m, s.q_wxyz, f.mount)
+    cal = f.calibration
+    vv, uu = np.mgrid[0:480:16, 0:640:16]
+    d_cam = np.stack([(uu.ravel() - cal.cx) / cal.fx, (vv.ravel() - cal.cy) / cal.fy, np.ones(uu.size)], axis=1)
+    d_ned = d_cam @ r_nc.T
+    norm = np.linalg.norm(d_ned, axis=1)
+    t = ray_distances_m(world, np.broadcast_to(origin, d_ned.shape), d_ned / norm[:, None], 80.0)
+    z_ref = t / norm
+    z = depth[vv.ravel(), uu.ravel()]
+    both = np.isfinite(z_ref) & np.isfinite(z)
+    assert both.mean() > 0.5
+    # cylinders are 96-gons in the scene: allow a few millimetres
+    assert np.percentile(np.abs(z[both] - z_ref[both]), 99) < 0.01
+    assert np.array_equal(np.isfinite(z_ref), np.isfinite(z)) or np.mean(np.isfinite(z_ref) != np.isfinite(z)) < 0.01
+
+
+# --------------------------------------------------------------------------------------- publisher
+def _zenoh_pair():
+    import zenoh
+    port = free_tcp_port()
+
+    def cfg(listen: bool):
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps("peer"))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        key = "listen/endpoints" if listen else "connect/endpoints"
+        c.insert_json5(key, json.dumps([f"tcp/127.0.0.1:{port}"]))
+        return c
+
+    a = zenoh.open(cfg(True))
+    b = zenoh.open(cfg(False))
+    return a, b
+
+
+def _wait_for_subscriber(session, key: str) -> None:
+    """Wait until the subscriber's declaration has reached the publishing session."""
+    probe = session.declare_publisher(key)
+    try:
+        pause = threading.Event()
+        for _ in range(100):
+            if probe.matching_status.matching:
+                return
+            pause.wait(0.05)
+        pytest.fail(f"no subscriber on {key} became visible")
+    finally:
+        probe.undeclare()
+
+
+class _SlowCamera:
+    """Wraps the real camera; each render waits until ``release`` is set (holds a render in flight)."""
+
+    def __init__(self, camera):
+        self.camera, self.config = camera, camera.config
+        self.release, self.started = threading.Event(), threading.Event()
+
+    def render(self, state, timestamp_us):
+        self.started.set()
+        assert self.release.wait(10.0)
+        return self.camera.render(state, timestamp_us)
+
+
+def test_publisher_delivers_decodable_frames_over_zenoh(camera):
+    import zenoh
+    pub_s, sub_s = _zenoh_pair()
+    got, ev = [], threading.Event()
+    try:
+        def on_sample(sample):
+            got.append(StereoFrame.decode(sample.payload.to_bytes()))
+            if len(got) >= 3:
+                ev.set()
+
+        sub = sub_s.declare_subscriber(stereo_key("v1"), on_sample)
+        _wait_for_subscriber(pub_s, stereo_key("v1"))
+        with SensorPublisher(pub_s, "v1", camera, rate_hz=10.0) as sp:
+            t_us = 0
+            while len(got) < 3 and t_us < 100_000_000:
+                if sp.offer(vstate((14.7, 0.0, -4.0), t=t_us / 1e6), t_us):
+                    assert sp.wait_idle(10.0)
+                t_us += 20_000                       # 50 Hz physics steps
+            assert ev.wait(10.0)
+            st = sp.stats
+        sub.undeclare()
+    finally:
+        pub_s.close()
+        sub_s.close()
+    assert len(got) >= 3
+    assert [f.seq for f in got[:3]] == sorted(f.seq for f in got[:3])
+    # frames at 10 Hz of sim time: capture timestamps 100 ms apart
+    assert got[1].timestamp_us - got[0].timestamp_us == 100_000
+    assert got[0].width == 640 and got[0].calibration.rectified
+    assert st.published >= 3 and st.errors == 0 and st.dropped_busy == 0
+
+
+def test_offer_returns_at_once_while_a_render_is_in_flight_and_counts_drops(camera):
+    pub_s, sub_s = _zenoh_pair()
+    slow = _SlowCamera(camera)
+    try:
+        with SensorPublisher(pub_s, "v2", slow, rate_hz=10.0) as sp:
+            assert sp.offer(vstate((14.7, 0.0, -4.0)), 0) is True
+            assert slow.started.wait(5.0)
+            # the render is blocked in the worker; the physics loop keeps stepping at 50 Hz for 1 s of sim time
+            results = [sp.offer(vstate((14.7, 0.0, -4.0)), t) for t in range(20_000, 1_000_001, 20_000)]
+            assert sp.busy
+            st = sp.stats
+            assert not any(results)
+            assert st.dropped_busy == 10            # 10 frames were due in that second, all dropped
+            slow.release.set()
+            assert sp.wait_idle(10.0)
+            assert sp.offer(vstate((14.7, 0.0, -4.0)), 1_100_000) is True   # free again: the next due frame goes
+            assert sp.wait_idle(10.0)
+            assert sp.stats.published == 2
+    finally:
+        slow.release.set()
+        pub_s.close()
+        sub_s.close()
+
+
+def test_publisher_rejects_bad_states_and_survives_render_errors(camera):
+    import dataclasses
+    pub_s, sub_s = _zenoh_pair()
+    try:
+        with SensorPublisher(pub_s, "v3", camera, rate_hz=10.0) as sp:
+            bad = dataclasses.replace(vstate((0, 0, -2)), pos_ned_m=(math.nan, 0.0, -2.0))
+            assert sp.offer(bad, 0) is False
+            assert sp.offer(vstate((0, 0, -2)), float("nan")) is False
+            st = sp.stats
+            assert st.rejected == 2 and st.published == 0
+            # a state that passes the cheap check but the camera refuses (zero quaternion) is counted, not fatal
+            zero_q = dataclasses.replace(vstate((0, 0, -2)), q_wxyz=(0.0, 0.0, 0.0, 0.0))
+            assert sp.offer(zero_q, 200_000) is True
+            assert sp.wait_idle(10.0)
+            assert sp.stats.errors == 1 and "quaternion" in sp.stats.last_error
+            assert sp.offer(vstate((14.7, 0, -4)), 300_000) is True
+            assert sp.wait_idle(10.0)
+            assert sp.stats.published == 1
+    finally:
+        pub_s.close()
+        sub_s.close()
+    with pytest.raises(ValueError):
+        stereo_key("a/b")
