@@ -80,6 +80,8 @@ def _check(node: ast.AST, source: str, names: set[str]) -> None:
         d = _dotted(node)
         if d is None:
             raise ExprError(f"{source!r}: only dotted names may use '.'")
+        if any(part.startswith("_") for part in d.split(".")):
+            raise ExprError(f"{source!r}: names may not start with '_'")
         if d not in _CONSTANT_NAMES:
             names.add(d)
     elif isinstance(node, ast.BoolOp):
