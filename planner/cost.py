@@ -1,0 +1,233 @@
+"""Clearance lookups the planner can afford, the seed's path cost c(path), and the dense path re-check.
+
+For: ``RefineRRT`` (validity checking inside OMPL, cost of candidate paths, final verification).
+Consumes: any ``planner.types.ClearanceMap`` and a ``PlannerConfig``.
+Produces:
+- ``ClearanceGrid``: a two-level lazy lookup grid.  A coarse pass (one map query per block of
+  ``block_cells``³ cells) classifies each block as surely free, surely blocked, or mixed; mixed blocks are
+  filled at the fine resolution on first touch.  Because clearance is 1-Lipschitz, a fine cell is marked
+  valid only if ``clearance(centre) - half_diagonal - check_step/2 >= min_clearance``: any point inside it,
+  and any point between two checked points of a motion, then truly has the required clearance.  The
+  checker is one ``bytearray`` index per state (the Python checker is most of OMPL's planning time).
+- ``path_cost``: c(path) = p_lng·length + p_ang·angular variation + p_way·waypoints + p_obs·obstacle
+  proximity + p_unk·unknown length (AIRobots seed, "Path Planner").
+- ``verify_path``: the dense re-check of a finished path against the map itself (not the grid).
+
+Unknown space: in ``forbid`` mode a coarse block is "mixed" when any of 27 samples in it or a neighbour
+is unknown, and fine cells are checked at their centres; the dense re-check of every returned path is the
+safety net (a path failing it is never returned as valid).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from planner.types import ClearanceMap, CostBreakdown
+
+UNFILLED = 2
+
+
+class ClearanceGrid:
+    """Lazy two-level clearance/validity grid over a map's bounds (see module docstring)."""
+
+    def __init__(self, cmap: ClearanceMap, config: PlannerConfig):
+        self.map = cmap
+        self.config = config
+        lo = np.asarray(cmap.bounds_min_ned_m, dtype=float).reshape(3)
+        hi = np.asarray(cmap.bounds_max_ned_m, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+            raise ValueError(f"map bounds must be finite with max > min, got {lo} .. {hi}")
+        res = float(cmap.resolution_m)
+        if not (math.isfinite(res) and res > 0):
+            raise ValueError(f"map resolution must be > 0, got {res}")
+        self.lo, self.hi = lo, hi
+        self.res = f = max(config.grid_resolution_m, res)
+        self.B = B = config.block_cells
+        self.nb = nb = np.maximum(np.ceil((hi - lo) / (f * B)).astype(int), 1)
+        self.n = n = nb * B
+        self.nx, self.ny, self.nz = (int(v) for v in n)
+        self.inv = 1.0 / f
+        self.half_diag = math.sqrt(3.0) / 2.0 * f
+        r = config.min_clearance_m
+        self.r_eff = r + self.half_diag + config.check_step_m / 2.0
+        self.forbid_unknown = config.unknown == "forbid"
+        self.block_fills = 0
+        # coarse classification
+        bs = f * B
+        axes = [lo[i] + (np.arange(nb[i]) + 0.5) * bs for i in range(3)]
+        cc = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        cclear = np.asarray(cmap.clearance_m(cc), dtype=float).reshape(tuple(nb))
+        hdc = math.sqrt(3.0) / 2.0 * bs
+        far = max(self.r_eff, config.obstacle_range_m + self.half_diag)
+        cls = np.full(tuple(nb), UNFILLED, dtype=np.uint8)
+        cls[cclear - hdc >= far] = 1
+        cls[cclear + hdc - self.half_diag < self.r_eff] = 0
+        if self.forbid_unknown:
+            offs = np.array([-1 / 3, 0.0, 1 / 3]) * bs
+            o = np.stack(np.meshgrid(offs, offs, offs, indexing="ij"), -1).reshape(-1, 3)
+            samples = (cc[:, None, :] + o[None, :, :]).reshape(-1, 3)
+            unk = np.asarray(cmap.unknown_mask(samples), dtype=bool).reshape(len(cc), len(o))
+            anyu = unk.any(axis=1).reshape(tuple(nb))
+            dil = anyu.copy()
+            for ax in range(3):
+                dil |= np.roll(anyu, 1, axis=ax) | np.roll(anyu, -1, axis=ax)
+            mixed = dil & (cls == 1)
+            cls[mixed] = UNFILLED
+        self.coarse_class = cls
+        # fine arrays, initialised from the coarse class
+        self.valid = bytearray(self.nx * self.ny * self.nz)
+        self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
+        v6 = self.valid_np.reshape(nb[0], B, nb[1], B, nb[2], B)
+        v6[:] = cls[:, None, :, None, :, None]
+        self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
+        c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
+        cval = np.where(cls == 1, cclear - hdc, np.where(cls == 0, 0.0, np.nan)).astype(np.float32)
+        c6[:] = cval[:, None, :, None, :, None]
+        self.sx = self.ny * self.nz
+        self.sy = self.nz
+
+    # ---- fine blocks ---------------------------------------------------------------------------
+    def fill_block(self, bi: int, bj: int, bk: int) -> None:
+        if self.coarse_class[bi, bj, bk] != UNFILLED:
+            return
+        B, f = self.B, self.res
+        i0, j0, k0 = bi * B, bj * B, bk * B
+        ax = [self.lo[d] + (np.arange(B) + [i0, j0, k0][d] + 0.5) * f for d in range(3)]
+        pts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
+        c = np.asarray(self.map.clearance_m(pts), dtype=float).reshape(B, B, B)
+        ok = c >= self.r_eff
+        if self.forbid_unknown:
+            ok &= ~np.asarray(self.map.unknown_mask(pts), dtype=bool).reshape(B, B, B)
+        self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c
+        self.valid_np.reshape(self.nx, self.ny, self.nz)[i0:i0 + B, j0:j0 + B, k0:k0 + B] = ok
+        self.coarse_class[bi, bj, bk] = 3  # filled
+        self.block_fills += 1
+
+    def fill_at_index(self, idx: int) -> None:
+        i, rem = divmod(idx, self.sx)
+        j, k = divmod(rem, self.sy)
+        self.fill_block(i // self.B, j // self.B, k // self.B)
+
+    # ---- vectorized queries ----------------------------------------------------------------------
+    def indices(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat fine-cell index of each point, and whether it lies inside the grid."""
+        ijk = np.floor((pts - self.lo) * self.inv).astype(np.int64)
+        inside = np.all((ijk >= 0) & (ijk < self.n), axis=1) & np.all(pts <= self.hi, axis=1)
+        ijk = np.clip(ijk, 0, self.n - 1)
+        return ijk[:, 0] * self.sx + ijk[:, 1] * self.sy + ijk[:, 2], inside
+
+    def _ensure(self, idx: np.ndarray) -> None:
+        need = self.valid_np[idx] == UNFILLED
+        if need.any():
+            for v in np.unique(idx[need]):
+                self.fill_at_index(int(v))
+
+    def valid_points(self, pts: np.ndarray) -> np.ndarray:
+        idx, inside = self.indices(pts)
+        self._ensure(idx)
+        return (self.valid_np[idx] == 1) & inside
+
+    def clearance_points(self, pts: np.ndarray) -> np.ndarray:
+        """Grid clearance (cell-centre value; a lower bound in free blocks) of each point."""
+        idx, inside = self.indices(pts)
+        self._ensure(idx)
+        c = self.clear.reshape(-1)[idx].astype(float)
+        return np.where(inside, c, 0.0)
+
+
+def densify(points: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points along a polyline at most ``step_m`` apart (ends included) and each point's arc weight."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < 2:
+        return pts.copy(), np.zeros(len(pts))
+    v = pts[1:] - pts[:-1]
+    L = np.sqrt((v * v).sum(axis=1))
+    n = np.maximum(1, np.ceil(L / step_m).astype(np.int64))
+    seg = np.repeat(np.arange(len(v)), n)
+    start = np.cumsum(n) - n
+    t = (np.arange(int(n.sum())) - np.repeat(start, n) + 1) / np.repeat(n, n)
+    d = np.concatenate([pts[:1], pts[:-1][seg] + v[seg] * t[:, None]])
+    h = np.repeat(L / n, n)
+    w = np.zeros(len(d))
+    w[:-1] += h / 2
+    w[1:] += h / 2
+    return d, w
+
+
+def angular_variation_rad(path4: np.ndarray) -> float:
+    """Sum of |yaw changes| plus the heading turns between consecutive (non-zero) segments."""
+    if len(path4) < 2:
+        return 0.0
+    yaw = np.abs(np.diff(path4[:, 3])).sum()
+    v = np.diff(path4[:, :3], axis=0)
+    n = np.linalg.norm(v, axis=1)
+    v = v[n > 1e-9] / n[n > 1e-9][:, None]
+    if len(v) < 2:
+        return float(yaw)
+    cos = np.clip(np.einsum("ij,ij->i", v[:-1], v[1:]), -1.0, 1.0)
+    return float(yaw + np.arccos(cos).sum())
+
+
+def path_cost(path4: np.ndarray, clearance_fn, unknown_fn, config: PlannerConfig,
+              step_m: float = 0.1) -> CostBreakdown:
+    """c(path) for a (N, 4) array of north, east, down, unwrapped yaw (rad)."""
+    p = np.asarray(path4, dtype=float)
+    w = config.weights
+    if len(p) == 0:
+        return CostBreakdown()
+    length = float(np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+    ang = angular_variation_rad(p)
+    nway = max(0, len(p) - 2)
+    d, ds = densify(p[:, :3], step_m)
+    clr = clearance_fn(d)
+    obs = float((np.clip(1.0 - clr / config.obstacle_range_m, 0.0, 1.0) * ds).sum())
+    unk = float((np.asarray(unknown_fn(d), dtype=bool) * ds).sum())
+    total = w.length * length + w.angular * ang + w.waypoints * nway + w.obstacle * obs + w.unknown * unk
+    return CostBreakdown(length_m=length, angular_rad=ang, waypoints=nway, obstacle_m=obs, unknown_m=unk,
+                         total=float(total))
+
+
+def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) -> tuple[bool, str, float]:
+    """Dense re-check against the map itself: bounds, clearance, unknown (forbid), yaw and climb limits.
+
+    Returns (ok, reason, min clearance in m).
+    """
+    p = np.asarray(path4, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 4 or len(p) < 1 or not np.all(np.isfinite(p)):
+        return False, "path is empty or not finite", math.nan
+    lo = np.asarray(cmap.bounds_min_ned_m, dtype=float)
+    hi = np.asarray(cmap.bounds_max_ned_m, dtype=float)
+    for a, b in zip(p[:-1], p[1:]):
+        ok, why = segment_limits_ok(a, b, config)
+        if not ok:
+            return False, why, math.nan
+    step = min(0.05, float(cmap.resolution_m) / 4.0, config.check_step_m)
+    d, _ = densify(p[:, :3], step)
+    if not np.all((d >= lo - 1e-9) & (d <= hi + 1e-9)):
+        return False, "path leaves the map bounds", math.nan
+    clr = np.asarray(cmap.clearance_m(d), dtype=float)
+    mc = float(clr.min()) if len(clr) else math.nan
+    if mc < config.min_clearance_m - 1e-9:
+        i = int(np.argmin(clr))
+        return False, f"clearance {mc:.3f} m < {config.min_clearance_m} m at {np.round(d[i], 2).tolist()}", mc
+    if config.unknown == "forbid":
+        unk = np.asarray(cmap.unknown_mask(d), dtype=bool)
+        if unk.any():
+            i = int(np.argmax(unk))
+            return False, f"path enters unknown space at {np.round(d[i], 2).tolist()}", mc
+    return True, "", mc
+
+
+def segment_limits_ok(a: np.ndarray, b: np.ndarray, config: PlannerConfig) -> tuple[bool, str]:
+    """Yaw change and climb/dive angle of one segment (a, b: north, east, down, unwrapped yaw)."""
+    dyaw = abs(float(b[3] - a[3]))
+    if dyaw > config.max_yaw_change_rad + 1e-9:
+        return False, f"yaw change {dyaw:.3f} rad > {config.max_yaw_change_rad:.3f} rad on a segment"
+    h = math.hypot(float(b[0] - a[0]), float(b[1] - a[1]))
+    dz = abs(float(b[2] - a[2]))
+    if dz > 1e-9 and math.atan2(dz, h) > config.max_climb_angle_rad + 1e-9:
+        return False, f"climb angle {math.degrees(math.atan2(dz, h)):.1f} deg > limit on a segment"
+    return True, ""

@@ -1,0 +1,463 @@
+"""Refine_RRT: the seed's anytime 4D (north, east, down, yaw) path planner on OMPL.
+
+For: the path planner of the companion (macro-action expansion, replanning in flight).
+Consumes: a ``ClearanceMap`` (the mapper's occupancy map or ``planner.worldmap.SdfMap``), a
+``PlannerConfig``, start and goal ``Pose4D``, a cost threshold, a time budget, and the caller's stop
+condition, clock and seed.
+Produces: a ``PlanResult`` (status, path of ``Pose4D``, per-segment ``SegmentConstraints``, the cost broken
+down by term, iterations, time to the first solution).
+
+Algorithm 1 of the AIRobots seed ("Path Planner", Refine_RRT(q_init, q_goal, threshold, timeout)):
+repeat RRT solves (OMPL RRTConnect, LaValle & Kuffner 2000) each followed by OMPL's PathSimplifier
+(shortcutting) and a cost-aware local refinement, keep the best path by c(path), stop when the cost
+falls below the threshold, at the timeout, or when the caller preempts.  ``algorithm`` in the config
+selects instead plain RRTConnect + simplify (one solve), or an OMPL asymptotically optimal planner
+(RRT*, Informed RRT*, BIT*) run on the seed's cost as an OMPL ``OptimizationObjective``.
+
+State space: OMPL ``RealVectorStateSpace(4)``: north, east, down within the map bounds, and the yaw
+*unwrapped* around the start yaw and scaled by ``yaw_weight_m_per_rad`` (so that informed samplers,
+which need a real-vector space, work, and the metric weighs heading against distance).  Validity is a
+lookup in ``planner.cost.ClearanceGrid`` (sound by the Lipschitz margin); motions are checked by our own
+``MotionValidator`` at ``check_step_m`` with the yaw-change and climb-angle limits of every segment.
+Every returned path is re-checked densely against the map itself (``planner.cost.verify_path``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+import ompl.base as ob
+import ompl.geometric as og
+import ompl.util as ou
+
+from planner.config import PlannerConfig, PlannerConfigError, validate
+from planner.cost import ClearanceGrid, densify, path_cost, segment_limits_ok, verify_path
+from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
+
+ou.setLogLevel(ou.LOG_NONE)
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(a: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+class _Checker:
+    """State and motion validity on a ClearanceGrid, with exact map checks close to start and goal."""
+
+    def __init__(self, grid: ClearanceGrid, cmap: ClearanceMap, config: PlannerConfig,
+                 special: list[tuple[float, float, float]]):
+        self.grid, self.map, self.cfg = grid, cmap, config
+        self.special = special
+        self.rho2 = (2.0 * (grid.half_diag + config.check_step_m) + grid.res) ** 2
+        self.r_near = config.min_clearance_m + config.check_step_m / 2.0
+        self.w = config.yaw_weight_m_per_rad
+        self.checks = 0
+
+    def exact_ok(self, x: float, y: float, z: float, need: float) -> bool:
+        p = np.array([[x, y, z]])
+        if float(self.map.clearance_m(p)[0]) < need:
+            return False
+        if self.cfg.unknown == "forbid" and bool(self.map.unknown_mask(p)[0]):
+            return False
+        return True
+
+    def near_special(self, x: float, y: float, z: float) -> bool:
+        for (a, b, c) in self.special:
+            if (x - a) ** 2 + (y - b) ** 2 + (z - c) ** 2 <= self.rho2:
+                return True
+        return False
+
+    def point_ok(self, x: float, y: float, z: float) -> bool:
+        g = self.grid
+        lo = g.lo
+        if not (lo[0] <= x <= g.hi[0] and lo[1] <= y <= g.hi[1] and lo[2] <= z <= g.hi[2]):
+            return False
+        idx = int((x - lo[0]) * g.inv) * g.sx + int((y - lo[1]) * g.inv) * g.sy + int((z - lo[2]) * g.inv)
+        v = g.valid[idx]
+        if v == 2:
+            g.fill_at_index(idx)
+            v = g.valid[idx]
+        if v == 1:
+            return True
+        if self.special and self.near_special(x, y, z):
+            for (a, b, c) in self.special:
+                if a == x and b == y and c == z:
+                    return self.exact_ok(x, y, z, self.cfg.min_clearance_m)
+            return self.exact_ok(x, y, z, self.r_near)
+        return False
+
+    def state_ok(self, s) -> bool:
+        self.checks += 1
+        return self.point_ok(s[0], s[1], s[2])
+
+    def motion_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """a, b: (north, east, down, unwrapped yaw rad)."""
+        ok, _ = segment_limits_ok(a, b, self.cfg)
+        if not ok:
+            return False
+        d = b[:3] - a[:3]
+        L = math.sqrt(float(d @ d))
+        n = max(1, int(math.ceil(L / self.cfg.check_step_m)))
+        if n <= 32:
+            for t in range(1, n + 1):
+                u = t / n
+                if not self.point_ok(a[0] + d[0] * u, a[1] + d[1] * u, a[2] + d[2] * u):
+                    return False
+            return True
+        u = (np.arange(1, n + 1) / n)[:, None]
+        pts = a[:3] + d * u
+        ok = self.grid.valid_points(pts)
+        if ok.all():
+            return True
+        if not self.special:
+            return False
+        for p in pts[~ok]:
+            if not self.point_ok(float(p[0]), float(p[1]), float(p[2])):
+                return False
+        return True
+
+
+class _MotionValidator(ob.MotionValidator):
+    def __init__(self, si, checker: _Checker):
+        super().__init__(si)
+        self._c = checker
+        self._w = checker.w
+
+    def checkMotion(self, s1, s2, *rest) -> bool:  # noqa: N802 (OMPL's name)
+        w = self._w
+        a = np.array([s1[0], s1[1], s1[2], s1[3] / w])
+        b = np.array([s2[0], s2[1], s2[2], s2[3] / w])
+        return self._c.motion_ok(a, b)
+
+
+class _SeedObjective(ob.OptimizationObjective):
+    """The seed's c(path) per motion, for OMPL's optimizing planners (length, yaw, proximity, unknown).
+
+    The waypoint and heading-turn terms are path-level and are not additive per motion; they are left
+    out here and counted in the final CostBreakdown.
+    """
+
+    def __init__(self, si, grid: ClearanceGrid, cmap: ClearanceMap, config: PlannerConfig):
+        super().__init__(si)
+        self._g, self._m, self._c = grid, cmap, config
+        self._w = config.yaw_weight_m_per_rad
+
+    def stateCost(self, s):  # noqa: N802
+        return ob.Cost(0.0)
+
+    def motionCost(self, s1, s2):  # noqa: N802
+        c, w = self._c, self._w
+        a = np.array([s1[0], s1[1], s1[2]])
+        b = np.array([s2[0], s2[1], s2[2]])
+        L = float(np.linalg.norm(b - a))
+        cost = c.weights.length * L + c.weights.angular * abs(s2[3] - s1[3]) / w
+        if L > 0 and (c.weights.obstacle > 0 or c.weights.unknown > 0):
+            d, ds = densify(np.stack([a, b]), max(0.1, L / 20))
+            clr = self._g.clearance_points(d)
+            cost += c.weights.obstacle * float((np.clip(1 - clr / c.obstacle_range_m, 0, 1) * ds).sum())
+            if c.weights.unknown > 0 and c.unknown == "penalise":
+                cost += c.weights.unknown * float((self._m.unknown_mask(d) * ds).sum())
+        return ob.Cost(cost)
+
+    def motionCostHeuristic(self, s1, s2):  # noqa: N802
+        d = math.dist((s1[0], s1[1], s1[2]), (s2[0], s2[1], s2[2]))
+        return ob.Cost(self._c.weights.length * d)
+
+
+class RefineRRT:
+    """The planner.  Build once per map; ``plan`` may be called many times (the grid is cached and is
+    rebuilt when the map's ``version`` attribute, if any, changes)."""
+
+    def __init__(self, cmap: ClearanceMap, config: PlannerConfig | None = None):
+        self.map = cmap
+        self.config = config if config is not None else PlannerConfig()
+        self._grid: ClearanceGrid | None = None
+        self._grid_key: object = None
+
+    # ---- map preparation -------------------------------------------------------------------------
+    def grid(self) -> ClearanceGrid:
+        key = (id(self.map), getattr(self.map, "version", None), self.config)
+        if self._grid is None or self._grid_key != key:
+            self._grid = ClearanceGrid(self.map, self.config)
+            self._grid_key = key
+        return self._grid
+
+    def invalidate(self) -> None:
+        """Forget the cached clearance grid (call after the map changed if it has no ``version``)."""
+        self._grid = None
+
+    # ---- checks ------------------------------------------------------------------------------------
+    def check_pose(self, p: Pose4D) -> str:
+        """Why ``p`` cannot be a start or goal ('' when it can)."""
+        if not isinstance(p, Pose4D) or not p.is_finite():
+            return "pose is not a finite Pose4D"
+        lo = np.asarray(self.map.bounds_min_ned_m, dtype=float)
+        hi = np.asarray(self.map.bounds_max_ned_m, dtype=float)
+        x = np.array([p.pos_ned_m])
+        if not np.all((x >= lo) & (x <= hi)):
+            return f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
+        c = float(self.map.clearance_m(x)[0])
+        if c < self.config.min_clearance_m:
+            return f"{p.pos_ned_m} has clearance {c:.2f} m < min_clearance_m {self.config.min_clearance_m} m"
+        if self.config.unknown == "forbid" and bool(self.map.unknown_mask(x)[0]):
+            return f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
+        return ""
+
+    # ---- planning ----------------------------------------------------------------------------------
+    def plan(self, start: Pose4D, goal: Pose4D, *, threshold: float = 0.0, timeout_s: float = 1.0,
+             stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] = time.monotonic,
+             seed: int | None = None, max_iterations: int | None = None) -> PlanResult:
+        t0 = clock()
+        cfg = self.config
+
+        def fail(status: PlanStatus, msg: str) -> PlanResult:
+            return PlanResult(status=status, elapsed_s=clock() - t0, message=msg)
+
+        try:
+            validate(cfg)
+        except PlannerConfigError as exc:
+            return fail(PlanStatus.INVALID_INPUT, f"config: {exc}")
+        if not isinstance(timeout_s, (int, float)) or not math.isfinite(timeout_s) or timeout_s <= 0:
+            return fail(PlanStatus.INVALID_INPUT, f"timeout_s must be a finite number > 0, got {timeout_s!r}")
+        if not isinstance(threshold, (int, float)) or math.isnan(threshold) or threshold < 0:
+            return fail(PlanStatus.INVALID_INPUT, f"threshold must be a number >= 0, got {threshold!r}")
+        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+            return fail(PlanStatus.INVALID_INPUT, f"seed must be an int >= 0 or None, got {seed!r}")
+        for name, p in (("start", start), ("goal", goal)):
+            if not isinstance(p, Pose4D) or not p.is_finite():
+                return fail(PlanStatus.INVALID_INPUT, f"{name} must be a finite Pose4D, got {p!r}")
+        try:
+            grid = self.grid()
+        except (ValueError, TypeError) as exc:
+            return fail(PlanStatus.INVALID_INPUT, f"map: {exc}")
+        why = self.check_pose(start)
+        if why:
+            return fail(PlanStatus.START_INVALID, f"start: {why}")
+        why = self.check_pose(goal)
+        if why:
+            return fail(PlanStatus.GOAL_INVALID, f"goal: {why}")
+        if stop():
+            return fail(PlanStatus.PREEMPTED, "stopped before planning")
+
+        deadline = t0 + float(timeout_s)
+        s4 = np.array([start.north_m, start.east_m, start.down_m, start.yaw_rad])
+        g4 = np.array([goal.north_m, goal.east_m, goal.down_m, start.yaw_rad + wrap_pi(goal.yaw_rad - start.yaw_rad)])
+        checker = _Checker(grid, self.map, cfg, [tuple(s4[:3]), tuple(g4[:3])])
+        rng = np.random.default_rng(seed)
+        max_it = max_iterations if max_iterations is not None else cfg.max_iterations
+
+        # the straight line, when it is valid, is a first candidate (and the answer when start == goal)
+        candidates: list[np.ndarray] = []
+        if checker.motion_ok(s4, g4):
+            candidates.append(np.stack([s4, g4]))
+
+        if seed is not None:
+            ou.RNG.setSeed(int(seed) % (2 ** 31 - 1) + 1)
+        w = cfg.yaw_weight_m_per_rad
+        space = ob.RealVectorStateSpace(4)
+        bounds = ob.RealVectorBounds(4)
+        lo, hi = grid.lo, grid.hi
+        for i in range(3):
+            bounds.setLow(i, float(lo[i]))
+            bounds.setHigh(i, float(hi[i]))
+        bounds.setLow(3, float((s4[3] - TWO_PI) * w))
+        bounds.setHigh(3, float((s4[3] + TWO_PI) * w))
+        space.setBounds(bounds)
+        si = ob.SpaceInformation(space)
+        si.setStateValidityChecker(checker.state_ok)
+        mv = _MotionValidator(si, checker)
+        si.setMotionValidator(mv)
+        si.setup()
+        ompl_start, ompl_goal = space.allocState(), space.allocState()
+        for i in range(3):
+            ompl_start[i] = float(s4[i])
+            ompl_goal[i] = float(g4[i])
+        ompl_start[3] = float(s4[3] * w)
+        ompl_goal[3] = float(g4[3] * w)
+        pdef = ob.ProblemDefinition(si)
+        pdef.setStartAndGoalStates(ompl_start, ompl_goal, cfg.goal_tolerance_m)
+
+        algo = cfg.algorithm
+        if algo in ("refine_rrt", "rrtconnect"):
+            planner = og.RRTConnect(si)
+        else:
+            pdef.setOptimizationObjective(_SeedObjective(si, grid, self.map, cfg))
+            planner = {"rrtstar": og.RRTstar, "informed_rrtstar": og.InformedRRTstar,
+                       "bitstar": og.BITstar}[algo](si)
+        if cfg.range_m > 0 and hasattr(planner, "setRange"):
+            planner.setRange(cfg.range_m)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        simplifier = og.PathSimplifier(si)
+        preempted = [False]
+
+        def terminate() -> bool:
+            if stop():
+                preempted[0] = True
+                return True
+            return clock() >= deadline
+
+        ptc = ob.PlannerTerminationCondition(terminate)
+        best: np.ndarray | None = None
+        best_cost = CostBreakdown()
+        approx: np.ndarray | None = None
+        history: list[float] = []
+        time_to_first = math.nan
+        iterations = 0
+        rejected = 0
+        last_reason = ""
+
+        def consider(arr: np.ndarray) -> None:
+            nonlocal best, best_cost, time_to_first, rejected, last_reason
+            ok, why, _ = verify_path(arr, self.map, cfg)
+            if not ok:
+                rejected += 1
+                last_reason = why
+                return
+            c = self._cost(arr, grid)
+            if math.isnan(time_to_first):
+                time_to_first = clock() - t0
+            if best is None or c.total < best_cost.total:
+                best, best_cost = arr, c
+                history.append(c.total)
+
+        for arr in candidates:
+            consider(arr)
+
+        single = algo != "refine_rrt"
+        while not (best is not None and (best_cost.total < threshold or single)):
+            if terminate() or (max_it and iterations >= max_it):
+                break
+            planner.clear()
+            pdef.clearSolutionPaths()
+            status = planner.solve(ptc)
+            iterations += 1
+            st = status.getStatus()
+            if st == ob.PlannerStatus.EXACT_SOLUTION or st == ob.PlannerStatus.APPROXIMATE_SOLUTION:
+                path = pdef.getSolutionPath()
+                if cfg.simplify and algo in ("refine_rrt", "rrtconnect"):
+                    simplifier.simplify(path, ptc, True) if algo == "refine_rrt" else simplifier.simplifyMax(path)
+                arr = self._to_array(path, w)
+                exact = bool(pdef.hasExactSolution()) and st == ob.PlannerStatus.EXACT_SOLUTION
+                if exact and np.linalg.norm(arr[-1, :3] - g4[:3]) > cfg.goal_tolerance_m + 1e-9:
+                    exact = False
+                if exact:
+                    arr[-1] = g4
+                    consider(arr)
+                    if algo == "refine_rrt":
+                        consider(self._refine(arr, checker, grid, rng, deadline, clock, stop))
+                elif approx is None and verify_path(arr, self.map, cfg)[0]:
+                    approx = arr
+            elif st == ob.PlannerStatus.INVALID_START:
+                return fail(PlanStatus.START_INVALID, "start: OMPL found it invalid on the planning grid")
+            elif st == ob.PlannerStatus.INVALID_GOAL:
+                return fail(PlanStatus.GOAL_INVALID, "goal: OMPL found it invalid on the planning grid")
+            if single:
+                break
+
+        elapsed = clock() - t0
+        if best is None and approx is not None:
+            best, status_out, msg = approx, PlanStatus.APPROXIMATE, "only an approximate path was found"
+            best_cost = self._cost(best, grid)
+            history.append(best_cost.total)
+        elif best is None:
+            if preempted[0] or stop():
+                status_out, msg = PlanStatus.PREEMPTED, "stopped by the caller before a path was found"
+            elif rejected:
+                status_out, msg = PlanStatus.NO_PATH, f"candidate paths failed the dense re-check: {last_reason}"
+            elif max_it and iterations >= max_it and clock() < deadline:
+                status_out, msg = PlanStatus.NO_PATH, f"no path in {iterations} RRT solves"
+            else:
+                status_out, msg = PlanStatus.TIMEOUT, f"no path within {timeout_s:.3f} s ({iterations} solves)"
+            return PlanResult(status=status_out, iterations=iterations, elapsed_s=elapsed, message=msg)
+        else:
+            status_out = PlanStatus.SOLVED
+            msg = (f"cost {best_cost.total:.2f} after {iterations} solves"
+                   + (" (below threshold)" if best_cost.total < threshold else ""))
+        path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in best)
+        segs, min_c = self._segments(best)
+        return PlanResult(status=status_out, path=path, segments=segs, cost=best_cost, iterations=iterations,
+                          time_to_first_s=time_to_first if not math.isnan(time_to_first) else elapsed,
+                          elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg)
+
+    # ---- helpers -------------------------------------------------------------------------------------
+    @staticmethod
+    def _to_array(path, w: float) -> np.ndarray:
+        n = path.getStateCount()
+        out = np.empty((n, 4))
+        for i in range(n):
+            s = path.getState(i)
+            out[i] = (s[0], s[1], s[2], s[3] / w)
+        return out
+
+    def _cost(self, arr: np.ndarray, grid: ClearanceGrid) -> CostBreakdown:
+        unk = self.map.unknown_mask if self.config.unknown == "penalise" else (lambda d: np.zeros(len(d), bool))
+        return path_cost(arr, grid.clearance_points, unk, self.config)
+
+    def _refine(self, arr: np.ndarray, checker: _Checker, grid: ClearanceGrid, rng: np.random.Generator,
+                deadline: float, clock, stop) -> np.ndarray:
+        """Cost-aware local refinement: yaw smoothing, shortcuts between random waypoints, perturbation of
+        single waypoints away from obstacles.  Accepts only valid changes that lower c(path)."""
+        cfg = self.config
+        best = arr.copy()
+        cost = self._cost(best, grid).total
+        # yaw: interpolate between start and goal yaw by arc length (the least total yaw change)
+        if len(best) > 2:
+            cand = best.copy()
+            seg = np.linalg.norm(np.diff(cand[:, :3], axis=0), axis=1)
+            s = np.concatenate([[0.0], np.cumsum(seg)])
+            if s[-1] > 0:
+                cand[:, 3] = cand[0, 3] + (cand[-1, 3] - cand[0, 3]) * s / s[-1]
+                if all(checker.motion_ok(a, b) for a, b in zip(cand[:-1], cand[1:])):
+                    c = self._cost(cand, grid).total
+                    if c < cost:
+                        best, cost = cand, c
+        sigma = max(grid.res, cfg.obstacle_range_m / 3)
+        for _ in range(cfg.refine_passes):
+            if clock() >= deadline or stop():
+                break
+            n = len(best)
+            if n <= 2:
+                break
+            if rng.random() < 0.5:
+                i = int(rng.integers(0, n - 2))
+                j = int(rng.integers(i + 2, n))
+                if not checker.motion_ok(best[i], best[j]):
+                    continue
+                cand = np.concatenate([best[: i + 1], best[j:]])
+            else:
+                k = int(rng.integers(1, n - 1))
+                q = best[k].copy()
+                q[:3] += rng.normal(0.0, sigma, 3)
+                q[3] += rng.normal(0.0, 0.1)
+                if not (checker.motion_ok(best[k - 1], q) and checker.motion_ok(q, best[k + 1])):
+                    continue
+                cand = best.copy()
+                cand[k] = q
+            c = self._cost(cand, grid).total
+            if c < cost:
+                best, cost = cand, c
+        return best
+
+    def _segments(self, arr: np.ndarray) -> tuple[tuple[SegmentConstraints, ...], float]:
+        cfg = self.config
+        out = []
+        min_all = math.inf
+        for a, b in zip(arr[:-1], arr[1:]):
+            d, ds = densify(np.stack([a[:3], b[:3]]), min(0.05, cfg.check_step_m))
+            clr = self.map.clearance_m(d)
+            mc = float(clr.min())
+            min_all = min(min_all, mc)
+            unk = float((np.asarray(self.map.unknown_mask(d), dtype=bool) * ds).sum())
+            band = next(bd for bd in cfg.speed_bands if mc < bd.below_clearance_m)
+            out.append(SegmentConstraints(max_speed_m_s=band.max_speed_m_s, min_clearance_m=mc,
+                                          e_max_m=band.e_max_m, in_unknown_m=unk))
+        if len(arr) == 1:
+            min_all = float(self.map.clearance_m(arr[:1, :3])[0])
+        return tuple(out), min_all
