@@ -107,18 +107,24 @@
         <value>0.0</value>
       </function>
     </axis>
+    <axis name="ROLL">
+      <function name="aero/moment/asv_roll_none">
+        <description>no tabulated moments</description>
+        <value>0.0</value>
+      </function>
+    </axis>
   </aerodynamics>
 
   <external_reactions>
-    <force name="asv_north" frame="LOCAL" unit="N">
+    <force name="asv_north" frame="LOCAL">
       <location unit="M"><x>0.0</x><y>0.0</y><z>0.0</z></location>
       <direction><x>1.0</x><y>0.0</y><z>0.0</z></direction>
     </force>
-    <force name="asv_east" frame="LOCAL" unit="N">
+    <force name="asv_east" frame="LOCAL">
       <location unit="M"><x>0.0</x><y>0.0</y><z>0.0</z></location>
       <direction><x>0.0</x><y>1.0</y><z>0.0</z></direction>
     </force>
-    <force name="asv_down" frame="LOCAL" unit="N">
+    <force name="asv_down" frame="LOCAL">
       <location unit="M"><x>0.0</x><y>0.0</y><z>0.0</z></location>
       <direction><x>0.0</x><y>0.0</y><z>1.0</z></direction>
     </force>

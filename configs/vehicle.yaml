@@ -1,0 +1,27 @@
+# The simulated vehicle's physics (sim_autopilot/vehicle.py: load_vehicle_config).  SI units, local NED.
+# Airframe: configs/jsbsim/aircraft/asv_f450 (F450-class quadrotor, 1.4 kg, derived from jsbsim's F450).
+#
+# physics_rate_hz: JSBSim and the controllers step together at this rate.  Measured with the closed
+#   loop (tests/test_sim_vehicle.py::test_hover_stable_at_rates): stable hover at 200, 250 and 500 Hz;
+#   250 Hz is the default (the rate loop's margins are set for >= 200 Hz).
+physics_rate_hz: 250
+land_speed_m_s: 0.7            # PX4 MPC_LAND_SPEED
+ground_impact_speed_m_s: 2.0   # touching the ground faster than this counts as a collision
+contact:
+  body_radius_m: 0.3           # sphere around the CG that touches world geometry (arms + guards)
+  stiffness_n_m: 2000.0        # normal spring
+  damping_n_s_m: 60.0          # normal damper
+  friction_coeff: 0.5          # Coulomb friction along the surface
+  collision_speed_m_s: 0.35    # a new contact faster than this (normal speed) is a collision
+battery:
+  cells: 4
+  capacity_mah: 5000.0
+  internal_resistance_ohm: 0.03
+  avionics_current_a: 0.6
+  initial_remaining: 1.0
+wind:
+  mean_ned_m_s: [0.0, 0.0, 0.0]
+  gust_std_m_s: 0.0            # per-axis gust standard deviation (seeded Gauss-Markov)
+  gust_tau_s: 2.0
+  drag_area_m2: 0.06           # Cd x frontal area
+  drag_linear_n_s_m: 0.15      # rotor drag, linear in airspeed

@@ -1,0 +1,118 @@
+"""Contact between the vehicle and the world geometry: spring-damper normal force, Coulomb friction,
+and collision detection.
+
+What it is for: the seed's contact operative mode (docking, pushing against a wall for inspection and
+manipulation) and honest collisions in free flight.  The ground is not handled here: JSBSim's gear
+contacts carry the vehicle on the ground (sim_autopilot/dynamics.py).
+
+Consumes: ``mapper.world.World`` (``signed_distance_m``, ``normal_at``; objects only, no ground), the
+vehicle's position and velocity (local NED).  Produces: ``ContactResult`` with the force on the vehicle
+(N, NED), the normal force magnitude, whether it touches, and whether this step began a collision.
+
+Model: the body is a sphere of radius ``body_radius_m`` (arm tips + propeller guard) around the CG.
+Penetration depth delta = radius - distance; normal force F_n = max(0, k delta - c v_n) along the outward
+normal (v_n the velocity along it, negative when approaching); friction opposes the tangential velocity
+with magnitude mu F_n, smoothed below ``stiction_speed_m_s`` (regularized Coulomb).  A new contact whose
+approach speed exceeds ``collision_speed_m_s`` counts as a collision; a gentle push (docking) does not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class ContactConfig:
+    body_radius_m: float = 0.3
+    stiffness_n_m: float = 2000.0
+    damping_n_s_m: float = 60.0
+    friction_coeff: float = 0.5
+    stiction_speed_m_s: float = 0.02
+    collision_speed_m_s: float = 0.35
+    release_margin_m: float = 0.01   # contact ends only this far out (no chatter at the boundary)
+
+    def __post_init__(self):
+        for name in ("body_radius_m", "stiffness_n_m", "damping_n_s_m", "friction_coeff",
+                     "stiction_speed_m_s", "collision_speed_m_s", "release_margin_m"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"contact config: {name} must be a finite number >= 0, got {v!r}")
+        if self.body_radius_m <= 0:
+            raise ValueError("contact config: body_radius_m must be > 0")
+
+
+@dataclass(frozen=True, slots=True)
+class ContactResult:
+    force_ned_n: tuple[float, float, float]
+    normal_force_n: float
+    in_contact: bool
+    new_collision: bool
+    approach_speed_m_s: float      # normal speed toward the surface when contact began (else 0)
+    object_name: str = ""
+    distance_m: float = math.inf   # CG to the nearest object surface
+
+
+class ContactModel:
+    """Stateful only in 'are we touching' (for the collision edge)."""
+
+    def __init__(self, world, config: ContactConfig | None = None):
+        self.world = world
+        self.cfg = config or ContactConfig()
+        self.in_contact = False
+        # only objects near enough can touch: precompute AABBs inflated by the radius
+        self._objects = list(world.objects) if world is not None else []
+
+    def reset(self) -> None:
+        self.in_contact = False
+
+    def update(self, pos_ned_m, vel_ned_m_s) -> ContactResult:
+        c = self.cfg
+        if not self._objects:
+            self.in_contact = False
+            return ContactResult((0.0, 0.0, 0.0), 0.0, False, False, 0.0)
+        p = np.asarray(pos_ned_m, dtype=float).reshape(1, 3)
+        best, dist = None, math.inf
+        for o in self._objects:
+            d = float(o.signed_distance_m(p)[0])
+            if d < dist:
+                best, dist = o, d
+        depth = c.body_radius_m - dist
+        touching = depth > 0 or (self.in_contact and depth > -c.release_margin_m)
+        if not touching or best is None:
+            self.in_contact = False
+            return ContactResult((0.0, 0.0, 0.0), 0.0, False, False, 0.0, "", dist)
+        n = _normal(best, p[0])
+        v = np.asarray(vel_ned_m_s, dtype=float)
+        v_n = float(v @ n)
+        f_n = max(0.0, c.stiffness_n_m * max(depth, 0.0) - c.damping_n_s_m * v_n)
+        v_t = v - v_n * n
+        s_t = float(np.linalg.norm(v_t))
+        if s_t > 1e-9 and f_n > 0:
+            f_t = -c.friction_coeff * f_n * v_t / max(s_t, c.stiction_speed_m_s)
+        else:
+            f_t = np.zeros(3)
+        force = f_n * n + f_t
+        new_collision = False
+        approach = 0.0
+        if not self.in_contact:
+            approach = max(0.0, -v_n)
+            new_collision = approach > c.collision_speed_m_s
+        self.in_contact = True
+        return ContactResult((float(force[0]), float(force[1]), float(force[2])), f_n, True,
+                             new_collision, approach, best.name, dist)
+
+
+def _normal(obj, point, eps_m: float = 1e-4) -> np.ndarray:
+    """Outward normal of one object at a point (finite differences of its SDF)."""
+    offs = np.eye(3) * eps_m
+    pts = np.concatenate([point + offs, point - offs])
+    d = obj.signed_distance_m(pts)
+    g = (d[:3] - d[3:]) / (2 * eps_m)
+    nrm = float(np.linalg.norm(g))
+    return g / nrm if nrm > 0 else np.array([0.0, 0.0, -1.0])
+
+
+__all__ = ["ContactConfig", "ContactModel", "ContactResult"]

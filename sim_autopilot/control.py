@@ -1,0 +1,644 @@
+"""Cascaded multicopter control for the simulated autopilot, after PX4's mc_pos_control,
+mc_att_control and mc_rate_control, as pure classes stepped with an explicit dt.
+
+What it is for: turning a ``FlightCommand`` (position / velocity / acceleration / yaw set-points, or an
+attitude + thrust) into four motor throttles, within the limits of the active controller profile (the
+seed's Control Manager table: AIRobots, "Integrated Planning and Execution for an Aerial Service
+Vehicle"; configs/profiles.yaml).
+
+Chain (each a class below):
+  ``SetpointShaper``  jerk-limited smoothing of raw set-points (ruckig, per axis + yaw) within the
+                      profile's velocity / acceleration / jerk limits, so a position step is approached
+                      within the limits; limits change smoothly when the profile changes (bumpless);
+  ``PositionControl`` position P -> velocity PID (acceleration feed-forward, derivative on measurement,
+                      anti-windup) -> thrust vector -> attitude set-point (tilt-limited);
+  ``AttitudeControl`` quaternion attitude P with reduced-attitude priority (PX4 AttitudeControl);
+  ``RateControl``     body-rate PID -> angular acceleration -> torque (inertia);
+  ``Mixer``           collective thrust + torques -> four rotor thrusts -> throttles (inverse of the
+                      rotor thrust curve), roll/pitch prioritized over yaw on saturation.
+
+Consumes: vehicle state as plain tuples (local NED metres, body FRD rad/s), ``ControlLimits``.
+Produces: ``MotorOutput`` (throttles 0..1 in the airframe's rotor order, collective thrust).
+Frames: local NED, body FRD; quaternions w, x, y, z rotating body -> NED.  No I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import ruckig
+
+from sim_autopilot.types import ControllerProfile
+
+G_M_S2 = 9.80665
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+# ---------------------------------------------------------------------------------------------------
+# small math (plain floats: these run 250+ times per simulated second)
+
+def quat_mul(a: Quat, b: Quat) -> Quat:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_conj(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def quat_normalize(q: Quat) -> Quat:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if n < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def quat_to_euler(q: Quat) -> Vec3:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    s = max(-1.0, min(1.0, 2 * (w * y - z * x)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quat_rotate(q: Quat, v: Vec3) -> Vec3:
+    """Rotate v by q (body -> NED when q is the attitude)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 * cross(q.xyz, v)
+    tx = 2 * (y * vz - z * vy)
+    ty = 2 * (z * vx - x * vz)
+    tz = 2 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+def quat_from_two_vectors(a: Vec3, b: Vec3) -> Quat:
+    """Shortest rotation taking unit vector a onto unit vector b."""
+    cx = a[1] * b[2] - a[2] * b[1]
+    cy = a[2] * b[0] - a[0] * b[2]
+    cz = a[0] * b[1] - a[1] * b[0]
+    d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    if d < -0.999999:
+        # opposite: rotate 180 deg about any axis orthogonal to a
+        ax = (1.0, 0.0, 0.0) if abs(a[0]) < 0.9 else (0.0, 1.0, 0.0)
+        ox = a[1] * ax[2] - a[2] * ax[1]
+        oy = a[2] * ax[0] - a[0] * ax[2]
+        oz = a[0] * ax[1] - a[1] * ax[0]
+        return quat_normalize((0.0, ox, oy, oz))
+    return quat_normalize((1.0 + d, cx, cy, cz))
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+def _finite(*vals) -> bool:
+    return all(math.isfinite(v) for v in vals)
+
+
+# ---------------------------------------------------------------------------------------------------
+# limits and gains
+
+@dataclass(frozen=True, slots=True)
+class ControlLimits:
+    """Set-point limits the shaper and the position loop honour (from a ``ControllerProfile``)."""
+
+    max_vel_m_s: Vec3
+    max_acc_m_s2: Vec3
+    max_jerk_m_s3: Vec3
+    yaw_max_rate_rad_s: float
+    yaw_max_acc_rad_s2: float
+    yaw_max_jerk_rad_s3: float
+    e_max_m: float = 0.25
+
+    @staticmethod
+    def from_profile(p: ControllerProfile) -> "ControlLimits":
+        return ControlLimits(tuple(p.max_vel_m_s), tuple(p.max_acc_m_s2), tuple(p.max_jerk_m_s3),
+                             p.yaw_max_rate_rad_s, p.yaw_max_acc_rad_s2, p.yaw_max_jerk_rad_s3, p.e_max_m)
+
+    def as_list(self) -> list[float]:
+        return [*self.max_vel_m_s, *self.max_acc_m_s2, *self.max_jerk_m_s3, self.yaw_max_rate_rad_s,
+                self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, self.e_max_m]
+
+    @staticmethod
+    def from_list(v: list[float]) -> "ControlLimits":
+        return ControlLimits(tuple(v[0:3]), tuple(v[3:6]), tuple(v[6:9]), v[9], v[10], v[11], v[12])
+
+
+@dataclass(frozen=True, slots=True)
+class PositionGains:
+    """PX4-like gains (MPC_XY_P, MPC_XY_VEL_P_ACC, ... in SI units)."""
+
+    pos_p_xy_1_s: float = 0.95
+    pos_p_z_1_s: float = 1.0
+    vel_p_xy_1_s: float = 1.8
+    vel_i_xy_1_s2: float = 0.4
+    vel_d_xy: float = 0.2
+    vel_p_z_1_s: float = 4.0
+    vel_i_z_1_s2: float = 2.0
+    vel_d_z: float = 0.0
+    vel_int_max_m_s2: float = 3.0     # anti-windup clamp on the integral term
+    tilt_max_rad: float = math.radians(35.0)
+    thrust_min_n: float = 1.0         # never command less collective than this in flight
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeGains:
+    roll_p_1_s: float = 4.5
+    pitch_p_1_s: float = 4.5
+    yaw_p_1_s: float = 2.8
+    max_rate_rp_rad_s: float = math.radians(220.0)
+    max_rate_yaw_rad_s: float = math.radians(200.0)
+
+
+@dataclass(frozen=True, slots=True)
+class RateGains:
+    """Rate PID in angular acceleration units: alpha_sp = P*e + I*int(e) - D*d(rate)/dt."""
+
+    p_1_s: Vec3 = (16.0, 16.0, 8.0)
+    i_1_s2: Vec3 = (8.0, 8.0, 4.0)
+    d: Vec3 = (0.25, 0.25, 0.0)
+    int_max_rad_s2: Vec3 = (10.0, 10.0, 5.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Airframe:
+    """Geometry and rotor model the mixer inverts (sim_autopilot/dynamics.py measures it)."""
+
+    mass_kg: float
+    inertia_kg_m2: Vec3
+    rotor_xy_m: tuple[tuple[float, float], ...]     # body FRD (forward, right) of each rotor
+    rotor_yaw_sense: tuple[float, ...]              # +1 / -1: sign of yaw torque per unit thrust
+    yaw_torque_per_thrust_m: float                  # reaction torque / thrust
+    thrust_curve: tuple[tuple[float, float], ...]   # (throttle 0..1, static thrust N per rotor)
+    idle_throttle: float = 0.05
+
+    def thrust_at(self, throttle: float) -> float:
+        c = self.thrust_curve
+        u = _clip(throttle, 0.0, 1.0)
+        for (u0, t0), (u1, t1) in zip(c, c[1:]):
+            if u <= u1:
+                return t0 + (t1 - t0) * (u - u0) / (u1 - u0)
+        return c[-1][1]
+
+    def throttle_for(self, thrust_n: float) -> float:
+        c = self.thrust_curve
+        if thrust_n <= c[0][1]:
+            return c[0][0]
+        for (u0, t0), (u1, t1) in zip(c, c[1:]):
+            if thrust_n <= t1:
+                return u0 + (u1 - u0) * (thrust_n - t0) / (t1 - t0)
+        return c[-1][0]
+
+    @property
+    def max_rotor_thrust_n(self) -> float:
+        return self.thrust_curve[-1][1]
+
+    def collective_to_thrust_n(self, collective: float) -> float:
+        """Normalized collective (the throttle all rotors would share, PX4's sense) -> total thrust N."""
+        return len(self.rotor_xy_m) * self.thrust_at(collective)
+
+    def thrust_n_to_collective(self, thrust_n: float) -> float:
+        return self.throttle_for(thrust_n / len(self.rotor_xy_m))
+
+
+# ---------------------------------------------------------------------------------------------------
+# set-point shaping
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """Shaped reference the position loop tracks (NaN = axis not controlled at that level)."""
+
+    pos_ned_m: Vec3
+    vel_ned_m_s: Vec3
+    acc_ned_m_s2: Vec3
+    yaw_rad: float
+    yaw_rate_rad_s: float
+
+
+class SetpointShaper:
+    """Jerk-limited shaping of raw set-points (ruckig, 4 DoF: north, east, down, yaw).
+
+    Per axis: a position target (with optional velocity / acceleration feed-forward as the target's
+    motion), or a velocity target.  Axes given only an acceleration pass it through (clipped).  Limits
+    follow the profile; a profile change slews the limits with time constant ``limit_tau_s`` so the
+    reference never jumps (bumpless switching).
+    """
+
+    def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5):
+        if not (dt_s > 0 and math.isfinite(dt_s)):
+            raise ValueError(f"dt_s must be a finite number > 0, got {dt_s!r}")
+        self.dt_s = dt_s
+        self.limit_tau_s = limit_tau_s
+        self._target_limits = limits
+        self._limits = limits.as_list()
+        self._otg = ruckig.Ruckig(4, dt_s)
+        self._inp = ruckig.InputParameter(4)
+        self._out = ruckig.OutputParameter(4)
+        self._inp.synchronization = ruckig.Synchronization.No
+        self._active = False
+        self.failures = 0
+
+    @property
+    def limits(self) -> ControlLimits:
+        """The limits in force this step (slewing toward the target limits after a change)."""
+        return ControlLimits.from_list(self._limits)
+
+    def set_limits(self, limits: ControlLimits) -> None:
+        self._target_limits = limits
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    def reset(self, pos_ned_m: Vec3, vel_ned_m_s: Vec3, acc_ned_m_s2: Vec3, yaw_rad: float,
+              yaw_rate_rad_s: float = 0.0) -> None:
+        """Start shaping from the vehicle's current state (take-off, mode change, after a failure)."""
+        lim = self.limits
+        inp = self._inp
+        inp.current_position = [*pos_ned_m, yaw_rad]
+        inp.current_velocity = [*vel_ned_m_s, yaw_rate_rad_s]
+        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        a = [*acc_ned_m_s2, 0.0]
+        inp.current_acceleration = [_clip(a[i], -0.95 * amax[i], 0.95 * amax[i]) for i in range(4)]
+        self._active = True
+
+    def deactivate(self) -> None:
+        self._active = False
+
+    def _slew_limits(self) -> None:
+        tgt = self._target_limits.as_list()
+        k = 1.0 - math.exp(-self.dt_s / self.limit_tau_s)
+        cur = self._limits
+        for i, t in enumerate(tgt):
+            d = t - cur[i]
+            cur[i] = t if abs(d) <= 1e-9 * max(1.0, abs(t)) else cur[i] + k * d
+
+    def update(self, pos_ned_m: Vec3 | None, vel_ned_m_s: Vec3 | None, acc_ned_m_s2: Vec3 | None,
+               yaw_rad: float | None, yaw_rate_rad_s: float | None) -> Reference:
+        """One step toward the raw set-point; NaN components are 'not controlled' (PX4)."""
+        if not self._active:
+            raise RuntimeError("SetpointShaper.update before reset()")
+        self._slew_limits()
+        lim = self.limits
+        inp = self._inp
+        vmax = [*lim.max_vel_m_s, lim.yaw_max_rate_rad_s]
+        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        jmax = [*lim.max_jerk_m_s3, lim.yaw_max_jerk_rad_s3]
+        inp.max_velocity = vmax
+        inp.max_acceleration = amax
+        inp.max_jerk = jmax
+        cur_p = list(inp.current_position)
+        cur_v = list(inp.current_velocity)
+        iface = []
+        tp, tv, ta = [0.0] * 4, [0.0] * 4, [0.0] * 4
+        passthrough_acc = [math.nan] * 4
+        for i in range(3):
+            p = pos_ned_m[i] if pos_ned_m is not None else math.nan
+            v = vel_ned_m_s[i] if vel_ned_m_s is not None else math.nan
+            a = acc_ned_m_s2[i] if acc_ned_m_s2 is not None else math.nan
+            vv = _clip(v, -0.999 * vmax[i], 0.999 * vmax[i]) if math.isfinite(v) else 0.0
+            aa = _clip(a, -0.99 * amax[i], 0.99 * amax[i]) if math.isfinite(a) else 0.0
+            if math.isfinite(p):
+                iface.append(ruckig.ControlInterface.Position)
+                tp[i], tv[i], ta[i] = p, vv, aa
+            elif math.isfinite(v):
+                iface.append(ruckig.ControlInterface.Velocity)
+                tp[i], tv[i], ta[i] = cur_p[i], vv, aa
+            else:
+                # acceleration only, or nothing: hold velocity (acc 0) unless an acceleration is given
+                iface.append(ruckig.ControlInterface.Velocity)
+                tp[i], tv[i], ta[i] = cur_p[i], cur_v[i] if math.isfinite(a) else 0.0, 0.0
+                if math.isfinite(a):
+                    passthrough_acc[i] = _clip(a, -amax[i], amax[i])
+        # yaw: unwrap the target next to the current reference
+        if yaw_rad is not None and math.isfinite(yaw_rad):
+            iface.append(ruckig.ControlInterface.Position)
+            tp[3] = cur_p[3] + wrap_pi(yaw_rad - cur_p[3])
+            tv[3] = 0.0
+        elif yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s):
+            iface.append(ruckig.ControlInterface.Velocity)
+            tp[3], tv[3] = cur_p[3], _clip(yaw_rate_rad_s, -0.999 * vmax[3], 0.999 * vmax[3])
+        else:
+            iface.append(ruckig.ControlInterface.Velocity)
+            tp[3], tv[3] = cur_p[3], 0.0
+        inp.per_dof_control_interface = iface
+        inp.target_position = tp
+        inp.target_velocity = tv
+        inp.target_acceleration = ta
+        res = self._otg.update(inp, self._out)
+        out = self._out
+        if res in (ruckig.Result.Working, ruckig.Result.Finished):
+            out.pass_to_input(inp)
+        else:
+            # never leave the vehicle without a reference: coast the reference at constant velocity,
+            # bleed acceleration, and let the next step retry from there
+            self.failures += 1
+            dt = self.dt_s
+            p = [cur_p[i] + cur_v[i] * dt for i in range(4)]
+            inp.current_position = p
+            inp.current_velocity = [_clip(cur_v[i], -vmax[i], vmax[i]) for i in range(4)]
+            inp.current_acceleration = [0.0] * 4
+        pos = tuple(inp.current_position)
+        vel = tuple(inp.current_velocity)
+        acc = list(inp.current_acceleration)
+        for i in range(3):
+            if math.isfinite(passthrough_acc[i]):
+                acc[i] = passthrough_acc[i]
+        # keep yaw reference wrapped
+        if abs(pos[3]) > 4 * math.pi:
+            cp = list(inp.current_position)
+            cp[3] = wrap_pi(cp[3])
+            inp.current_position = cp
+        return Reference(pos[:3], vel[:3], tuple(acc[:3]), wrap_pi(pos[3]), vel[3])
+
+
+# ---------------------------------------------------------------------------------------------------
+# position / velocity loop
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    q_wxyz: Quat
+    thrust_n: float
+    yaw_rate_ff_rad_s: float = 0.0
+
+
+class PositionControl:
+    """Position P -> velocity PID -> thrust vector -> attitude set-point (PX4 PositionControl)."""
+
+    def __init__(self, airframe: Airframe, gains: PositionGains | None = None):
+        self.af = airframe
+        self.g = gains or PositionGains()
+        self.vel_int = [0.0, 0.0, 0.0]
+        self.last_vel_sp = (0.0, 0.0, 0.0)
+        self.last_acc_sp = (0.0, 0.0, 0.0)
+
+    def reset_integrators(self) -> None:
+        self.vel_int = [0.0, 0.0, 0.0]
+
+    def update(self, dt_s: float, ref: Reference, pos_ned_m: Vec3, vel_ned_m_s: Vec3,
+               acc_ned_m_s2: Vec3, limits: ControlLimits, *, pos_controlled=(True, True, True),
+               vel_controlled=(True, True, True), extra_vel_limit_z_m_s: float = 0.0) -> AttitudeSetpoint:
+        g = self.g
+        kp_pos = (g.pos_p_xy_1_s, g.pos_p_xy_1_s, g.pos_p_z_1_s)
+        kp_vel = (g.vel_p_xy_1_s, g.vel_p_xy_1_s, g.vel_p_z_1_s)
+        ki_vel = (g.vel_i_xy_1_s2, g.vel_i_xy_1_s2, g.vel_i_z_1_s2)
+        kd_vel = (g.vel_d_xy, g.vel_d_xy, g.vel_d_z)
+        vmax = list(limits.max_vel_m_s)
+        vmax[2] = max(vmax[2], extra_vel_limit_z_m_s)
+        vel_sp = [0.0, 0.0, 0.0]
+        acc_sp = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if vel_controlled[i]:
+                v = ref.vel_ned_m_s[i]
+                if pos_controlled[i]:
+                    v += kp_pos[i] * (ref.pos_ned_m[i] - pos_ned_m[i])
+                v = _clip(v, -vmax[i], vmax[i])
+                vel_sp[i] = v
+                err = v - vel_ned_m_s[i]
+                a = ref.acc_ned_m_s2[i] + kp_vel[i] * err + self.vel_int[i] - kd_vel[i] * acc_ned_m_s2[i]
+                acc_sp[i] = a
+            else:
+                vel_sp[i] = vel_ned_m_s[i]
+                acc_sp[i] = ref.acc_ned_m_s2[i]
+        # thrust vector: specific force = acc - gravity (NED, gravity +z)
+        fx, fy, fz = acc_sp[0], acc_sp[1], acc_sp[2] - G_M_S2
+        fz = min(fz, -0.15 * G_M_S2)          # always keep some upward thrust
+        # tilt limit: |horizontal| <= -fz * tan(tilt_max)
+        h = math.hypot(fx, fy)
+        hmax = -fz * math.tan(g.tilt_max_rad)
+        sat_xy = h > hmax
+        if sat_xy:
+            fx, fy = fx * hmax / h, fy * hmax / h
+        m = self.af.mass_kg
+        thrust_n = m * math.sqrt(fx * fx + fy * fy + fz * fz)
+        tmax = 0.9 * self.af.max_rotor_thrust_n * len(self.af.rotor_xy_m)
+        sat_z = thrust_n > tmax
+        if sat_z:
+            thrust_n = tmax
+        thrust_n = max(thrust_n, g.thrust_min_n)
+        # anti-windup: integrate only while the output is not saturated in the direction of the error
+        for i in range(3):
+            if not vel_controlled[i]:
+                continue
+            err = vel_sp[i] - vel_ned_m_s[i]
+            saturated = sat_xy if i < 2 else (sat_z and err < 0)
+            if not saturated:
+                self.vel_int[i] = _clip(self.vel_int[i] + ki_vel[i] * err * dt_s,
+                                        -g.vel_int_max_m_s2, g.vel_int_max_m_s2)
+        self.last_vel_sp = tuple(vel_sp)
+        self.last_acc_sp = (fx, fy, fz + G_M_S2)
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        body_z = (-fx / n, -fy / n, -fz / n)          # body z (down) points against the specific force
+        q_sp = attitude_from_body_z(body_z, ref.yaw_rad)
+        return AttitudeSetpoint(q_sp, thrust_n, ref.yaw_rate_rad_s)
+
+
+def attitude_from_body_z(body_z: Vec3, yaw_rad: float) -> Quat:
+    """Attitude whose body z axis is ``body_z`` (NED, unit) and whose heading is ``yaw_rad`` (PX4)."""
+    zx, zy, zz = body_z
+    # y_b = z_b x x_c, x_c = heading direction in the horizontal plane
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
+    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx
+    n = math.sqrt(yx * yx + yy * yy + yz * yz)
+    if n < 1e-6:
+        yx, yy, yz, n = -cy, cx, 0.0, 1.0
+    yx, yy, yz = yx / n, yy / n, yz / n
+    if zz > 0:   # upside-down thrust direction is never commanded, but keep the frame right-handed
+        pass
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    # rotation matrix columns x_b, y_b, z_b  ->  quaternion
+    r00, r01, r02 = xx, yx, zx
+    r10, r11, r12 = xy, yy, zy
+    r20, r21, r22 = xz, yz, zz
+    tr = r00 + r11 + r22
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    q = quat_normalize(q)
+    return q if q[0] >= 0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+# ---------------------------------------------------------------------------------------------------
+# attitude and rate loops
+
+class AttitudeControl:
+    """Quaternion attitude P with reduced-attitude (roll/pitch) priority over yaw (PX4)."""
+
+    def __init__(self, gains: AttitudeGains | None = None):
+        self.g = gains or AttitudeGains()
+
+    def update(self, q: Quat, q_sp: Quat, yaw_rate_ff_rad_s: float = 0.0) -> Vec3:
+        g = self.g
+        q = quat_normalize(q)
+        q_sp = quat_normalize(q_sp)
+        e_z = quat_rotate(q, (0.0, 0.0, 1.0))
+        e_z_d = quat_rotate(q_sp, (0.0, 0.0, 1.0))
+        qd_red = quat_mul(quat_from_two_vectors(e_z, e_z_d), q)
+        # mix in yaw with a weight = yaw gain / roll-pitch gain
+        yaw_w = _clip(g.yaw_p_1_s / max(g.roll_p_1_s, 1e-6), 0.0, 1.0)
+        q_mix = quat_mul(quat_conj(qd_red), q_sp)
+        if q_mix[0] < 0:
+            q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
+        w = _clip(q_mix[0], -1.0, 1.0)
+        zc = _clip(q_mix[3], -1.0, 1.0)
+        qd = quat_mul(qd_red, (math.cos(yaw_w * math.acos(w)), 0.0, 0.0, math.sin(yaw_w * math.asin(zc))))
+        qe = quat_mul(quat_conj(q), qd)
+        s = 2.0 if qe[0] >= 0 else -2.0
+        ex, ey, ez = s * qe[1], s * qe[2], s * qe[3]
+        rx = g.roll_p_1_s * ex
+        ry = g.pitch_p_1_s * ey
+        rz = g.roll_p_1_s * ez      # the yaw part was already scaled by yaw_w above
+        # yaw-rate feed-forward about the NED down axis, expressed in body
+        if yaw_rate_ff_rad_s:
+            d = quat_rotate(quat_conj(q), (0.0, 0.0, 1.0))
+            rx += d[0] * yaw_rate_ff_rad_s
+            ry += d[1] * yaw_rate_ff_rad_s
+            rz += d[2] * yaw_rate_ff_rad_s
+        m = g.max_rate_rp_rad_s
+        return (_clip(rx, -m, m), _clip(ry, -m, m), _clip(rz, -g.max_rate_yaw_rad_s, g.max_rate_yaw_rad_s))
+
+
+class RateControl:
+    """Body-rate PID -> angular acceleration set-point -> torque (N m) through the inertia."""
+
+    def __init__(self, airframe: Airframe, gains: RateGains | None = None):
+        self.af = airframe
+        self.g = gains or RateGains()
+        self.integral = [0.0, 0.0, 0.0]
+        self._last_rates: Vec3 | None = None
+
+    def reset_integrators(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]
+
+    def update(self, dt_s: float, rates_sp: Vec3, rates: Vec3, *, saturated: bool = False) -> Vec3:
+        g = self.g
+        last = self._last_rates if self._last_rates is not None else rates
+        self._last_rates = rates
+        torque = []
+        for i in range(3):
+            e = rates_sp[i] - rates[i]
+            d_rate = (rates[i] - last[i]) / dt_s
+            alpha = g.p_1_s[i] * e + self.integral[i] - g.d[i] * d_rate
+            if not saturated:
+                lim = g.int_max_rad_s2[i]
+                self.integral[i] = _clip(self.integral[i] + g.i_1_s2[i] * e * dt_s, -lim, lim)
+            torque.append(self.af.inertia_kg_m2[i] * alpha)
+        return (torque[0], torque[1], torque[2])
+
+
+@dataclass(frozen=True, slots=True)
+class MotorOutput:
+    throttles: tuple[float, ...]       # per rotor, 0..1, airframe rotor order
+    rotor_thrust_n: tuple[float, ...]  # what the mixer asked of each rotor
+    collective: float                  # normalized collective thrust 0..1 (PX4 sense)
+    saturated: bool
+
+
+class Mixer:
+    """Collective thrust + body torques -> rotor thrusts -> throttles (quad X)."""
+
+    def __init__(self, airframe: Airframe):
+        self.af = airframe
+        n = len(airframe.rotor_xy_m)
+        if n != 4:
+            raise ValueError(f"the mixer supports 4 rotors, the airframe has {n}")
+        # thrust T_i >= 0 (up, body -z) at (x_i, y_i):  tau_x = -y_i T_i, tau_y = x_i T_i,
+        # tau_z = k * s_i * T_i;  invert the 4x4 map [sum, tau_x, tau_y, tau_z]
+        import numpy as np  # local: only at construction
+        a = np.array([[1.0] * 4,
+                      [-y for _x, y in airframe.rotor_xy_m],
+                      [x for x, _y in airframe.rotor_xy_m],
+                      [airframe.yaw_torque_per_thrust_m * s for s in airframe.rotor_yaw_sense]])
+        self._inv = [list(map(float, row)) for row in np.linalg.inv(a)]
+        self.t_min = airframe.thrust_at(airframe.idle_throttle + 0.03)
+        self.t_max = airframe.max_rotor_thrust_n
+
+    def mix(self, thrust_n: float, torque_nm: Vec3) -> MotorOutput:
+        inv = self._inv
+        tmin, tmax = self.t_min, self.t_max
+
+        def rotor(total: float, tx: float, ty: float, tz: float) -> list[float]:
+            return [inv[i][0] * total + inv[i][1] * tx + inv[i][2] * ty + inv[i][3] * tz for i in range(4)]
+
+        total = _clip(thrust_n, 4 * tmin, 4 * tmax)
+        tx, ty, tz = torque_nm
+        saturated = False
+        # roll / pitch first
+        t_rp = rotor(0.0, tx, ty, 0.0)
+        span = max(t_rp) - min(t_rp)
+        if span > tmax - tmin:
+            k = (tmax - tmin) / span
+            tx, ty = tx * k, ty * k
+            t_rp = [t * k for t in t_rp]
+            saturated = True
+        base = total / 4.0
+        lo, hi = base + min(t_rp), base + max(t_rp)
+        if lo < tmin:
+            base += tmin - lo
+            saturated = True
+        elif hi > tmax:
+            base -= hi - tmax
+            saturated = True
+        # then yaw within what is left
+        t_y = rotor(0.0, 0.0, 0.0, tz)
+        room_up = min(tmax - (base + t_rp[i]) for i in range(4))
+        room_dn = min((base + t_rp[i]) - tmin for i in range(4))
+        ymax = max(t_y)
+        if ymax > 1e-12:
+            k = min(1.0, room_up / ymax, room_dn / ymax)
+            if k < 1.0:
+                saturated = True
+            k = max(k, 0.0)
+        else:
+            k = 1.0
+        thrusts = tuple(_clip(base + t_rp[i] + k * t_y[i], tmin, tmax) for i in range(4))
+        throttles = tuple(self.af.throttle_for(t) for t in thrusts)
+        collective = self.af.thrust_n_to_collective(sum(thrusts))
+        return MotorOutput(throttles, thrusts, collective, saturated)
+
+    def idle(self) -> MotorOutput:
+        u = self.af.idle_throttle
+        t = self.af.thrust_at(u)
+        return MotorOutput((u,) * 4, (t,) * 4, u, False)
+
+    def off(self) -> MotorOutput:
+        return MotorOutput((0.0,) * 4, (0.0,) * 4, 0.0, False)
+
+
+__all__ = ["G_M_S2", "ControlLimits", "PositionGains", "AttitudeGains", "RateGains", "Airframe",
+           "Reference", "SetpointShaper", "AttitudeSetpoint", "PositionControl", "AttitudeControl",
+           "RateControl", "MotorOutput", "Mixer", "attitude_from_body_z", "quat_from_euler",
+           "quat_to_euler", "quat_mul", "quat_conj", "quat_rotate", "wrap_pi"]

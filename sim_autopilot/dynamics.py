@@ -1,0 +1,200 @@
+"""Rigid-body dynamics of the simulated quadrotor: a thin wrapper around JSBSim.
+
+What it is for: the one place where JSBSim's world (feet, slugs, pounds, geodetic position, its
+property tree) meets ours (local NED metres, body FRD, newtons).  Everything else in sim_autopilot
+sees only ``BodyState`` and SI units.
+
+Model: ``configs/jsbsim/aircraft/asv_f450/asv_f450.xml``, a variant of the F450 bundled with the
+jsbsim package (same mass 1.4 kg, inertia, rotor layout, DJI E305 motors and DJI 9450 propellers from
+the package's engine directory) with no JSBSim flight-control system (our mixer writes
+``fcs/throttle-cmd-norm[i]`` directly), no aero tables, and three external forces at the CG along local
+North / East / Down through which drag, wind and contact forces enter (``external_reactions``).
+
+Physics rate: 250 Hz by default.  Checked (tests/test_sim_vehicle.py and the notes in
+configs/vehicle.yaml): the closed loop is stable at 200, 250 and 500 Hz; below ~150 Hz the rotor and
+gear dynamics make it ring.  Start-up on the ground: ``ic/h-agl-ft`` = 0, ``run_ic()``, then
+``simulation/do_simple_trim`` = 2 (ground trim), as JSBSim's own F450 needs; in the air: initial
+conditions at the requested height with zero velocity.
+
+Consumes: four throttles (0..1, rotor order of the model), an external force (N, local NED).
+Produces: ``BodyState`` (time, position/velocity NED, attitude, body rates FRD, rotor thrusts, weight
+on wheels).  Local NED origin: the point given to ``reset``; the ground is at down = 0.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import jsbsim
+
+from sim_autopilot.control import Airframe, quat_from_euler
+
+FT_M = 0.3048
+LBF_N = 4.4482216152605
+DEFAULT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "configs" / "jsbsim" / "aircraft"
+DEFAULT_MODEL = "asv_f450"
+
+# WGS84, for the flat-earth mapping between JSBSim's geodetic position and local NED
+_A = 6378137.0
+_E2 = 6.69437999014e-3
+
+#: The F450 rotor model as the mixer sees it.  Rotor order is the JSBSim engine index: 0 front-right,
+#: 1 aft-left, 2 front-left, 3 aft-right (body FRD x forward, y right).  The thrust curve is the static
+#: thrust measured from this very model at 250 Hz (``measure_thrust_curve``; a test checks it still
+#: matches); yaw sense: +1 rotors (engines 0, 1) yaw the vehicle nose-right when they speed up.
+F450_AIRFRAME = Airframe(
+    mass_kg=1.4,
+    inertia_kg_m2=(0.0190, 0.0190, 0.0252),
+    rotor_xy_m=((0.1651, 0.1651), (-0.1651, -0.1651), (0.1651, -0.1651), (-0.1651, 0.1651)),
+    rotor_yaw_sense=(1.0, 1.0, -1.0, -1.0),
+    yaw_torque_per_thrust_m=0.02,
+    thrust_curve=((0.0, 0.0), (0.1, 0.241), (0.2, 0.928), (0.3, 1.976), (0.4, 3.323), (0.5, 4.924),
+                  (0.6, 6.743), (0.7, 8.752), (0.8, 10.93), (0.9, 13.258), (1.0, 15.721)),
+    idle_throttle=0.05,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class BodyState:
+    """Rigid-body truth after a physics step (local NED metres, body FRD)."""
+
+    time_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    q_wxyz: tuple[float, float, float, float]
+    rates_frd_rad_s: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rotor_thrust_n: tuple[float, float, float, float]
+    weight_on_wheels: bool
+    height_agl_m: float
+
+    def finite(self) -> bool:
+        vals = (*self.pos_ned_m, *self.vel_ned_m_s, *self.q_wxyz, *self.rates_frd_rad_s)
+        return all(math.isfinite(v) for v in vals)
+
+
+class JsbsimQuad:
+    """JSBSim quadrotor stepped at a fixed rate; SI units and local NED outside."""
+
+    def __init__(self, rate_hz: float = 250.0, *, model: str = DEFAULT_MODEL,
+                 aircraft_dir: str | Path = DEFAULT_AIRCRAFT_DIR, lat_deg: float = 47.397742,
+                 lon_deg: float = 8.545594):
+        if not (math.isfinite(rate_hz) and 100.0 <= rate_hz <= 2000.0):
+            raise ValueError(f"physics rate must be within 100..2000 Hz, got {rate_hz!r}")
+        self.rate_hz = float(rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+        self.model = model
+        self.aircraft_dir = Path(aircraft_dir)
+        self.lat0_deg = lat_deg
+        self.lon0_deg = lon_deg
+        self._fdm: jsbsim.FGFDMExec | None = None
+        self._origin_ne = (0.0, 0.0)      # local N, E of the JSBSim reset point
+        self._lat0_rad = math.radians(lat_deg)
+        self._lon0_rad = math.radians(lon_deg)
+        s = math.sin(self._lat0_rad)
+        self._r_north = _A * (1 - _E2) / (1 - _E2 * s * s) ** 1.5
+        self._r_east = _A / math.sqrt(1 - _E2 * s * s) * math.cos(self._lat0_rad)
+        self._n_gear = 0
+        self._time0 = 0.0
+        self.time_s = 0.0
+        self.state: BodyState
+        self.reset((0.0, 0.0, 0.0), 0.0)
+
+    # -- lifecycle ------------------------------------------------------------------------------
+
+    def _new_fdm(self) -> jsbsim.FGFDMExec:
+        pkg = jsbsim.get_default_root_dir()
+        jsbsim.FGJSBBase().debug_lvl = 0      # no start-up banner on stdout (JSBSim's own setting)
+        fdm = jsbsim.FGFDMExec(pkg)
+        fdm.set_debug_level(0)
+        fdm.set_aircraft_path(str(self.aircraft_dir.resolve()))
+        fdm.set_engine_path(os.path.join(pkg, "engine"))
+        fdm.set_systems_path(os.path.join(pkg, "systems"))
+        if not fdm.load_model(self.model):
+            raise RuntimeError(f"JSBSim could not load model {self.model!r} from {self.aircraft_dir}")
+        fdm.set_dt(self.dt_s)
+        return fdm
+
+    def reset(self, pos_ned_m, yaw_rad: float, *, time_s: float | None = None) -> BodyState:
+        """(Re)start at a position (down >= -0.2 m means on the ground) with zero velocity."""
+        n, e, d = (float(v) for v in pos_ned_m)
+        if not all(math.isfinite(v) for v in (n, e, d, yaw_rad)):
+            raise ValueError(f"reset: position and yaw must be finite, got {pos_ned_m!r}, {yaw_rad!r}")
+        fdm = self._new_fdm()
+        self._origin_ne = (n, e)
+        fdm["ic/lat-geod-deg"] = self.lat0_deg
+        fdm["ic/long-gc-deg"] = self.lon0_deg
+        fdm["ic/terrain-elevation-ft"] = 0.0
+        fdm["ic/psi-true-rad"] = float(yaw_rad) % (2 * math.pi)
+        on_ground = d >= -0.2
+        fdm["ic/h-agl-ft"] = 0.0 if on_ground else -d / FT_M
+        for k in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
+            fdm[k] = 0.0
+        if not fdm.run_ic():
+            raise RuntimeError("JSBSim run_ic failed")
+        self._lat0_rad = fdm["position/lat-geod-rad"]
+        self._lon0_rad = fdm["position/long-gc-rad"]
+        if on_ground:
+            fdm["simulation/do_simple_trim"] = 2
+        self._fdm = fdm
+        self._n_gear = 4
+        if time_s is not None:
+            self.time_s = float(time_s)
+        self._time0 = self.time_s - fdm.get_sim_time()
+        self.state = self._read()
+        return self.state
+
+    # -- stepping -------------------------------------------------------------------------------
+
+    def step(self, throttles, force_ned_n=(0.0, 0.0, 0.0)) -> BodyState:
+        """Advance one physics step (1 / rate_hz) with these throttles and external force."""
+        fdm = self._fdm
+        for i in range(4):
+            u = throttles[i]
+            fdm[f"fcs/throttle-cmd-norm[{i}]"] = 0.0 if not math.isfinite(u) else min(1.0, max(0.0, u))
+        fn, fe, fd = force_ned_n
+        # JSBSim's external force magnitudes are in pounds-force
+        fdm["external_reactions/asv_north/magnitude"] = fn / LBF_N
+        fdm["external_reactions/asv_east/magnitude"] = fe / LBF_N
+        fdm["external_reactions/asv_down/magnitude"] = fd / LBF_N
+        fdm.run()
+        self.state = self._read()
+        return self.state
+
+    def _read(self) -> BodyState:
+        fdm = self._fdm
+        lat = fdm["position/lat-geod-rad"]
+        lon = fdm["position/long-gc-rad"]
+        n = self._origin_ne[0] + (lat - self._lat0_rad) * self._r_north
+        e = self._origin_ne[1] + (lon - self._lon0_rad) * self._r_east
+        agl = fdm["position/h-agl-ft"] * FT_M
+        vel = (fdm["velocities/v-north-fps"] * FT_M, fdm["velocities/v-east-fps"] * FT_M,
+               fdm["velocities/v-down-fps"] * FT_M)
+        roll, pitch, yaw = fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], fdm["attitude/psi-rad"]
+        yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        rates = (fdm["velocities/p-rad_sec"], fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"])
+        thrust = tuple(fdm[f"propulsion/engine[{i}]/thrust-lbs"] * LBF_N for i in range(4))
+        wow = any(fdm[f"gear/unit[{i}]/WOW"] > 0.5 for i in range(self._n_gear))
+        self.time_s = self._time0 + fdm.get_sim_time()
+        return BodyState(self.time_s, (n, e, -agl), vel, quat_from_euler(roll, pitch, yaw), rates,
+                         roll, pitch, yaw, thrust, wow, agl)  # type: ignore[arg-type]
+
+
+def measure_thrust_curve(rate_hz: float = 250.0, throttles=(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8,
+                                                             0.9, 1.0)) -> list[tuple[float, float]]:
+    """Static thrust per rotor (N) at each throttle, the vehicle held on the ground by a force."""
+    quad = JsbsimQuad(rate_hz)
+    out = []
+    for u in throttles:
+        for _ in range(int(rate_hz)):
+            st = quad.step((u,) * 4, (0.0, 0.0, 350.0))
+        out.append((u, st.rotor_thrust_n[0]))
+    return out
+
+
+__all__ = ["BodyState", "JsbsimQuad", "F450_AIRFRAME", "measure_thrust_curve", "FT_M", "LBF_N"]

@@ -1,0 +1,391 @@
+"""The simulated vehicle: JSBSim dynamics + cascaded controllers + contact + battery + wind.
+
+What it is for: the one object the MAVLink server (sim_autopilot/mavlink_server.py) steps.  It is the
+"low level" of the seed (AIRobots, "Integrated Planning and Execution for an Aerial Service Vehicle"):
+controllers selected by profile (Control Manager table), free-flight and contact operative modes.
+
+Consumes: ``FlightCommand`` each step (sim_autopilot/types.py), a ``World`` (mapper/world.py) for
+contact, a ``ControllerProfile``, ``configs/vehicle.yaml`` (``load_vehicle_config``).
+Produces: ``VehicleState`` (ground truth, local NED metres, body FRD).
+
+Contract (docs/contracts.md): ``SimVehicle(world, profile, *, rate_hz=..., wind=..., seed=0)``,
+``step(dt_s, cmd) -> VehicleState``, ``state``, ``set_profile(profile)`` (bumpless), ``set_limits(...)``
+(PX4 parameters), ``reset(pos_ned_m, yaw_rad)``.
+
+Command semantics (PX4-like):
+  IDLE        motors at idle; on the ground the vehicle rests on its gear; controllers reset.
+  TRAJECTORY  position / velocity / acceleration set-points (NaN per axis = not controlled), shaped by
+              the profile's jerk-limited limits; on the ground it stays idle until the set-point asks
+              it to climb (take-off).
+  ATTITUDE    attitude quaternion (or body rates) + normalized collective thrust 0..1 (PX4 sense:
+              the throttle all four rotors would share; hover is about 0.41 here).
+  LAND        hold the horizontal position where LAND began, descend at ``land_speed_m_s`` (PX4
+              MPC_LAND_SPEED 0.7 m/s), detect touch-down, then motors idle and ``on_ground``.
+Invalid commands (non-finite numbers other than PX4's per-axis NaN, thrust outside 0..1, a zero
+quaternion, a TRAJECTORY with nothing to track) raise ``ValueError`` before anything changes.
+A non-finite physics state is never returned: the dynamics restart at the last good pose, at rest,
+and the event is recorded in ``faults``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from mapper.yamlio import Fields, load_yaml
+from sim_autopilot.battery import Battery, BatteryConfig
+from sim_autopilot.contact import ContactConfig, ContactModel
+from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
+                                   RateControl, Reference, SetpointShaper)
+from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
+from sim_autopilot.profiles import params_to_limits
+from sim_autopilot.types import CommandKind, ControllerProfile, FlightCommand, VehicleState
+from sim_autopilot.wind import Wind, WindConfig
+
+DEFAULT_VEHICLE_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "vehicle.yaml"
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleConfig:
+    """configs/vehicle.yaml."""
+
+    physics_rate_hz: float = 250.0
+    land_speed_m_s: float = 0.7
+    ground_impact_speed_m_s: float = 2.0
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    wind: WindConfig = field(default_factory=WindConfig)
+
+
+def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
+    f = Fields(data, source)
+    rate = f.float("physics_rate_hz", 250.0, min=100.0, max=2000.0)
+    land = f.float("land_speed_m_s", 0.7, min=0.1, max=3.0)
+    impact = f.float("ground_impact_speed_m_s", 2.0, min=0.1, max=20.0)
+    c = f.sub("contact", {})
+    contact = ContactConfig(
+        body_radius_m=c.float("body_radius_m", 0.3, min=0.05, max=2.0),
+        stiffness_n_m=c.float("stiffness_n_m", 2000.0, min=1.0, max=1e5),
+        damping_n_s_m=c.float("damping_n_s_m", 60.0, min=0.0, max=1e4),
+        friction_coeff=c.float("friction_coeff", 0.5, min=0.0, max=2.0),
+        collision_speed_m_s=c.float("collision_speed_m_s", 0.35, min=0.0, max=20.0))
+    c.done()
+    b = f.sub("battery", {})
+    battery = BatteryConfig(
+        cells=b.int("cells", 4, min=1, max=14),
+        capacity_mah=b.float("capacity_mah", 5000.0, min=100.0, max=1e6),
+        internal_resistance_ohm=b.float("internal_resistance_ohm", 0.03, min=0.0, max=5.0),
+        avionics_current_a=b.float("avionics_current_a", 0.6, min=0.0, max=50.0),
+        initial_remaining=b.float("initial_remaining", 1.0, min=0.0, max=1.0))
+    b.done()
+    w = f.sub("wind", {})
+    wind = WindConfig(
+        mean_ned_m_s=w.vec("mean_ned_m_s", 3, (0.0, 0.0, 0.0)),
+        gust_std_m_s=w.float("gust_std_m_s", 0.0, min=0.0, max=20.0),
+        gust_tau_s=w.float("gust_tau_s", 2.0, min=0.01, exclusive_min=True),
+        drag_area_m2=w.float("drag_area_m2", 0.06, min=0.0, max=10.0),
+        drag_linear_n_s_m=w.float("drag_linear_n_s_m", 0.15, min=0.0, max=100.0))
+    w.done()
+    f.done()
+    return VehicleConfig(rate, land, impact, contact, battery, wind)
+
+
+def load_vehicle_config(path: str | Path = DEFAULT_VEHICLE_CONFIG) -> VehicleConfig:
+    """Load and validate configs/vehicle.yaml; ``ConfigError`` names the file, line and field."""
+    return parse_vehicle_config(load_yaml(path), str(path))
+
+
+def _finite_opt(name: str, v) -> None:
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+        raise ValueError(f"FlightCommand.{name} must be a finite number or None, got {v!r}")
+
+
+def _vec_opt(name: str, v, n: int, allow_nan: bool) -> None:
+    if v is None:
+        return
+    if not isinstance(v, (tuple, list)) or len(v) != n:
+        raise ValueError(f"FlightCommand.{name} must be {n} numbers or None, got {v!r}")
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ValueError(f"FlightCommand.{name} must hold numbers, got {v!r}")
+        if math.isinf(x) or (math.isnan(x) and not allow_nan):
+            raise ValueError(f"FlightCommand.{name} holds a non-finite value: {v!r}")
+
+
+def validate_command(cmd: FlightCommand) -> None:
+    """Raise ``ValueError`` (with the field) for any command the vehicle must not act on."""
+    if not isinstance(cmd, FlightCommand):
+        raise ValueError(f"expected a FlightCommand, got {type(cmd).__name__}")
+    if not isinstance(cmd.kind, CommandKind):
+        raise ValueError(f"FlightCommand.kind must be a CommandKind, got {cmd.kind!r}")
+    _vec_opt("pos_ned_m", cmd.pos_ned_m, 3, True)
+    _vec_opt("vel_ned_m_s", cmd.vel_ned_m_s, 3, True)
+    _vec_opt("acc_ned_m_s2", cmd.acc_ned_m_s2, 3, True)
+    for name in ("yaw_rad", "yaw_rate_rad_s"):
+        v = getattr(cmd, name)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or math.isinf(v)):
+            raise ValueError(f"FlightCommand.{name} must be a number (NaN = not controlled), got {v!r}")
+    _vec_opt("q_wxyz", cmd.q_wxyz, 4, False)
+    _vec_opt("body_rates_rad_s", cmd.body_rates_rad_s, 3, False)
+    _finite_opt("thrust", cmd.thrust)
+    if cmd.kind is CommandKind.TRAJECTORY:
+        vals = [x for v in (cmd.pos_ned_m, cmd.vel_ned_m_s, cmd.acc_ned_m_s2) if v is not None for x in v]
+        if not any(math.isfinite(x) for x in vals):
+            raise ValueError("TRAJECTORY command has no finite position, velocity or acceleration")
+    if cmd.kind is CommandKind.ATTITUDE:
+        if cmd.thrust is None or not (0.0 <= cmd.thrust <= 1.0):
+            raise ValueError(f"ATTITUDE command needs thrust within 0..1, got {cmd.thrust!r}")
+        if cmd.q_wxyz is None and cmd.body_rates_rad_s is None:
+            raise ValueError("ATTITUDE command needs q_wxyz or body_rates_rad_s")
+        if cmd.q_wxyz is not None and math.sqrt(sum(x * x for x in cmd.q_wxyz)) < 1e-6:
+            raise ValueError(f"ATTITUDE command has a zero quaternion {cmd.q_wxyz!r}")
+
+
+class SimVehicle:
+    """The simulated quadrotor; ``step(dt_s, cmd)`` advances physics by dt_s (substeps inside)."""
+
+    def __init__(self, world, profile: ControllerProfile, *, rate_hz: float | None = None,
+                 wind: WindConfig | None = None, seed: int = 0, config: VehicleConfig | None = None,
+                 start_pos_ned_m=(0.0, 0.0, 0.0), start_yaw_rad: float = 0.0):
+        self.config = config or VehicleConfig()
+        self.rate_hz = float(rate_hz if rate_hz is not None else self.config.physics_rate_hz)
+        self.world = world
+        self.profile = profile
+        self.af = F450_AIRFRAME
+        lat, lon = 47.397742, 8.545594
+        if world is not None and getattr(world, "origin", None) is not None:
+            lat, lon = world.origin.lat_deg, world.origin.lon_deg
+        self.dyn = JsbsimQuad(self.rate_hz, lat_deg=lat, lon_deg=lon)
+        self.dt_phys_s = self.dyn.dt_s
+        self.rng = np.random.default_rng(seed)
+        self.wind = Wind(wind if wind is not None else self.config.wind, self.rng)
+        self.battery = Battery(self.config.battery)
+        self.contact = ContactModel(world, self.config.contact)
+        self.shaper = SetpointShaper(ControlLimits.from_profile(profile), self.dt_phys_s)
+        self.pos_ctl = PositionControl(self.af)
+        self.att_ctl = AttitudeControl()
+        self.rate_ctl = RateControl(self.af)
+        self.mixer = Mixer(self.af)
+        self.collisions = 0
+        self.faults: list[str] = []
+        self.last_reference: Reference | None = None
+        self._time_acc_s = 0.0
+        self._motor = self.mixer.idle()
+        self._acc = (0.0, 0.0, 0.0)
+        self._last_vel = (0.0, 0.0, 0.0)
+        self._mode: CommandKind = CommandKind.IDLE
+        self._land_hold_ne: tuple[float, float] | None = None
+        self._landed_s = 0.0
+        self._landed = True
+        self._contact_force = 0.0
+        self._in_contact = False
+        self._was_wow = True
+        self._last_good: BodyState | None = None
+        self.reset(start_pos_ned_m, start_yaw_rad)
+
+    # -- public API -----------------------------------------------------------------------------
+
+    @property
+    def state(self) -> VehicleState:
+        return self._state
+
+    @property
+    def limits(self) -> ControlLimits:
+        return self.shaper.limits
+
+    def set_profile(self, profile: ControllerProfile) -> None:
+        """Switch controller profile in flight: integrators kept, limits slewed (bumpless)."""
+        self.profile = profile
+        self.shaper.set_limits(ControlLimits.from_profile(profile))
+
+    def set_limits(self, limits: Mapping[str, float] | ControllerProfile) -> None:
+        """Override the active limits from PX4 parameters (MPC_XY_VEL_MAX, ...) or a profile."""
+        if isinstance(limits, ControllerProfile):
+            prof = limits
+        else:
+            prof = params_to_limits(dict(limits), self.profile)
+        self.set_profile(prof)
+
+    def reset(self, pos_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> VehicleState:
+        """Put the vehicle at rest at a pose (down >= -0.2 m: on the ground)."""
+        body = self.dyn.reset(pos_ned_m, yaw_rad)
+        self._last_good = body
+        self.shaper.deactivate()
+        self.pos_ctl.reset_integrators()
+        self.rate_ctl.reset_integrators()
+        self.contact.reset()
+        self._motor = self.mixer.idle()
+        self._acc = (0.0, 0.0, 0.0)
+        self._last_vel = body.vel_ned_m_s
+        self._landed = body.weight_on_wheels
+        self._was_wow = body.weight_on_wheels
+        self._mode = CommandKind.IDLE
+        self._time_acc_s = 0.0
+        self._state = self._make_state(body)
+        return self._state
+
+    def step(self, dt_s: float, cmd: FlightCommand) -> VehicleState:
+        """Advance by dt_s (whole physics steps; a remainder carries to the next call)."""
+        if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float)) or not math.isfinite(dt_s) \
+                or dt_s < 0 or dt_s > 10.0:
+            raise ValueError(f"dt_s must be a finite number within 0..10 s, got {dt_s!r}")
+        validate_command(cmd)
+        self._time_acc_s += dt_s
+        n = int(self._time_acc_s / self.dt_phys_s + 1e-9)
+        self._time_acc_s -= n * self.dt_phys_s
+        for _ in range(n):
+            self._physics_step(cmd)
+        return self._state
+
+    # -- one physics step -----------------------------------------------------------------------
+
+    def _physics_step(self, cmd: FlightCommand) -> None:
+        dt = self.dt_phys_s
+        body = self.dyn.state
+        self._update_mode(cmd, body)
+        motor = self._control(cmd, body)
+        self._motor = motor
+        self.wind.step(dt)
+        drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
+        c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s)
+        if c.new_collision:
+            self.collisions += 1
+        self._in_contact = c.in_contact
+        self._contact_force = c.normal_force_n
+        force = (drag[0] + c.force_ned_n[0], drag[1] + c.force_ned_n[1], drag[2] + c.force_ned_n[2])
+        new = self.dyn.step(motor.throttles, force)
+        if not new.finite():
+            self._recover(new)
+            new = self.dyn.state
+        # ground impact
+        if new.weight_on_wheels and not self._was_wow and body.vel_ned_m_s[2] > self.config.ground_impact_speed_m_s:
+            self.collisions += 1
+        self._was_wow = new.weight_on_wheels
+        self.battery.step(dt, new.rotor_thrust_n)
+        v0, v1 = self._last_vel, new.vel_ned_m_s
+        a_raw = tuple((v1[i] - v0[i]) / dt for i in range(3))
+        k = 0.2
+        self._acc = tuple(self._acc[i] + k * (a_raw[i] - self._acc[i]) for i in range(3))
+        self._last_vel = v1
+        self._last_good = new
+        self._state = self._make_state(new)
+
+    def _recover(self, bad: BodyState) -> None:
+        good = self._last_good
+        self.faults.append(f"t={bad.time_s:.3f}s: non-finite dynamics state; restarted at rest at "
+                           f"{tuple(round(x, 2) for x in good.pos_ned_m)}")
+        self.dyn.reset(good.pos_ned_m, good.yaw_rad, time_s=good.time_s)
+        self.shaper.deactivate()
+        self.pos_ctl.reset_integrators()
+        self.rate_ctl.reset_integrators()
+
+    def _update_mode(self, cmd: FlightCommand, body: BodyState) -> None:
+        kind = cmd.kind
+        if kind is not self._mode:
+            if kind is CommandKind.LAND:
+                self._land_hold_ne = (body.pos_ned_m[0], body.pos_ned_m[1])
+            if kind in (CommandKind.TRAJECTORY, CommandKind.LAND) and self._mode not in (
+                    CommandKind.TRAJECTORY, CommandKind.LAND):
+                self.shaper.deactivate()
+            if kind is CommandKind.ATTITUDE:
+                self.shaper.deactivate()
+            self._mode = kind
+        # landed detector: weight on wheels and nearly still for 0.3 s
+        still = abs(body.vel_ned_m_s[2]) < 0.3 and math.hypot(*body.vel_ned_m_s[:2]) < 0.5
+        if body.weight_on_wheels and still:
+            self._landed_s += self.dt_phys_s
+        else:
+            self._landed_s = 0.0
+        if self._landed_s >= 0.3:
+            self._landed = True
+        elif not body.weight_on_wheels:
+            self._landed = False
+
+    def _ground_idle(self, body: BodyState) -> MotorOutput:
+        self.shaper.deactivate()
+        self.pos_ctl.reset_integrators()
+        self.rate_ctl.reset_integrators()
+        return self.mixer.idle()
+
+    def _control(self, cmd: FlightCommand, body: BodyState) -> MotorOutput:
+        dt = self.dt_phys_s
+        kind = cmd.kind
+        if kind is CommandKind.IDLE:
+            return self._ground_idle(body)
+        if kind is CommandKind.ATTITUDE:
+            thrust_n = self.af.collective_to_thrust_n(cmd.thrust)
+            if body.weight_on_wheels and thrust_n < 0.8 * self.af.mass_kg * 9.80665:
+                return self._ground_idle(body)
+            if cmd.q_wxyz is not None:
+                yaw_ff = cmd.yaw_rate_rad_s if cmd.yaw_rate_rad_s is not None and math.isfinite(
+                    cmd.yaw_rate_rad_s) else 0.0
+                rates_sp = self.att_ctl.update(body.q_wxyz, tuple(cmd.q_wxyz), yaw_ff)
+            else:
+                rates_sp = tuple(cmd.body_rates_rad_s)
+            return self._rates_to_motors(dt, rates_sp, body, thrust_n)
+        # TRAJECTORY or LAND
+        pos_sp, vel_sp, acc_sp = cmd.pos_ned_m, cmd.vel_ned_m_s, cmd.acc_ned_m_s2
+        yaw_sp, yaw_rate_sp = cmd.yaw_rad, cmd.yaw_rate_rad_s
+        extra_vz = 0.0
+        if kind is CommandKind.LAND:
+            if self._landed:
+                return self._ground_idle(body)
+            hold = self._land_hold_ne or (body.pos_ned_m[0], body.pos_ned_m[1])
+            pos_sp = (hold[0], hold[1], math.nan)
+            vel_sp = (0.0, 0.0, self.config.land_speed_m_s)
+            acc_sp = None
+            yaw_sp, yaw_rate_sp = None, None
+            extra_vz = self.config.land_speed_m_s
+        if self._landed or body.weight_on_wheels:
+            if not self._wants_climb(pos_sp, vel_sp, acc_sp, body):
+                return self._ground_idle(body)
+        if not self.shaper.active:
+            self.shaper.reset(body.pos_ned_m, body.vel_ned_m_s, self._acc, body.yaw_rad,
+                              body.rates_frd_rad_s[2])
+        if kind is CommandKind.LAND:
+            lim = self.shaper.limits
+            if lim.max_vel_m_s[2] < extra_vz:
+                self.shaper._limits[2] = extra_vz   # land speed overrides the profile's z limit
+        ref = self.shaper.update(pos_sp, vel_sp, acc_sp, yaw_sp, yaw_rate_sp)
+        self.last_reference = ref
+        pos_c = tuple(pos_sp is not None and math.isfinite(pos_sp[i]) for i in range(3))
+        vel_c = tuple(pos_c[i] or (vel_sp is not None and math.isfinite(vel_sp[i])) for i in range(3))
+        # acceleration-only axes: no velocity loop
+        vel_c = tuple(vel_c[i] or not (acc_sp is not None and math.isfinite(acc_sp[i])) for i in range(3))
+        att = self.pos_ctl.update(dt, ref, body.pos_ned_m, body.vel_ned_m_s, self._acc, self.shaper.limits,
+                                  pos_controlled=pos_c, vel_controlled=vel_c, extra_vel_limit_z_m_s=extra_vz)
+        rates_sp = self.att_ctl.update(body.q_wxyz, att.q_wxyz, att.yaw_rate_ff_rad_s)
+        return self._rates_to_motors(dt, rates_sp, body, att.thrust_n)
+
+    def _wants_climb(self, pos_sp, vel_sp, acc_sp, body: BodyState) -> bool:
+        z = body.pos_ned_m[2]
+        if pos_sp is not None and math.isfinite(pos_sp[2]):
+            return pos_sp[2] < z - 0.1
+        if vel_sp is not None and math.isfinite(vel_sp[2]):
+            return vel_sp[2] < -0.05
+        if acc_sp is not None and math.isfinite(acc_sp[2]):
+            return acc_sp[2] < -0.1
+        return False
+
+    def _rates_to_motors(self, dt: float, rates_sp, body: BodyState, thrust_n: float) -> MotorOutput:
+        torque = self.rate_ctl.update(dt, rates_sp, body.rates_frd_rad_s, saturated=self._motor.saturated)
+        return self.mixer.mix(thrust_n, torque)
+
+    def _make_state(self, b: BodyState) -> VehicleState:
+        on_ground = self._landed or (b.weight_on_wheels and abs(b.vel_ned_m_s[2]) < 0.3
+                                     and self._motor.collective <= self.af.idle_throttle + 1e-6)
+        return VehicleState(
+            time_s=b.time_s, pos_ned_m=b.pos_ned_m, vel_ned_m_s=b.vel_ned_m_s,
+            acc_ned_m_s2=self._acc, q_wxyz=b.q_wxyz, rates_frd_rad_s=b.rates_frd_rad_s,
+            roll_rad=b.roll_rad, pitch_rad=b.pitch_rad, yaw_rad=b.yaw_rad, on_ground=bool(on_ground),
+            thrust=self._motor.collective, battery_voltage_v=self.battery.voltage_v,
+            battery_current_a=self.battery.current_a, battery_remaining=self.battery.remaining,
+            collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force)
+
+
+__all__ = ["SimVehicle", "VehicleConfig", "load_vehicle_config", "parse_vehicle_config",
+           "validate_command", "DEFAULT_VEHICLE_CONFIG"]
