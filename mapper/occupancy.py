@@ -1,0 +1,386 @@
+"""The occupancy voxel map: a dense log-odds grid over a fixed box in local NED, with free and unknown space.
+
+What it is for: the seed's "3D grid-map continuously updated from stereo" that the path planner plans on
+(it satisfies ``planner.types.ClearanceMap`` without importing the planner) and the path monitor watches.
+
+Consumes: point clouds in local NED with the camera origin they were seen from (``insert_rays``), or
+the prior (``mapper.prior``).  Produces: per-point cell states, clearance (distance to the nearest
+occupied cell, ``mapper.clearance``), unknown fraction and collision tests along segments, and after each
+update a ``MapChange`` (version + dirty box) so that only affected paths are re-checked.
+
+Model: OctoMap's (Hornung et al. 2013) occupancy update: each ray end adds log-odds ``logit(prob_hit)``
+to its cell, each cell the ray crosses before it adds ``logit(prob_miss)`` (free-space carving), values
+clamped to [logit(clamp_min), logit(clamp_max)]; a hit wins over a miss in the same scan.  Rays longer
+than ``max_range_m`` are cut there and carve free space only.  Storage: one int8 per cell, log-odds in
+units of ``LOGODDS_QUANTUM`` (0.05), -128 = never observed (unknown).  The dense grid was chosen over
+OctoMap (``pyoctomap``) and open3d's VoxelBlockGrid by measurement: ``asv bench mapper`` prints the
+side-by-side figures.
+
+Traversal: exact 3D DDA compiled with numba (``mapper.raycast``), rays deduplicated by end cell, one
+update per cell per scan (as OctoMap's key sets); queries are vectorized numpy.  Thread safety: every public method holds one
+lock, so a worker thread may integrate while another thread queries.
+
+Config: ``mapper.config.MapperConfig``.  Bounds are a fixed box (no rolling window).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+import numpy as np
+
+from mapper.clearance import ClearanceField
+from mapper.config import LOGODDS_QUANTUM, MapperConfig
+from mapper.raycast import insert_scan
+from mapper.types import CellState, MapChange, MapSummary
+
+UNKNOWN_Q = -128
+_HISTORY = 256
+
+
+class OccupancyMap:
+    """Dense log-odds voxel map; see the module docstring.  All points are (N, 3) local NED metres."""
+
+    def __init__(self, config: MapperConfig = MapperConfig(), bounds_min_ned_m=None, bounds_max_ned_m=None):
+        config.validate()
+        bmin = bounds_min_ned_m if bounds_min_ned_m is not None else config.bounds_min_ned_m
+        bmax = bounds_max_ned_m if bounds_max_ned_m is not None else config.bounds_max_ned_m
+        if bmin is None or bmax is None:
+            raise ValueError("OccupancyMap needs bounds: from the config or as arguments (or use from_world)")
+        bmin = np.asarray(bmin, dtype=float).reshape(3)
+        bmax = np.asarray(bmax, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(bmin)) and np.all(np.isfinite(bmax)) and np.all(bmax > bmin)):
+            raise ValueError(f"bad map bounds {bmin.tolist()} .. {bmax.tolist()}")
+        self.config = config
+        res = float(config.resolution_m)
+        self._res = res
+        self._shape = tuple(int(max(1, np.ceil((bmax[i] - bmin[i]) / res - 1e-9))) for i in range(3))
+        self._bmin = bmin.copy()
+        self._bmax = bmin + np.asarray(self._shape) * res
+        n = int(np.prod(self._shape))
+        if n > 2_000_000_000:
+            raise ValueError(f"map of {self._shape} cells is too large; raise resolution_m or shrink bounds")
+        self._lo = np.full(n, UNKNOWN_Q, dtype=np.int8)  # flat, C order (north, east, down)
+        self._strides = np.array([self._shape[1] * self._shape[2], self._shape[2], 1], dtype=np.int64)
+        self._hit = np.int16(config.hit_q)
+        self._miss = np.int16(config.miss_q)
+        self._cmin = np.int16(config.clamp_min_q)
+        self._cmax = np.int16(config.clamp_max_q)
+        self._occ = np.int16(config.occupied_q)
+        self._counts = np.array([0, 0, n], dtype=np.int64)  # free, occupied, unknown
+        self._version = 0
+        self._history: deque[MapChange] = deque(maxlen=_HISTORY)
+        self._last_change = MapChange(0, None, None)
+        self._lock = threading.RLock()
+        self._clear = ClearanceField(self._shape, res, config.max_clearance_m)
+
+    @classmethod
+    def from_world(cls, world, config: MapperConfig = MapperConfig()) -> "OccupancyMap":
+        """An empty (all unknown) map over the world's bounds grown by one cell on every side (so the
+        ground at z = 0, the usual ``max`` z of a world, lies inside it), unless the config gives bounds."""
+        if config.bounds_min_ned_m is not None:
+            return cls(config)
+        pad = config.resolution_m
+        return cls(config, np.asarray(world.bounds_min_ned_m) - pad, np.asarray(world.bounds_max_ned_m) + pad)
+
+    # ---------------------------------------------------------------- ClearanceMap protocol
+    @property
+    def bounds_min_ned_m(self) -> np.ndarray:
+        return self._bmin.copy()
+
+    @property
+    def bounds_max_ned_m(self) -> np.ndarray:
+        return self._bmax.copy()
+
+    @property
+    def resolution_m(self) -> float:
+        return self._res
+
+    def clearance_m(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point's cell to the nearest occupied cell's faces (0 in an occupied cell).
+
+        Capped at ``max_clearance_m``; outside the map bounds 0 (nothing may be planned there).  The value is
+        that of the cell holding the point (centre-to-centre EDT minus half a cell), so it is within
+        ±(√3/2)·resolution of the point's own distance.
+        """
+        flat, inside = self._flat_index(points_ned_m)
+        out = np.zeros(len(inside), dtype=float)
+        with self._lock:
+            self._refresh_clearance()
+            out[inside] = self._clear.lookup(flat[inside])
+        return out
+
+    def unknown_mask(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """True where the point is in a never-observed cell or outside the map."""
+        return self.state_at(points_ned_m) == CellState.UNKNOWN
+
+    # ---------------------------------------------------------------- geometry
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self._shape
+
+    @property
+    def max_clearance_m(self) -> float:
+        return self._clear.cap_m
+
+    @property
+    def version(self) -> int:
+        return self._version
+
+    @property
+    def last_change(self) -> MapChange:
+        return self._last_change
+
+    @property
+    def memory_bytes(self) -> int:
+        return int(self._lo.nbytes + self._clear.nbytes)
+
+    def _cells_of(self, points_ned_m) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
+        ijk = np.floor((p - self._bmin) / self._res).astype(np.int64)
+        finite = np.all(np.isfinite(p), axis=1)
+        inside = finite & np.all((ijk >= 0) & (ijk < np.asarray(self._shape)), axis=1)
+        return ijk, inside
+
+    def _flat_index(self, points_ned_m) -> tuple[np.ndarray, np.ndarray]:
+        ijk, inside = self._cells_of(points_ned_m)
+        flat = np.where(inside, ijk @ self._strides, 0)
+        return flat, inside
+
+    def cell_centers_ned_m(self, flat: np.ndarray) -> np.ndarray:
+        """Centres (K, 3) of cells given by flat index."""
+        flat = np.asarray(flat, dtype=np.int64)
+        ijk = np.stack(np.unravel_index(flat, self._shape), axis=1)
+        return self._bmin + (ijk + 0.5) * self._res
+
+    # ---------------------------------------------------------------- states
+    def _state_of_values(self, v: np.ndarray) -> np.ndarray:
+        s = np.where(v.astype(np.int16) > self._occ, np.int8(CellState.OCCUPIED), np.int8(CellState.FREE))
+        s[v == UNKNOWN_Q] = CellState.UNKNOWN
+        return s.astype(np.int8)
+
+    def state_at(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """``CellState`` of each point's cell as int8 (UNKNOWN outside the map)."""
+        flat, inside = self._flat_index(points_ned_m)
+        out = np.full(len(inside), CellState.UNKNOWN, dtype=np.int8)
+        with self._lock:
+            out[inside] = self._state_of_values(self._lo[flat[inside]])
+        return out
+
+    def occupied_mask(self, points_ned_m: np.ndarray) -> np.ndarray:
+        return self.state_at(points_ned_m) == CellState.OCCUPIED
+
+    def probability_at(self, points_ned_m: np.ndarray) -> np.ndarray:
+        """Occupancy probability of each point's cell (0.5 for unknown or outside)."""
+        flat, inside = self._flat_index(points_ned_m)
+        out = np.full(len(inside), 0.5)
+        with self._lock:
+            v = self._lo[flat[inside]].astype(float)
+        known = v != UNKNOWN_Q
+        pv = np.full(len(v), 0.5)
+        pv[known] = 1.0 / (1.0 + np.exp(-v[known] * LOGODDS_QUANTUM))
+        out[inside] = pv
+        return out
+
+    def counts(self) -> tuple[int, int, int]:
+        """(n_occupied, n_free, n_unknown) cells."""
+        with self._lock:
+            free, occ, unk = (int(x) for x in self._counts)
+        return occ, free, unk
+
+    def known_fraction(self) -> float:
+        occ, free, unk = self.counts()
+        return (occ + free) / float(occ + free + unk)
+
+    def summary(self) -> MapSummary:
+        occ, free, unk = self.counts()
+        return MapSummary(self._version, self._res, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()),
+                          self._shape, occ, free, unk, self.memory_bytes)
+
+    def occupied_centers_ned_m(self) -> np.ndarray:
+        """Centres (K, 3) of every occupied cell."""
+        with self._lock:
+            flat = np.flatnonzero(self._lo > self._occ)
+        return self.cell_centers_ned_m(flat)
+
+    def occupied_grid(self) -> np.ndarray:
+        """Boolean (nx, ny, nz) occupied grid (a copy)."""
+        with self._lock:
+            return (self._lo > self._occ).reshape(self._shape)
+
+    # ---------------------------------------------------------------- segment queries
+    def _segment_samples(self, a, b) -> tuple[np.ndarray, np.ndarray]:
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
+        if a.shape != b.shape:
+            raise ValueError(f"segment ends differ in shape: {a.shape} vs {b.shape}")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ValueError("segment ends must be finite")
+        lengths = np.linalg.norm(b - a, axis=1)
+        counts = np.maximum(2, np.ceil(lengths / (0.5 * self._res)).astype(np.int64) + 1)
+        seg = np.repeat(np.arange(len(a)), counts)
+        starts = np.cumsum(counts) - counts
+        k = np.arange(int(counts.sum())) - np.repeat(starts, counts)
+        t = k / np.repeat(counts - 1, counts)
+        pts = a[seg] + (b - a)[seg] * t[:, None]
+        return pts, seg
+
+    def unknown_fraction(self, a, b) -> np.ndarray | float:
+        """Fraction of each segment a→b (sampled at half a cell) lying in unknown space."""
+        scalar = np.asarray(a).ndim == 1
+        pts, seg = self._segment_samples(a, b)
+        unk = self.unknown_mask(pts).astype(float)
+        n = np.bincount(seg)
+        frac = np.bincount(seg, weights=unk, minlength=len(n)) / n
+        return float(frac[0]) if scalar else frac
+
+    def segment_collides(self, a, b, radius_m: float, *, unknown_is_obstacle: bool = False) -> np.ndarray | bool:
+        """True where segment a→b passes closer than ``radius_m`` to an occupied cell (or leaves the map).
+
+        ``radius_m`` must not exceed ``max_clearance_m``.  With ``unknown_is_obstacle`` unknown cells count
+        as occupied too.
+        """
+        if not np.isfinite(radius_m) or radius_m < 0 or radius_m > self.max_clearance_m:
+            raise ValueError(f"radius_m {radius_m} must be within [0, max_clearance_m={self.max_clearance_m}]")
+        scalar = np.asarray(a).ndim == 1
+        pts, seg = self._segment_samples(a, b)
+        bad = self.clearance_m(pts) < radius_m
+        if radius_m == 0:
+            bad = self.occupied_mask(pts)
+            _, inside = self._cells_of(pts)
+            bad |= ~inside
+        if unknown_is_obstacle:
+            bad |= self.unknown_mask(pts)
+        hit = np.bincount(seg, weights=bad.astype(float)) > 0
+        return bool(hit[0]) if scalar else hit
+
+    # ---------------------------------------------------------------- changes
+    def changes_since(self, version: int) -> MapChange:
+        """Union of every change after ``version`` (a full-map change if the history no longer reaches)."""
+        with self._lock:
+            if version >= self._version:
+                return MapChange(self._version, None, None)
+            if not self._history or self._history[0].version > version + 1:
+                return MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()),
+                                 n_changed=-1)
+            lo = np.full(3, np.inf)
+            hi = np.full(3, -np.inf)
+            n = occ = free = 0
+            for ch in self._history:
+                if ch.version <= version or ch.empty:
+                    continue
+                lo = np.minimum(lo, ch.dirty_min_ned_m)
+                hi = np.maximum(hi, ch.dirty_max_ned_m)
+                n += ch.n_changed
+                occ += ch.n_became_occupied
+                free += ch.n_became_free
+            if n == 0:
+                return MapChange(self._version, None, None)
+            return MapChange(self._version, tuple(lo.tolist()), tuple(hi.tolist()), n, occ, free)
+
+    # ---------------------------------------------------------------- updates
+    def _record(self, flat: np.ndarray, old: np.ndarray, n_rays: int, n_hits: int) -> MapChange:
+        """Record the state changes of cells (flat, with their old values) after a write."""
+        old_s = self._state_of_values(old)
+        new_s = self._state_of_values(self._lo[flat])
+        changed = old_s != new_s
+        cflat, first = np.unique(flat[changed], return_index=True)
+        return self._record_changes(cflat, old_s[changed][first], new_s[changed][first], n_rays, n_hits)
+
+    def _record_changes(self, cflat: np.ndarray, o: np.ndarray, nw: np.ndarray, n_rays: int,
+                        n_hits: int) -> MapChange:
+        """Counts, dirty boxes, version and history from distinct changed cells.  Caller holds the lock."""
+        self._version += 1
+        if len(cflat) == 0:
+            ch = MapChange(self._version, None, None, n_rays=n_rays, n_hits=n_hits)
+        else:
+            for s in (CellState.FREE, CellState.OCCUPIED, CellState.UNKNOWN):
+                self._counts[int(s)] += int(np.count_nonzero(nw == s)) - int(np.count_nonzero(o == s))
+            ijk = np.stack(np.unravel_index(cflat, self._shape), axis=1)
+            i0, i1 = ijk.min(axis=0), ijk.max(axis=0)
+            occ_changed = (o == CellState.OCCUPIED) != (nw == CellState.OCCUPIED)
+            if np.any(occ_changed):
+                oj = ijk[occ_changed]
+                self._clear.mark_dirty(oj.min(axis=0), oj.max(axis=0))
+            ch = MapChange(self._version, tuple((self._bmin + i0 * self._res).tolist()),
+                           tuple((self._bmin + (i1 + 1) * self._res).tolist()), int(len(cflat)),
+                           int(np.count_nonzero((nw == CellState.OCCUPIED) & (o != CellState.OCCUPIED))),
+                           int(np.count_nonzero((nw == CellState.FREE) & (o != CellState.FREE))),
+                           n_rays, n_hits)
+        self._history.append(ch)
+        self._last_change = ch
+        return ch
+
+    def insert_rays(self, origin_ned_m, points_ned_m, *, max_range_m: float | None = None) -> MapChange:
+        """Integrate one scan: rays from ``origin_ned_m`` to each of the (N, 3) points.
+
+        Non-finite points are skipped; points nearer than ``min_range_m`` are ignored; rays longer than
+        ``max_range_m`` carve free space up to that range and add no hit.  Returns the ``MapChange``.
+        """
+        o = np.asarray(origin_ned_m, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(o)):
+            raise ValueError(f"ray origin must be finite, got {o.tolist()}")
+        p = np.ascontiguousarray(np.asarray(points_ned_m, dtype=np.float64).reshape(-1, 3))
+        max_r = self.config.max_range_m if max_range_m is None else float(max_range_m)
+        if not (np.isfinite(max_r) and max_r > 0):
+            raise ValueError(f"max_range_m must be positive, got {max_r}")
+        nx, ny, nz = self._shape
+        with self._lock:
+            flat, old_s, new_s, n_rays, n_hits = insert_scan(
+                self._lo, nx, ny, nz, self._bmin, self._res, o, p, float(self.config.min_range_m), max_r,
+                int(self._hit), int(self._miss), int(self._cmin), int(self._cmax), int(self._occ))
+            if n_rays < 0:
+                raise ValueError("scan too large for one insertion (points beyond max_range_m of the origin?)")
+            return self._record_changes(flat, old_s, new_s, int(n_rays), int(n_hits))
+
+    def set_values(self, flat: np.ndarray, logodds: float | None) -> MapChange:
+        """Set cells (flat indices) to a log-odds value (None = unknown): for priors and edits."""
+        flat = np.asarray(flat, dtype=np.int64).ravel()
+        if len(flat) and (flat.min() < 0 or flat.max() >= self._lo.size):
+            raise ValueError("cell index outside the map")
+        q = UNKNOWN_Q if logodds is None else int(np.clip(round(logodds / LOGODDS_QUANTUM),
+                                                          self._cmin, self._cmax))
+        with self._lock:
+            old = self._lo[flat].astype(np.int16)
+            self._lo[flat] = np.int8(q)
+            return self._record(flat, old, 0, 0)
+
+    def fill_unknown(self, logodds: float) -> MapChange:
+        """Give every still-unknown cell a log-odds value (e.g. a prior that the rest is free)."""
+        with self._lock:
+            flat = np.flatnonzero(self._lo == UNKNOWN_Q)
+        return self.set_values(flat, logodds)
+
+    # ---------------------------------------------------------------- raw access (snapshots)
+    def logodds_array(self) -> np.ndarray:
+        """A copy of the raw int8 grid (nx, ny, nz), quantum ``LOGODDS_QUANTUM``, -128 unknown."""
+        with self._lock:
+            return self._lo.reshape(self._shape).copy()
+
+    def load_logodds_array(self, grid: np.ndarray, version: int | None = None) -> None:
+        """Replace the whole grid (same shape) from ``logodds_array``'s format."""
+        grid = np.asarray(grid)
+        if grid.shape != self._shape or grid.dtype != np.int8:
+            raise ValueError(f"grid is {grid.shape} {grid.dtype}, map needs {self._shape} int8")
+        with self._lock:
+            self._lo[:] = grid.ravel()
+            unk = int(np.count_nonzero(self._lo == UNKNOWN_Q))
+            occ = int(np.count_nonzero(self._lo > self._occ))
+            self._counts[:] = (self._lo.size - unk - occ, occ, unk)
+            self._version = max(self._version + 1, int(version or 0))
+            ch = MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()), -1)
+            self._history.append(ch)
+            self._last_change = ch
+            self._clear.mark_all_dirty()
+
+    # ---------------------------------------------------------------- clearance upkeep
+    def _refresh_clearance(self) -> None:
+        if self._clear.dirty:
+            self._clear.refresh(lambda sl: self._lo.reshape(self._shape)[sl] > self._occ)
+
+    def refresh_clearance(self) -> None:
+        """Bring the clearance field up to date now (queries do it lazily otherwise)."""
+        with self._lock:
+            self._refresh_clearance()
+
