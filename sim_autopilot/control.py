@@ -248,11 +248,14 @@ class SetpointShaper:
     reference never jumps (bumpless switching).
     """
 
-    def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5):
+    def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5,
+                 transition_jerk_m_s3: float = 5.0):
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a finite number > 0, got {dt_s!r}")
         self.dt_s = dt_s
         self.limit_tau_s = limit_tau_s
+        self.transition_jerk_m_s3 = transition_jerk_m_s3
+        self._transition_jerk: list[float] | None = None
         self._target_limits = limits
         self._limits = limits.as_list()
         self._otg = ruckig.Ruckig(4, dt_s)
@@ -268,6 +271,14 @@ class SetpointShaper:
         return ControlLimits.from_list(self._limits)
 
     def set_limits(self, limits: ControlLimits) -> None:
+        """Change limits; until they have slewed to the new values the reference's jerk is bounded by
+        the smaller of the two profiles' jerks and ``transition_jerk_m_s3`` (bumpless switching)."""
+        if limits == self._target_limits:
+            return
+        old = self.limits
+        jt = self.transition_jerk_m_s3
+        self._transition_jerk = [min(a, b, jt) for a, b in zip(
+            [*old.max_jerk_m_s3, old.yaw_max_jerk_rad_s3], [*limits.max_jerk_m_s3, limits.yaw_max_jerk_rad_s3])]
         self._target_limits = limits
 
     @property
@@ -293,9 +304,16 @@ class SetpointShaper:
         tgt = self._target_limits.as_list()
         k = 1.0 - math.exp(-self.dt_s / self.limit_tau_s)
         cur = self._limits
+        done = True
         for i, t in enumerate(tgt):
             d = t - cur[i]
-            cur[i] = t if abs(d) <= 1e-9 * max(1.0, abs(t)) else cur[i] + k * d
+            if abs(d) <= 1e-4 * max(1.0, abs(t)):
+                cur[i] = t
+            else:
+                cur[i] += k * d
+                done = False
+        if done and self._transition_jerk is not None:
+            self._transition_jerk = None
 
     def update(self, pos_ned_m: Vec3 | None, vel_ned_m_s: Vec3 | None, acc_ned_m_s2: Vec3 | None,
                yaw_rad: float | None, yaw_rate_rad_s: float | None) -> Reference:
@@ -349,19 +367,32 @@ class SetpointShaper:
         inp.target_position = tp
         inp.target_velocity = tv
         inp.target_acceleration = ta
+        cur_a = list(inp.current_acceleration)
         res = self._otg.update(inp, self._out)
         out = self._out
+        dt = self.dt_s
+        jerk_cap = self._transition_jerk
         if res in (ruckig.Result.Working, ruckig.Result.Finished):
-            out.pass_to_input(inp)
+            new_a = list(out.new_acceleration)
+            if jerk_cap is None or all(abs(new_a[i] - cur_a[i]) <= jerk_cap[i] * dt * (1 + 1e-9)
+                                       for i in range(4)):
+                out.pass_to_input(inp)
+                new_a = None
         else:
-            # never leave the vehicle without a reference: coast the reference at constant velocity,
-            # bleed acceleration, and let the next step retry from there
+            # never leave the vehicle without a reference: bring the acceleration to zero (jerk-
+            # limited), coast, and let the next step retry from there
             self.failures += 1
-            dt = self.dt_s
-            p = [cur_p[i] + cur_v[i] * dt for i in range(4)]
+            new_a = [0.0] * 4
+            if jerk_cap is None:
+                jerk_cap = [min(j, self.transition_jerk_m_s3) for j in jmax]
+        if new_a is not None:
+            # jerk-limit the step ourselves and integrate (profile transition or fallback)
+            a = [cur_a[i] + _clip(new_a[i] - cur_a[i], -jerk_cap[i] * dt, jerk_cap[i] * dt) for i in range(4)]
+            v = [cur_v[i] + 0.5 * (cur_a[i] + a[i]) * dt for i in range(4)]
+            p = [cur_p[i] + cur_v[i] * dt + (2 * cur_a[i] + a[i]) * dt * dt / 6.0 for i in range(4)]
             inp.current_position = p
-            inp.current_velocity = [_clip(cur_v[i], -vmax[i], vmax[i]) for i in range(4)]
-            inp.current_acceleration = [0.0] * 4
+            inp.current_velocity = v
+            inp.current_acceleration = a
         pos = tuple(inp.current_position)
         vel = tuple(inp.current_velocity)
         acc = list(inp.current_acceleration)
@@ -460,16 +491,17 @@ class PositionControl:
 def attitude_from_body_z(body_z: Vec3, yaw_rad: float) -> Quat:
     """Attitude whose body z axis is ``body_z`` (NED, unit) and whose heading is ``yaw_rad`` (PX4)."""
     zx, zy, zz = body_z
-    # y_b = z_b x x_c, x_c = heading direction in the horizontal plane
+    # PX4 bodyzToAttitude: y_C = heading's right vector, x_B = y_C x z_B, y_B = z_B x x_B
     cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
-    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx
-    n = math.sqrt(yx * yx + yy * yy + yz * yz)
-    if n < 1e-6:
-        yx, yy, yz, n = -cy, cx, 0.0, 1.0
-    yx, yy, yz = yx / n, yy / n, yz / n
-    if zz > 0:   # upside-down thrust direction is never commanded, but keep the frame right-handed
-        pass
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    ycx, ycy, ycz = -cy, cx, 0.0
+    xx, xy, xz = ycy * zz - ycz * zy, ycz * zx - ycx * zz, ycx * zy - ycy * zx
+    n = math.sqrt(xx * xx + xy * xy + xz * xz)
+    if n < 1e-6:    # thrust axis horizontal along the heading's right vector: keep any x
+        xx, xy, xz, n = cx, cy, 0.0, 1.0
+    if zz < 0:      # upside-down thrust direction (never commanded): PX4 flips x
+        xx, xy, xz = -xx, -xy, -xz
+    xx, xy, xz = xx / n, xy / n, xz / n
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
     # rotation matrix columns x_b, y_b, z_b  ->  quaternion
     r00, r01, r02 = xx, yx, zx
     r10, r11, r12 = xy, yy, zy

@@ -149,6 +149,19 @@ class JsbsimQuad:
         self.state = self._read()
         return self.state
 
+    def spin_up(self, throttle: float, duration_s: float = 0.5) -> BodyState:
+        """Bring the rotors to ``throttle`` while a balancing force holds the vehicle where it is (an
+        in-air start that begins hovering, not falling).  Simulation time does not advance."""
+        t = self.time_s
+        mass_kg = self._fdm["inertia/mass-slugs"] * 14.59390294
+        for _ in range(int(duration_s * self.rate_hz)):
+            lift = sum(self.state.rotor_thrust_n)
+            self.step((throttle,) * 4, (0.0, 0.0, lift - mass_kg * 9.80665))
+        n, e, d = self.state.pos_ned_m
+        self._time0 = t - self._fdm.get_sim_time()
+        self.state = self._read()
+        return self.state
+
     # -- stepping -------------------------------------------------------------------------------
 
     def step(self, throttles, force_ned_n=(0.0, 0.0, 0.0)) -> BodyState:

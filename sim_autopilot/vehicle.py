@@ -213,6 +213,8 @@ class SimVehicle:
     def reset(self, pos_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> VehicleState:
         """Put the vehicle at rest at a pose (down >= -0.2 m: on the ground)."""
         body = self.dyn.reset(pos_ned_m, yaw_rad)
+        if not body.weight_on_wheels:
+            body = self.dyn.spin_up(self.af.thrust_n_to_collective(self.af.mass_kg * 9.80665))
         self._last_good = body
         self.shaper.deactivate()
         self.pos_ctl.reset_integrators()
