@@ -46,24 +46,31 @@ class StereoConfig:
     num_disparities_px: disparity search range in *input* pixels (rounded up to a multiple of 16 at
     the match scale); sets the nearest measurable depth, fx * B / num_disparities_px.
     min_disparity_px: first disparity searched (input px).  block_size_px: matching window (odd, at
-    the match scale, 3..21).  uniqueness_pct: best cost must beat the second best by this (0..100).
+    the match scale, 3..21).  p1_per_px, p2_per_px: SGM smoothness penalties for disparity changes of
+1 px and of more, per pixel of the window (P = value * block_size_px**2, P2 > P1; smaller P1
+follows slanted surfaces better).  uniqueness_pct: best cost must beat the second best by this (0..100).
     speckle_window_px: blobs of disparity smaller than this (px at match scale) are removed; 0 = off.
     speckle_range_px: disparity variation allowed inside a blob.  lr_max_diff_px: left-right check
-    tolerance (px at match scale); negative = off.  min_depth_m, max_depth_m: points outside are
+    tolerance (px at match scale); negative = off.  min_texture: pixels whose 7x7 neighbourhood (match
+    scale) has a grey-level standard deviation below this get no disparity (SGM otherwise spreads
+    disparities into sky and blank walls: phantom obstacles); 0 = off.  min_depth_m, max_depth_m: points outside are
     dropped (max also bounds stereo's depth noise, which grows with depth squared).
     stride_px: keep every stride-th pixel in each direction.  outlier: "none", "statistical" or
     "radius" (open3d); outlier_neighbours, outlier_std_ratio, outlier_radius_m: their parameters.
     """
 
     method: str = "sgbm3way"
-    scale: float = 1.0
+    scale: float = 0.5
     num_disparities_px: int = 64
     min_disparity_px: int = 0
     block_size_px: int = 5
+    p1_per_px: int = 2
+    p2_per_px: int = 8
     uniqueness_pct: int = 10
     speckle_window_px: int = 100
     speckle_range_px: int = 2
     lr_max_diff_px: int = 1
+    min_texture: float = 1.0
     min_depth_m: float = 0.3
     max_depth_m: float = 12.0
     stride_px: int = 1
@@ -79,16 +86,19 @@ class StereoConfig:
         if self.outlier not in OUTLIER_FILTERS:
             raise ValueError(f"stereo.outlier must be one of {OUTLIER_FILTERS}, got {self.outlier!r}")
         ints = (("num_disparities_px", 16, 1024), ("min_disparity_px", -512, 512), ("block_size_px", 3, 21),
+                ("p1_per_px", 0, 256), ("p2_per_px", 1, 1024),
                 ("uniqueness_pct", 0, 100), ("speckle_window_px", 0, 10000), ("speckle_range_px", 0, 64),
                 ("lr_max_diff_px", -1, 64), ("stride_px", 1, 64), ("outlier_neighbours", 1, 200))
         for name, lo, hi in ints:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
                 raise ValueError(f"stereo.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        if self.p2_per_px <= self.p1_per_px:
+            raise ValueError("stereo.p2_per_px must exceed stereo.p1_per_px")
         if self.block_size_px % 2 == 0:
             raise ValueError(f"stereo.block_size_px must be odd, got {self.block_size_px}")
         floats = (("scale", 0.25, 1.0), ("min_depth_m", 0.0, 1e3), ("max_depth_m", 0.01, 1e4),
-                  ("outlier_std_ratio", 0.1, 100.0), ("outlier_radius_m", 1e-3, 100.0))
+                  ("outlier_std_ratio", 0.1, 100.0), ("min_texture", 0.0, 100.0), ("outlier_radius_m", 1e-3, 100.0))
         for name, lo, hi in floats:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
@@ -166,6 +176,13 @@ def rectification_for(calibration: StereoCalibration, width: int, height: int) -
     return Rectification(ml, mr, cal, r1.T.copy())
 
 
+def _local_std(img: np.ndarray, win: int = 7) -> np.ndarray:
+    f = img.astype(np.float32)
+    mean = cv2.boxFilter(f, -1, (win, win))
+    sq = cv2.boxFilter(f * f, -1, (win, win))
+    return np.sqrt(np.maximum(sq - mean * mean, 0.0))
+
+
 def _gray(img: np.ndarray) -> np.ndarray:
     if img.ndim == 3 and img.shape[2] == 3:
         return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
@@ -192,7 +209,8 @@ class StereoMatcher:
         else:
             mode = cv2.STEREO_SGBM_MODE_SGBM_3WAY if config.method == "sgbm3way" else cv2.STEREO_SGBM_MODE_SGBM
             m = cv2.StereoSGBM_create(minDisparity=self._min_disp, numDisparities=self._num_disp,
-                                      blockSize=bs, P1=8 * bs * bs, P2=32 * bs * bs, preFilterCap=63,
+                                      blockSize=bs, P1=config.p1_per_px * bs * bs,
+                                      P2=config.p2_per_px * bs * bs, preFilterCap=63,
                                       uniquenessRatio=config.uniqueness_pct, mode=mode)
         m.setSpeckleWindowSize(config.speckle_window_px)
         m.setSpeckleRange(config.speckle_range_px)
@@ -224,7 +242,10 @@ class StereoMatcher:
             gr = cv2.resize(gr, size, interpolation=cv2.INTER_AREA)
         raw = self._matcher.compute(gl, gr)
         disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
-        disp[raw < self._min_disp * 16] = np.nan
+        invalid = raw < self._min_disp * 16
+        if self.config.min_texture > 0:
+            invalid |= _local_std(gl) < np.float32(self.config.min_texture)
+        disp[invalid] = np.nan
         return disp
 
     def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
