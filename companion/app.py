@@ -47,6 +47,7 @@ class CompanionApp:
         self.components: list[Any] = []
         self._stop = asyncio.Event()
         self.stop_reason = ""
+        self._early: list = []
         self.events = EventRecorder(self.bus, None if run_dir is None else run_dir / "events.jsonl", self.zenoh,
                                     clock=clock)
         system.on_event(self.events.on_bridge_event)
@@ -60,6 +61,10 @@ class CompanionApp:
         if self.zenoh is not None:
             self.add(TelemetryPublisher(self.zenoh, system, config.telemetry, clock=clock, vehicle_id=vid))
             self.add(self.operator)
+
+    def replay_bridge_events(self, events) -> None:
+        """Bridge events from before the app existed (``System.connect``'s), recorded once it starts."""
+        self._early = list(events)
 
     def add(self, component: Any) -> Any:
         if not (hasattr(component, "start") and hasattr(component, "stop")):
@@ -83,6 +88,8 @@ class CompanionApp:
                 for c in self.components:
                     await c.start(tg)
                     started.append(c)
+                for ev in self._early:
+                    self.events.on_bridge_event(ev)
                 self.event("started", vehicle_id=self.vehicle_id, components=[type(c).__name__ for c in started])
                 await self._stop.wait()
                 self.event("stopping", reason=self.stop_reason)

@@ -156,12 +156,14 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, on_signal, sig.name)
+    early_events: list | None = []     # bridge events before the app exists (e.g. "connected")
     log.info("connecting", extra={"fields": {"autopilot": b.autopilot_url, "run_dir": str(run_dir),
                                              "speed": cfg.companion.speed}})
     connect = asyncio.ensure_future(System.connect(
         b.autopilot_url, sysid=b.sysid, compid=b.compid, signing=signing, tlog=tlog, clock=clock,
         timeout_s=b.connect_timeout_s, link_timeout_s=b.link_timeout_s, setpoint_rate_hz=b.setpoint_rate_hz,
-        deadman_s=b.deadman_s, command_timeout_s=b.command_timeout_s, command_retries=b.command_retries))
+        deadman_s=b.deadman_s, command_timeout_s=b.command_timeout_s, command_retries=b.command_retries,
+        on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
     waiter = asyncio.ensure_future(stop.wait())
     await asyncio.wait({connect, waiter}, return_when=asyncio.FIRST_COMPLETED)
     if not connect.done():
@@ -190,6 +192,8 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
             print(f"asv companion: zenoh: {exc}", file=sys.stderr)
             return 1
     app = CompanionApp(cfg, clock, system, session, run_dir=run_dir)
+    pending, early_events = early_events or [], None
+    app.replay_bridge_events(pending)
     _extend(app)
 
     async def watch_stop() -> None:
