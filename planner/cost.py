@@ -61,9 +61,8 @@ class ClearanceGrid:
         cc = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         cclear = np.asarray(cmap.clearance_m(cc), dtype=float).reshape(tuple(nb))
         hdc = math.sqrt(3.0) / 2.0 * bs
-        far = max(self.r_eff, config.obstacle_range_m + self.half_diag)
         cls = np.full(tuple(nb), UNFILLED, dtype=np.uint8)
-        cls[cclear - hdc >= far] = 1
+        cls[cclear - hdc >= self.r_eff] = 1
         cls[cclear + hdc - self.half_diag < self.r_eff] = 0
         if self.forbid_unknown:
             offs = np.array([-1 / 3, 0.0, 1 / 3]) * bs
@@ -74,68 +73,107 @@ class ClearanceGrid:
             dil = anyu.copy()
             for ax in range(3):
                 dil |= np.roll(anyu, 1, axis=ax) | np.roll(anyu, -1, axis=ax)
-            mixed = dil & (cls == 1)
-            cls[mixed] = UNFILLED
+            cls[dil & (cls == 1)] = UNFILLED
+        # blocks whose validity is settled but whose clearance matters to the proximity cost
+        cost_far = cclear - hdc >= config.obstacle_range_m + self.half_diag
+        self.filled = np.zeros(tuple(nb), dtype=bool)
+        self.filled[(cls == 0) | ((cls == 1) & cost_far)] = True
         self.coarse_class = cls
-        # fine arrays, initialised from the coarse class
+        # fine arrays, initialised from the coarse class (validity 2 = not filled yet; clearance NaN = idem)
         self.valid = bytearray(self.nx * self.ny * self.nz)
         self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
         v6 = self.valid_np.reshape(nb[0], B, nb[1], B, nb[2], B)
         v6[:] = cls[:, None, :, None, :, None]
         self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
         c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
-        cval = np.where(cls == 1, cclear - hdc, np.where(cls == 0, 0.0, np.nan)).astype(np.float32)
+        cval = np.where(self.filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
         c6[:] = cval[:, None, :, None, :, None]
+        self.clear_flat = self.clear.reshape(-1)
         self.sx = self.ny * self.nz
         self.sy = self.nz
+        self._local = None
 
     # ---- fine blocks ---------------------------------------------------------------------------
-    def fill_block(self, bi: int, bj: int, bk: int) -> None:
-        if self.coarse_class[bi, bj, bk] != UNFILLED:
-            return
+    def _block_points(self, blocks: np.ndarray) -> np.ndarray:
         B, f = self.B, self.res
-        i0, j0, k0 = bi * B, bj * B, bk * B
-        ax = [self.lo[d] + (np.arange(B) + [i0, j0, k0][d] + 0.5) * f for d in range(3)]
-        pts = np.stack(np.meshgrid(*ax, indexing="ij"), -1).reshape(-1, 3)
-        c = np.asarray(self.map.clearance_m(pts), dtype=float).reshape(B, B, B)
+        if self._local is None:
+            ax = (np.arange(B) + 0.5) * f
+            self._local = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+        base = self.lo + blocks.astype(float) * (B * f)
+        return (base[:, None, :] + self._local[None, :, :]).reshape(-1, 3)
+
+    def fill_blocks(self, blocks) -> None:
+        """Compute the fine cells of the given (K, 3) block indices in one map query."""
+        blocks = np.asarray(blocks, dtype=np.int64).reshape(-1, 3)
+        if len(blocks) == 0:
+            return
+        blocks = blocks[~self.filled[blocks[:, 0], blocks[:, 1], blocks[:, 2]]]
+        if len(blocks) == 0:
+            return
+        blocks = np.unique(blocks, axis=0)
+        B = self.B
+        pts = self._block_points(blocks)
+        c = np.asarray(self.map.clearance_m(pts), dtype=float).reshape(len(blocks), B, B, B)
         ok = c >= self.r_eff
         if self.forbid_unknown:
-            ok &= ~np.asarray(self.map.unknown_mask(pts), dtype=bool).reshape(B, B, B)
-        self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c
-        self.valid_np.reshape(self.nx, self.ny, self.nz)[i0:i0 + B, j0:j0 + B, k0:k0 + B] = ok
-        self.coarse_class[bi, bj, bk] = 3  # filled
-        self.block_fills += 1
+            ok &= ~np.asarray(self.map.unknown_mask(pts), dtype=bool).reshape(len(blocks), B, B, B)
+        v3 = self.valid_np.reshape(self.nx, self.ny, self.nz)
+        for n, (bi, bj, bk) in enumerate(blocks):
+            i0, j0, k0 = bi * B, bj * B, bk * B
+            self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c[n]
+            if self.coarse_class[bi, bj, bk] == UNFILLED:
+                v3[i0:i0 + B, j0:j0 + B, k0:k0 + B] = ok[n]
+                self.coarse_class[bi, bj, bk] = 3
+            self.filled[bi, bj, bk] = True
+        self.block_fills += len(blocks)
+
+    def fill_block(self, bi: int, bj: int, bk: int) -> None:
+        if not self.filled[bi, bj, bk]:
+            self.fill_blocks(np.array([[bi, bj, bk]]))
 
     def fill_at_index(self, idx: int) -> None:
         i, rem = divmod(idx, self.sx)
         j, k = divmod(rem, self.sy)
         self.fill_block(i // self.B, j // self.B, k // self.B)
 
+    def fill_all(self, chunk_blocks: int = 256) -> int:
+        """Fill every block that is not settled yet (an eager alternative to the lazy fills)."""
+        todo = np.argwhere(~self.filled)
+        for s in range(0, len(todo), chunk_blocks):
+            self.fill_blocks(todo[s:s + chunk_blocks])
+        return len(todo)
+
+    def _blocks_of(self, idx: np.ndarray) -> np.ndarray:
+        i, rem = np.divmod(idx, self.sx)
+        j, k = np.divmod(rem, self.sy)
+        return np.stack([i // self.B, j // self.B, k // self.B], axis=1)
+
     # ---- vectorized queries ----------------------------------------------------------------------
     def indices(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Flat fine-cell index of each point, and whether it lies inside the grid."""
-        ijk = np.floor((pts - self.lo) * self.inv).astype(np.int64)
-        inside = np.all((ijk >= 0) & (ijk < self.n), axis=1) & np.all(pts <= self.hi, axis=1)
-        ijk = np.clip(ijk, 0, self.n - 1)
-        return ijk[:, 0] * self.sx + ijk[:, 1] * self.sy + ijk[:, 2], inside
-
-    def _ensure(self, idx: np.ndarray) -> None:
-        need = self.valid_np[idx] == UNFILLED
-        if need.any():
-            for v in np.unique(idx[need]):
-                self.fill_at_index(int(v))
+        """Flat fine-cell index of each point, and whether it lies inside the map bounds."""
+        rel = (pts - self.lo) * self.inv
+        inside = (rel >= 0).all(axis=1) & (pts <= self.hi).all(axis=1)
+        ijk = np.minimum(np.maximum(rel.astype(np.int64), 0), self.n - 1)
+        return ijk @ np.array([self.sx, self.sy, 1], dtype=np.int64), inside
 
     def valid_points(self, pts: np.ndarray) -> np.ndarray:
         idx, inside = self.indices(pts)
-        self._ensure(idx)
-        return (self.valid_np[idx] == 1) & inside
+        v = self.valid_np[idx]
+        need = v == UNFILLED
+        if need.any():
+            self.fill_blocks(self._blocks_of(idx[need]))
+            v = self.valid_np[idx]
+        return (v == 1) & inside
 
     def clearance_points(self, pts: np.ndarray) -> np.ndarray:
-        """Grid clearance (cell-centre value; a lower bound in free blocks) of each point."""
+        """Grid clearance (cell-centre value; a lower bound in settled free blocks) of each point."""
         idx, inside = self.indices(pts)
-        self._ensure(idx)
-        c = self.clear.reshape(-1)[idx].astype(float)
-        return np.where(inside, c, 0.0)
+        c = self.clear_flat[idx]
+        need = np.isnan(c)
+        if need.any():
+            self.fill_blocks(self._blocks_of(idx[need]))
+            c = self.clear_flat[idx]
+        return np.where(inside, c.astype(float), 0.0)
 
 
 def densify(points: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:

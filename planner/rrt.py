@@ -57,6 +57,9 @@ class _Checker:
         self.rho2 = (2.0 * (grid.half_diag + config.check_step_m) + grid.res) ** 2
         self.r_near = config.min_clearance_m + config.check_step_m / 2.0
         self.w = config.yaw_weight_m_per_rad
+        self.max_yaw = config.max_yaw_change_rad + 1e-9
+        self.tan2_climb = math.tan(min(config.max_climb_angle_rad, math.pi / 2 - 1e-9)) ** 2 * (1 + 1e-9)
+        self.inv_step = 1.0 / config.check_step_m
         self.checks = 0
 
     def exact_ok(self, x: float, y: float, z: float, need: float) -> bool:
@@ -96,29 +99,37 @@ class _Checker:
         self.checks += 1
         return self.point_ok(s[0], s[1], s[2])
 
-    def motion_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """a, b: (north, east, down, unwrapped yaw rad)."""
-        ok, _ = segment_limits_ok(a, b, self.cfg)
-        if not ok:
+    def motion_ok(self, a, b) -> bool:
+        """a, b: (north, east, down, unwrapped yaw rad) sequences."""
+        return self.motion_ok8(float(a[0]), float(a[1]), float(a[2]), float(a[3]),
+                               float(b[0]), float(b[1]), float(b[2]), float(b[3]))
+
+    def motion_ok8(self, ax: float, ay: float, az: float, ayaw: float,
+                   bx: float, by: float, bz: float, byaw: float) -> bool:
+        if abs(byaw - ayaw) > self.max_yaw:
             return False
-        d = b[:3] - a[:3]
-        L = math.sqrt(float(d @ d))
-        n = max(1, int(math.ceil(L / self.cfg.check_step_m)))
-        if n <= 32:
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        h2 = dx * dx + dy * dy
+        if dz * dz > self.tan2_climb * h2 and dz * dz > 1e-18:
+            return False
+        L = math.sqrt(h2 + dz * dz)
+        n = int(L * self.inv_step) + 1
+        point_ok = self.point_ok
+        if n <= 24:
             for t in range(1, n + 1):
                 u = t / n
-                if not self.point_ok(a[0] + d[0] * u, a[1] + d[1] * u, a[2] + d[2] * u):
+                if not point_ok(ax + dx * u, ay + dy * u, az + dz * u):
                     return False
             return True
         u = (np.arange(1, n + 1) / n)[:, None]
-        pts = a[:3] + d * u
+        pts = np.array([ax, ay, az]) + np.array([dx, dy, dz]) * u
         ok = self.grid.valid_points(pts)
         if ok.all():
             return True
         if not self.special:
             return False
         for p in pts[~ok]:
-            if not self.point_ok(float(p[0]), float(p[1]), float(p[2])):
+            if not point_ok(float(p[0]), float(p[1]), float(p[2])):
                 return False
         return True
 
@@ -127,13 +138,11 @@ class _MotionValidator(ob.MotionValidator):
     def __init__(self, si, checker: _Checker):
         super().__init__(si)
         self._c = checker
-        self._w = checker.w
+        self._iw = 1.0 / checker.w
 
     def checkMotion(self, s1, s2, *rest) -> bool:  # noqa: N802 (OMPL's name)
-        w = self._w
-        a = np.array([s1[0], s1[1], s1[2], s1[3] / w])
-        b = np.array([s2[0], s2[1], s2[2], s2[3] / w])
-        return self._c.motion_ok(a, b)
+        iw = self._iw
+        return self._c.motion_ok8(s1[0], s1[1], s1[2], s1[3] * iw, s2[0], s2[1], s2[2], s2[3] * iw)
 
 
 class _SeedObjective(ob.OptimizationObjective):
@@ -303,7 +312,13 @@ class RefineRRT:
                 return True
             return clock() >= deadline
 
+        solve_end = [deadline]
+
+        def terminate_solve() -> bool:
+            return terminate() or clock() >= solve_end[0]
+
         ptc = ob.PlannerTerminationCondition(terminate)
+        ptc_solve = ob.PlannerTerminationCondition(terminate_solve)
         best: np.ndarray | None = None
         best_cost = CostBreakdown()
         approx: np.ndarray | None = None
@@ -336,11 +351,20 @@ class RefineRRT:
                 break
             planner.clear()
             pdef.clearSolutionPaths()
-            status = planner.solve(ptc)
+            if single:
+                status = planner.solve(ptc)
+            else:
+                solve_end[0] = min(deadline, clock() + cfg.solve_time_max_s)
+                status = planner.solve(ptc_solve)
             iterations += 1
             st = status.getStatus()
             if st == ob.PlannerStatus.EXACT_SOLUTION or st == ob.PlannerStatus.APPROXIMATE_SOLUTION:
                 path = pdef.getSolutionPath()
+                if algo == "refine_rrt" and best is None and st == ob.PlannerStatus.EXACT_SOLUTION:
+                    raw = self._to_array(path, w)
+                    if np.linalg.norm(raw[-1, :3] - g4[:3]) <= cfg.goal_tolerance_m + 1e-9:
+                        raw[-1] = g4
+                        consider(raw)   # the first answer as soon as there is one; refined below
                 if cfg.simplify and algo in ("refine_rrt", "rrtconnect"):
                     simplifier.simplify(path, ptc, True) if algo == "refine_rrt" else simplifier.simplifyMax(path)
                 arr = self._to_array(path, w)

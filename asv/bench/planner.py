@@ -1,0 +1,203 @@
+"""``asv bench planner``: Refine_RRT against OMPL's plain RRTConnect + simplify and an OMPL optimal planner.
+
+For: choosing the planner's default algorithm and showing the issue-5 targets (first-solution p95 <= 30 ms,
+success >= 99 % where a path exists, our cost at 200 ms no worse than either baseline at 1000 ms).
+Consumes: fixed, seeded worlds built here (random boxes and pillars at three densities, a narrow passage,
+the plant world, each also with a block of unknown space), planned on with ``planner.worldmap.SdfMap``
+over the world's exact signed distance.
+Produces: ``Figure`` rows per method and world: success rate, time to first solution p50/p95 (warm
+clearance grid), cost after 50 / 200 / 1000 ms, min clearance; plus the one-off grid preparation time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from asv.bench.report import Figure, percentile
+from mapper.world import GeoOrigin, World, WorldObject, load_world
+from planner.config import PlannerConfig, load_planner_config
+from planner.rrt import RefineRRT
+from planner.types import Pose4D
+from planner.worldmap import SdfMap, box_unknown
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass(frozen=True, slots=True)
+class BenchWorld:
+    name: str
+    world: World
+    queries: tuple[tuple[Pose4D, Pose4D], ...]
+    unknown_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+    def map(self) -> SdfMap:
+        unk = box_unknown(*self.unknown_box) if self.unknown_box else None
+        return SdfMap(self.world.signed_distance_m, self.world.bounds_min_ned_m, self.world.bounds_max_ned_m,
+                      0.1, unknown=unk)
+
+
+def random_world(seed: int, n_boxes: int, n_pillars: int, size_m=(20.0, 20.0, 8.0)) -> World:
+    """Boxes and vertical pillars scattered in a size_m volume (north, east from 0; down from -size to 0)."""
+    rng = np.random.default_rng(seed)
+    sx, sy, sz = size_m
+    objs = []
+    for i in range(n_boxes):
+        size = rng.uniform([0.5, 0.5, 0.5], [3.0, 3.0, min(4.0, sz)])
+        c = rng.uniform([3.0, 0.0, -sz], [sx - 3.0, sy, 0.0])
+        objs.append(WorldObject(name=f"box{i}", type="box", center_ned_m=tuple(c), size_m=tuple(size),
+                                yaw_rad=float(rng.uniform(-math.pi, math.pi))))
+    for i in range(n_pillars):
+        c = rng.uniform([3.0, 0.0], [sx - 3.0, sy])
+        objs.append(WorldObject(name=f"pillar{i}", type="cylinder", center_ned_m=(float(c[0]), float(c[1]), -sz / 2),
+                                radius_m=float(rng.uniform(0.2, 0.6)), height_m=sz))
+    return World(name=f"random{seed}", origin=GeoOrigin(0, 0, 0), bounds_min_ned_m=(0.0, 0.0, -sz),
+                 bounds_max_ned_m=(sx, sy, 0.0), objects=tuple(objs))
+
+
+def narrow_passage_world(gap_m: float = 1.8) -> World:
+    """A wall across the whole volume at north = 10 m with one square window of side gap_m."""
+    sy, sz = 20.0, 8.0
+    gy, gz = 10.0, -4.0
+    h = gap_m / 2
+    t = 0.4
+    objs = (
+        WorldObject("w_left", "box", (10.0, (gy - h) / 2, -sz / 2), (t, gy - h, sz)),
+        WorldObject("w_right", "box", (10.0, (gy + h + sy) / 2, -sz / 2), (t, sy - gy - h, sz)),
+        WorldObject("w_top", "box", (10.0, gy, (-sz + gz - h) / 2), (t, gap_m, (gz - h) + sz)),
+        WorldObject("w_bottom", "box", (10.0, gy, (gz + h) / 2), (t, gap_m, -(gz + h))),
+    )
+    return World(name="narrow", origin=GeoOrigin(0, 0, 0), bounds_min_ned_m=(0.0, 0.0, -sz),
+                 bounds_max_ned_m=(20.0, sy, 0.0), objects=objs)
+
+
+def _queries(world: World, rng: np.random.Generator, n: int, r: float, lo_n=(1.0, 19.0)) -> tuple:
+    """n start/goal pairs: start near north = lo_n[0], goal near north = lo_n[1], both with clearance."""
+    out = []
+    b0, b1 = np.asarray(world.bounds_min_ned_m), np.asarray(world.bounds_max_ned_m)
+    tries = 0
+    while len(out) < n and tries < 10000:
+        tries += 1
+        s = np.array([lo_n[0], rng.uniform(b0[1] + 1, b1[1] - 1), rng.uniform(b0[2] + 1, -1.0)])
+        g = np.array([lo_n[1], rng.uniform(b0[1] + 1, b1[1] - 1), rng.uniform(b0[2] + 1, -1.0)])
+        d = world.signed_distance_m(np.stack([s, g]))
+        if np.all(d > r + 0.5):
+            out.append((Pose4D(*s, float(rng.uniform(-math.pi, math.pi))),
+                        Pose4D(*g, float(rng.uniform(-math.pi, math.pi)))))
+    return tuple(out)
+
+
+def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
+    rng = np.random.default_rng(7)
+    worlds = []
+    for label, nb, npil in (("sparse", 6, 6), ("medium", 14, 12), ("dense", 24, 20)):
+        w = random_world({"sparse": 11, "medium": 12, "dense": 13}[label], nb, npil)
+        worlds.append(BenchWorld(f"boxes_{label}", w, _queries(w, rng, n_queries, r)))
+    nw = narrow_passage_world()
+    worlds.append(BenchWorld("narrow_passage", nw, _queries(nw, rng, n_queries, r)))
+    plant = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
+    pq = (
+        (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(18.0, 2.0, -3.0, 0.0)),         # to the wall, past the pallets
+        (Pose4D(0.0, -8.0, -2.0, 0.0), Pose4D(22.0, -8.0, -4.0, math.pi)),   # under/through the pipe rack
+        (Pose4D(8.0, 6.0, -3.0, 1.57), Pose4D(30.0, 10.0, -6.0, -1.57)),     # round the tank, behind the wall
+    )
+    worlds.append(BenchWorld("plant", plant, pq[:max(1, n_queries)]))
+    # the same medium world and the plant with a block of never-observed space in the way
+    wm = worlds[1]
+    worlds.append(BenchWorld("boxes_medium+unknown", wm.world, wm.queries, ((8.0, 5.0, -8.0), (12.0, 15.0, 0.0))))
+    worlds.append(BenchWorld("plant+unknown", plant, pq[:max(1, n_queries)], ((10.0, -6.0, -8.0), (14.0, 6.0, 0.0))))
+    return worlds
+
+
+METHODS = {
+    "refine_rrt": dict(algorithm="refine_rrt"),
+    "rrtconnect+simplify": dict(algorithm="rrtconnect"),
+    "bitstar": dict(algorithm="bitstar"),
+}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--trials", type=int, default=3, help="seeds per query (default 3)")
+    parser.add_argument("--queries", type=int, default=2, help="start/goal pairs per world (default 2)")
+    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)}")
+    parser.add_argument("--worlds", default="", help="comma list of world names (default all)")
+    parser.add_argument("--unknown", default="penalise", choices=("forbid", "penalise"),
+                        help="unknown-space mode for the worlds with unknown space")
+
+
+def run(args) -> list[Figure]:
+    base = load_planner_config(ROOT / "configs" / "planner.yaml")
+    worlds = bench_worlds(args.queries, base.min_clearance_m)
+    if args.worlds:
+        keep = set(args.worlds.split(","))
+        worlds = [w for w in worlds if w.name in keep]
+    methods = [m for m in args.methods.split(",") if m in METHODS]
+    budgets = (0.05, 0.2, 1.0)
+    figs: list[Figure] = []
+    agg: dict[str, dict[str, list]] = {m: {"first": [], "ok": [], "n": [], "c200": [], "c1000": []} for m in methods}
+    for bw in worlds:
+        cmap = bw.map()
+        cfg0 = base.with_(unknown=args.unknown) if bw.unknown_box else base
+        t = time.perf_counter()
+        warm = RefineRRT(cmap, cfg0)
+        g = warm.grid()
+        figs.append(Figure("grid_prep", time.perf_counter() - t, "s", {"world": bw.name, "method": "all",
+                                                                       "cells": int(g.nx * g.ny * g.nz)}))
+        for m in methods:
+            cfg = cfg0.with_(**METHODS[m])
+            pl = RefineRRT(cmap, cfg)
+            pl._grid, pl._grid_key = warm._grid, (id(cmap), getattr(cmap, "version", None), cfg)
+            # warm the lazy blocks along the way, so that first-solution times are not grid fills
+            for s, goal in bw.queries:
+                pl.plan(s, goal, timeout_s=0.3, seed=999)
+            firsts, oks, costs, clear = [], 0, {b: [] for b in budgets}, []
+            n = 0
+            for qi, (s, goal) in enumerate(bw.queries):
+                for trial in range(args.trials):
+                    seed = 1000 * qi + trial
+                    for b in budgets:
+                        r = pl.plan(s, goal, timeout_s=b, seed=seed)
+                        costs[b].append(r.cost.total if r.status.has_path and r.status.name == "SOLVED" else math.inf)
+                        if b == budgets[-1]:
+                            n += 1
+                            if r.status.name == "SOLVED":
+                                oks += 1
+                                firsts.append(r.time_to_first_s)
+                                clear.append(r.min_clearance_m)
+            ctx = {"world": bw.name, "method": m}
+            figs.append(Figure("success_rate", 100.0 * oks / max(n, 1), "%", {**ctx, "runs": n}))
+            figs.append(Figure("first_solution_p50", percentile(firsts, 50) * 1e3, "ms", ctx))
+            figs.append(Figure("first_solution_p95", percentile(firsts, 95) * 1e3, "ms", ctx))
+            for b in budgets:
+                fin = [c for c in costs[b] if math.isfinite(c)]
+                figs.append(Figure(f"cost_at_{int(b * 1000)}ms", float(np.median(fin)) if fin else math.nan, "",
+                                   {**ctx, "solved": f"{len(fin)}/{len(costs[b])}"}))
+            figs.append(Figure("min_clearance", min(clear) if clear else math.nan, "m", ctx))
+            a = agg[m]
+            a["first"] += firsts
+            a["ok"].append(oks)
+            a["n"].append(n)
+            a["c200"] += costs[0.2]
+            a["c1000"] += costs[1.0]
+    for m in methods:
+        a = agg[m]
+        ctx = {"world": "ALL", "method": m}
+        figs.append(Figure("success_rate", 100.0 * sum(a["ok"]) / max(sum(a["n"]), 1), "%", ctx))
+        figs.append(Figure("first_solution_p95", percentile(a["first"], 95) * 1e3, "ms", ctx))
+    # our cost at 200 ms vs each baseline at 1000 ms, query by query (median ratio; < 1 = we are cheaper)
+    if "refine_rrt" in agg:
+        ours = np.array(agg["refine_rrt"]["c200"])
+        for m in methods:
+            if m == "refine_rrt":
+                continue
+            theirs = np.array(agg[m]["c1000"])
+            both = np.isfinite(ours) & np.isfinite(theirs)
+            ratio = float(np.median(ours[both] / theirs[both])) if both.any() else math.nan
+            worse = int(np.sum(ours[both] > theirs[both] * 1.0001))
+            figs.append(Figure("cost_ratio_ours200_vs_1000", ratio, "x",
+                               {"world": "ALL", "method": f"refine_rrt vs {m}", "worse_runs": f"{worse}/{int(both.sum())}"}))
+    return figs
