@@ -10,7 +10,7 @@ ground_impact_speed_m_s: 2.0   # touching the ground faster than this counts as 
 contact:
   body_radius_m: 0.3           # sphere around the CG that touches world geometry (arms + guards)
   stiffness_n_m: 2000.0        # normal spring
-  damping_n_s_m: 60.0          # normal damper
+  damping_n_s_m: 90.0          # normal damper (about 0.85 of critical for 1.4 kg)
   friction_coeff: 0.5          # Coulomb friction along the surface
   collision_speed_m_s: 0.35    # a new contact faster than this (normal speed) is a collision
 battery:

@@ -13,7 +13,8 @@ Model: the body is a sphere of radius ``body_radius_m`` (arm tips + propeller gu
 Penetration depth delta = radius - distance; normal force F_n = max(0, k delta - c v_n) along the outward
 normal (v_n the velocity along it, negative when approaching); friction opposes the tangential velocity
 with magnitude mu F_n, smoothed below ``stiction_speed_m_s`` (regularized Coulomb).  A new contact whose
-approach speed exceeds ``collision_speed_m_s`` counts as a collision; a gentle push (docking) does not.
+approach speed exceeds ``collision_speed_m_s`` counts as a collision; a gentle push (docking) does not;
+bounces within ``collision_rearm_s`` of the last contact belong to the same collision.
 """
 
 from __future__ import annotations
@@ -28,15 +29,17 @@ import numpy as np
 class ContactConfig:
     body_radius_m: float = 0.3
     stiffness_n_m: float = 2000.0
-    damping_n_s_m: float = 60.0
+    damping_n_s_m: float = 90.0
     friction_coeff: float = 0.5
     stiction_speed_m_s: float = 0.02
     collision_speed_m_s: float = 0.35
     release_margin_m: float = 0.01   # contact ends only this far out (no chatter at the boundary)
+    collision_rearm_s: float = 1.0   # a bounce within this time after contact is the same collision
 
     def __post_init__(self):
         for name in ("body_radius_m", "stiffness_n_m", "damping_n_s_m", "friction_coeff",
-                     "stiction_speed_m_s", "collision_speed_m_s", "release_margin_m"):
+                     "stiction_speed_m_s", "collision_speed_m_s", "release_margin_m",
+                     "collision_rearm_s"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"contact config: {name} must be a finite number >= 0, got {v!r}")
@@ -62,20 +65,31 @@ class ContactModel:
         self.world = world
         self.cfg = config or ContactConfig()
         self.in_contact = False
-        # only objects near enough can touch: precompute AABBs inflated by the radius
+        self._since_contact_s = math.inf
         self._objects = list(world.objects) if world is not None else []
+        # cheap pre-filter: each object's AABB inflated by the body radius and a margin
+        r = self.cfg.body_radius_m + 0.5
+        self._boxes = [(o.aabb_ned_m()[0] - r, o.aabb_ned_m()[1] + r) for o in self._objects]
 
     def reset(self) -> None:
         self.in_contact = False
+        self._since_contact_s = math.inf
 
-    def update(self, pos_ned_m, vel_ned_m_s) -> ContactResult:
+    def update(self, pos_ned_m, vel_ned_m_s, dt_s: float = 0.0) -> ContactResult:
         c = self.cfg
-        if not self._objects:
+        if self.in_contact:
+            self._since_contact_s = 0.0
+        else:
+            self._since_contact_s += dt_s
+        near = [o for o, (lo, hi) in zip(self._objects, self._boxes)
+                if lo[0] <= pos_ned_m[0] <= hi[0] and lo[1] <= pos_ned_m[1] <= hi[1]
+                and lo[2] <= pos_ned_m[2] <= hi[2]]
+        if not near:
             self.in_contact = False
             return ContactResult((0.0, 0.0, 0.0), 0.0, False, False, 0.0)
         p = np.asarray(pos_ned_m, dtype=float).reshape(1, 3)
         best, dist = None, math.inf
-        for o in self._objects:
+        for o in near:
             d = float(o.signed_distance_m(p)[0])
             if d < dist:
                 best, dist = o, d
@@ -99,7 +113,7 @@ class ContactModel:
         approach = 0.0
         if not self.in_contact:
             approach = max(0.0, -v_n)
-            new_collision = approach > c.collision_speed_m_s
+            new_collision = approach > c.collision_speed_m_s and self._since_contact_s >= c.collision_rearm_s
         self.in_contact = True
         return ContactResult((float(force[0]), float(force[1]), float(force[2])), f_n, True,
                              new_collision, approach, best.name, dist)

@@ -243,18 +243,21 @@ class SetpointShaper:
     """Jerk-limited shaping of raw set-points (ruckig, 4 DoF: north, east, down, yaw).
 
     Per axis: a position target (with optional velocity / acceleration feed-forward as the target's
-    motion), or a velocity target.  Axes given only an acceleration pass it through (clipped).  Limits
+    motion), or a velocity target.  The reference's jerk is also capped at ``airframe_max_jerk_m_s3``:
+    the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's attitude loop
+    cannot follow (they would only turn into velocity overshoot).  Axes given only an acceleration pass it through (clipped).  Limits
     follow the profile; a profile change slews the limits with time constant ``limit_tau_s`` so the
     reference never jumps (bumpless switching).
     """
 
     def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5,
-                 transition_jerk_m_s3: float = 5.0):
+                 transition_jerk_m_s3: float = 5.0, airframe_max_jerk_m_s3: float = 10.0):
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a finite number > 0, got {dt_s!r}")
         self.dt_s = dt_s
         self.limit_tau_s = limit_tau_s
         self.transition_jerk_m_s3 = transition_jerk_m_s3
+        self.airframe_max_jerk_m_s3 = airframe_max_jerk_m_s3
         self._transition_jerk: list[float] | None = None
         self._target_limits = limits
         self._limits = limits.as_list()
@@ -325,7 +328,8 @@ class SetpointShaper:
         inp = self._inp
         vmax = [*lim.max_vel_m_s, lim.yaw_max_rate_rad_s]
         amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
-        jmax = [*lim.max_jerk_m_s3, lim.yaw_max_jerk_rad_s3]
+        ja = self.airframe_max_jerk_m_s3
+        jmax = [min(j, ja) for j in lim.max_jerk_m_s3] + [lim.yaw_max_jerk_rad_s3]
         inp.max_velocity = vmax
         inp.max_acceleration = amax
         inp.max_jerk = jmax

@@ -70,7 +70,7 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
     contact = ContactConfig(
         body_radius_m=c.float("body_radius_m", 0.3, min=0.05, max=2.0),
         stiffness_n_m=c.float("stiffness_n_m", 2000.0, min=1.0, max=1e5),
-        damping_n_s_m=c.float("damping_n_s_m", 60.0, min=0.0, max=1e4),
+        damping_n_s_m=c.float("damping_n_s_m", 90.0, min=0.0, max=1e4),
         friction_coeff=c.float("friction_coeff", 0.5, min=0.0, max=2.0),
         collision_speed_m_s=c.float("collision_speed_m_s", 0.35, min=0.0, max=20.0))
     c.done()
@@ -253,7 +253,7 @@ class SimVehicle:
         self._motor = motor
         self.wind.step(dt)
         drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
-        c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s)
+        c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s, dt)
         if c.new_collision:
             self.collisions += 1
         self._in_contact = c.in_contact

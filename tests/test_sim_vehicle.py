@@ -1,0 +1,301 @@
+"""The simulated vehicle as the MAVLink server drives it: ``SimVehicle.step(dt, FlightCommand)`` on the
+real JSBSim model (configs/jsbsim/aircraft/asv_f450), with the plant world for contact.
+
+What a user of ``asv sim`` relies on: it hovers, takes off, lands, follows position and velocity
+set-points within the active profile's limits, switches profiles without a kick, pushes gently on a
+wall without a 'collision' but counts a real crash and never flies through a wall, drains its battery
+with thrust, and refuses bad commands without moving."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from mapper.world import load_world
+from mapper.yamlio import ConfigError
+from sim_autopilot.battery import Battery
+from sim_autopilot.dynamics import F450_AIRFRAME, measure_thrust_curve
+from sim_autopilot.profiles import load_profiles
+from sim_autopilot.types import CommandKind, FlightCommand
+from sim_autopilot.vehicle import SimVehicle, load_vehicle_config, parse_vehicle_config
+from sim_autopilot.wind import WindConfig
+
+from .conftest import CONFIGS
+
+DT = 0.02   # the MAVLink server's loop step; physics substeps inside
+PROFILES = load_profiles(CONFIGS / "profiles.yaml")
+WORLD = load_world(CONFIGS / "worlds" / "plant.yaml")
+
+
+def pos_cmd(n, e, d, yaw=None, **kw) -> FlightCommand:
+    return FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(n, e, d), yaw_rad=yaw, **kw)
+
+
+def fly(v: SimVehicle, cmd: FlightCommand, seconds: float, dt: float = DT):
+    return [v.step(dt, cmd) for _ in range(int(round(seconds / dt)))]
+
+
+def hovering(profile="cont1", at=(0.0, 0.0, -3.0), world=None, **kw) -> SimVehicle:
+    v = SimVehicle(world, PROFILES.by_name(profile), start_pos_ned_m=at, **kw)
+    fly(v, pos_cmd(*at), 1.0)
+    return v
+
+
+def finite_state(s) -> bool:
+    vals = (*s.pos_ned_m, *s.vel_ned_m_s, *s.acc_ned_m_s2, *s.q_wxyz, *s.rates_frd_rad_s, s.thrust,
+            s.battery_voltage_v, s.battery_remaining, s.contact_force_n)
+    return all(math.isfinite(x) for x in vals)
+
+
+# --- the model ------------------------------------------------------------------------------------
+
+def test_mixer_thrust_curve_matches_the_jsbsim_model():
+    """The mixer inverts a thrust curve: it must be the model's (re-measured here)."""
+    measured = measure_thrust_curve(250.0, throttles=(0.2, 0.4, 0.6, 0.8, 1.0))
+    for u, t in measured:
+        assert t == pytest.approx(F450_AIRFRAME.thrust_at(u), rel=0.03), u
+
+
+def test_rests_on_the_ground_when_idle():
+    v = SimVehicle(WORLD, PROFILES.default)
+    states = fly(v, FlightCommand(CommandKind.IDLE), 3.0)
+    s = states[-1]
+    assert s.on_ground
+    assert -0.2 < s.pos_ned_m[2] < -0.1        # CG height on the gear
+    assert max(abs(x) for x in s.vel_ned_m_s) < 0.01
+    assert s.thrust <= F450_AIRFRAME.idle_throttle + 1e-9
+    assert s.collisions == 0
+
+
+@pytest.mark.parametrize("rate_hz", [200.0, 250.0, 500.0])
+def test_hover_holds_altitude_at_physics_rates(rate_hz):
+    v = SimVehicle(None, PROFILES.by_name("cont1"), rate_hz=rate_hz, start_pos_ned_m=(0.0, 0.0, -3.0))
+    states = fly(v, pos_cmd(0.0, 0.0, -3.0), 8.0)
+    tail = states[len(states) // 4:]
+    assert max(abs(s.pos_ned_m[2] + 3.0) for s in tail) < 0.05
+    assert max(math.hypot(s.pos_ned_m[0], s.pos_ned_m[1]) for s in tail) < 0.02
+    assert max(abs(s.roll_rad) + abs(s.pitch_rad) for s in tail) < math.radians(1.0)
+    assert all(finite_state(s) for s in states) and not v.faults
+
+
+def test_takeoff_from_ground_then_land():
+    v = SimVehicle(WORLD, PROFILES.by_name("transit"))
+    assert v.state.on_ground
+    up = fly(v, pos_cmd(0.0, 0.0, -2.5), 6.0)
+    assert not up[-1].on_ground
+    assert up[-1].pos_ned_m[2] == pytest.approx(-2.5, abs=0.1)
+    assert min(s.vel_ned_m_s[2] for s in up) > -1.0 * 1.15      # transit climbs at <= 1 m/s
+    down = fly(v, FlightCommand(CommandKind.LAND), 6.0)
+    descent = [s.vel_ned_m_s[2] for s in down if -2.0 < s.pos_ned_m[2] < -0.6]
+    assert descent and max(descent) < 0.7 * 1.15 and sum(descent) / len(descent) > 0.5
+    s = down[-1]
+    assert s.on_ground
+    assert s.thrust <= F450_AIRFRAME.idle_throttle + 1e-9         # motors cut to idle on touch-down
+    assert math.hypot(s.pos_ned_m[0], s.pos_ned_m[1]) < 0.1        # landed where it was
+    assert s.collisions == 0
+
+
+# --- step responses per profile -------------------------------------------------------------------
+
+@pytest.mark.parametrize("name,step_m", [("transit", (4.0, 0.0, 0.0)), ("cont1", (1.0, 0.0, 0.0)),
+                                          ("cont2", (0.0, 0.6, 0.0)), ("cont3", (0.0, 0.0, -0.3))])
+def test_position_step_response_within_profile(name, step_m):
+    p = PROFILES.by_name(name)
+    v = hovering(name)
+    start = v.state.pos_ned_m
+    target = tuple(start[i] + step_m[i] for i in range(3))
+    axis = max(range(3), key=lambda i: abs(step_m[i]))
+    sign = math.copysign(1.0, step_m[axis])
+    dist = abs(step_m[axis])
+    t_min = dist / p.max_vel_m_s[axis] + p.max_vel_m_s[axis] / p.max_acc_m_s2[axis]
+    states = fly(v, pos_cmd(*target), t_min + 6.0)
+    prog = [sign * (s.pos_ned_m[axis] - start[axis]) for s in states]
+    overshoot = max(prog) - dist
+    assert overshoot < p.e_max_m * 0.5, f"overshoot {overshoot:.3f} m"
+    final = states[-1]
+    assert math.dist(final.pos_ned_m, target) < p.e_max_m * 0.3
+    assert max(abs(s.vel_ned_m_s[axis]) for s in states) <= p.max_vel_m_s[axis] * 1.15 + 0.02
+    assert max(abs(s.acc_ned_m_s2[axis]) for s in states) <= p.max_acc_m_s2[axis] * 1.3 + 0.1
+    # no slower than the profile allows, by much
+    t_arrive = next(i for i, x in enumerate(prog) if x > dist - p.e_max_m) * DT
+    assert t_arrive < t_min + 2.0
+
+
+def test_velocity_setpoint_tracking():
+    v = hovering("transit")
+    cmd = FlightCommand(CommandKind.TRAJECTORY, vel_ned_m_s=(1.0, -0.5, 0.0))
+    states = fly(v, cmd, 6.0)
+    tail = states[-100:]
+    for s in tail:
+        assert s.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.08)
+        assert s.vel_ned_m_s[1] == pytest.approx(-0.5, abs=0.08)
+        assert abs(s.vel_ned_m_s[2]) < 0.08
+
+
+def test_yaw_setpoint_within_yaw_rate():
+    p = PROFILES.by_name("cont1")
+    v = hovering("cont1")
+    states = fly(v, pos_cmd(0.0, 0.0, -3.0, yaw=1.0), 8.0)
+    assert states[-1].yaw_rad == pytest.approx(1.0, abs=0.03)
+    assert max(abs(s.rates_frd_rad_s[2]) for s in states) < p.yaw_max_rate_rad_s * 1.3
+    assert max(math.hypot(*s.pos_ned_m[:2]) for s in states) < 0.05
+
+
+def test_profile_switch_mid_flight_has_no_thrust_or_attitude_jump():
+    v = hovering("transit")
+    fly(v, pos_cmd(20.0, 0.0, -3.0), 4.0)           # cruising at transit speed
+    before = v.state
+    assert abs(before.vel_ned_m_s[0]) > 1.5
+    states = [before]
+    for k in range(int(6.0 / DT)):     # 2 m/s -> 0.1 m/s at cont3's 0.05 g takes ~4 s
+        if k == 0:
+            v.set_profile(PROFILES.by_name("cont3"))
+        states.append(v.step(DT, pos_cmd(20.0, 0.0, -3.0)))
+    d_thrust = max(abs(b.thrust - a.thrust) for a, b in zip(states, states[1:]))
+    d_pitch = max(abs(b.pitch_rad - a.pitch_rad) for a, b in zip(states, states[1:]))
+    d_roll = max(abs(b.roll_rad - a.roll_rad) for a, b in zip(states, states[1:]))
+    assert d_thrust < 0.02                        # per 20 ms step, collective 0..1
+    assert d_pitch < math.radians(1.5) and d_roll < math.radians(0.5)
+    assert abs(states[-1].vel_ned_m_s[0]) <= 0.1 * 1.2 + 0.02    # now within cont3's speed
+
+
+def test_set_limits_from_px4_params():
+    v = hovering("cont1")
+    v.set_limits({"MPC_XY_VEL_MAX": 1.0})
+    states = fly(v, pos_cmd(6.0, 0.0, -3.0), 6.0)
+    vmax = max(s.vel_ned_m_s[0] for s in states)
+    assert 0.85 < vmax < 1.0 * 1.15
+    with pytest.raises(ValueError, match="MPC_XY_VEL_MAX"):
+        v.set_limits({"MPC_XY_VEL_MAX": math.nan})
+
+
+def test_attitude_command_hover_and_tilt():
+    v = hovering("cont1")
+    hover_thrust = v.state.thrust
+    level = FlightCommand(CommandKind.ATTITUDE, q_wxyz=(1.0, 0.0, 0.0, 0.0), thrust=hover_thrust)
+    s = fly(v, level, 1.0)[-1]
+    assert abs(s.vel_ned_m_s[2]) < 0.3 and abs(s.roll_rad) < 0.02
+    half = math.radians(10.0) / 2
+    nose_down = FlightCommand(CommandKind.ATTITUDE, q_wxyz=(math.cos(half), 0.0, -math.sin(half), 0.0),
+                              thrust=hover_thrust)
+    s = fly(v, nose_down, 1.5)[-1]
+    assert s.pitch_rad == pytest.approx(math.radians(-10.0), abs=math.radians(1.5))
+    assert s.vel_ned_m_s[0] > 0.5                 # nose down accelerates north
+
+
+# --- wind ---------------------------------------------------------------------------------------
+
+def test_gusts_are_rejected_and_reproducible_by_seed():
+    wind = WindConfig(mean_ned_m_s=(2.0, 0.0, 0.0), gust_std_m_s=1.0, gust_tau_s=1.5)
+    runs = []
+    for _ in range(2):
+        v = hovering("cont1", wind=wind, seed=7)
+        runs.append(fly(v, pos_cmd(0.0, 0.0, -3.0), 6.0))
+    assert runs[0][-1].pos_ned_m == runs[1][-1].pos_ned_m          # same seed, same flight
+    assert max(math.dist(s.pos_ned_m, (0.0, 0.0, -3.0)) for s in runs[0][50:]) < 0.5
+    other = fly(hovering("cont1", wind=wind, seed=8), pos_cmd(0.0, 0.0, -3.0), 6.0)
+    assert other[-1].pos_ned_m != runs[0][-1].pos_ned_m
+
+
+# --- contact with the world ---------------------------------------------------------------------
+
+WALL_FACE_N = 19.8   # wall_a's near face
+
+
+def test_gentle_push_against_wall_is_contact_not_collision():
+    v = hovering("cont3", at=(19.3, 0.0, -3.0), world=WORLD)
+    states = fly(v, pos_cmd(19.7, 0.0, -3.0), 8.0)
+    s = states[-1]
+    assert s.in_contact
+    assert s.contact_force_n > 0.5
+    assert s.collisions == 0
+    assert s.pos_ned_m[0] < WALL_FACE_N - 0.25     # the body sphere rests on the face
+    assert abs(s.vel_ned_m_s[0]) < 0.02
+
+
+def test_fast_flight_into_wall_is_a_collision_and_does_not_pass_through():
+    v = hovering("transit", at=(13.0, 0.0, -3.0), world=WORLD)
+    states = fly(v, pos_cmd(26.0, 0.0, -3.0), 8.0)
+    assert max(s.vel_ned_m_s[0] for s in states) > 1.5
+    assert states[-1].collisions == 1
+    assert max(s.pos_ned_m[0] for s in states) < WALL_FACE_N
+    assert all(finite_state(s) for s in states)
+    assert states[-1].in_contact                   # still pressing toward the target behind it
+
+
+# --- battery ------------------------------------------------------------------------------------
+
+def test_battery_drains_faster_and_sags_more_at_higher_thrust():
+    lo, hi = Battery(), Battery()
+    for _ in range(1000):
+        lo.step(0.01, (3.4,) * 4)
+        hi.step(0.01, (7.0,) * 4)
+    assert hi.remaining < lo.remaining < 1.0
+    assert hi.current_a > lo.current_a > 0
+    assert hi.voltage_v < lo.voltage_v < hi.open_circuit_v() + 1.0
+
+
+def test_vehicle_battery_current_rises_with_climb():
+    v = hovering("transit")
+    hover_a = v.state.battery_current_a
+    climb = fly(v, FlightCommand(CommandKind.TRAJECTORY, acc_ned_m_s2=(math.nan, math.nan, -2.0)), 0.5)
+    assert max(s.battery_current_a for s in climb) > hover_a * 1.2
+    assert 5.0 < hover_a < 30.0                      # a 1.4 kg quad on 4S hovers at roughly 10 A
+    assert climb[-1].battery_remaining < 1.0
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("cmd", [
+    FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, math.nan, math.nan)),
+    FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(1.0, math.inf, -3.0)),
+    FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(1.0, 0.0, -3.0), yaw_rad=math.inf),
+    FlightCommand(CommandKind.TRAJECTORY),
+    FlightCommand(CommandKind.ATTITUDE, q_wxyz=(math.nan, 0.0, 0.0, 0.0), thrust=0.5),
+    FlightCommand(CommandKind.ATTITUDE, q_wxyz=(0.0, 0.0, 0.0, 0.0), thrust=0.5),
+    FlightCommand(CommandKind.ATTITUDE, q_wxyz=(1.0, 0.0, 0.0, 0.0), thrust=1.5),
+    FlightCommand(CommandKind.ATTITUDE, body_rates_rad_s=(0.0, math.nan, 0.0), thrust=0.5),
+    FlightCommand(CommandKind.ATTITUDE, q_wxyz=(1.0, 0.0, 0.0, 0.0), thrust=math.nan),
+    FlightCommand("takeoff"),  # type: ignore[arg-type]
+])
+def test_bad_command_is_rejected_without_changing_state(cmd):
+    v = hovering("cont1")
+    before = v.state
+    with pytest.raises(ValueError):
+        v.step(DT, cmd)
+    assert v.state == before
+    s = v.step(DT, pos_cmd(0.0, 0.0, -3.0))
+    assert s.time_s > before.time_s and finite_state(s)
+
+
+def test_bad_dt_is_rejected():
+    v = SimVehicle(None, PROFILES.default)
+    before = v.state
+    for dt in (math.nan, -0.01, math.inf, 100.0):
+        with pytest.raises(ValueError, match="dt_s"):
+            v.step(dt, FlightCommand(CommandKind.IDLE))
+    assert v.state == before
+
+
+def test_per_axis_nan_means_not_controlled():
+    """PX4 semantics: position in x/y, velocity in z."""
+    v = hovering("transit")
+    cmd = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(1.0, 0.0, math.nan),
+                        vel_ned_m_s=(math.nan, math.nan, -0.5))
+    s = fly(v, cmd, 3.0)[-1]
+    assert s.pos_ned_m[0] == pytest.approx(1.0, abs=0.15)
+    assert s.vel_ned_m_s[2] == pytest.approx(-0.5, abs=0.08)
+
+
+def test_vehicle_config_file_and_errors():
+    cfg = load_vehicle_config(CONFIGS / "vehicle.yaml")
+    assert cfg.physics_rate_hz == 250 and cfg.contact.body_radius_m == 0.3
+    with pytest.raises(ConfigError, match=r"v.yaml:2: contact.body_radius_m: .*must be >= 0.05"):
+        from mapper.yamlio import load_yaml_text
+        parse_vehicle_config(load_yaml_text("physics_rate_hz: 250\ncontact: {body_radius_m: -1}\n", "v.yaml"),
+                             "v.yaml")
+    with pytest.raises(ConfigError, match="unknown field"):
+        from mapper.yamlio import load_yaml_text
+        parse_vehicle_config(load_yaml_text("physics_rate: 250\n", "v.yaml"), "v.yaml")
