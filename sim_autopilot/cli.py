@@ -1,0 +1,382 @@
+"""``asv sim``: the simulated PX4 vehicle as its own process.
+
+    asv sim [--api-port 14540] [--gcs-port 14550] [--speed 1] [--world configs/worlds/plant.yaml]
+            [--config configs/sim.yaml] [--state-dir DIR | --params-file FILE]
+            [--zenoh-listen tcp/127.0.0.1:7447] [--zenoh-connect ENDPOINT] [--vehicle-id asv1]
+            [--camera | --no-camera] [--vehicle jsbsim|kinematic] [--duration SIM_S] [--seed N]
+
+Consumes: the sim config (configs/sim.yaml), the world, controller profiles and vehicle config it
+names, and the persisted parameter file.  Produces: MAVLink 2 on UDP (API link → 127.0.0.1:api_port,
+GCS link → 127.0.0.1:gcs_port, sysid 1 compid 1, like PX4 SITL), stereo frames on zenoh when the camera
+is on, logs on stderr.  Prints ``asv sim: ready ...`` on stderr once the links are up (tests wait for
+it).  SIGINT / SIGTERM end it cleanly (exit 0).  Bad arguments or files: exit 2 with one line naming the
+file and the field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import signal
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from mapper.yamlio import ConfigError, Fields, load_yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = ROOT / "configs" / "sim.yaml"
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    """configs/sim.yaml (see the comments there for units and meaning)."""
+
+    world: Path
+    profiles: Path
+    vehicle_config: Path
+    control_rate_hz: float = 50.0
+    max_lag_s: float = 1.0
+    start_pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_yaw_rad: float = 0.0
+    range_max_m: float = 20.0
+    camera_enabled: bool = True
+    camera_rate_hz: float = 10.0
+    camera_width_px: int = 640
+    camera_height_px: int = 480
+    camera_hfov_deg: float = 80.0
+    camera_baseline_m: float = 0.12
+
+
+def load_sim_config(path: str | Path) -> SimConfig:
+    path = Path(path)
+    data = load_yaml(path)
+    src = str(path)
+    f = Fields(data if data is not None else {}, src)
+    base = path.parent
+
+    def rel(key: str, default: str) -> Path:
+        v = f.str(key, default)
+        p = Path(v)
+        return p if p.is_absolute() else (base / p)
+
+    world = rel("world", "worlds/plant.yaml")
+    profiles = rel("profiles", "profiles.yaml")
+    vehicle = rel("vehicle_config", "vehicle.yaml")
+    rate = f.float("control_rate_hz", 50.0, min=10.0, max=500.0)
+    lag = f.float("max_lag_s", 1.0, min=0.05, max=60.0)
+    s = f.sub("start", {})
+    pos = s.vec("pos_ned_m", 3, (0.0, 0.0, 0.0))
+    yaw = s.float("yaw_rad", 0.0, min=-math.pi, max=math.pi)
+    s.done()
+    r = f.sub("range_finder", {})
+    rmax = r.float("max_m", 20.0, min=0.5, max=600.0)
+    r.done()
+    c = f.sub("camera", {})
+    cam = dict(camera_enabled=c.bool("enabled", True), camera_rate_hz=c.float("rate_hz", 10.0, min=0.1, max=100.0),
+               camera_width_px=c.int("width_px", 640, min=16, max=4096),
+               camera_height_px=c.int("height_px", 480, min=16, max=4096),
+               camera_hfov_deg=c.float("hfov_deg", 80.0, min=10.0, max=170.0),
+               camera_baseline_m=c.float("baseline_m", 0.12, min=0.001, exclusive_min=True))
+    c.done()
+    f.done()
+    return SimConfig(world, profiles, vehicle, rate, lag, tuple(pos), yaw, rmax, **cam)
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} outside 1..65535")
+    return v
+
+
+def _bind_port(text: str) -> int:
+    v = _port(text) if text != "0" else 0
+    return v
+
+
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v) or not 0.01 <= v <= 1000:
+        raise argparse.ArgumentTypeError(f"speed {text} outside 0.01..1000")
+    return v
+
+
+def _positive(text: str) -> float:
+    v = _speed(text) if text else 0
+    return v
+
+
+def _endpoint(text: str) -> str:
+    if "/" not in text or not text.split("/", 1)[1]:
+        raise argparse.ArgumentTypeError(f"zenoh endpoint must look like tcp/127.0.0.1:7447, got {text!r}")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="asv sim", description="the simulated PX4 vehicle (MAVLink 2 over UDP)")
+    p.add_argument("--api-port", type=_port, default=14540, help="API link remote port on 127.0.0.1 (PX4: 14540)")
+    p.add_argument("--gcs-port", type=_port, default=14550, help="GCS link remote port on 127.0.0.1 (PX4: 14550)")
+    p.add_argument("--api-local-port", type=_bind_port, default=0, help="local port of the API link (0: any)")
+    p.add_argument("--gcs-local-port", type=_bind_port, default=0, help="local port of the GCS link (0: any)")
+    p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to before a client speaks")
+    p.add_argument("--speed", type=_speed, default=1.0, help="simulation speed, x real time (default 1)")
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="sim config file (configs/sim.yaml)")
+    p.add_argument("--world", default=None, help="world file (default: the config's, configs/worlds/plant.yaml)")
+    p.add_argument("--state-dir", default=None,
+                   help="where parameters persist (default: $XDG_STATE_HOME/asv/sim or ~/.local/state/asv/sim)")
+    p.add_argument("--params-file", default=None, help="parameter file (default: <state dir>/params.json)")
+    p.add_argument("--zenoh-listen", type=_endpoint, action="append", default=[], help="zenoh endpoint to listen on")
+    p.add_argument("--zenoh-connect", type=_endpoint, action="append", default=[], help="zenoh endpoint to connect to")
+    p.add_argument("--vehicle-id", default="asv1", help="zenoh key chunk of this vehicle (asv/<id>/...)")
+    cam = p.add_mutually_exclusive_group()
+    cam.add_argument("--camera", dest="camera", action="store_true", default=None, help="publish stereo frames")
+    cam.add_argument("--no-camera", dest="camera", action="store_false", help="no stereo camera")
+    p.add_argument("--camera-rate", type=_speed, default=None, help="camera frames per sim second")
+    p.add_argument("--vehicle", choices=("jsbsim", "kinematic"), default="jsbsim",
+                   help="jsbsim: the JSBSim vehicle (default); kinematic: a fast stand-in for protocol work")
+    p.add_argument("--duration", type=_speed, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--seed", type=int, default=0, help="seed of wind gusts and sensor noise")
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return p
+
+
+class _Stop:
+    def __init__(self):
+        self.flag = False
+        self.signum = 0
+
+    def __call__(self) -> bool:
+        return self.flag
+
+    def handler(self, signum, _frame) -> None:
+        self.flag = True
+        self.signum = signum
+
+
+def _default_state_dir() -> Path:
+    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(base) / "asv" / "sim"
+
+
+def _open_zenoh(listen: list[str], connect: list[str]):
+    import zenoh
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps("peer"))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(connect))
+    return zenoh.open(c)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(stream=sys.stderr, level=getattr(logging, args.log_level),
+                        format="%(asctime)s asv sim %(levelname)s %(message)s")
+    log = logging.getLogger("asv.sim")
+    stop = _Stop()
+    signal.signal(signal.SIGTERM, stop.handler)
+    signal.signal(signal.SIGINT, stop.handler)
+    try:
+        return _run(args, log, stop)
+    except ConfigError as exc:
+        print(f"asv sim: error: {exc}", file=sys.stderr)
+        return 2
+    except _StartError as exc:
+        print(f"asv sim: error: {exc}", file=sys.stderr)
+        return 2
+
+
+class _StartError(Exception):
+    pass
+
+
+def _run(args, log: logging.Logger, stop: _Stop) -> int:
+    from mapper.world import load_world
+    from sim_autopilot.mav_commander import Commander
+    from sim_autopilot.mavlink_server import Link, MavlinkServer, ServerHooks
+    from sim_autopilot.mav_telemetry import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
+    from sim_autopilot.params import BASE_PARAMS, ParamError, ParamStore
+    from sim_autopilot.profiles import load_profiles, profile_to_params
+    from sim_autopilot.runner import Runner
+    import time
+
+    cfg = load_sim_config(args.config)
+    world = load_world(args.world if args.world else cfg.world)
+    table = load_profiles(cfg.profiles)
+    default_prof = table.default
+
+    # parameters: profile-derived defaults, then the persisted values
+    overrides = {k: float(v) for k, v in profile_to_params(default_prof).items() if k in {d.name for d in BASE_PARAMS}}
+    defs = list(BASE_PARAMS)
+    params_path = Path(args.params_file) if args.params_file else \
+        (Path(args.state_dir) if args.state_dir else _default_state_dir()) / "params.json"
+    try:
+        params = ParamStore(defs, path=params_path, overrides=overrides)
+    except ParamError as exc:
+        raise _StartError(str(exc)) from None
+    for w in params.load_warnings:
+        log.warning("%s", w)
+
+    # the active profile: ASV_CTRL_PROF, with any persisted MPC_* limits on top
+    try:
+        profile = table.by_index(params.get_int("ASV_CTRL_PROF"))
+    except KeyError:
+        log.warning("ASV_CTRL_PROF %d names no profile; using %s", params.get_int("ASV_CTRL_PROF"), default_prof.name)
+        profile = default_prof
+        params.set_internal("ASV_CTRL_PROF", profile.index)
+
+    from sim_autopilot.profiles import params_to_limits
+
+    def limits_from_params(base):
+        names = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_UP_MAX",
+                 "MPC_ACC_DOWN_MAX", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_XY_ERR_MAX")
+        return params_to_limits({n: params.get(n) for n in names if n in params}, base)
+
+    vehicle = _make_vehicle(args, cfg, world, limits_from_params(profile), log)
+
+    def on_param_set(name: str, value: float) -> str | None:
+        if name == "ASV_CTRL_PROF":
+            try:
+                prof = table.by_index(int(value))
+            except KeyError as exc:
+                return str(exc.args[0])[:40]
+            for k, v in profile_to_params(prof).items():
+                if k in params and k != "ASV_CTRL_PROF":
+                    params.set_internal(k, float(v))
+            vehicle.set_profile(prof)
+            log.info("controller profile %s (%d)", prof.name, prof.index)
+            return None
+        if name.startswith("MPC_") and name in ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
+                                                "MPC_ACC_HOR", "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX",
+                                                "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_XY_ERR_MAX"):
+            old = params.get(name)
+            params.set_internal(name, value)
+            try:
+                vehicle.set_limits(limits_from_params(vehicle.profile))
+            except ValueError as exc:
+                params.set_internal(name, old)
+                return str(exc)[:40]
+        return None
+
+    range_fn = _range_function(world, cfg.range_max_m)
+    now = time.monotonic()
+    try:
+        links = [Link("api", args.api_port, ONBOARD_RATES_HZ, now, bind_port=args.api_local_port,
+                      remote_host=args.remote_host),
+                 Link("gcs", args.gcs_port, NORMAL_RATES_HZ, now, bind_port=args.gcs_local_port,
+                      remote_host=args.remote_host)]
+    except OSError as exc:
+        raise _StartError(f"cannot open MAVLink links: {exc.strerror}") from None
+    commander = Commander(params, world, rate_hz=cfg.control_rate_hz)
+    commander.home_ned_m = tuple(cfg.start_pos_ned_m)
+    server = MavlinkServer(world, params, commander, links, hooks=ServerHooks(on_param_set, range_fn), log=log)
+
+    publisher, zsession = None, None
+    camera_on = cfg.camera_enabled if args.camera is None else args.camera
+    if camera_on or args.zenoh_listen or args.zenoh_connect:
+        if camera_on:
+            publisher, zsession = _make_camera(args, cfg, world, log)
+    runner = Runner(vehicle, server, speed=args.speed, control_rate_hz=cfg.control_rate_hz, publisher=publisher,
+                    max_lag_s=cfg.max_lag_s, duration_s=args.duration, log=log)
+
+    def ready():
+        print(f"asv sim: ready api->127.0.0.1:{args.api_port} (local {links[0].local_port}) "
+              f"gcs->127.0.0.1:{args.gcs_port} (local {links[1].local_port}) speed {args.speed:g} "
+              f"world {world.name} vehicle {args.vehicle} camera {'on' if publisher else 'off'} "
+              f"params {params_path}", file=sys.stderr, flush=True)
+
+    try:
+        stats = runner.run(stop, on_ready=ready)
+    finally:
+        if publisher is not None:
+            try:
+                publisher.close()
+            except Exception as exc:  # noqa: BLE001
+                log.warning("camera publisher close: %r", exc)
+        if zsession is not None:
+            try:
+                zsession.close()
+            except Exception as exc:  # noqa: BLE001
+                log.warning("zenoh close: %r", exc)
+        server.close()
+    log.info("stopped%s: %.1f s simulated in %.1f s (real-time factor %.2f, %.1f s dropped), collisions %d",
+             f" by signal {stop.signum}" if stop.signum else "", stats.sim_s, stats.wall_s, stats.rtf,
+             stats.dropped_sim_s, vehicle.state.collisions)
+    return 0
+
+
+def _make_vehicle(args, cfg: SimConfig, world, profile, log):
+    if args.vehicle == "kinematic":
+        from sim_autopilot.mav_standin import KinematicVehicle
+        v = KinematicVehicle(world, profile, seed=args.seed)
+        v.reset(cfg.start_pos_ned_m, cfg.start_yaw_rad)
+        return v
+    from sim_autopilot.vehicle import SimVehicle, load_vehicle_config
+    vcfg = load_vehicle_config(cfg.vehicle_config)
+    return SimVehicle(world, profile, seed=args.seed, config=vcfg, start_pos_ned_m=cfg.start_pos_ned_m,
+                      start_yaw_rad=cfg.start_yaw_rad)
+
+
+def _range_function(world, max_m: float):
+    try:
+        from sim_autopilot.camera import forward_range_m
+    except ImportError:
+        forward_range_m = None
+    if forward_range_m is not None:
+        return lambda st: forward_range_m(world, st, max_m)
+    import numpy as np
+    from mapper.frames import quat_to_rotmat
+
+    def march(st):
+        p = np.asarray(st.pos_ned_m, float)
+        fwd = quat_to_rotmat(st.q_wxyz)[:, 0]
+        t = 0.0
+        while t < max_m:
+            d = float(world.signed_distance_m(p + fwd * t)[0])
+            if d < 0.01:
+                return t
+            t += max(d, 0.01)
+        return None
+    return march
+
+
+def _make_camera(args, cfg: SimConfig, world, log):
+    try:
+        from sim_autopilot.camera import CameraConfig, StereoCamera
+        from sim_autopilot.sensor_pub import SensorPublisher
+    except ImportError as exc:
+        log.warning("camera unavailable (%s); running without it", exc)
+        return None, None
+    cc = replace(CameraConfig(), rate_hz=args.camera_rate or cfg.camera_rate_hz, width_px=cfg.camera_width_px,
+                 height_px=cfg.camera_height_px, hfov_deg=cfg.camera_hfov_deg, baseline_m=cfg.camera_baseline_m,
+                 seed=args.seed)
+    try:
+        cc.validate()
+    except ValueError as exc:
+        raise _StartError(f"{args.config}: {exc}") from None
+    try:
+        zs = _open_zenoh(args.zenoh_listen, args.zenoh_connect)
+    except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
+        raise _StartError(f"cannot open zenoh session (listen {args.zenoh_listen}, connect {args.zenoh_connect}): "
+                          f"{exc}") from None
+    try:
+        pub = SensorPublisher(zs, args.vehicle_id, StereoCamera(world, cc), cc.rate_hz)
+    except ValueError as exc:
+        zs.close()
+        raise _StartError(f"--vehicle-id: {exc}") from None
+    log.info("stereo camera %dx%d at %.1f Hz on asv/%s/sensors/stereo", cc.width_px, cc.height_px, cc.rate_hz,
+             args.vehicle_id)
+    return pub, zs

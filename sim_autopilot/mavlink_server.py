@@ -1,0 +1,510 @@
+"""The MAVLink server of ``asv sim``: two UDP links speaking PX4 to any MAVLink client.
+
+For: the runner (sim_autopilot/runner.py) calls ``receive(now_wall_s)`` to take in packets,
+``service(now_wall_s)`` to send what is due, and ``control(t_s, state)`` once per control tick to get
+the ``FlightCommand`` for the vehicle.  Consumes packets from the links, the vehicle state, the world,
+parameters.  Produces: PX4-shaped telemetry, command ACKs, mission and parameter protocol messages,
+STATUSTEXT, and the flight commands.
+
+Links as PX4 SITL (../shared/FACTS.md, ../shared/DESIGN.md): MAVLink 2, sysid 1 compid 1; the API link
+("onboard" rates) sends to 127.0.0.1:api_port and the GCS link ("normal" rates) to 127.0.0.1:gcs_port,
+each from its own bound socket, and each answers whichever address last sent it a packet.  One
+concern per module: modes (mav_modes), commander/navigator (mav_commander), commands (mav_commands),
+offboard decoding (mav_offboard), missions (mav_mission), parameters (mav_params), telemetry streams
+(mav_telemetry).  Everything that arrives is untrusted: packets that do not parse are counted and
+dropped, unknown messages ignored, messages for another system ignored, handler errors logged (once
+per kind) and never fatal, and nothing invalid reaches the vehicle.
+
+Collisions: the vehicle's collision counter is announced by STATUSTEXT CRITICAL ("Collision with
+<object>") and exposed as the read-only parameter ``ASV_COLLISIONS``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import socket
+from dataclasses import dataclass, field
+from typing import Callable
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from mapper.world import World  # noqa: E402
+from sim_autopilot.mav_commander import (CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM,  # noqa: E402
+                                         CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT,
+                                         FRAME_LOCAL_NED, FRAME_MISSION, GLOBAL_FRAMES, NAV_ITEMS,
+                                         SKIPPED_DO_ITEMS, Commander)
+from sim_autopilot.mav_commands import CommandHandler, CommandRequest  # noqa: E402
+from sim_autopilot.mav_mission import (MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_INVALID_PARAM1,  # noqa: E402
+                                       MAV_MISSION_UNSUPPORTED, MAV_MISSION_UNSUPPORTED_FRAME, MissionProtocol)
+from sim_autopilot.mav_modes import mode_from_custom  # noqa: E402
+from sim_autopilot.mav_offboard import (SetpointRejected, decode_attitude_target,  # noqa: E402
+                                        decode_position_target, setpoint_fence_check)
+from sim_autopilot.mav_params import ParamProtocol  # noqa: E402
+from sim_autopilot.mav_telemetry import (MESSAGE_IDS, NAMES_BY_ID, NORMAL_RATES_HZ, ON_REQUEST,  # noqa: E402
+                                         ONBOARD_RATES_HZ, Snapshot, StreamSchedule, build)
+from sim_autopilot.mav_types import (ACCEPTED, RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_WARNING,  # noqa: E402
+                                     MissionItem, Reply, StatusText)
+from sim_autopilot.params import ParamStore  # noqa: E402
+from sim_autopilot.types import FlightCommand, VehicleState  # noqa: E402
+
+SYSID = 1
+COMPID = 1
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+
+
+@dataclass(slots=True)
+class LinkStats:
+    rx_packets: int = 0
+    rx_messages: int = 0
+    rx_bad: int = 0
+    tx_messages: int = 0
+    tx_errors: int = 0
+
+
+class Link:
+    """One UDP MAVLink endpoint: its socket, encoder/parser, remote address, streams."""
+
+    def __init__(self, name: str, remote_port: int, rates_hz: dict[str, float], now_s: float, *,
+                 bind_host: str = "0.0.0.0", bind_port: int = 0, remote_host: str = "127.0.0.1"):
+        self.name = name
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind((bind_host, bind_port))
+        self.sock.setblocking(False)
+        self.remote = (remote_host, int(remote_port))
+        self.mav = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self.mav.robust_parsing = True
+        self.streams = StreamSchedule(rates_hz, now_s)
+        self.stats = LinkStats()
+        self.next_heartbeat_s = now_s
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def send(self, msg) -> None:
+        try:
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self.sock.sendto(buf, self.remote)
+            self.stats.tx_messages += 1
+        except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, __import__("struct").error):
+            self.stats.tx_errors += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@dataclass(slots=True)
+class ServerHooks:
+    """How a parameter change reaches the vehicle, and the forward range sensor."""
+
+    on_param_set: Callable[[str, float], str | None] = lambda n, v: None
+    range_m: Callable[[VehicleState], float | None] = lambda s: None
+
+
+class MavlinkServer:
+    def __init__(self, world: World, params: ParamStore, commander: Commander, links: list[Link], *,
+                 hooks: ServerHooks | None = None, log: logging.Logger | None = None):
+        self.world = world
+        self.params = params
+        self.commander = commander
+        self.links = links
+        self.hooks = hooks or ServerHooks()
+        self.log = log or logging.getLogger("asv.sim")
+        self.state: VehicleState | None = None
+        self.sim_time_s = 0.0
+        self._logged_errors: set[str] = set()
+        self._collisions_seen = 0
+        self._range_cache: tuple[float, float | None] = (-1.0, None)
+        self._failsafe_until = -1.0
+        self.commands = CommandHandler(commander, request_message=self._request_message,
+                                       set_message_interval=self._set_message_interval,
+                                       get_message_interval=self._get_message_interval)
+        self.params_proto = ParamProtocol(params, on_set=self.hooks.on_param_set)
+        self.mission = MissionProtocol(validate=self._validate_item, commit=commander.set_mission,
+                                       items=lambda: commander.mission,
+                                       say=lambda t: commander.texts.append(StatusText(SEV_WARNING, t[:50])))
+        self._current_link: Link | None = None
+        self._last_reached_sent: list[int] = []
+
+    # ---- links ------------------------------------------------------------------------------------------
+    def fileno_list(self) -> list[int]:
+        return [lk.sock.fileno() for lk in self.links]
+
+    def close(self) -> None:
+        for lk in self.links:
+            lk.close()
+
+    def receive(self, now_wall_s: float, max_packets: int = 200) -> int:
+        """Read and handle every waiting packet on every link (up to ``max_packets`` per link)."""
+        n = 0
+        for lk in self.links:
+            for _ in range(max_packets):
+                try:
+                    data, addr = lk.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                n += 1
+                lk.stats.rx_packets += 1
+                lk.remote = addr
+                try:
+                    msgs = lk.mav.parse_buffer(data) or []
+                except Exception:   # noqa: BLE001 - a packet that breaks the parser is garbage; drop it
+                    lk.stats.rx_bad += 1
+                    lk.mav.buf = bytearray()
+                    lk.mav.buf_index = 0
+                    continue
+                for m in msgs:
+                    if m.get_type() == "BAD_DATA":
+                        lk.stats.rx_bad += 1
+                        continue
+                    lk.stats.rx_messages += 1
+                    self._handle_safely(lk, m, now_wall_s)
+        return n
+
+    def _handle_safely(self, lk: Link, m, now_wall_s: float) -> None:
+        try:
+            self._handle(lk, m, now_wall_s)
+        except Exception as exc:   # noqa: BLE001 - never let one message stop the vehicle
+            kind = f"{m.get_type()}:{type(exc).__name__}"
+            if kind not in self._logged_errors:
+                self._logged_errors.add(kind)
+                self.log.warning("error handling %s from %s: %r", m.get_type(), lk.remote, exc)
+
+    # ---- dispatch -----------------------------------------------------------------------------------------
+    def _for_us(self, m, comp: bool = True) -> bool:
+        ts = getattr(m, "target_system", 0)
+        if ts not in (0, SYSID):
+            return False
+        if comp:
+            tc = getattr(m, "target_component", 0)
+            if tc not in (0, COMPID):
+                return False
+        return True
+
+    def _handle(self, lk: Link, m, now_wall_s: float) -> None:
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            return
+        self._current_link = lk
+        peer = (m.get_srcSystem(), m.get_srcComponent())
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._for_us(m):
+                return
+            if t == "COMMAND_LONG":
+                req = CommandRequest(int(m.command), (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6,
+                                                      m.param7), peer, False, confirmation=m.confirmation)
+            else:
+                req = CommandRequest(int(m.command), (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y),
+                                                      m.z), peer, True, frame=int(m.frame), x=int(m.x), y=int(m.y))
+            reply = self.commands.handle(req, now_wall_s)
+            lk.send(lk.mav.command_ack_encode(req.command, reply.result, 0, 0, peer[0], peer[1]))
+            if reply.text and not reply.ok:
+                self.log.info("command %d from %s: result %d: %s", req.command, peer, reply.result, reply.text)
+            self._after_command(lk, req, reply)
+            return
+        if t == "SET_POSITION_TARGET_LOCAL_NED":
+            if not self._for_us(m):
+                return
+            st = self.state
+            if st is None:
+                return
+            try:
+                sp = decode_position_target(type_mask=m.type_mask, frame=m.coordinate_frame, x=m.x, y=m.y, z=m.z,
+                                            vx=m.vx, vy=m.vy, vz=m.vz, afx=m.afx, afy=m.afy, afz=m.afz, yaw=m.yaw,
+                                            yaw_rate=m.yaw_rate, pos_ned_m=st.pos_ned_m, yaw_rad=st.yaw_rad,
+                                            now_s=self.sim_time_s)
+                why = setpoint_fence_check(sp, self.commander.fence_violation)
+                if why:
+                    raise SetpointRejected(f"geofence: {why}")
+            except SetpointRejected as exc:
+                self._warn_rate_limited(lk, f"Offboard setpoint ignored: {exc}", now_wall_s)
+                return
+            self.commander.offboard_setpoint(sp)
+            return
+        if t == "SET_ATTITUDE_TARGET":
+            if not self._for_us(m):
+                return
+            try:
+                sp = decode_attitude_target(type_mask=m.type_mask, q=m.q, body_roll_rate=m.body_roll_rate,
+                                            body_pitch_rate=m.body_pitch_rate, body_yaw_rate=m.body_yaw_rate,
+                                            thrust=m.thrust, now_s=self.sim_time_s)
+            except SetpointRejected as exc:
+                self._warn_rate_limited(lk, f"Attitude setpoint ignored: {exc}", now_wall_s)
+                return
+            self.commander.offboard_setpoint(sp)
+            return
+        if t == "SET_MODE":
+            if m.target_system not in (0, SYSID):
+                return
+            name = mode_from_custom(m.custom_mode)
+            reply = self.commander.request_mode(name) if name else Reply(RESULT_UNSUPPORTED)
+            lk.send(lk.mav.command_ack_encode(11, reply.result, 0, 0, peer[0], peer[1]))
+            return
+        if t == "PARAM_REQUEST_LIST":
+            if self._for_us(m):
+                self.params_proto.on_request_list(lk)
+            return
+        if t == "PARAM_REQUEST_READ":
+            if self._for_us(m):
+                self._send_outs(lk, self.params_proto.on_request_read(_param_id(m.param_id), int(m.param_index)))
+            return
+        if t == "PARAM_SET":
+            if self._for_us(m):
+                outs, warn = self.params_proto.on_set_request(_param_id(m.param_id), m.param_value, int(m.param_type))
+                self._send_outs(lk, outs)
+                if warn is not None:
+                    lk.send(lk.mav.statustext_encode(warn.severity, warn.text.encode()))
+            return
+        if t == "TIMESYNC":
+            if m.tc1 == 0:
+                lk.send(lk.mav.timesync_encode(int(self.sim_time_s * 1e9), m.ts1))
+            return
+        if t.startswith("MISSION_"):
+            self._handle_mission(lk, m, t, peer, now_wall_s)
+            return
+        # anything else (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, PING, vendor messages …) is ignored
+
+    def _handle_mission(self, lk: Link, m, t: str, peer, now_wall_s: float) -> None:
+        if not self._for_us(m):
+            return
+        mt = int(getattr(m, "mission_type", 0))
+        outs = []
+        if t == "MISSION_COUNT":
+            outs = self.mission.on_count((lk, peer), int(m.count), mt, now_wall_s)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if t == "MISSION_ITEM_INT":
+                x, y = int(m.x), int(m.y)
+            else:
+                glob = m.frame in GLOBAL_FRAMES
+                fx, fy = float(m.x), float(m.y)
+                if not (math.isfinite(fx) and math.isfinite(fy)):
+                    fx = fy = float("nan")
+                scale = 1e7 if glob else 1e4
+                x = int(round(fx * scale)) if math.isfinite(fx) and abs(fx * scale) < 2**31 else 2**31 - 1
+                y = int(round(fy * scale)) if math.isfinite(fy) and abs(fy * scale) < 2**31 else 2**31 - 1
+            item = MissionItem(int(m.seq), int(m.frame), int(m.command), int(m.current), int(m.autocontinue),
+                               float(m.param1), float(m.param2), float(m.param3), float(m.param4), x, y,
+                               float(m.z), mt)
+            outs = self.mission.on_item((lk, peer), item, now_wall_s, is_int=(t == "MISSION_ITEM_INT"))
+        elif t == "MISSION_REQUEST_LIST":
+            outs = self.mission.on_request_list((lk, peer), mt)
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            outs = self.mission.on_request((lk, peer), int(m.seq), mt, want_int=(t == "MISSION_REQUEST_INT"))
+        elif t == "MISSION_CLEAR_ALL":
+            outs = self.mission.on_clear_all((lk, peer), mt)
+        elif t == "MISSION_SET_CURRENT":
+            if not self.commander.set_mission_current(int(m.seq)):
+                lk.send(lk.mav.statustext_encode(SEV_WARNING, f"No mission item {int(m.seq)}".encode()))
+            self._send_mission_current(lk)
+            return
+        elif t == "MISSION_ACK":
+            return
+        for o in outs:
+            link, (ps, pc) = o.peer
+            enc = getattr(link.mav, o.name + "_encode")
+            link.send(enc(ps, pc, **o.fields))
+
+    def _send_outs(self, lk: Link, outs) -> None:
+        for name, fields in outs:
+            lk.send(getattr(lk.mav, name + "_encode")(**fields))
+
+    def _warn_rate_limited(self, lk: Link, text: str, now_wall_s: float) -> None:
+        key = f"{lk.name}:{text[:24]}"
+        last = getattr(self, "_warn_times", {})
+        if now_wall_s - last.get(key, -10.0) >= 1.0:
+            last[key] = now_wall_s
+            self._warn_times = last
+            lk.send(lk.mav.statustext_encode(SEV_WARNING, text[:50].encode()))
+
+    def _after_command(self, lk: Link, req: CommandRequest, reply: Reply) -> None:
+        if not reply.ok and reply.text and reply.result != RESULT_UNSUPPORTED:
+            pass  # the commander already announced refusals that a user must see
+
+    # ---- command hooks (per link) ----------------------------------------------------------------------------
+    def _request_message(self, msg_id: int, req: CommandRequest) -> Reply:
+        lk = self._current_link
+        name = NAMES_BY_ID.get(msg_id)
+        if name is None or lk is None or self.state is None:
+            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
+        self._pending_oneshot = getattr(self, "_pending_oneshot", [])
+        self._pending_oneshot.append((lk, name))
+        return ACCEPTED
+
+    def _set_message_interval(self, msg_id: int, interval_us: float, req: CommandRequest) -> Reply:
+        lk = self._current_link
+        name = NAMES_BY_ID.get(msg_id)
+        if name is None or name in ON_REQUEST or lk is None:
+            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} is not a stream here")
+        if interval_us > 0 and interval_us < 1000:
+            return Reply(2, "interval below 1 ms")
+        import time as _t
+        lk.streams.set_interval(name, interval_us, _t.monotonic())
+        return ACCEPTED
+
+    def _get_message_interval(self, msg_id: int, req: CommandRequest) -> Reply:
+        lk = self._current_link
+        if lk is None:
+            return Reply(RESULT_UNSUPPORTED)
+        name = NAMES_BY_ID.get(msg_id)
+        iv = lk.streams.interval_us(name) if name else 0
+        lk.send(lk.mav.message_interval_encode(msg_id, iv if name else 0))
+        return ACCEPTED
+
+    # ---- mission item validation -----------------------------------------------------------------------------
+    def _validate_item(self, it: MissionItem) -> tuple[int, str]:
+        if it.command in NAV_ITEMS:
+            if it.command != CMD_NAV_RETURN_TO_LAUNCH and it.frame not in GLOBAL_FRAMES + (FRAME_LOCAL_NED,):
+                return MAV_MISSION_UNSUPPORTED_FRAME, f"frame {it.frame} unsupported"
+            for i, v in enumerate((it.param1, it.param2, it.param3)):
+                if math.isinf(v):
+                    return MAV_MISSION_INVALID_PARAM1 + i, f"param{i + 1} is not finite"
+            if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_TIME) and (math.isnan(it.param1) or it.param1 < 0):
+                if it.command == CMD_NAV_LOITER_TIME or not math.isnan(it.param1):
+                    return MAV_MISSION_INVALID_PARAM1, "hold time must be >= 0"
+            if math.isinf(it.param4):
+                return MAV_MISSION_INVALID_PARAM1 + 3, "param4 (yaw) is not finite"
+            if it.command == CMD_NAV_RETURN_TO_LAUNCH:
+                return MAV_MISSION_ACCEPTED, ""
+            if it.frame in GLOBAL_FRAMES:
+                if abs(it.x) > 900000000:
+                    return MAV_MISSION_INVALID_PARAM1 + 4, "latitude out of range"
+                if abs(it.y) > 1800000000:
+                    return MAV_MISSION_INVALID_PARAM1 + 5, "longitude out of range"
+            if not math.isfinite(it.z):
+                return MAV_MISSION_INVALID_PARAM1 + 6, "altitude is not finite"
+            target = self.commander._item_target(it)
+            check = target
+            if it.command in (CMD_NAV_LAND,):
+                check = (target[0], target[1], float("nan"))
+            if it.command == CMD_NAV_TAKEOFF:
+                check = (float("nan"), float("nan"), target[2])
+                if target[2] >= self.commander.home_ned_m[2] - 0.3:
+                    return MAV_MISSION_INVALID_PARAM1 + 6, "takeoff altitude must be above home"
+            why = self.commander.fence_violation(check)
+            if why:
+                return MAV_MISSION_DENIED, f"outside geofence: {why}"
+            return MAV_MISSION_ACCEPTED, ""
+        if it.command in SKIPPED_DO_ITEMS:
+            if it.command == 178 and not (math.isfinite(it.param2)):
+                return MAV_MISSION_INVALID_PARAM1 + 1, "speed is not finite"
+            return MAV_MISSION_ACCEPTED, ""
+        return MAV_MISSION_UNSUPPORTED, f"command {it.command} unsupported"
+
+    # ---- control tick ---------------------------------------------------------------------------------------
+    def control(self, t_s: float, state: VehicleState) -> FlightCommand:
+        self.sim_time_s = t_s
+        self.state = state
+        if state.collisions > self._collisions_seen:
+            self._collisions_seen = state.collisions
+            self.params.set_internal("ASV_COLLISIONS", state.collisions)
+            obj, dist = self.world.nearest_object(state.pos_ned_m)
+            what = obj.name if obj is not None else "ground"
+            self.commander.texts.append(StatusText(SEV_CRITICAL, f"Collision with {what}"[:50]))
+            self.log.warning("collision #%d with %s at %s", state.collisions, what,
+                             tuple(round(c, 2) for c in state.pos_ned_m))
+        return self.commander.update(t_s, state)
+
+    def observe(self, t_s: float, state: VehicleState) -> None:
+        """Record the latest state between control ticks (telemetry is filled from it)."""
+        self.sim_time_s = t_s
+        self.state = state
+
+    # ---- sending --------------------------------------------------------------------------------------------
+    def _system_status(self) -> int:
+        c = self.commander
+        if self.state is not None and c.armed and any(tx.severity <= SEV_CRITICAL for tx in c.texts):
+            self._failsafe_until = self.sim_time_s + 2.0
+        if self.sim_time_s < self._failsafe_until:
+            return MAV_STATE_CRITICAL
+        return MAV_STATE_ACTIVE if c.armed else MAV_STATE_STANDBY
+
+    def snapshot(self) -> Snapshot | None:
+        st = self.state
+        if st is None:
+            return None
+        c = self.commander
+        if self._range_cache[0] != st.time_s:
+            try:
+                r = self.hooks.range_m(st)
+            except Exception:   # noqa: BLE001 - a sensor failure reads as "no echo"
+                r = None
+            self._range_cache = (st.time_s, r)
+        return Snapshot(state=st, mode=c.mode, armed=c.armed, landed_state=c.landed_state(),
+                        system_status=self._system_status(), home_ned_m=c.home_ned_m, world=self.world,
+                        params=self.params, command=c.last_command, range_m=self._range_cache[1],
+                        mission_seq=c.mission_current, mission_total=len(c.mission),
+                        mission_state=c.mission_state(), boot_time_s=self.sim_time_s)
+
+    def _send_mission_current(self, lk: Link) -> None:
+        s = self.snapshot()
+        if s is not None:
+            lk.send(build("MISSION_CURRENT", s, lk.mav))
+
+    def service(self, now_wall_s: float) -> None:
+        """Send what is due: heartbeats (and at once on a mode change), texts, events, streams, replies."""
+        c = self.commander
+        s = self.snapshot()
+        if s is None:
+            return
+        texts, c.texts = c.texts, []
+        reached, c.reached = c.reached, []
+        mode_changed, c.mode_changed = c.mode_changed, False
+        mission_changed, c.mission_changed = c.mission_changed, False
+        if texts:
+            s.system_status = self._system_status()
+        for tx in texts:
+            self.log.info("STATUSTEXT %d: %s", tx.severity, tx.text)
+        oneshots = getattr(self, "_pending_oneshot", [])
+        self._pending_oneshot = []
+        for lk in self.links:
+            if mode_changed or now_wall_s >= lk.next_heartbeat_s:
+                lk.send(build("HEARTBEAT", s, lk.mav))
+                lk.next_heartbeat_s = now_wall_s + 1.0
+                if mode_changed:
+                    lk.send(build("EXTENDED_SYS_STATE", s, lk.mav))
+            for tx in texts:
+                lk.send(lk.mav.statustext_encode(tx.severity, tx.text.encode()[:50]))
+            for seq in reached:
+                lk.send(lk.mav.mission_item_reached_encode(seq))
+            if mission_changed:
+                lk.send(build("MISSION_CURRENT", s, lk.mav))
+            for name in lk.streams.due(now_wall_s):
+                msg = build(name, s, lk.mav)
+                if msg is not None:
+                    lk.send(msg)
+                    lk.streams.count(name)
+            for olk, name in oneshots:
+                if olk is lk:
+                    msg = build(name, s, lk.mav)
+                    if msg is not None:
+                        lk.send(msg)
+            for name, fields in self.params_proto.drain(lk):
+                lk.send(getattr(lk.mav, name + "_encode")(**fields))
+        for o in self.mission.poll(now_wall_s):
+            link, (ps, pc) = o.peer
+            link.send(getattr(link.mav, o.name + "_encode")(ps, pc, **o.fields))
+
+    def next_wake_s(self) -> float:
+        """Wall time of the next due stream or heartbeat on any link."""
+        t = math.inf
+        for lk in self.links:
+            t = min(t, lk.streams.next_time_s(), lk.next_heartbeat_s)
+        return t
+
+
+def _param_id(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+__all__ = ["Link", "MavlinkServer", "ServerHooks", "MESSAGE_IDS", "ONBOARD_RATES_HZ", "NORMAL_RATES_HZ"]
