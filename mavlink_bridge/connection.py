@@ -250,6 +250,8 @@ class MavConnection:
             self.last_heartbeat_s = self.clock.now_s()
             self.link_ok = True
             self.emit(EventKind.CONNECTED, sysid=src_sys, compid=src_comp, autopilot=m.autopilot)
+            if self.send_heartbeats:
+                self._send_heartbeat()      # let the autopilot see us at once, not a period later
             return
         if (src_sys, src_comp) != (self.target_system, self.target_component):
             return
@@ -259,13 +261,15 @@ class MavConnection:
             self.link_ok = True
             self.emit(EventKind.LINK_REGAINED, sysid=src_sys)
 
+    def _send_heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                                            0, 0, mavlink.MAV_STATE_ACTIVE))
+
     async def _heartbeat_loop(self) -> None:
         period = 1.0 / self.heartbeat_hz
         while True:
             if self.link.can_send:
-                self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                                                    mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                    mavlink.MAV_STATE_ACTIVE))
+                self._send_heartbeat()
             if self.signing is not None:
                 self.signing.save()
             await asyncio.sleep(period)
