@@ -138,8 +138,9 @@ class OccupancyMap:
 
     def _cells_of(self, points_ned_m) -> tuple[np.ndarray, np.ndarray]:
         p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
-        ijk = np.floor((p - self._bmin) / self._res).astype(np.int64)
         finite = np.all(np.isfinite(p), axis=1)
+        g = np.where(finite[:, None], (p - self._bmin) / self._res, -1.0)
+        ijk = np.floor(np.clip(g, -1.0, 2.0 ** 40)).astype(np.int64)
         inside = finite & np.all((ijk >= 0) & (ijk < np.asarray(self._shape)), axis=1)
         return ijk, inside
 
