@@ -1,0 +1,238 @@
+"""The executor of the executive's motion primitives: task geometry → path planner → Primitive Supervisor.
+
+What it is for: the seed's path-planner layer between the task planner and the low level.  The engine
+issues symbolic primitives (``FlyLinearTo(to=viewpoint, face=valve_panel)``, ``Approach(target=wall_a,
+standoff_m=2.5)``, ``ScanPass(surface=wall_a, …)``, ``FlyCircular(center=tank, radius_m=5)``, ``Hover``,
+``TakeOff``, ``Land``, ``Brake``).  This module resolves their geometry (geometry.py, over the known
+world), plans the free-flight parts with Refine_RRT (``planner.rrt.RefineRRT``) on the current map
+(the mapper's occupancy map when the mapping component runs, else the known world's exact geometry),
+and hands motion primitives with their constraints to a ``Flight`` (the Primitive Supervisor adapter,
+flight.py).  Every planned path is kept (``planned_paths``) for the report.
+
+Failure reasons returned to the engine (they choose the alternative plan): ``bad_args``,
+``start_invalid``, ``goal_invalid``, ``no_path``, ``timeout`` (from the planner's status),
+``circle_blocked`` (the circle of that radius is not clear), and whatever the Flight reports
+(``tracking_error``, ``denied``, ``offboard_lost``, …).
+
+Consumes: ``Execute`` actions, ``Beliefs``, a live state source (position, yaw), a world, an optional map
+source.  Produces: ``Outcome`` values.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from companion.executive import geometry as G
+from companion.executive.runtime import Outcome
+from companion.executive.types import Beliefs, Execute
+from mapper.world import World
+
+
+class Flight(Protocol):
+    """What the executor needs from the low level (the Primitive Supervisor, through flight.py)."""
+
+    async def takeoff(self, alt_m: float, constraints: dict) -> Outcome: ...
+
+    async def land(self, constraints: dict) -> Outcome: ...
+
+    async def fly_path(self, poses: list, constraints: dict) -> Outcome: ...
+
+    async def fly_circle(self, p1, p2, p3, face_center: bool, constraints: dict, arc: bool = False) -> Outcome: ...
+
+    async def approach(self, wall_point, distance_m: float, normal, constraints: dict) -> Outcome: ...
+
+    async def hover(self, duration_s: float, yaw_rad: float | None, constraints: dict) -> Outcome: ...
+
+    async def brake(self) -> Outcome: ...
+
+    async def hold(self, reason: str) -> None: ...
+
+
+class MotionExecutor:
+    def __init__(self, flight: Flight, world: World, *, state_source: Callable[[], Any],
+                 map_source: Callable[[], Any] | None = None, planner_config=None, seed: int = 1,
+                 planner_timeout_s: float = 1.0, approach_lead_m: float = 1.5):
+        from planner.config import PlannerConfig
+        self.flight = flight
+        self.world = world.known_only()
+        self.state_source = state_source
+        self.map_source = map_source
+        self.base_config = planner_config if planner_config is not None else PlannerConfig(unknown="penalise")
+        self.seed = seed
+        self.planner_timeout_s = planner_timeout_s
+        self.approach_lead_m = approach_lead_m
+        self.planned_paths: list[tuple[str, list]] = []
+        self.plan_stats: list[dict] = []
+        self._prior = None
+
+    # ---------------------------------------------------------------- helpers
+
+    def _pose(self) -> tuple[np.ndarray, float]:
+        st = self.state_source()
+        p = np.asarray(getattr(st, "position_ned_m", (0.0, 0.0, 0.0)), dtype=float)[:3]
+        yaw = float(getattr(st, "yaw_rad", 0.0) or 0.0)
+        return p, yaw
+
+    def _map(self):
+        m = self.map_source() if self.map_source is not None else None
+        if m is not None:
+            return m
+        if self._prior is None:
+            from planner.worldmap import SdfMap
+            w = self.world
+            self._prior = SdfMap(lambda p: w.signed_distance_m(p), w.bounds_min_ned_m, w.bounds_max_ned_m, 0.1)
+        return self._prior
+
+    def _config(self, constraints: dict):
+        from dataclasses import replace
+        cfg = self.base_config
+        if "min_clearance_m" in constraints:
+            cfg = replace(cfg, min_clearance_m=float(constraints["min_clearance_m"]))
+        return cfg
+
+    async def _plan(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> tuple[list | None, str]:
+        """Refine_RRT from the current pose to the goal, in a worker thread (cancellable)."""
+        from planner.rrt import RefineRRT
+        from planner.types import PlanStatus, Pose4D
+        p, yaw = self._pose()
+        goal = np.asarray(goal_xyz, dtype=float)
+        if np.linalg.norm(goal - p) < 0.15:
+            return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], ""
+        planner = RefineRRT(self._map(), self._config(constraints))
+        stop = threading.Event()
+        budget = float(constraints.get("planner_timeout_s", self.planner_timeout_s))
+        self.seed += 1
+        try:
+            res = await asyncio.to_thread(planner.plan, Pose4D(*p, yaw), Pose4D(*goal, goal_yaw), threshold=0.0,
+                                          timeout_s=budget, stop=stop.is_set, seed=self.seed)
+        except asyncio.CancelledError:
+            stop.set()
+            raise
+        self.plan_stats.append({"label": label, "status": res.status.value, "elapsed_s": round(res.elapsed_s, 3),
+                                "waypoints": len(res.path)})
+        if res.status is not PlanStatus.SOLVED:
+            return None, res.status.value
+        path = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path]
+        self.planned_paths.append((label, [q[:3] for q in [tuple(p)] + path]))
+        return path[1:] if len(path) > 1 else path, ""
+
+    async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> Outcome:
+        path, why = await self._plan(goal_xyz, goal_yaw, constraints, label)
+        if path is None:
+            return Outcome(False, why)
+        return await self.flight.fly_path(path, constraints)
+
+    # ---------------------------------------------------------------- primitives
+
+    async def hold(self, reason: str) -> None:
+        await self.flight.hold(reason)
+
+    async def execute(self, a: Execute, beliefs: Beliefs) -> Outcome:
+        try:
+            fn = getattr(self, f"_do_{a.primitive}")
+        except AttributeError:
+            return Outcome(False, f"bad_args: primitive {a.primitive} is not implemented")
+        try:
+            return await fn(a.args, a.constraints)
+        except (G.GeometryError, ValueError, TypeError, KeyError, IndexError) as exc:
+            return Outcome(False, f"bad_args: {exc}")
+
+    async def _do_TakeOff(self, args, cons) -> Outcome:
+        return await self.flight.takeoff(float(args["alt_m"]), cons)
+
+    async def _do_Land(self, args, cons) -> Outcome:
+        return await self.flight.land(cons)
+
+    async def _do_Brake(self, args, cons) -> Outcome:
+        return await self.flight.brake()
+
+    def _face_yaw(self, at_xyz, face, default: float) -> float:
+        if face is None:
+            return default
+        return G.yaw_facing(at_xyz, G.face_point(self.world, face, at_xyz))
+
+    async def _do_FlyLinearTo(self, args, cons) -> Outcome:
+        to = args["to"]
+        if isinstance(to, str):
+            to = G.center_of(self.world, to)
+        to = [float(x) for x in to]
+        if len(to) not in (3, 4) or not all(math.isfinite(x) for x in to):
+            return Outcome(False, f"bad_args: `to` must be [n, e, d] or [n, e, d, yaw], got {to}")
+        p, yaw = self._pose()
+        goal_yaw = to[3] if len(to) == 4 else (args.get("yaw_rad") if args.get("yaw_rad") is not None else yaw)
+        goal_yaw = self._face_yaw(to[:3], args.get("face"), goal_yaw)
+        return await self._transit(to[:3], goal_yaw, cons, f"FlyLinearTo {to[:3]}")
+
+    async def _do_Approach(self, args, cons) -> Outcome:
+        p, _ = self._pose()
+        standoff = float(args["standoff_m"])
+        hover, yaw, wall_pt, n = G.approach_pose(self.world, args["target"], p, standoff)
+        lead = hover + n * self.approach_lead_m
+        if float(np.dot(p - wall_pt, n)) > standoff + self.approach_lead_m + 0.3 or \
+                np.linalg.norm((p - wall_pt) - np.dot(p - wall_pt, n) * n) > 0.5:
+            out = await self._transit(lead, yaw, cons, f"to Approach {args['target']}")
+            if not out.ok:
+                return out
+        return await self.flight.approach(tuple(wall_pt), standoff, tuple(n), cons)
+
+    async def _do_ScanPass(self, args, cons) -> Outcome:
+        p, _ = self._pose()
+        rows = G.scan_rows(self.world, args["surface"], p, float(args["standoff_m"]),
+                           float(args.get("spacing_m") or 1.5), margin_m=float(args.get("margin_m") or 1.0),
+                           rows=int(args["rows"]) if args.get("rows") else None,
+                           max_alt_m=-float(self.world.bounds_min_ned_m[2]) - 0.5)
+        clear = self._map().clearance_m(np.asarray([r[:3] for r in rows]))
+        need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
+        if float(np.min(clear)) < need:
+            return Outcome(False, f"scan_blocked: a scan row point has clearance {float(np.min(clear)):.2f} m")
+        out = await self._transit(rows[0][:3], rows[0][3], cons, f"to Scan {args['surface']}")
+        if not out.ok:
+            return out
+        self.planned_paths.append((f"Scan {args['surface']}", [r[:3] for r in rows]))
+        return await self.flight.fly_path(rows[1:], cons)
+
+    async def _circle(self, args, cons, arc: bool) -> Outcome:
+        p, yaw = self._pose()
+        c = G.center_of(self.world, args["center"])
+        r = float(args["radius_m"])
+        down = float(args["down_m"]) if args.get("down_m") is not None else float(p[2])
+        p1, p2, p3 = G.circle_points(c, r, down, p)
+        if arc:
+            a0, a1 = float(args["from_rad"]), float(args["to_rad"])
+            am = 0.5 * (a0 + a1)
+            p1, p2, p3 = ((c[0] + r * math.cos(a), c[1] + r * math.sin(a), down) for a in (a0, a1, am))
+        ang = np.linspace(0, 2 * math.pi, 90, endpoint=False)
+        ring = np.stack([c[0] + r * np.cos(ang), c[1] + r * np.sin(ang), np.full_like(ang, down)], axis=1)
+        need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
+        clear = self._map().clearance_m(ring)
+        if float(np.min(clear)) < need:
+            return Outcome(False, f"circle_blocked: radius {r:g} m comes within {float(np.min(clear)):.2f} m "
+                                  f"of an obstacle")
+        lo, hi = self.world.bounds_min_ned_m, self.world.bounds_max_ned_m
+        if np.any(ring < np.asarray(lo)) or np.any(ring > np.asarray(hi)):
+            return Outcome(False, f"circle_blocked: radius {r:g} m leaves the map bounds")
+        face = bool(args.get("face_center", True))
+        yaw1 = G.yaw_facing(p1, c) if face else yaw
+        out = await self._transit(p1, yaw1, cons, f"to circle {args['center']}")
+        if not out.ok:
+            return out
+        self.planned_paths.append((f"circle {args['center']} r={r:g}", ring.tolist() + [ring[0].tolist()]))
+        return await self.flight.fly_circle(p1, p2, p3, face, cons, arc=arc)
+
+    async def _do_FlyCircular(self, args, cons) -> Outcome:
+        return await self._circle(args, cons, arc=False)
+
+    async def _do_FlyArc(self, args, cons) -> Outcome:
+        return await self._circle(args, cons, arc=True)
+
+    async def _do_Hover(self, args, cons) -> Outcome:
+        p, yaw = self._pose()
+        return await self.flight.hover(float(args["duration_s"]), self._face_yaw(p, args.get("face"), yaw), cons)
+
+
+__all__ = ["Flight", "MotionExecutor"]
