@@ -9,9 +9,12 @@ with thrust, and refuses bad commands without moving."""
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mapper.world import load_world
 from mapper.yamlio import ConfigError
@@ -299,3 +302,58 @@ def test_vehicle_config_file_and_errors():
     with pytest.raises(ConfigError, match="unknown field"):
         from mapper.yamlio import load_yaml_text
         parse_vehicle_config(load_yaml_text("physics_rate: 250\n", "v.yaml"), "v.yaml")
+
+
+def test_motors_cut_in_the_air_falls_and_counts_a_ground_impact():
+    v = hovering("cont1", at=(0.0, 0.0, -4.0), world=WORLD)
+    states = fly(v, FlightCommand(CommandKind.IDLE), 3.0)
+    assert max(s.vel_ned_m_s[2] for s in states) > 4.0
+    s = states[-1]
+    assert s.on_ground and s.collisions == 1 and finite_state(s)
+    assert s.pos_ned_m[2] < 0.0                      # on, not through, the ground
+
+
+def test_reset_places_the_vehicle():
+    v = SimVehicle(WORLD, PROFILES.default)
+    s = v.reset((5.0, -2.0, -6.0), 1.2)
+    assert s.pos_ned_m == pytest.approx((5.0, -2.0, -6.0), abs=0.01)
+    assert s.yaw_rad == pytest.approx(1.2, abs=1e-3) and not s.on_ground
+    s = fly(v, pos_cmd(5.0, -2.0, -6.0), 3.0)[-1]
+    assert s.pos_ned_m == pytest.approx((5.0, -2.0, -6.0), abs=0.05)
+    s = v.reset((1.0, 1.0, 0.0), 0.0)
+    assert s.on_ground and s.pos_ned_m[:2] == pytest.approx((1.0, 1.0), abs=0.01)
+
+
+_finite = st.floats(-30.0, 30.0)
+_maybe_nan = st.one_of(_finite, st.just(math.nan))
+_commands = st.one_of(
+    st.builds(lambda p, y: FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=p, yaw_rad=y),
+              st.tuples(_finite, _finite, st.floats(-10.0, 0.0)), st.one_of(st.none(), st.floats(-4, 4))),
+    st.builds(lambda vv: FlightCommand(CommandKind.TRAJECTORY, vel_ned_m_s=vv),
+              st.tuples(_maybe_nan, _maybe_nan, _maybe_nan)),
+    st.builds(lambda a: FlightCommand(CommandKind.TRAJECTORY, acc_ned_m_s2=a),
+              st.tuples(_maybe_nan, _maybe_nan, _maybe_nan)),
+    st.builds(lambda q, t: FlightCommand(CommandKind.ATTITUDE, q_wxyz=q, thrust=t),
+              st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+              st.floats(0.0, 1.0)),
+    st.builds(lambda r, t: FlightCommand(CommandKind.ATTITUDE, body_rates_rad_s=r, thrust=t),
+              st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-20, 20)), st.floats(0.0, 1.0)),
+    st.just(FlightCommand(CommandKind.LAND)),
+    st.just(FlightCommand(CommandKind.IDLE)),
+)
+
+
+@settings(max_examples=int(os.environ.get("ASV_FUZZ_EXAMPLES", "25")), deadline=None)
+@given(st.lists(st.tuples(_commands, st.floats(0.0, 0.6)), min_size=1, max_size=8))
+def test_any_command_sequence_never_produces_nan(seq):
+    """Whatever a client streams (including wild attitudes and body rates, into the world's walls and
+    the ground), the vehicle stays finite or refuses the command; it never returns NaN."""
+    v = SimVehicle(WORLD, PROFILES.by_name("transit"), start_pos_ned_m=(15.0, 0.0, -3.0))
+    for cmd, seconds in seq:
+        for _ in range(int(seconds / 0.05)):
+            try:
+                s = v.step(0.05, cmd)
+            except ValueError:
+                s = v.state
+            assert finite_state(s)
+    assert all(math.isfinite(x) for x in v.state.pos_ned_m)
