@@ -1,0 +1,651 @@
+"""Jerk-limited, online and incremental trajectories for the Primitive Supervisor (ruckig engine).
+
+For: turning motion primitives (waypoints to fly through, circular arcs, brake) into a reference that is
+continuous up to acceleration and bounded in |v|, |a|, |j| per NED axis and for yaw by the active
+controller profile, sampled every control cycle.
+
+Consumes: ``MotionLimits`` (from the Control Manager), waypoints (``Waypoint``), arcs (``ArcPath`` from
+``planner.primitives``), the control period ``dt_s``; optionally a geofence (min/max NED corners).
+Produces: one ``TrajectorySample`` per ``update()`` (position, velocity, acceleration feed-forward, yaw,
+yaw rate), segment summaries, and ``BrakeBound`` for a brake.
+
+How (the seed's "Motion Planning": smooth to acceleration, bounded, online and incremental):
+- The trajectory is a sequence of *committed segments*, each a time-optimal jerk-limited profile
+  (ruckig, community edition: one target per calculation, so targets are chained here).  A waypoint
+  followed by another is passed through with a non-zero velocity along the corner's bisector; its speed
+  is chosen so the path stays within ``limits.path_tolerance_m`` of the straight legs (checked on the
+  computed segment, halved until it holds), and so the next leg can still stop in tolerance.
+- Online: ``set_waypoints`` / ``set_limits`` / ``brake`` recompute from the reference's current state (the
+  last sample handed out), so there is never a setpoint jump.  Incremental: ``append`` only rebuilds the
+  last segment — the one arriving at rest at the old last waypoint — from the current state if it is
+  already running, so no sample already handed out changes.
+- Arcs follow the circle exactly: a 1-D jerk-limited profile of arc length with speed bounded by the
+  centripetal acceleration (and by the yaw rate when yaw turns along the arc).
+- Brake: ruckig velocity control to zero velocity and acceleration (the fastest stop within the limits),
+  with an analytic bound (``brake_bound``).
+- Durations are multiples of ``dt_s`` (ruckig's discrete durations), so segment ends fall on samples.
+
+The quintic-polynomial alternative of the seed lives in ``planner.polynomial`` with the same generator
+(``TrajectoryGenerator(..., engine="quintic")``); ``asv bench motion`` compares the two.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+import numpy as np
+from ruckig import (ControlInterface, DurationDiscretization, InputParameter, Result, Ruckig,
+                    RuckigError, Synchronization, Trajectory)
+
+from planner.motion_types import (ArcPath, BrakeBound, GeneratorStatus, MotionError, MotionLimits,
+                                  SegmentInfo, SegmentKind, TrajectorySample, TrajectoryState, Waypoint)
+
+ENGINES = ("ruckig", "quintic")
+_EPS = 1e-9
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class Profile1D(Protocol):
+    duration_s: float
+
+    def at(self, t_s: float) -> tuple[float, float, float]: ...
+
+
+class Segment(Protocol):
+    kind: SegmentKind
+    duration_s: float
+
+    def at(self, t_s: float) -> tuple[list[float], list[float], list[float]]:
+        """(p4, v4, a4) at local time ``t_s`` in [0, duration] (n, e, d, yaw)."""
+
+
+# ----------------------------------------------------------------------------------------------- ruckig
+
+class RuckigSegment:
+    """A 4-DoF ruckig trajectory from a state to a target (position control) or to rest (velocity)."""
+
+    def __init__(self, traj: Trajectory, kind: SegmentKind):
+        self.traj = traj
+        self.kind = kind
+        self.duration_s = float(traj.duration)
+
+    def at(self, t_s: float):
+        p, v, a = self.traj.at_time(min(max(t_s, 0.0), self.duration_s))
+        return list(p), list(v), list(a)
+
+
+def _input(start: TrajectoryState, limits: MotionLimits) -> InputParameter:
+    inp = InputParameter(4)
+    inp.current_position = start.p4()
+    inp.current_velocity = start.v4()
+    inp.current_acceleration = start.a4()
+    inp.max_velocity = limits.vel4
+    inp.max_acceleration = limits.acc4
+    inp.max_jerk = limits.jerk4
+    inp.duration_discretization = DurationDiscretization.Discrete
+    return inp
+
+
+def _calc(inp: InputParameter, dt_s: float) -> Trajectory:
+    traj = Trajectory(4)
+    try:
+        res = Ruckig(4, dt_s).calculate(inp, traj)
+    except RuckigError as exc:
+        raise MotionError(f"trajectory calculation failed: {str(exc).splitlines()[0]}") from None
+    if res not in (Result.Working, Result.Finished):
+        raise MotionError(f"trajectory calculation failed: {res}")
+    return traj
+
+
+def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
+                  limits: MotionLimits, dt_s: float) -> RuckigSegment:
+    inp = _input(start, limits)
+    inp.target_position = list(target_p4)
+    inp.target_velocity = list(target_v4)
+    inp.target_acceleration = [0.0] * 4
+    inp.synchronization = Synchronization.Phase
+    at_rest = (max(map(abs, start.vel_ned_m_s + start.acc_ned_m_s2)) < 1e-12
+               and max(abs(x) for x in target_v4[:3]) < 1e-12)
+    d = np.asarray(target_p4[:3]) - np.asarray(start.pos_ned_m)
+    if at_rest and np.linalg.norm(d) > 1e-9:
+        # rest to rest: limits proportional to the displacement, so phase synchronization is always
+        # possible and the path is the straight line (each axis within its own limit)
+        ad = np.abs(d)
+        mv = ad > 1e-9 * np.linalg.norm(d)
+        for name, lim in (("max_velocity", limits.max_vel_ned_m_s), ("max_acceleration", limits.max_acc_ned_m_s2),
+                          ("max_jerk", limits.max_jerk_ned_m_s3)):
+            k = min(lim[i] / ad[i] for i in range(3) if mv[i])
+            cur = getattr(inp, name)
+            setattr(inp, name, [k * ad[i] if mv[i] else lim[i] for i in range(3)] + [cur[3]])
+    return RuckigSegment(_calc(inp, dt_s), SegmentKind.LINEAR)
+
+
+def ruckig_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> RuckigSegment:
+    inp = _input(start, limits)
+    inp.control_interface = ControlInterface.Velocity
+    inp.target_velocity = [0.0] * 4
+    inp.target_acceleration = [0.0] * 4
+    inp.synchronization = Synchronization.No   # each axis stops as fast as it can
+    inp.duration_discretization = DurationDiscretization.Continuous   # (discrete would re-synchronize)
+    return RuckigSegment(_calc(inp, dt_s), SegmentKind.BRAKE)
+
+
+class Ruckig1D:
+    """Rest-to-rest 1-D jerk-limited profile of arc length (0 → length)."""
+
+    def __init__(self, length_m: float, v: float, a: float, j: float, dt_s: float):
+        inp = InputParameter(1)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = [length_m], [0.0], [0.0]
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
+        inp.duration_discretization = DurationDiscretization.Discrete
+        self.traj = Trajectory(1)
+        try:
+            res = Ruckig(1, dt_s).calculate(inp, self.traj)
+        except RuckigError as exc:
+            raise MotionError(f"arc profile failed: {str(exc).splitlines()[0]}") from None
+        if res not in (Result.Working, Result.Finished):
+            raise MotionError(f"arc profile failed: {res}")
+        self.duration_s = float(self.traj.duration)
+
+    def at(self, t_s: float):
+        p, v, a = self.traj.at_time(min(max(t_s, 0.0), self.duration_s))
+        return p[0], v[0], a[0]
+
+
+# ------------------------------------------------------------------------------------------------- arcs
+
+def arc_speed_limits(arc: ArcPath, limits: MotionLimits) -> tuple[float, float, float]:
+    """(v, a_t, j_t) of the arc-length profile so every axis stays within the limits.
+
+    The acceleration budget is split between tangential and centripetal (0.7 each: |a| <= 0.99 a_min);
+    the jerk budget leaves room for the terms the curvature adds (3 a_t v / R + v^3 / R^2).  Limits are
+    taken per axis through the share of the circle's plane on that axis, sqrt(u_k^2 + w_k^2).
+    """
+    r = arc.circle.radius_m
+    # the largest share of the in-plane motion that falls on each axis: sqrt(u_k^2 + w_k^2)
+    ext = [math.hypot(arc.circle.u_ned[k], arc.circle.w_ned[k]) for k in range(3)]
+    v_min = min(limits.max_vel_ned_m_s[k] / e for k, e in enumerate(ext) if e > 1e-9)
+    a_min = min(limits.max_acc_ned_m_s2[k] / e for k, e in enumerate(ext) if e > 1e-9)
+    j_min = min(limits.max_jerk_ned_m_s3[k] / e for k, e in enumerate(ext) if e > 1e-9)
+    v = min(v_min * 0.999, math.sqrt(0.7 * a_min * r))
+    dyaw = abs(arc.yaw_end_rad - arc.yaw_start_rad)
+    if dyaw > 1e-9:
+        ratio = dyaw / arc.length_m                       # yaw rad per metre of arc
+        v = min(v, 0.999 * limits.yaw_max_rate_rad_s / ratio)
+        at_yaw = 0.999 * limits.yaw_max_acc_rad_s2 / ratio
+        jt_yaw = 0.999 * limits.yaw_max_jerk_rad_s3 / ratio
+    else:
+        at_yaw = jt_yaw = math.inf
+    # jerk along a circle: |j| <= j_t + 3 a_t v / R + v^3 / R^2; give each curvature term a quarter
+    v = min(v, (0.25 * j_min * r * r) ** (1.0 / 3.0))
+    a_t = min(0.7 * a_min, at_yaw, 0.25 * j_min * r / (3.0 * v))
+    j_t = min(0.5 * j_min, jt_yaw)
+    return v, a_t, j_t
+
+
+class ArcSegment:
+    """Motion along a circle: a jerk-limited profile of arc length mapped onto the circle."""
+
+    kind = SegmentKind.ARC
+
+    def __init__(self, arc: ArcPath, profile: Profile1D):
+        self.arc = arc
+        self.profile = profile
+        self.duration_s = float(profile.duration_s)
+        c = arc.circle
+        self._c = np.asarray(c.center_ned_m)
+        self._u = np.asarray(c.u_ned)
+        self._w = np.asarray(c.w_ned)
+        self._r = c.radius_m
+
+    def at(self, t_s: float):
+        s, sd, sdd = self.profile.at(t_s)
+        th = s / self._r
+        ct, st = math.cos(th), math.sin(th)
+        radial = ct * self._u + st * self._w
+        tangent = -st * self._u + ct * self._w
+        p = self._c + self._r * radial
+        v = sd * tangent
+        a = sdd * tangent - (sd * sd / self._r) * radial
+        k = (self.arc.yaw_end_rad - self.arc.yaw_start_rad) / self.arc.length_m
+        return ([p[0], p[1], p[2], self.arc.yaw_start_rad + k * s],
+                [v[0], v[1], v[2], k * sd], [a[0], a[1], a[2], k * sdd])
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+def _unit(v: np.ndarray) -> np.ndarray | None:
+    n = float(np.linalg.norm(v))
+    return None if n < 1e-9 else v / n
+
+
+def pass_through_speed_candidate(prev: np.ndarray, wp: np.ndarray, nxt: np.ndarray,
+                                 limits: MotionLimits) -> np.ndarray:
+    """First guess of the velocity at a pass-through waypoint: along the bisector of the corner, as fast
+    as the per-axis limits, the legs' lengths and the corner tolerance allow."""
+    d_in, d_out = _unit(wp - prev), _unit(nxt - wp)
+    if d_in is None or d_out is None:
+        return np.zeros(3)
+    b = _unit(d_in + d_out)
+    if b is None:
+        return np.zeros(3)
+    cos_t = float(np.clip(np.dot(d_in, d_out), -1.0, 1.0))
+    half = math.acos(cos_t) / 2.0
+    vmax = np.asarray(limits.max_vel_ned_m_s)
+    amin = min(limits.max_acc_ned_m_s2)
+    s = min(0.95 * vmax[k] / abs(b[k]) for k in range(3) if abs(b[k]) > 1e-9)
+    s = min(s, 0.8 * math.sqrt(2 * amin * min(np.linalg.norm(wp - prev), np.linalg.norm(nxt - wp))))
+    if math.sin(half) > 1e-6:
+        s = min(s, math.sqrt(2 * amin * limits.path_tolerance_m) / math.sin(half))
+    if half > math.radians(60):          # sharp corner: stop there
+        return np.zeros(3)
+    return s * b
+
+
+def deviation_from_leg(seg: Segment, a: np.ndarray, b: np.ndarray, n: int = 64) -> float:
+    """Largest distance (m) of the segment's path from the straight leg a→b (segment, not line),
+    on ``n`` + 1 samples."""
+    ab = b - a
+    L2 = float(np.dot(ab, ab))
+    T = seg.duration_s
+    P = np.array([seg.at(T * i / n)[0][:3] for i in range(n + 1)])
+    if L2 < 1e-12:
+        return float(np.max(np.linalg.norm(P - a, axis=1)))
+    u = np.clip((P - a) @ ab / L2, 0.0, 1.0)
+    return float(np.max(np.linalg.norm(P - (a + u[:, None] * ab), axis=1)))
+
+
+def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
+    """Analytic upper bound on the time and per-axis distance of the fastest stop within the limits.
+
+    Per axis, a feasible (not optimal) stop: ramp the acceleration to zero (|a0|/j), during which speed
+    grows to at most v1 = |v0| + a0^2/(2j); then stop from v1 with a trapezoidal deceleration:
+    T = v1/a + a/j, distance v1*T/2 (exact when a0 = 0).  The time-optimal stop takes no longer.
+    When a0 opposes v0 the optimal stop may reverse; its speed stays below v1, so distance <= v1*T.
+    """
+    t_worst = 0.0
+    dist = []
+    for k in range(3):
+        v0, a0 = abs(state.vel_ned_m_s[k]), state.acc_ned_m_s2[k]
+        a, j = limits.max_acc_ned_m_s2[k], limits.max_jerk_ned_m_s3[k]
+        a0m = min(abs(a0), a)
+        t1 = a0m / j
+        v1 = v0 + a0m * a0m / (2 * j)
+        if v1 >= a * a / j:
+            t2 = v1 / a + a / j
+        else:                                   # never reaches full deceleration
+            t2 = 2.0 * math.sqrt(v1 / j)
+        t_worst = max(t_worst, t1 + t2)
+        if state.vel_ned_m_s[k] * a0 >= 0.0:
+            dist.append(v1 * t1 + v1 * t2 / 2.0)
+        else:   # already decelerating harder than needed: the stop may overshoot and come back
+            dist.append(v1 * (t1 + t2))
+    vy = abs(state.yaw_rate_rad_s)
+    ay, jy = limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3
+    ty = (min(abs(state.yaw_acc_rad_s2), ay) / jy) + (vy + state.yaw_acc_rad_s2 ** 2 / (2 * jy)) / ay + ay / jy
+    return BrakeBound(max(t_worst, ty if vy > 0 or state.yaw_acc_rad_s2 else 0.0), (dist[0], dist[1], dist[2]))
+
+
+# ----------------------------------------------------------------------------------------------- specs
+
+@dataclass(frozen=True, slots=True)
+class _LinearSpec:
+    target_p4: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class _ArcSpec:
+    arc: ArcPath
+
+
+@dataclass(slots=True)
+class _Committed:
+    seg: Segment
+    start_s: float
+    start: TrajectoryState
+    spec: object | None            # None for a brake
+    deviation_m: float = 0.0
+
+
+class TrajectoryGenerator:
+    """Online, incremental trajectory over committed segments, sampled every ``dt_s``.
+
+    ``update()`` advances the reference by one cycle and returns the new sample.  The reference is
+    fed forward from its own state (never from the measured vehicle state, which would make the
+    setpoints jump with the tracking error); ``reset(state)`` starts it from a measured state.
+    """
+
+    def __init__(self, limits: MotionLimits, dt_s: float, *, start: TrajectoryState | None = None,
+                 engine: str = "ruckig", geofence_ned_m: tuple[Sequence[float], Sequence[float]] | None = None):
+        if not isinstance(limits, MotionLimits):
+            raise MotionError(f"limits: expected MotionLimits, got {type(limits).__name__}")
+        try:
+            dt_s = float(dt_s)
+        except (TypeError, ValueError):
+            raise MotionError(f"dt_s: expected a number, got {dt_s!r}") from None
+        if not math.isfinite(dt_s) or not 1e-4 <= dt_s <= 1.0:
+            raise MotionError(f"dt_s: must be in [0.0001, 1] s, got {dt_s}")
+        if engine not in ENGINES:
+            raise MotionError(f"engine: {engine!r} is not one of {list(ENGINES)}")
+        self.limits = limits
+        self.dt_s = dt_s
+        self.engine = engine
+        self._fence = None
+        if geofence_ned_m is not None:
+            lo = np.asarray(geofence_ned_m[0], dtype=float)
+            hi = np.asarray(geofence_ned_m[1], dtype=float)
+            if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo)) or not np.all(lo < hi):
+                raise MotionError(f"geofence_ned_m: expected (min, max) corners with min < max, got {geofence_ned_m}")
+            self._fence = (lo, hi)
+        self._step = 0
+        self._state = start if start is not None else TrajectoryState((0.0, 0.0, 0.0))
+        self._segs: list[_Committed] = []
+        self._cursor = 0
+        self.segments_committed = 0
+
+    # ------------------------------------------------------------------ state
+    @property
+    def time_s(self) -> float:
+        return self._step * self.dt_s
+
+    @property
+    def state(self) -> TrajectoryState:
+        """The reference's current state (the last sample handed out)."""
+        return self._state
+
+    @property
+    def status(self) -> GeneratorStatus:
+        if not self._segs or self.time_s >= self._end_time() - 1e-9:
+            return GeneratorStatus.FINISHED
+        if self._segs[-1].spec is None:
+            return GeneratorStatus.BRAKING
+        return GeneratorStatus.WORKING
+
+    @property
+    def done(self) -> bool:
+        return self.status is GeneratorStatus.FINISHED
+
+    @property
+    def remaining_s(self) -> float:
+        return max(0.0, self._end_time() - self.time_s)
+
+    def segment_infos(self) -> list[SegmentInfo]:
+        out = []
+        for c in self._segs:
+            p, v, a = c.seg.at(c.seg.duration_s)
+            out.append(SegmentInfo(c.seg.kind, c.start_s, c.seg.duration_s, c.start,
+                                   TrajectoryState.from4(p, v, a), c.deviation_m))
+        return out
+
+    def _end_time(self) -> float:
+        if not self._segs:
+            return 0.0
+        last = self._segs[-1]
+        return last.start_s + last.seg.duration_s
+
+    def reset(self, state: TrajectoryState) -> None:
+        """Drop everything and start the reference from ``state`` (e.g. the measured vehicle state)."""
+        if not isinstance(state, TrajectoryState):
+            raise MotionError(f"state: expected TrajectoryState, got {type(state).__name__}")
+        self._segs.clear()
+        self._state = state
+
+    # --------------------------------------------------------------- validation
+    def _check_point(self, name: str, p) -> np.ndarray:
+        arr = np.asarray(p, dtype=float)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise MotionError(f"{name}: expected 3 finite numbers (NED m), got {p!r}")
+        if self._fence is not None and (np.any(arr < self._fence[0] - 1e-9) or np.any(arr > self._fence[1] + 1e-9)):
+            raise MotionError(f"{name}: {tuple(arr)} is outside the geofence "
+                              f"{tuple(self._fence[0])} .. {tuple(self._fence[1])}")
+        return arr
+
+    def _specs_from(self, items: Sequence, last_yaw: float) -> list:
+        if isinstance(items, (Waypoint, ArcPath)):
+            items = [items]
+        specs: list = []
+        yaw = last_yaw
+        for i, it in enumerate(items):
+            if isinstance(it, ArcPath):
+                c = it.circle
+                for k, th in enumerate(np.linspace(0.0, it.sweep_rad, 33)):
+                    p = (np.asarray(c.center_ned_m) + c.radius_m * (math.cos(th) * np.asarray(c.u_ned)
+                                                                     + math.sin(th) * np.asarray(c.w_ned)))
+                    self._check_point(f"arc[{i}] point {k}", p)
+                specs.append(_ArcSpec(it))
+                yaw = it.yaw_end_rad
+                continue
+            if not isinstance(it, Waypoint):
+                try:
+                    it = Waypoint(tuple(it))
+                except MotionError as exc:
+                    raise MotionError(f"waypoint[{i}]: {exc}") from None
+                except TypeError:
+                    raise MotionError(f"waypoint[{i}]: expected a Waypoint or 3 numbers, got {it!r}") from None
+            p = self._check_point(f"waypoint[{i}]", it.pos_ned_m)
+            if it.yaw_rad is not None:
+                yaw = yaw + wrap_pi(it.yaw_rad - yaw)
+            specs.append(_LinearSpec((float(p[0]), float(p[1]), float(p[2]), yaw)))
+        return specs
+
+    # ------------------------------------------------------------------ building
+    def _make_linear(self, start: TrajectoryState, target_p4, target_v4, limits: MotionLimits) -> Segment:
+        if self.engine == "ruckig":
+            return ruckig_linear(start, target_p4, target_v4, limits, self.dt_s)
+        from planner.polynomial import quintic_linear
+        return quintic_linear(start, target_p4, target_v4, limits, self.dt_s)
+
+    def _make_brake(self, start: TrajectoryState) -> Segment:
+        if self.engine == "ruckig":
+            return ruckig_brake(start, self.limits, self.dt_s)
+        from planner.polynomial import quintic_brake
+        return quintic_brake(start, self.limits, self.dt_s)
+
+    def _make_arc(self, arc: ArcPath) -> Segment:
+        v, a, j = arc_speed_limits(arc, self.limits)
+        if self.engine == "ruckig":
+            prof: Profile1D = Ruckig1D(arc.length_m, v, a, j, self.dt_s)
+        else:
+            from planner.polynomial import Quintic1D
+            prof = Quintic1D(arc.length_m, v, a, j, self.dt_s)
+        return ArcSegment(arc, prof)
+
+    def _build(self, start: TrajectoryState, t0: float, specs: list) -> list[_Committed]:
+        """Segments for ``specs`` from ``start`` at time ``t0``."""
+        out: list[_Committed] = []
+        cur = start
+        t = t0
+        lim = self.limits
+        for i, spec in enumerate(specs):
+            if isinstance(spec, _ArcSpec):
+                arc = spec.arc
+                c = arc.circle
+                p0 = np.asarray(c.center_ned_m) + c.radius_m * np.asarray(c.u_ned)
+                p0_4 = (p0[0], p0[1], p0[2], arc.yaw_start_rad)
+                here = np.asarray(cur.pos_ned_m)
+                moving = np.linalg.norm(cur.v4()) > 1e-9 or np.linalg.norm(cur.a4()) > 1e-9
+                if moving or np.linalg.norm(here - p0) > 1e-6 or abs(cur.yaw_rad - arc.yaw_start_rad) > 1e-6:
+                    seg = self._make_linear(cur, p0_4, [0.0] * 4, lim)
+                    out.append(_Committed(seg, t, cur, _LinearSpec(p0_4),
+                                          deviation_from_leg(seg, here, p0)))
+                    t += seg.duration_s
+                    cur = TrajectoryState(tuple(p0), yaw_rad=arc.yaw_start_rad)
+                seg = self._make_arc(arc)
+                out.append(_Committed(seg, t, cur, spec))
+                t += seg.duration_s
+                p, v, a = seg.at(seg.duration_s)
+                cur = TrajectoryState((p[0], p[1], p[2]), yaw_rad=p[3])   # arcs end at rest
+                continue
+            # linear: pass through with velocity if the next item is linear too
+            nxt = specs[i + 1] if i + 1 < len(specs) else None
+            here = np.asarray(cur.pos_ned_m)
+            wp = np.asarray(spec.target_p4[:3])
+            v_end = np.zeros(3)
+            if isinstance(nxt, _LinearSpec):
+                v_end = pass_through_speed_candidate(here, wp, np.asarray(nxt.target_p4[:3]), lim)
+            seg, dev = self._linear_within_tolerance(cur, spec, nxt, v_end)
+            out.append(_Committed(seg, t, cur, spec, dev))
+            t += seg.duration_s
+            p, v, a = seg.at(seg.duration_s)
+            cur = TrajectoryState((p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]), p[3], v[3], a[3])
+        return out
+
+    def _linear_within_tolerance(self, cur: TrajectoryState, spec: _LinearSpec, nxt, v_end: np.ndarray):
+        lim = self.limits
+        here = np.asarray(cur.pos_ned_m)
+        wp = np.asarray(spec.target_p4[:3])
+        tol = 0.9 * lim.path_tolerance_m      # margin for the path between the checked samples
+        scale = 1.0
+        best = None
+        for _ in range(8):
+            v4 = [*(scale * v_end), 0.0]
+            seg = self._make_linear(cur, spec.target_p4, v4, lim)
+            dev = deviation_from_leg(seg, here, wp)
+            ok = dev <= tol
+            if ok and scale > 0 and isinstance(nxt, _LinearSpec):
+                # the next leg must still be able to stop within tolerance from this velocity
+                st = TrajectoryState(tuple(wp), tuple(scale * v_end), yaw_rad=spec.target_p4[3])
+                trial = self._make_linear(st, nxt.target_p4, [0.0] * 4, lim)
+                ok = deviation_from_leg(trial, wp, np.asarray(nxt.target_p4[:3])) <= tol
+            if best is None or dev < best[1]:
+                best = (seg, dev)
+            if ok:
+                return seg, dev
+            if scale == 0.0:
+                break
+            scale = scale * 0.5 if scale > 0.1 else 0.0
+        return best
+
+    def _rebuild_from_now(self, specs: list) -> None:
+        """Replace every segment after the current instant with ``specs`` built from the current state."""
+        t0 = self.time_s
+        self._segs = [c for c in self._segs if c.start_s + c.seg.duration_s <= t0 + 1e-9]
+        self._segs = self._segs[-2:]
+        new = self._build(self._state, t0, specs)
+        self._segs.extend(new)
+        self.segments_committed += len(new)
+
+    def _pending_specs(self) -> tuple[int, list]:
+        """Index of the first segment not finished at the current instant, and the specs from it."""
+        t0 = self.time_s
+        k = len(self._segs)
+        for i, c in enumerate(self._segs):
+            if c.start_s + c.seg.duration_s > t0 + 1e-9:
+                k = i
+                break
+        return k, [c.spec for c in self._segs[k:] if c.spec is not None]
+
+    # ------------------------------------------------------------------- API
+    def set_waypoints(self, items: Sequence) -> None:
+        """Fly to (through) ``items`` — ``Waypoint``s, 3-tuples or ``ArcPath``s — from the current state,
+        replacing whatever was planned (ReplanFlyLinearTo).  Validates everything before changing anything."""
+        specs = self._specs_from(items, self._state.yaw_rad)
+        if not specs:
+            raise MotionError("waypoints: at least one is needed")
+        self._rebuild_from_now(specs)
+
+    def append(self, items: Sequence) -> None:
+        """Add ``items`` after the last target.  Samples already handed out never change: only the final
+        segment (arriving at rest) is rebuilt to pass through, from the current state if it is running."""
+        if self._segs and self._segs[-1].spec is None and not self.done:
+            raise MotionError("append: the trajectory is braking; set new waypoints after the stop")
+        last_spec = self._segs[-1].spec if self._segs else None
+        last_yaw = self._state.yaw_rad
+        if isinstance(last_spec, _LinearSpec):
+            last_yaw = last_spec.target_p4[3]
+        elif isinstance(last_spec, _ArcSpec):
+            last_yaw = last_spec.arc.yaw_end_rad
+        new = self._specs_from(items, last_yaw)
+        if not new:
+            return
+        if self.done:
+            self._rebuild_from_now(new)
+            return
+        last = self._segs[-1]
+        t0 = self.time_s
+        if isinstance(last.spec, _LinearSpec) and isinstance(new[0], _LinearSpec):
+            if last.start_s > t0 + 1e-9:
+                # not started: rebuild it from its own start state with a pass-through end
+                del self._segs[-1]
+                built = self._build(last.start, last.start_s, [last.spec] + new)
+            else:
+                del self._segs[-1]
+                built = self._build(self._state, t0, [last.spec] + new)
+        else:
+            end = self._end_time()
+            p, v, a = last.seg.at(last.seg.duration_s)
+            built = self._build(TrajectoryState((p[0], p[1], p[2]), yaw_rad=p[3]), end, new)
+        self._segs.extend(built)
+        self.segments_committed += len(built)
+
+    def set_limits(self, limits: MotionLimits) -> None:
+        """Switch limits in flight (a profile change): the rest of the plan is rebuilt from the current
+        state under the new limits — no jump in the reference."""
+        if not isinstance(limits, MotionLimits):
+            raise MotionError(f"limits: expected MotionLimits, got {type(limits).__name__}")
+        k, specs = self._pending_specs()
+        braking = self._segs and self._segs[-1].spec is None and not self.done
+        self.limits = limits
+        if braking:
+            self._segs = self._segs[:k] if k < len(self._segs) else self._segs
+            self._rebuild_from_now([])
+            seg = self._make_brake(self._state)
+            self._segs.append(_Committed(seg, self.time_s, self._state, None))
+        elif specs:
+            self._rebuild_from_now(specs)
+
+    def brake(self) -> BrakeBound:
+        """Stop as fast as the limits allow, from the current state.  Returns the analytic bound."""
+        bound = brake_bound(self._state, self.limits)
+        self._rebuild_from_now([])
+        seg = self._make_brake(self._state)
+        self._segs.append(_Committed(seg, self.time_s, self._state, None))
+        self.segments_committed += 1
+        return bound
+
+    def _eval(self, t_s: float) -> tuple[TrajectorySample, float]:
+        if not self._segs or t_s < self._segs[0].start_s - 1e-12:
+            st = self._state
+            return (TrajectorySample(t_s, st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, st.yaw_rad,
+                                     st.yaw_rate_rad_s, 0, SegmentKind.HOLD, True), 0.0)
+        n = len(self._segs)
+        idx = n - 1
+        start = self._cursor if self._cursor < n and self._segs[self._cursor].start_s <= t_s else 0
+        for i in range(start, n):
+            c = self._segs[i]
+            if t_s < c.start_s + c.seg.duration_s - 1e-12:
+                idx = i
+                break
+        self._cursor = idx
+        c = self._segs[idx]
+        local = t_s - c.start_s
+        end = idx == n - 1 and local >= c.seg.duration_s - 1e-12
+        p, v, a = c.seg.at(local)
+        if end:
+            v = [0.0] * 4
+            a = [0.0] * 4
+        return (TrajectorySample(t_s, (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]), p[3], v[3],
+                                 self.segments_committed - n + idx, SegmentKind.HOLD if end else c.seg.kind,
+                                 end), a[3])
+
+    def sample_at(self, t_s: float) -> TrajectorySample:
+        """The reference at time ``t_s`` per the current plan (pure; does not advance)."""
+        return self._eval(t_s)[0]
+
+    def update(self, current: TrajectoryState | None = None) -> TrajectorySample:
+        """Advance one cycle and return the new reference sample.
+
+        ``current`` (optional) is accepted for the contract's signature; the reference does not follow
+        the measured state (use ``reset`` for that) so that tracking errors never jump the setpoints.
+        """
+        self._step += 1
+        s, yaw_acc = self._eval(self.time_s)
+        self._state = TrajectoryState(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad, s.yaw_rate_rad_s,
+                                      yaw_acc)
+        return s
