@@ -1,9 +1,10 @@
 # The simulated vehicle's physics (sim_autopilot/vehicle.py: load_vehicle_config).  SI units, local NED.
 # Airframe: configs/jsbsim/aircraft/asv_f450 (F450-class quadrotor, 1.4 kg, derived from jsbsim's F450).
 #
-# physics_rate_hz: JSBSim and the controllers step together at this rate.  Measured with the closed
-#   loop (tests/test_sim_vehicle.py::test_hover_stable_at_rates): stable hover at 200, 250 and 500 Hz;
-#   250 Hz is the default (the rate loop's margins are set for >= 200 Hz).
+# physics_rate_hz: JSBSim and the controllers step together at this rate (200..2000).  Measured: in the
+#   air the closed loop is as good at 100 Hz as at 1000 Hz; the gear contact needs >= 200 Hz (below it a
+#   drop onto the gear bounces and a landing does not settle).  250 Hz is the default: landing rebound
+#   0.23 m/s (0.06 m/s at 500 Hz) at ~16x real time on one core.
 physics_rate_hz: 250
 land_speed_m_s: 0.7            # PX4 MPC_LAND_SPEED
 ground_impact_speed_m_s: 2.0   # touching the ground faster than this counts as a collision

@@ -10,11 +10,14 @@ the package's engine directory) with no JSBSim flight-control system (our mixer 
 ``fcs/throttle-cmd-norm[i]`` directly), no aero tables, and three external forces at the CG along local
 North / East / Down through which drag, wind and contact forces enter (``external_reactions``).
 
-Physics rate: 250 Hz by default.  Checked (tests/test_sim_vehicle.py and the notes in
-configs/vehicle.yaml): the closed loop is stable at 200, 250 and 500 Hz; below ~150 Hz the rotor and
-gear dynamics make it ring.  Start-up on the ground: ``ic/h-agl-ft`` = 0, ``run_ic()``, then
-``simulation/do_simple_trim`` = 2 (ground trim), as JSBSim's own F450 needs; in the air: initial
-conditions at the requested height with zero velocity.
+Physics rate: 250 Hz by default, at least 200 Hz.  Measured (tests/test_sim_vehicle.py, and a sweep
+of 100-1000 Hz): in the air the closed loop is equally good from 100 to 1000 Hz; the limit is the gear
+contact.  A motors-off drop from 0.5 m onto the gear rests at 0.151 m with 1.6 cm of jitter at 100 Hz,
+bounces back to 0.67 m at 120 Hz, and is still (< 1e-8 m) from 200 Hz up; a 0.7 m/s landing hops and
+fails to settle below 200 Hz, settles with a 0.23 m/s rebound at 250 Hz and 0.06 m/s at 500 Hz.
+Start-up on the ground: ``ic/h-agl-ft`` = 0, ``run_ic()``, then ``simulation/do_simple_trim`` = 2
+(ground trim), as JSBSim's own F450 needs; in the air: initial conditions at the requested height with
+zero velocity, then ``spin_up`` brings the rotors to hover thrust while a balancing force holds it.
 
 Consumes: four throttles (0..1, rotor order of the model), an external force (N, local NED).
 Produces: ``BodyState`` (time, position/velocity NED, attitude, body rates FRD, rotor thrusts, weight
@@ -36,6 +39,8 @@ FT_M = 0.3048
 LBF_N = 4.4482216152605
 DEFAULT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "configs" / "jsbsim" / "aircraft"
 DEFAULT_MODEL = "asv_f450"
+MIN_RATE_HZ = 200.0    # below this the gear contact bounces (see the module docstring)
+MAX_RATE_HZ = 2000.0
 
 # WGS84, for the flat-earth mapping between JSBSim's geodetic position and local NED
 _A = 6378137.0
@@ -84,8 +89,9 @@ class JsbsimQuad:
     def __init__(self, rate_hz: float = 250.0, *, model: str = DEFAULT_MODEL,
                  aircraft_dir: str | Path = DEFAULT_AIRCRAFT_DIR, lat_deg: float = 47.397742,
                  lon_deg: float = 8.545594):
-        if not (math.isfinite(rate_hz) and 100.0 <= rate_hz <= 2000.0):
-            raise ValueError(f"physics rate must be within 100..2000 Hz, got {rate_hz!r}")
+        if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
+            raise ValueError(f"physics rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz (the gear "
+                             f"contact bounces below {MIN_RATE_HZ:g} Hz), got {rate_hz!r}")
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         self.model = model

@@ -63,7 +63,7 @@ class VehicleConfig:
 
 def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
     f = Fields(data, source)
-    rate = f.float("physics_rate_hz", 250.0, min=100.0, max=2000.0)
+    rate = f.float("physics_rate_hz", 250.0, min=200.0, max=2000.0)
     land = f.float("land_speed_m_s", 0.7, min=0.1, max=3.0)
     impact = f.float("ground_impact_speed_m_s", 2.0, min=0.1, max=20.0)
     c = f.sub("contact", {})

@@ -357,3 +357,22 @@ def test_any_command_sequence_never_produces_nan(seq):
                 s = v.state
             assert finite_state(s)
     assert all(math.isfinite(x) for x in v.state.pos_ned_m)
+
+
+@pytest.mark.parametrize("rate_hz", [200.0, 250.0, 500.0])
+def test_landing_settles_on_the_gear_at_supported_rates(rate_hz):
+    v = SimVehicle(None, PROFILES.by_name("transit"), rate_hz=rate_hz, start_pos_ned_m=(0.0, 0.0, -1.5))
+    states = fly(v, FlightCommand(CommandKind.LAND), 5.0)
+    touch = next(i for i, s in enumerate(states) if s.pos_ned_m[2] > -0.2)
+    after = states[touch:]
+    assert min(s.vel_ned_m_s[2] for s in after) > -0.3            # at most a small rebound
+    assert states[-1].on_ground
+    assert max(abs(s.pos_ned_m[2] - states[-1].pos_ned_m[2]) for s in states[-25:]) < 1e-3
+
+
+def test_physics_rates_where_the_gear_bounces_are_refused():
+    with pytest.raises(ValueError, match="gear contact"):
+        SimVehicle(None, PROFILES.default, rate_hz=120.0)
+    from mapper.yamlio import load_yaml_text
+    with pytest.raises(ConfigError, match="physics_rate_hz"):
+        parse_vehicle_config(load_yaml_text("physics_rate_hz: 150\n", "v.yaml"), "v.yaml")
