@@ -1,0 +1,194 @@
+"""The bridge flying ``asv sim`` (a separate process) over real UDP: take off, goto in offboard, the
+dead-man making PX4's offboard-loss failsafe fire, land; link loss through a UDP proxy that is cut for a
+few seconds; a .tlog of the flight read back with pymavlink."""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import socket
+import threading
+
+import pytest
+
+from companion.clock import ScaledClock
+from mavlink_bridge import CommandError, Setpoint, System
+from mavlink_bridge.offboard import StreamState
+from mavlink_bridge.types import EventKind, LandedState
+from tests.conftest import free_udp_port
+from tests.simproc import start_sim
+
+SPEED = 4.0
+
+
+def run(coro, timeout_s=150):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+class UdpProxy:
+    """sim -> [listen_port] proxy -> bridge_port, and back; ``cut = True`` drops both directions."""
+
+    def __init__(self, listen_port: int, bridge_port: int):
+        self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.a.bind(("127.0.0.1", listen_port))
+        self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.b.bind(("127.0.0.1", 0))
+        self.bridge = ("127.0.0.1", bridge_port)
+        self.sim_addr = None
+        self.cut = False
+        self.dropped = 0
+        self._stop = threading.Event()
+        for s in (self.a, self.b):
+            s.settimeout(0.05)
+        self.threads = [threading.Thread(target=self._pump, args=(self.a, True), daemon=True),
+                        threading.Thread(target=self._pump, args=(self.b, False), daemon=True)]
+
+    def _pump(self, sock, from_sim: bool) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (socket.timeout, OSError):
+                continue
+            if from_sim:
+                self.sim_addr = addr
+            if self.cut:
+                self.dropped += 1
+                continue
+            try:
+                if from_sim:
+                    self.b.sendto(data, self.bridge)
+                elif self.sim_addr is not None:
+                    self.a.sendto(data, self.sim_addr)
+            except OSError:
+                pass
+
+    def __enter__(self):
+        for t in self.threads:
+            t.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        for t in self.threads:
+            t.join(2)
+        self.a.close()
+        self.b.close()
+
+
+async def _hover(s: System, alt_m: float = 3.0) -> None:
+    await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
+    await s.action.arm()
+    await s.action.takeoff(alt_m)
+    await s.wait_for(lambda st: st.position_ned_m is not None and st.position_ned_m[2] < -(alt_m - 0.4), 60)
+
+
+async def _land(s: System) -> None:
+    await s.action.land()
+    await s.wait_for(lambda st: st.landed_state == LandedState.ON_GROUND and not st.armed, 90)
+
+
+@pytest.mark.scenario
+def test_fly_takeoff_goto_deadman_failsafe_land_and_tlog(tmp_path):
+    from pymavlink import mavutil
+
+    tlog_path = tmp_path / "flight.tlog"
+
+    async def main(sim):
+        clock = ScaledClock(SPEED)
+        events = []
+        s = await System.connect(sim.api_url, clock=clock, tlog=str(tlog_path), timeout_s=30, deadman_s=0.5,
+                                 on_event=events.append)
+        try:
+            assert s.state.link_ok
+            with pytest.raises(ValueError):
+                s.offboard.feed(Setpoint(pos_ned_m=(3, float("nan"), -3)))     # NaN goto refused, nothing sent
+            await _hover(s)
+            assert s.state.armed and s.state.in_air
+            target = Setpoint(pos_ned_m=(3.0, 1.0, -3.0), yaw_rad=0.3)
+            s.offboard.feed(target)
+            await s.offboard.start()
+
+            async def producer():
+                while True:
+                    s.offboard.feed(target)
+                    await clock.sleep(0.05)
+
+            prod = asyncio.ensure_future(producer())
+            st = await s.wait_for(lambda st: st.mode == "OFFBOARD" and st.position_ned_m is not None
+                                  and abs(st.position_ned_m[0] - 3) < 0.3 and abs(st.position_ned_m[1] - 1) < 0.3
+                                  and abs(st.position_ned_m[2] + 3) < 0.3, 60)
+            # the producer stalls: the dead-man stops the stream, PX4's failsafe takes the vehicle out of OFFBOARD
+            prod.cancel()
+            st = await s.wait_for(lambda st: st.mode != "OFFBOARD", 30)
+            assert s.offboard.state == StreamState.DEADMAN
+            assert any(e.kind == EventKind.DEADMAN for e in events)
+            await s.wait_for(lambda st: any("offboard" in t.text.lower() for t in st.status_texts), 10)
+            assert s.state.in_air                       # the failsafe holds/lands, it does not drop
+            await _land(s)
+        finally:
+            await s.close()
+        return s.conn.sent, s.conn.received
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        sent, received = run(main(sim))
+    m = mavutil.mavlink_connection(str(tlog_path))
+    got = collections.Counter()
+    while (msg := m.recv_msg()) is not None:
+        got[msg.get_type()] += 1
+    assert got["BAD_DATA"] == 0
+    assert sum(got.values()) == sent + received
+    for t in ("HEARTBEAT", "LOCAL_POSITION_NED", "COMMAND_LONG", "COMMAND_ACK", "SET_POSITION_TARGET_LOCAL_NED",
+              "EXTENDED_SYS_STATE", "STATUSTEXT", "PARAM_SET", "PARAM_VALUE"):
+        assert got[t] > 0, t
+
+
+@pytest.mark.scenario
+def test_link_loss_reported_then_reconnected_and_flight_carries_on(tmp_path):
+    bridge_port = free_udp_port()
+
+    async def main(proxy):
+        events = []
+        s = await System.connect(f"udpin://127.0.0.1:{bridge_port}", clock=ScaledClock(SPEED), timeout_s=30,
+                                 link_timeout_s=1.0, on_event=events.append)
+        try:
+            await _hover(s)
+            await s.action.hold()
+            await s.wait_for(lambda st: st.mode == "AUTO.LOITER", 10)
+            proxy.cut = True
+            await s.wait_for(lambda st: not st.link_ok, 10)
+            assert s.state.armed and s.state.mode == "AUTO.LOITER"      # last known state kept
+            await asyncio.sleep(2.0)
+            proxy.cut = False
+            await s.wait_for(lambda st: st.link_ok, 10)
+            kinds = [e.kind for e in events]
+            assert kinds.count(EventKind.LINK_LOST) == 1 and EventKind.LINK_REGAINED in kinds
+            assert s.link_health.losses == 1 and proxy.dropped > 0
+            # carries on: fresh telemetry and commands work over the restored link
+            t_regained = s.clock.now_s()
+            await s.wait_for(lambda st: st.position_time_s is not None and st.position_time_s > t_regained, 10)
+            await _land(s)
+        finally:
+            await s.close()
+
+    # the sim sends to 127.0.0.1:api_port (nobody listens there yet): the proxy takes that port
+    with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
+        with UdpProxy(sim.api_port, bridge_port) as proxy:
+            run(main(proxy))
+
+
+@pytest.mark.scenario
+def test_vehicle_refusals_are_typed(tmp_path):
+    async def main(sim):
+        s = await System.connect(sim.api_url, clock=ScaledClock(SPEED), timeout_s=30)
+        try:
+            await s.wait_for(lambda st: st.position_ned_m is not None, 30)
+            # OFFBOARD without a setpoint stream: PX4 refuses the mode change
+            with pytest.raises(CommandError) as ei:
+                await s.action.set_mode("OFFBOARD")
+            assert ei.value.result_name in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
+            assert s.state.mode != "OFFBOARD" and not s.state.armed
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
+        run(main(sim))
