@@ -128,7 +128,7 @@ def edt_squared_cells(occ, cap_cells):
     """
     nx, ny, nz = occ.shape
     big = float((cap_cells + 1) * (cap_cells + 1))
-    d = np.empty((nx, ny, nz), np.float64)
+    d = np.empty((nx, ny, nz), np.float32)
     # pass 1 along z: 1D distance to the nearest occupied cell of a binary line, two sweeps
     for i in range(nx):
         for j in range(ny):
@@ -155,22 +155,37 @@ def edt_squared_cells(occ, cap_cells):
     out = np.empty(m, np.float64)
     v = np.empty(m, np.int64)
     z = np.empty(m + 1, np.float64)
-    # pass 2 along y
+    # pass 2 along y; lines with no obstacle within the cap stay at the cap (most of the open air)
     for i in range(nx):
         for k in range(nz):
+            lo = big
             for j in range(ny):
                 f[j] = d[i, j, k]
+                lo = min(lo, f[j])
+            if lo >= big:
+                continue
             _dt1d(f, ny, out, v, z)
             for j in range(ny):
                 d[i, j, k] = out[j]
-    # pass 3 along x
+    # pass 3 along x, one (x, z) slab per y through a small transposed buffer (stays in cache)
+    buf = np.empty((nz, nx), np.float64)
     for j in range(ny):
+        for i in range(nx):
+            for k in range(nz):
+                buf[k, i] = d[i, j, k]
         for k in range(nz):
+            line = buf[k]
+            lo = big
             for i in range(nx):
-                f[i] = d[i, j, k]
-            _dt1d(f, nx, out, v, z)
+                lo = min(lo, line[i])
+            if lo >= big:
+                continue
+            _dt1d(line, nx, out, v, z)
             for i in range(nx):
-                d[i, j, k] = out[i]
+                line[i] = out[i]
+        for i in range(nx):
+            for k in range(nz):
+                d[i, j, k] = buf[k, i]
     return d
 
 
