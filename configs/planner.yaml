@@ -16,7 +16,7 @@ planner:
   simplify: true
   refine_passes: 40
   max_iterations: 0              # 0 = until threshold / timeout / preemption
-  solve_time_max_s: 0.1          # one RRT solve restarts after this (cuts heavy-tailed solve times)
+  solve_steps: 1000              # an RRT solve restarts after this many steps, each failed one doubles it
   goal_tolerance_m: 0.05
   # per-segment constraints from the segment's minimum clearance (the seed's Cont.3 / Cont.2 / Cont.1)
   speed_bands:

@@ -70,7 +70,8 @@ class PlannerConfig:
     simplify: bool = True                  # OMPL PathSimplifier (shortcutting) after each solve
     refine_passes: int = 40                # cost-aware shortcut/perturb attempts per solve (refine_rrt)
     max_iterations: int = 0                # RRT solves per plan() call; 0 = until threshold/timeout/stop
-    solve_time_max_s: float = 0.1          # one RRT solve gives up after this and restarts (cuts heavy tails)
+    solve_steps: int = 1000                # an RRT solve restarts after this many planner steps, the next
+                                           # failed one gets twice as many (cuts heavy tails, deterministic)
     goal_tolerance_m: float = 0.05         # accepted distance of the path's end to the goal
     speed_bands: tuple[SpeedBand, ...] = field(default_factory=_default_bands)
     # path monitor (companion/monitor.py) and replanning (planner/replan.py)
@@ -121,8 +122,7 @@ def validate(c: PlannerConfig) -> None:
     _num("obstacle_range_m", c.obstacle_range_m, lo=0.0, strict_lo=True)
     _num("range_m", c.range_m, lo=0.0)
     _num("goal_tolerance_m", c.goal_tolerance_m, lo=0.0, strict_lo=True)
-    _num("solve_time_max_s", c.solve_time_max_s, lo=0.0, strict_lo=True)
-    for n in ("refine_passes", "max_iterations"):
+    for n in ("refine_passes", "max_iterations", "solve_steps"):
         v = getattr(c, n)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(n, f"must be an integer >= 0, got {v!r}")

@@ -33,8 +33,9 @@ UNFILLED = 2
 class ClearanceGrid:
     """Lazy two-level clearance/validity grid over a map's bounds (see module docstring)."""
 
-    def __init__(self, cmap: ClearanceMap, config: PlannerConfig):
+    def __init__(self, cmap: ClearanceMap, config: PlannerConfig, with_clearance: bool = True):
         self.map = cmap
+        self.with_clearance = with_clearance
         self.config = config
         lo = np.asarray(cmap.bounds_min_ned_m, dtype=float).reshape(3)
         hi = np.asarray(cmap.bounds_max_ned_m, dtype=float).reshape(3)
@@ -84,11 +85,14 @@ class ClearanceGrid:
         self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
         v6 = self.valid_np.reshape(nb[0], B, nb[1], B, nb[2], B)
         v6[:] = cls[:, None, :, None, :, None]
-        self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
-        c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
-        cval = np.where(self.filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
-        c6[:] = cval[:, None, :, None, :, None]
-        self.clear_flat = self.clear.reshape(-1)
+        if with_clearance:
+            self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
+            c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
+            cval = np.where(self.filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
+            c6[:] = cval[:, None, :, None, :, None]
+            self.clear_flat = self.clear.reshape(-1)
+        else:  # validity only: blocks need filling only where validity is unsettled
+            self.filled[cls == 1] = True
         self.sx = self.ny * self.nz
         self.sy = self.nz
         self._local = None
@@ -116,16 +120,46 @@ class ClearanceGrid:
         c = np.asarray(self.map.clearance_m(pts), dtype=float).reshape(len(blocks), B, B, B)
         ok = c >= self.r_eff
         if self.forbid_unknown:
-            ok &= ~np.asarray(self.map.unknown_mask(pts), dtype=bool).reshape(len(blocks), B, B, B)
+            ok &= ~self._unknown_cells(blocks)
         v3 = self.valid_np.reshape(self.nx, self.ny, self.nz)
         for n, (bi, bj, bk) in enumerate(blocks):
             i0, j0, k0 = bi * B, bj * B, bk * B
-            self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c[n]
+            if self.with_clearance:
+                self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c[n]
             if self.coarse_class[bi, bj, bk] == UNFILLED:
                 v3[i0:i0 + B, j0:j0 + B, k0:k0 + B] = ok[n]
                 self.coarse_class[bi, bj, bk] = 3
             self.filled[bi, bj, bk] = True
         self.block_fills += len(blocks)
+
+    def _unknown_cells(self, blocks: np.ndarray) -> np.ndarray:
+        """(K, B, B, B) True where a cell may touch unknown space.
+
+        Unknown is sampled on a sub-lattice of spacing <= the map's resolution (k per cell edge) with a
+        one-sample border, dilated by one sample, and a cell is unknown if any of its samples is: sound for
+        unknown space made of axis-aligned cubes at least one sample wide (map voxels, boxes).
+        """
+        B, f = self.B, self.res
+        k = max(1, int(math.ceil(f / float(self.map.resolution_m) - 1e-9)))
+        sub = f / k
+        m = B * k + 2
+        ax = (np.arange(m) - 1 + 0.5) * sub
+        local = np.stack(np.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
+        base = self.lo + blocks.astype(float) * (B * f)
+        pts = (base[:, None, :] + local[None, :, :]).reshape(-1, 3)
+        u = np.asarray(self.map.unknown_mask(pts), dtype=bool).reshape(len(blocks), m, m, m)
+        if not u.any():
+            return np.zeros((len(blocks), B, B, B), dtype=bool)
+        d = u.copy()
+        for ax_ in (1, 2, 3):
+            lo_ = [slice(None)] * 4
+            hi_ = [slice(None)] * 4
+            lo_[ax_], hi_[ax_] = slice(0, m - 1), slice(1, m)
+            d[tuple(lo_)] |= u[tuple(hi_)]
+            d[tuple(hi_)] |= u[tuple(lo_)]
+            u = d.copy()
+        core = d[:, 1:-1, 1:-1, 1:-1].reshape(len(blocks), B, k, B, k, B, k)
+        return core.any(axis=(2, 4, 6))
 
     def fill_block(self, bi: int, bj: int, bk: int) -> None:
         if not self.filled[bi, bj, bk]:
@@ -167,6 +201,8 @@ class ClearanceGrid:
 
     def clearance_points(self, pts: np.ndarray) -> np.ndarray:
         """Grid clearance (cell-centre value; a lower bound in settled free blocks) of each point."""
+        if not self.with_clearance:
+            raise ValueError("this grid was built for validity only")
         idx, inside = self.indices(pts)
         c = self.clear_flat[idx]
         need = np.isnan(c)

@@ -183,23 +183,50 @@ class RefineRRT:
     """The planner.  Build once per map; ``plan`` may be called many times (the grid is cached and is
     rebuilt when the map's ``version`` attribute, if any, changes)."""
 
-    def __init__(self, cmap: ClearanceMap, config: PlannerConfig | None = None):
+    def __init__(self, cmap: ClearanceMap, config: PlannerConfig | None = None,
+                 grid_cache: dict | None = None):
+        """``grid_cache``: a dict shared by planners on the same map (e.g. with different algorithms),
+        so that they share the lookup grids."""
         self.map = cmap
         self.config = config if config is not None else PlannerConfig()
-        self._grid: ClearanceGrid | None = None
-        self._grid_key: object = None
+        self._grids: dict = grid_cache if grid_cache is not None else {}
 
     # ---- map preparation -------------------------------------------------------------------------
-    def grid(self) -> ClearanceGrid:
-        key = (id(self.map), getattr(self.map, "version", None), self.config)
-        if self._grid is None or self._grid_key != key:
-            self._grid = ClearanceGrid(self.map, self.config)
-            self._grid_key = key
-        return self._grid
+    def grid(self, config: PlannerConfig | None = None) -> ClearanceGrid:
+        """The cached lookup grid for ``config`` (default: the planner's own); rebuilt when the map's
+        ``version`` attribute, if any, changes."""
+        cfg = config if config is not None else self.config
+        mkey = (id(self.map), getattr(self.map, "version", None))
+        if self._grids.get("map") != mkey:
+            self._grids.clear()
+            self._grids["map"] = mkey
+        base = config is None or config == self.config
+        key = (cfg.min_clearance_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m, cfg.unknown,
+               cfg.obstacle_range_m, base)
+        g = self._grids.get(key)
+        if g is None:
+            g = self._grids[key] = ClearanceGrid(self.map, cfg, with_clearance=base)
+        return g
+
+    def variants(self) -> list[PlannerConfig]:
+        """The searches Refine_RRT alternates between: the constraints as configured; a wider berth
+        (min clearance + half the obstacle range, unknown forbidden), whose paths score better on the
+        proximity term; and, when unknown space is only penalised, a search that avoids it."""
+        cfg = self.config
+        if cfg.algorithm != "refine_rrt":
+            return [cfg]
+        out = [cfg, cfg.with_(min_clearance_m=cfg.min_clearance_m + 0.5 * cfg.obstacle_range_m, unknown="forbid")]
+        if cfg.unknown == "penalise":
+            out.append(cfg.with_(unknown="forbid"))
+        return out
+
+    def prepare(self) -> int:
+        """Fill every lookup grid eagerly (instead of lazily while planning); returns blocks filled."""
+        return sum(self.grid(v).fill_all() for v in self.variants())
 
     def invalidate(self) -> None:
-        """Forget the cached clearance grid (call after the map changed if it has no ``version``)."""
-        self._grid = None
+        """Forget the cached grids (call after the map changed if it has no ``version``)."""
+        self._grids.clear()
 
     # ---- checks ------------------------------------------------------------------------------------
     def check_pose(self, p: Pose4D) -> str:
@@ -312,10 +339,16 @@ class RefineRRT:
                 return True
             return clock() >= deadline
 
-        solve_end = [deadline]
+        steps = [0, cfg.solve_steps]  # steps taken in this solve, the cap (0 = none)
+        variants = self.variants()
+        vgrids = [grid] + [self.grid(v) for v in variants[1:]]
+        vcaps = [cfg.solve_steps] * len(variants)
+        vfails = [0] * len(variants)
+        active = list(range(len(variants)))
 
         def terminate_solve() -> bool:
-            return terminate() or clock() >= solve_end[0]
+            steps[0] += 1
+            return terminate() or (steps[1] > 0 and steps[0] > steps[1])
 
         ptc = ob.PlannerTerminationCondition(terminate)
         ptc_solve = ob.PlannerTerminationCondition(terminate_solve)
@@ -354,8 +387,15 @@ class RefineRRT:
             if single:
                 status = planner.solve(ptc)
             else:
-                solve_end[0] = min(deadline, clock() + cfg.solve_time_max_s)
+                vi = active[iterations % len(active)]
+                checker.grid = vgrids[vi]
+                steps[0], steps[1] = 0, vcaps[vi]
                 status = planner.solve(ptc_solve)
+                found = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
+                vcaps[vi] = cfg.solve_steps if found else vcaps[vi] * 2
+                vfails[vi] = 0 if found else vfails[vi] + 1
+                if vi > 0 and vfails[vi] >= 3 and len(active) > 1:
+                    active.remove(vi)   # an extra search that keeps failing (e.g. a narrow start) is dropped
             iterations += 1
             st = status.getStatus()
             if st == ob.PlannerStatus.EXACT_SOLUTION or st == ob.PlannerStatus.APPROXIMATE_SOLUTION:
@@ -386,7 +426,7 @@ class RefineRRT:
                 break
 
         elapsed = clock() - t0
-        if best is None and approx is not None:
+        if best is None and approx is not None and not (preempted[0] or stop()):
             best, status_out, msg = approx, PlanStatus.APPROXIMATE, "only an approximate path was found"
             best_cost = self._cost(best, grid)
             history.append(best_cost.total)
@@ -404,8 +444,8 @@ class RefineRRT:
             status_out = PlanStatus.SOLVED
             msg = (f"cost {best_cost.total:.2f} after {iterations} solves"
                    + (" (below threshold)" if best_cost.total < threshold else ""))
-        path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in best)
-        segs, min_c = self._segments(best)
+        pts, segs, min_c = self._segments(best)
+        path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in pts)
         return PlanResult(status=status_out, path=path, segments=segs, cost=best_cost, iterations=iterations,
                           time_to_first_s=time_to_first if not math.isnan(time_to_first) else elapsed,
                           elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg)
@@ -469,19 +509,55 @@ class RefineRRT:
                 best, cost = cand, c
         return best
 
-    def _segments(self, arr: np.ndarray) -> tuple[tuple[SegmentConstraints, ...], float]:
+    def _segments(self, arr: np.ndarray) -> tuple[np.ndarray, tuple[SegmentConstraints, ...], float]:
+        """Per-segment constraints from the dense clearance, splitting a segment where its band changes
+        (so the controller can fly faster away from surfaces).  Split points lie on the segment: the
+        geometry, and so the cost, do not change."""
         cfg = self.config
+        bands = cfg.speed_bands
+        below = np.array([b.below_clearance_m for b in bands])
+        out_pts = [arr[0]]
         out = []
         min_all = math.inf
+        min_piece = 0.5
         for a, b in zip(arr[:-1], arr[1:]):
             d, ds = densify(np.stack([a[:3], b[:3]]), min(0.05, cfg.check_step_m))
-            clr = self.map.clearance_m(d)
-            mc = float(clr.min())
-            min_all = min(min_all, mc)
-            unk = float((np.asarray(self.map.unknown_mask(d), dtype=bool) * ds).sum())
-            band = next(bd for bd in cfg.speed_bands if mc < bd.below_clearance_m)
-            out.append(SegmentConstraints(max_speed_m_s=band.max_speed_m_s, min_clearance_m=mc,
-                                          e_max_m=band.e_max_m, in_unknown_m=unk))
+            clr = np.asarray(self.map.clearance_m(d), dtype=float)
+            unk = np.asarray(self.map.unknown_mask(d), dtype=bool)
+            min_all = min(min_all, float(clr.min()))
+            band = np.searchsorted(below, clr, side="right")   # first band with clr < below
+            band = np.minimum(band, len(bands) - 1)
+            # point-pair band = the stricter of its two ends
+            pb = np.minimum(band[:-1], band[1:])
+            seg_len = np.linalg.norm(np.diff(d, axis=0), axis=1)
+            runs = []  # [band, i0, i1] over pair indices
+            for i, v in enumerate(pb):
+                if runs and runs[-1][0] == v:
+                    runs[-1][2] = i + 1
+                else:
+                    runs.append([int(v), i, i + 1])
+            merged = True
+            while merged and len(runs) > 1:
+                merged = False
+                for r_i, r in enumerate(runs):
+                    if seg_len[r[1]:r[2]].sum() < min_piece:
+                        nb = [x for x in (r_i - 1, r_i + 1) if 0 <= x < len(runs)]
+                        t = min(nb, key=lambda x: runs[x][0])
+                        lo_i, hi_i = min(r_i, t), max(r_i, t)
+                        runs[lo_i] = [min(runs[lo_i][0], runs[hi_i][0]), runs[lo_i][1], runs[hi_i][2]]
+                        del runs[hi_i]
+                        merged = True
+                        break
+            total = float(seg_len.sum()) or 1.0
+            acc = np.concatenate([[0.0], np.cumsum(seg_len)])
+            for k, (bnd, i0, i1) in enumerate(runs):
+                end = b if k == len(runs) - 1 else np.concatenate([d[i1], [a[3] + (b[3] - a[3]) * acc[i1] / total]])
+                piece_clr = float(clr[i0:i1 + 1].min())
+                piece_unk = float((unk[i0:i1 + 1] * ds[i0:i1 + 1]).sum())
+                band_k = bands[min(int(np.searchsorted(below, piece_clr, side="right")), len(bands) - 1)]
+                out.append(SegmentConstraints(max_speed_m_s=band_k.max_speed_m_s, min_clearance_m=piece_clr,
+                                              e_max_m=band_k.e_max_m, in_unknown_m=piece_unk))
+                out_pts.append(np.asarray(end, dtype=float))
         if len(arr) == 1:
             min_all = float(self.map.clearance_m(arr[:1, :3])[0])
-        return tuple(out), min_all
+        return np.array(out_pts), tuple(out), min_all

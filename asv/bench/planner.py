@@ -142,18 +142,19 @@ def run(args) -> list[Figure]:
     for bw in worlds:
         cmap = bw.map()
         cfg0 = base.with_(unknown=args.unknown) if bw.unknown_box else base
+        cache: dict = {}
         t = time.perf_counter()
-        warm = RefineRRT(cmap, cfg0)
+        warm = RefineRRT(cmap, cfg0, grid_cache=cache)
         g = warm.grid()
-        figs.append(Figure("grid_prep", time.perf_counter() - t, "s", {"world": bw.name, "method": "all",
-                                                                       "cells": int(g.nx * g.ny * g.nz)}))
+        figs.append(Figure("grid_setup", time.perf_counter() - t, "s", {"world": bw.name, "method": "all",
+                                                                        "cells": int(g.nx * g.ny * g.nz)}))
+        t = time.perf_counter()
+        blocks = warm.prepare()
+        figs.append(Figure("grid_fill_all", time.perf_counter() - t, "s", {"world": bw.name, "method": "all",
+                                                                           "cells": blocks * g.B ** 3}))
         for m in methods:
             cfg = cfg0.with_(**METHODS[m])
-            pl = RefineRRT(cmap, cfg)
-            pl._grid, pl._grid_key = warm._grid, (id(cmap), getattr(cmap, "version", None), cfg)
-            # warm the lazy blocks along the way, so that first-solution times are not grid fills
-            for s, goal in bw.queries:
-                pl.plan(s, goal, timeout_s=0.3, seed=999)
+            pl = RefineRRT(cmap, cfg, grid_cache=cache)
             firsts, oks, costs, clear = [], 0, {b: [] for b in budgets}, []
             n = 0
             for qi, (s, goal) in enumerate(bw.queries):
