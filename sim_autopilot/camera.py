@@ -8,15 +8,17 @@ z = 0) and the vehicle's ground-truth ``VehicleState``.  Produces: ``mapper.fram
 (mono8 pair, calibration, pose at capture, mount) and, for tests, the ray-cast z-depth of the left
 eye; ``forward_range_m`` gives the distance along body x to the first surface.
 
-How it renders: the world is tessellated once into an open3d ``RaycastingScene`` (Embree).  Ray
-directions of both eyes are precomputed in the optical frame (pinhole, optionally with OpenCV
-distortion and a rotated right eye, which yields an *unrectified* pair the mapper must rectify).  Per
-frame each eye casts one ray per pixel; the hit point is textured with a tri-planar lookup (the two
-world axes across the hit face's dominant normal) into three band-limited, seamlessly tiling noise
-bands (``cv2.remap`` with wrap-around) whose fine bands fade with distance as a mipmap would, so the
-pattern is identical for both eyes (a property of the 3D surface) and does not alias at range.
-Lambert shading from a fixed sun, per-object albedo, a uniform sky and Gaussian pixel noise (seeded,
-injected RNG) complete the image.
+How it renders: ray directions of both eyes are precomputed in the optical frame (pinhole, optionally
+with OpenCV distortion and a rotated right eye, which yields an *unrectified* pair the mapper must
+rectify).  Each eye casts one ray per pixel, either exactly in numpy (``renderer="analytic"``: boxes,
+vertical cylinders, planes and the ground; each object only inside the image block its bounding box
+projects to; about 4x faster than Embree here) or with open3d's ``RaycastingScene`` (Embree, on the
+world tessellated once; needed for lens distortion).  The hit point is textured with a tri-planar
+lookup (the two world axes across the hit face's dominant normal) into three band-limited, seamlessly
+tiling noise bands (``cv2.remap`` with wrap-around) whose fine bands fade with distance as a mipmap
+would, so the pattern is a property of the 3D surface (identical for both eyes) and does not alias at
+range.  Lambert shading from a fixed sun, per-object albedo, a uniform sky and Gaussian pixel noise
+(seeded, injected RNG) complete the image.
 
 Frames: optical x right, y down, z forward; body FRD; local NED.  The camera -> body -> NED chain is
 ``mapper.frames.camera_pose_ned`` (the one place for it).
@@ -53,6 +55,8 @@ class CameraConfig:
     right_rpy_rad: rotation of the right eye relative to the left (roll, pitch, yaw about the left optical
     axes z, x... as ZYX on optical x/y/z) -- non-zero makes the pair unrectified.  distortion: OpenCV
     (k1, k2, p1, p2, k3) of both eyes -- non-zero makes the pair unrectified.  seed: noise RNG seed.
+    renderer: "analytic" (exact numpy ray casting of the primitives, fastest, no distortion), "open3d"
+    (Embree on the tessellated world) or "auto" (analytic unless there is distortion).
     """
 
     width_px: int = 640
@@ -66,6 +70,7 @@ class CameraConfig:
     right_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     seed: int = 0
+    renderer: str = "auto"
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming the field if the configuration is unusable."""
@@ -83,6 +88,8 @@ class CameraConfig:
             v = getattr(self, name)
             if len(v) != n or not all(math.isfinite(float(x)) for x in v):
                 raise ValueError(f"camera.{name} must be {n} finite numbers, got {v!r}")
+        if self.renderer not in ("auto", "analytic", "open3d"):
+            raise ValueError(f"camera.renderer must be auto, analytic or open3d, got {self.renderer!r}")
         r = np.asarray(self.mount.r_body_cam, dtype=float)
         if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-6):
             raise ValueError("camera.mount.r_body_cam must be a 3x3 rotation matrix")
@@ -149,15 +156,249 @@ def _plane_mesh(point, normal, half_m: float):
     return m
 
 
+def _albedo(i: int, ground: bool) -> float:
+    return 0.55 if ground else 0.65 + 0.3 * ((i * 0.618034) % 1.0)
+
+
+def _shade_of(albedo: float, normal) -> float:
+    return albedo * (0.45 + 0.55 * abs(float(np.dot(normal, _SUN_NED))))
+
+
+def _mode_of(normal) -> int:
+    """Tri-planar texture axis pair: 0 -> (east, down), 1 -> (north, down), 2 -> (north, east)."""
+    a = np.abs(np.asarray(normal, dtype=float))
+    if a[0] >= a[1] and a[0] >= a[2]:
+        return 0
+    return 2 if a[2] > a[1] else 1
+
+
+@dataclass(frozen=True, slots=True)
+class _Hits:
+    """What one eye's rays hit, per pixel (flat arrays of H*W): z-depth ``t`` (inf = nothing),
+    ``gid`` (object index; n_geom = none), ``shade`` (albedo x Lambert), tri-planar ``mode``, and the
+    hit point's NED coordinates ``px, py, pz``."""
+
+    t: np.ndarray
+    gid: np.ndarray
+    shade: np.ndarray
+    mode: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    pz: np.ndarray
+
+
+class _Open3dCaster:
+    """Embree ray casting of the tessellated world (any pinhole, with distortion)."""
+
+    def __init__(self, world: World, dirs_left_cam: np.ndarray, dirs_right_in_left: np.ndarray) -> None:
+        import open3d as o3d
+        self._o3c = o3d.core
+        self._dirs = (dirs_left_cam, dirs_right_in_left)
+        scene = o3d.t.geometry.RaycastingScene()
+        bmin, bmax = np.asarray(world.bounds_min_ned_m), np.asarray(world.bounds_max_ned_m)
+        centre = (bmin + bmax) / 2.0
+        meshes = []
+        for o in world.objects:
+            make = {"box": _box_mesh, "cylinder": _cylinder_mesh}.get(o.type)
+            meshes.append(make(o) if make else _plane_mesh(o.center_ned_m, o.normal_ned, 2000.0))
+        meshes.append(_plane_mesh((centre[0], centre[1], 0.0), (0.0, 0.0, -1.0), 2000.0))  # the ground
+        base, shade, mode = [], [], []
+        n_tri = 0
+        for i, mesh in enumerate(meshes):
+            scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+            mesh.compute_triangle_normals()
+            nrm = np.asarray(mesh.triangle_normals)
+            albedo = _albedo(i, i == len(meshes) - 1)
+            shade.append([_shade_of(albedo, n) for n in nrm])
+            mode.append([_mode_of(n) for n in nrm])
+            base.append(n_tri)
+            n_tri += len(nrm)
+        self.n_geom = len(meshes)
+        self._geom_base = np.asarray(base + [n_tri], dtype=np.intp)          # last: a miss
+        self._tri_shade = np.concatenate(shade + [[0.0]]).astype(np.float32)
+        self._tri_mode = np.concatenate(mode + [[0]]).astype(np.int8)
+        self._scene = scene
+
+    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray) -> _Hits:
+        dirs_ned = self._dirs[eye] @ r_nc.T.astype(np.float32)
+        rays = np.empty((len(dirs_ned), 6), dtype=np.float32)
+        rays[:, :3] = origin_ned
+        rays[:, 3:] = dirs_ned
+        ans = self._scene.cast_rays(self._o3c.Tensor(rays))
+        t = ans["t_hit"].numpy()
+        hit = np.isfinite(t)
+        gid = np.where(hit, ans["geometry_ids"].numpy(), self.n_geom).astype(np.intp)
+        tri = self._geom_base.take(gid)
+        tri += np.where(hit, ans["primitive_ids"].numpy(), 0)
+        tz = np.where(hit, t, np.float32(0.0))
+        # hit points, one world axis at a time (contiguous arrays are several times faster)
+        px, py, pz = (dirs_ned[:, k] * tz + np.float32(origin_ned[k]) for k in range(3))
+        return _Hits(t, gid, self._tri_shade.take(tri), self._tri_mode.take(tri), px, py, pz)
+
+
+class _AnalyticCaster:
+    """Exact ray casting of boxes, vertical cylinders, planes and the ground in numpy, for pinholes
+    without distortion: a ray's direction is linear in the pixel's (x, y), so each component over an
+    image block is an outer sum of a row and a column vector, and each object is only tested inside
+    the image rectangle its bounding box projects to.  Several times faster than Embree here."""
+
+    def __init__(self, world: World, fx: float, cx: float, cy: float, w: int, h: int,
+                 r_lr: np.ndarray) -> None:
+        self.w, self.h, self.fx, self.cx, self.cy = w, h, fx, cx, cy
+        self._x = ((np.arange(w) - cx) / fx).astype(np.float32)
+        self._y = ((np.arange(h) - cy) / fx).astype(np.float32)
+        self._r_eye = (np.eye(3), np.asarray(r_lr, dtype=float))   # eye optical -> left optical
+        self._objects = list(world.objects)
+        self.n_geom = len(self._objects) + 1                       # + the ground
+        self._albedo = [_albedo(i, False) for i in range(len(self._objects))] + [_albedo(0, True)]
+        self._box_lut = []
+        for i, o in enumerate(self._objects):
+            if o.type == "box":
+                rb = _yaw_matrix(o.yaw_rad)
+                self._box_lut.append((np.asarray([_shade_of(self._albedo[i], rb[:, k]) for k in range(3)],
+                                                 dtype=np.float32),
+                                      np.asarray([_mode_of(rb[:, k]) for k in range(3)], dtype=np.int8)))
+            else:
+                self._box_lut.append(None)
+
+    def _rect(self, o: WorldObject, origin: np.ndarray, r_nc: np.ndarray):
+        """Pixel block (i0, i1, j0, j1) that may see the object, or None if it is behind the camera."""
+        if o.type == "plane":
+            return 0, self.h, 0, self.w
+        lo, hi = o.aabb_ned_m()
+        corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+        pc = (corners - origin) @ r_nc                 # NED -> optical (r_nc^T applied to rows)
+        z = pc[:, 2]
+        if np.all(z <= 1e-6):
+            return None
+        if np.any(z <= 1e-3):                          # straddles the camera plane: test everything
+            return 0, self.h, 0, self.w
+        u = self.fx * pc[:, 0] / z + self.cx
+        v = self.fx * pc[:, 1] / z + self.cy
+        j0, j1 = max(0, int(np.floor(u.min())) - 1), min(self.w, int(np.ceil(u.max())) + 2)
+        i0, i1 = max(0, int(np.floor(v.min())) - 1), min(self.h, int(np.ceil(v.max())) + 2)
+        if j0 >= j1 or i0 >= i1:
+            return None
+        return i0, i1, j0, j1
+
+    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray) -> _Hits:
+        h, w = self.h, self.w
+        r_eye = r_nc @ self._r_eye[eye]                 # eye optical -> NED
+        r_left = r_nc
+        inf = np.float32(np.inf)
+        T = np.full((h, w), inf, dtype=np.float32)
+        G = np.full((h, w), self.n_geom, dtype=np.intp)
+        S = np.zeros((h, w), dtype=np.float32)
+        M = np.zeros((h, w), dtype=np.int8)
+        x, y = self._x, self._y
+
+        def lin(row, i0, i1, j0, j1):
+            """row . (x, y, 1) over a block: (i1-i0, j1-j0) float32."""
+            return (np.float32(row[0]) * x[None, j0:j1] + np.float32(row[2])) + np.float32(row[1]) * y[i0:i1, None]
+
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            # the ground, z = 0 (everything below the horizon)
+            dz_all = lin(r_eye[2], 0, h, 0, w)
+            if origin_ned[2] < 0:
+                tg = np.float32(-origin_ned[2]) / dz_all
+                ok = dz_all > 0
+                np.copyto(T, tg, where=ok)
+                G[ok] = self.n_geom - 1
+                S[ok] = _shade_of(self._albedo[-1], (0.0, 0.0, -1.0))
+                M[ok] = 2
+            for gi, o in enumerate(self._objects):
+                rect = self._rect(o, origin_ned, r_left)
+                if rect is None:
+                    continue
+                i0, i1, j0, j1 = rect
+                blk = (slice(i0, i1), slice(j0, j1))
+                Tb = T[blk]
+                p = origin_ned - np.asarray(o.center_ned_m)
+                if o.type == "box":
+                    rb = _yaw_matrix(o.yaw_rad)
+                    m = rb.T @ r_eye                       # eye optical -> box frame
+                    ob = rb.T @ p
+                    half = np.asarray(o.size_m) / 2.0
+                    tnear = tfar = face = None
+                    for k in range(3):
+                        inv = np.float32(1.0) / lin(m[k], i0, i1, j0, j1)
+                        ta = np.float32(-half[k] - ob[k]) * inv
+                        tb = np.float32(half[k] - ob[k]) * inv
+                        tn, tf = np.minimum(ta, tb), np.maximum(ta, tb)
+                        if k == 0:
+                            tnear, tfar, face = tn, tf, np.zeros(tn.shape, dtype=np.intp)
+                        else:
+                            face[tn > tnear] = k
+                            tnear = np.maximum(tnear, tn)
+                            tfar = np.minimum(tfar, tf)
+                    hit = (tnear <= tfar) & (tnear > 0) & (tnear < Tb)
+                    shade_lut, mode_lut = self._box_lut[gi]
+                    np.copyto(Tb, tnear, where=hit)
+                    G[blk][hit] = gi
+                    np.copyto(S[blk], shade_lut.take(face), where=hit)
+                    np.copyto(M[blk], mode_lut.take(face), where=hit)
+                elif o.type == "cylinder":
+                    r, hh = o.radius_m, o.height_m / 2.0
+                    dx, dy, dz = (lin(r_eye[k], i0, i1, j0, j1) for k in range(3))
+                    a = dx * dx + dy * dy
+                    b = np.float32(p[0]) * dx + np.float32(p[1]) * dy
+                    cc = np.float32(p[0] ** 2 + p[1] ** 2 - r * r)
+                    disc = b * b - a * cc
+                    ts = (-b - np.sqrt(np.maximum(disc, 0))) / a
+                    zs = np.float32(p[2]) + ts * dz
+                    side = (disc >= 0) & (ts > 0) & (np.abs(zs) <= hh) & (cc > 0)
+                    tc = np.full(ts.shape, inf, dtype=np.float32)
+                    if abs(p[2]) > hh:                     # above the top (or below the bottom) cap
+                        zc = -hh if p[2] < 0 else hh
+                        tcap = np.float32(zc - p[2]) / dz
+                        qx, qy = np.float32(p[0]) + tcap * dx, np.float32(p[1]) + tcap * dy
+                        cap = (tcap > 0) & (qx * qx + qy * qy <= r * r)
+                        np.copyto(tc, tcap, where=cap)
+                    tcyl = np.where(side, ts, inf)
+                    on_cap = tc < tcyl
+                    tcyl = np.minimum(tcyl, tc)
+                    hit = tcyl < Tb
+                    np.copyto(Tb, tcyl, where=hit)
+                    G[blk][hit] = gi
+                    nx = (np.float32(p[0]) + tcyl * dx) / np.float32(r)
+                    ny = (np.float32(p[1]) + tcyl * dy) / np.float32(r)
+                    alb = self._albedo[gi]
+                    sh = np.float32(alb) * (np.float32(0.45) + np.float32(0.55) * np.abs(
+                        nx * np.float32(_SUN_NED[0]) + ny * np.float32(_SUN_NED[1])))
+                    sh = np.where(on_cap, np.float32(_shade_of(alb, (0.0, 0.0, 1.0))), sh)
+                    md = np.where(on_cap, 2, np.where(np.abs(nx) >= np.abs(ny), 0, 1)).astype(np.int8)
+                    np.copyto(S[blk], sh, where=hit)
+                    np.copyto(M[blk], md, where=hit)
+                else:                                      # plane: hit when approaching its free side
+                    n = np.asarray(o.normal_ned)
+                    dist = float(p @ n)
+                    if dist <= 0:
+                        continue
+                    dn = lin(r_eye.T @ n, 0, h, 0, w)
+                    tp = np.float32(-dist) / dn
+                    hit = (dn < 0) & (tp < T)
+                    np.copyto(T, tp, where=hit)
+                    G[hit] = gi
+                    S[hit] = _shade_of(self._albedo[gi], n)
+                    M[hit] = _mode_of(n)
+            t = T.ravel()
+            tz = np.where(np.isfinite(T), T, np.float32(0.0))
+            px, py, pz = ((lin(r_eye[k], 0, h, 0, w) * tz + np.float32(origin_ned[k])).ravel() for k in range(3))
+        return _Hits(t, G.ravel(), S.ravel(), M.ravel(), px, py, pz)
+
+
+def _yaw_matrix(yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])   # box frame -> NED
+
+
 class StereoCamera:
     """Renders stereo frames of a world.  One caller at a time (the publisher's worker thread)."""
 
     def __init__(self, world: World, config: CameraConfig = CameraConfig()) -> None:
-        import open3d as o3d
         config.validate()
         self.world = world
         self.config = config
-        self._o3c = o3d.core
         self._rng = np.random.default_rng(config.seed)
         self._seq = 0
         w, h = config.width_px, config.height_px
@@ -186,45 +427,25 @@ class StereoCamera:
         else:
             xy = (pix - [cx, cy]) / fx
         d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-        self._dirs_left_cam = d_cam.astype(np.float32)
-        self._dirs_right_in_left = (d_cam @ self._r_lr.T).astype(np.float32)  # right-eye rays, left frame
-        self._norm_left = np.linalg.norm(self._dirs_left_cam, axis=1)
-        self._norm_right = np.linalg.norm(self._dirs_right_in_left, axis=1)
+        self._ray_norm = np.linalg.norm(d_cam, axis=1).astype(np.float32)   # the same for both eyes
+        renderer = config.renderer
+        if renderer == "auto":
+            renderer = "open3d" if any(config.distortion) else "analytic"
+        if renderer == "analytic":
+            if any(config.distortion):
+                raise ValueError("camera.renderer 'analytic' cannot render lens distortion; use 'open3d'")
+            self._caster = _AnalyticCaster(world, fx, cx, cy, w, h, self._r_lr)
+        else:
+            self._caster = _Open3dCaster(world, d_cam.astype(np.float32),
+                                         (d_cam @ self._r_lr.T).astype(np.float32))
+        self.renderer = renderer
+        n_geom = self._caster.n_geom
+        self._geom_off_s = np.asarray([(i * 3.731) % 1.0 * _TILE_TEXELS for i in range(n_geom - 1)] + [0.0, 0.0],
+                                      dtype=np.float32)          # per-object texture shift; ground, miss: 0
+        self._geom_off_r = np.asarray([(i * 7.117) % 1.0 * _TILE_TEXELS for i in range(n_geom - 1)] + [0.0, 0.0],
+                                      dtype=np.float32)
         self._noise_bank = (self._rng.standard_normal((h + 97, w + 131), dtype=np.float32)
                             * np.float32(config.noise_std))
-        self._sun = _SUN_NED.astype(np.float32)
-        # the scene: every object and the ground, built once; per-triangle shading and texture axes
-        scene = o3d.t.geometry.RaycastingScene()
-        bmin, bmax = np.asarray(world.bounds_min_ned_m), np.asarray(world.bounds_max_ned_m)
-        centre = (bmin + bmax) / 2.0
-        meshes = []
-        for o in world.objects:
-            make = {"box": _box_mesh, "cylinder": _cylinder_mesh}.get(o.type)
-            meshes.append(make(o) if make else _plane_mesh(o.center_ned_m, o.normal_ned, 2000.0))
-        meshes.append(_plane_mesh((centre[0], centre[1], 0.0), (0.0, 0.0, -1.0), 2000.0))  # the ground
-        base, shade, mode, off_s, off_r = [], [], [], [], []
-        n_tri = 0
-        for i, mesh in enumerate(meshes):
-            scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-            mesh.compute_triangle_normals()
-            nrm = np.asarray(mesh.triangle_normals)
-            ground = i == len(meshes) - 1
-            albedo = 0.55 if ground else 0.65 + 0.3 * ((i * 0.618034) % 1.0)
-            shade.append(albedo * (0.45 + 0.55 * np.abs(nrm @ _SUN_NED)))
-            an = np.abs(nrm)
-            m0 = (an[:, 0] >= an[:, 1]) & (an[:, 0] >= an[:, 2])
-            mode.append(np.where(m0, 0, np.where(an[:, 2] > an[:, 1], 2, 1)))
-            base.append(n_tri)
-            n_tri += len(nrm)
-            off_s.append(0.0 if ground else (i * 3.731) % 1.0 * _TILE_TEXELS)
-            off_r.append(0.0 if ground else (i * 7.117) % 1.0 * _TILE_TEXELS)
-        self._n_geom = len(meshes)
-        self._geom_base = np.asarray(base + [n_tri], dtype=np.intp)          # last: a miss
-        self._tri_shade = np.concatenate(shade + [np.zeros(1)]).astype(np.float32)
-        self._tri_mode = np.concatenate(mode + [np.zeros(1, dtype=int)]).astype(np.int8)
-        self._geom_off_s = np.asarray(off_s + [0.0], dtype=np.float32)
-        self._geom_off_r = np.asarray(off_r + [0.0], dtype=np.float32)
-        self._scene = scene
         trng = np.random.default_rng(12345)
         self._bands = [(_band_tile(trng, lo, hi), lo, amp) for lo, hi, amp in _BANDS]
 
@@ -240,10 +461,8 @@ class StereoCamera:
             raise FrameError(f"timestamp_us must be a non-negative integer, got {timestamp_us!r}")
         cfg = self.config
         origin, r_nc = camera_pose_ned(pos, q, cfg.mount)
-        r32 = r_nc.T.astype(np.float32)
-        left, depth = self._render_eye(origin, self._dirs_left_cam @ r32, self._norm_left)
-        right, _ = self._render_eye(origin + r_nc @ self._c_right_cam, self._dirs_right_in_left @ r32,
-                                    self._norm_right)
+        left, depth = self._render_eye(self._caster.cast(0, origin, r_nc))
+        right, _ = self._render_eye(self._caster.cast(1, origin + r_nc @ self._c_right_cam, r_nc))
         h, w = cfg.height_px, cfg.width_px
         frame = StereoFrame(seq=self._seq, timestamp_us=int(timestamp_us), width=w, height=h,
                             encoding="mono8", calibration=self.calibration,
@@ -253,32 +472,20 @@ class StereoCamera:
         self._seq += 1
         return frame, depth.reshape(h, w)
 
-    def _render_eye(self, origin_ned: np.ndarray, dirs_ned: np.ndarray, ray_norm: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def _render_eye(self, hits: _Hits) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
         h, w = cfg.height_px, cfg.width_px
-        rays = np.empty((len(dirs_ned), 6), dtype=np.float32)
-        rays[:, :3] = origin_ned
-        rays[:, 3:] = dirs_ned
-        ans = self._scene.cast_rays(self._o3c.Tensor(rays))
-        t = ans["t_hit"].numpy()
-        range_m = t * ray_norm
+        range_m = hits.t * self._ray_norm
         hit = range_m <= np.float32(cfg.max_range_m)               # false for inf (a miss) too
-        gid = np.where(hit, ans["geometry_ids"].numpy(), self._n_geom).astype(np.intp)
-        tri = self._geom_base.take(gid)
-        tri += np.where(hit, ans["primitive_ids"].numpy(), 0)
-        tz = np.where(hit, t, np.float32(0.0))
         range_m = np.where(hit, range_m, np.float32(0.0))
-        # hit points, one world axis at a time (contiguous arrays are several times faster)
-        px, py, pz = (dirs_ned[:, k] * tz + np.float32(origin_ned[k]) for k in range(3))
-        # tri-planar: the two world axes across the triangle's dominant normal axis, in texels, plus a
+        gid = np.where(hit, hits.gid, self._caster.n_geom)
+        # tri-planar: the two world axes across the surface's dominant normal axis, in texels, plus a
         # per-object shift
-        mode = self._tri_mode.take(tri)
         inv = np.float32(1.0 / _TEXEL_M)
-        s = np.where(mode == 0, py, px)
+        s = np.where(hits.mode == 0, hits.py, hits.px)
         s *= inv
         s += self._geom_off_s.take(gid)
-        r = np.where(mode == 2, py, pz)
+        r = np.where(hits.mode == 2, hits.py, hits.pz)
         r *= inv
         r += self._geom_off_r.take(gid)
         for c in (s, r):   # wrap into the tile: remap is several times slower outside the source image
@@ -295,12 +502,12 @@ class StereoCamera:
             weight *= np.float32(amp)
             sample *= weight
             tex += sample
-        tex *= self._tri_shade.take(tri).reshape(h, w)
+        tex *= hits.shade.reshape(h, w)
         if cfg.noise_std > 0:
             tex += self._noise_patch()
         sky = ~hit.reshape(h, w)
         tex[sky] = 205.0
-        depth = np.where(hit, t, np.float32(np.inf))
+        depth = np.where(hit, hits.t, np.float32(np.inf))
         return cv2.convertScaleAbs(tex), depth
 
     def _noise_patch(self) -> np.ndarray:

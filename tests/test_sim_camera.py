@@ -158,10 +158,10 @@ def test_forward_range_bad_input_gives_no_reading(world):
     assert forward_range_m(world, vstate((15.0, 0.0, -4.0)), float("nan")) is None
 
 
-def test_camera_depth_agrees_with_analytic_ray_casting(camera, world):
-    # the open3d scene (tessellated) and the analytic caster see the same world
+def test_camera_depth_agrees_with_the_range_finder_ray_caster(world):
+    # the camera's depth (open3d scene here) and the range finder's exact caster see the same world
     s = vstate((3.0, -6.0, -2.5), yaw=0.35, pitch=-0.1)
-    f, depth = camera.render_with_depth(s, 0)
+    f, depth = StereoCamera(world, CameraConfig(renderer="open3d")).render_with_depth(s, 0)
     origin, r_nc = camera_pose_ned(s.pos_ned_m, s.q_wxyz, f.mount)
     cal = f.calibration
     vv, uu = np.mgrid[0:480:16, 0:640:16]
@@ -176,6 +176,27 @@ def test_camera_depth_agrees_with_analytic_ray_casting(camera, world):
     # cylinders are 96-gons in the scene: allow a few millimetres
     assert np.percentile(np.abs(z[both] - z_ref[both]), 99) < 0.01
     assert np.array_equal(np.isfinite(z_ref), np.isfinite(z)) or np.mean(np.isfinite(z_ref) != np.isfinite(z)) < 0.01
+
+
+@pytest.mark.parametrize("pose", [((14.7, -1.0, -4.0), 0.25, 0.15, 0.05), ((0.0, -3.0, -3.0), 0.3, -0.1, 0.0),
+                                  ((8.0, -2.0, -7.0), -0.5, -0.6, 0.1), ((17.0, -7.0, -5.0), -2.0, 0.0, 0.0)])
+def test_analytic_and_open3d_renderers_agree(world, pose):
+    pos, yaw, pitch, roll = pose
+    s = vstate(pos, yaw, pitch, roll)
+    fa, da = StereoCamera(world, CameraConfig(renderer="analytic", noise_std=0.0)).render_with_depth(s, 0)
+    fo, do = StereoCamera(world, CameraConfig(renderer="open3d", noise_std=0.0)).render_with_depth(s, 0)
+    assert np.mean(np.isfinite(da) != np.isfinite(do)) < 1e-3          # same sky / surface split
+    both = np.isfinite(da) & np.isfinite(do)
+    assert np.percentile(np.abs(da[both] - do[both]), 99) < 0.01       # cylinders are 96-gons in open3d
+    diff = np.abs(fa.right.astype(int) - fo.right.astype(int))
+    assert np.median(diff) == 0 and np.percentile(diff, 99) <= 8
+
+
+def test_auto_renderer_uses_open3d_only_for_distortion(world):
+    assert StereoCamera(world, CameraConfig()).renderer == "analytic"
+    assert StereoCamera(world, CameraConfig(distortion=(-0.05, 0, 0, 0, 0))).renderer == "open3d"
+    with pytest.raises(ValueError):
+        StereoCamera(world, CameraConfig(renderer="analytic", distortion=(-0.05, 0, 0, 0, 0)))
 
 
 # --------------------------------------------------------------------------------------- publisher

@@ -131,7 +131,10 @@ def test_chain_holds_for_any_attitude_facing_the_wall(camera, world, yaw, pitch,
     pts, _ = points_from_frame(f)
     assert len(pts) > 5_000
     d = world.signed_distance_m(pts)
-    assert np.median(np.abs(d)) < 0.12
+    # stereo's depth resolution: dz = z^2 / (fx B) * dd; at half resolution (fx 191 px, B 0.12 m) the
+    # matcher's sub-pixel error is about 0.1 px (worst square-on, where SGM "pixel-locks"): allow 0.15 px
+    z = dist - 0.1
+    assert np.median(np.abs(d)) < 0.05 + z * z / (f.calibration.fx / 2 * 0.12) * 0.15
 
 
 def test_unrectified_pair_is_rectified(world):
