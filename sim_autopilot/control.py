@@ -24,8 +24,10 @@ Frames: local NED, body FRD; quaternions w, x, y, z rotating body -> NED.  No I/
 
 from __future__ import annotations
 
+import bisect
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import ruckig
 
@@ -119,6 +121,11 @@ def _finite(*vals) -> bool:
     return all(math.isfinite(v) for v in vals)
 
 
+@functools.lru_cache(maxsize=8)
+def _thrust_column(curve: tuple[tuple[float, float], ...]) -> tuple[float, ...]:
+    return tuple(t for _u, t in curve)
+
+
 # ---------------------------------------------------------------------------------------------------
 # limits and gains
 
@@ -199,19 +206,21 @@ class Airframe:
     def thrust_at(self, throttle: float) -> float:
         c = self.thrust_curve
         u = _clip(throttle, 0.0, 1.0)
-        for (u0, t0), (u1, t1) in zip(c, c[1:]):
-            if u <= u1:
-                return t0 + (t1 - t0) * (u - u0) / (u1 - u0)
-        return c[-1][1]
+        i = min(max(bisect.bisect_left([p[0] for p in c], u), 1), len(c) - 1)
+        (u0, t0), (u1, t1) = c[i - 1], c[i]
+        return t0 + (t1 - t0) * (u - u0) / (u1 - u0)
 
     def throttle_for(self, thrust_n: float) -> float:
+        """Inverse of the thrust curve (clipped to its range)."""
+        ts = _thrust_column(self.thrust_curve)
         c = self.thrust_curve
-        if thrust_n <= c[0][1]:
+        if thrust_n <= ts[0]:
             return c[0][0]
-        for (u0, t0), (u1, t1) in zip(c, c[1:]):
-            if thrust_n <= t1:
-                return u0 + (u1 - u0) * (thrust_n - t0) / (t1 - t0)
-        return c[-1][0]
+        if thrust_n >= ts[-1]:
+            return c[-1][0]
+        i = bisect.bisect_left(ts, thrust_n)
+        (u0, t0), (u1, t1) = c[i - 1], c[i]
+        return u0 + (u1 - u0) * (thrust_n - t0) / (t1 - t0)
 
     @property
     def max_rotor_thrust_n(self) -> float:
@@ -261,6 +270,7 @@ class SetpointShaper:
         self._transition_jerk: list[float] | None = None
         self._target_limits = limits
         self._limits = limits.as_list()
+        self._settled = True
         self._otg = ruckig.Ruckig(4, dt_s)
         self._inp = ruckig.InputParameter(4)
         self._out = ruckig.OutputParameter(4)
@@ -283,6 +293,7 @@ class SetpointShaper:
         self._transition_jerk = [min(a, b, jt) for a, b in zip(
             [*old.max_jerk_m_s3, old.yaw_max_jerk_rad_s3], [*limits.max_jerk_m_s3, limits.yaw_max_jerk_rad_s3])]
         self._target_limits = limits
+        self._settled = False
 
     @property
     def active(self) -> bool:
@@ -304,6 +315,8 @@ class SetpointShaper:
         self._active = False
 
     def _slew_limits(self) -> None:
+        if self._settled:
+            return
         tgt = self._target_limits.as_list()
         k = 1.0 - math.exp(-self.dt_s / self.limit_tau_s)
         cur = self._limits
@@ -315,18 +328,22 @@ class SetpointShaper:
             else:
                 cur[i] += k * d
                 done = False
-        if done and self._transition_jerk is not None:
+        if done:
             self._transition_jerk = None
+            self._settled = True
 
     def update(self, pos_ned_m: Vec3 | None, vel_ned_m_s: Vec3 | None, acc_ned_m_s2: Vec3 | None,
-               yaw_rad: float | None, yaw_rate_rad_s: float | None) -> Reference:
-        """One step toward the raw set-point; NaN components are 'not controlled' (PX4)."""
+               yaw_rad: float | None, yaw_rate_rad_s: float | None, *,
+               min_vel_limit_z_m_s: float = 0.0) -> Reference:
+        """One step toward the raw set-point; NaN components are 'not controlled' (PX4).
+        ``min_vel_limit_z_m_s`` raises the vertical speed limit for this step (landing speed)."""
         if not self._active:
             raise RuntimeError("SetpointShaper.update before reset()")
         self._slew_limits()
         lim = self.limits
         inp = self._inp
-        vmax = [*lim.max_vel_m_s, lim.yaw_max_rate_rad_s]
+        vmax = [lim.max_vel_m_s[0], lim.max_vel_m_s[1], max(lim.max_vel_m_s[2], min_vel_limit_z_m_s),
+                lim.yaw_max_rate_rad_s]
         amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
         ja = self.airframe_max_jerk_m_s3
         jmax = [min(j, ja) for j in lim.max_jerk_m_s3] + [lim.yaw_max_jerk_rad_s3]
@@ -623,46 +640,47 @@ class Mixer:
         self.t_max = airframe.max_rotor_thrust_n
 
     def mix(self, thrust_n: float, torque_nm: Vec3) -> MotorOutput:
-        inv = self._inv
+        (c0, r0, p0, y0), (c1, r1, p1, y1), (c2, r2, p2, y2), (c3, r3, p3, y3) = self._inv
         tmin, tmax = self.t_min, self.t_max
-
-        def rotor(total: float, tx: float, ty: float, tz: float) -> list[float]:
-            return [inv[i][0] * total + inv[i][1] * tx + inv[i][2] * ty + inv[i][3] * tz for i in range(4)]
-
         total = _clip(thrust_n, 4 * tmin, 4 * tmax)
         tx, ty, tz = torque_nm
         saturated = False
         # roll / pitch first
-        t_rp = rotor(0.0, tx, ty, 0.0)
-        span = max(t_rp) - min(t_rp)
+        rp = [r0 * tx + p0 * ty, r1 * tx + p1 * ty, r2 * tx + p2 * ty, r3 * tx + p3 * ty]
+        lo_rp, hi_rp = min(rp), max(rp)
+        span = hi_rp - lo_rp
         if span > tmax - tmin:
             k = (tmax - tmin) / span
-            tx, ty = tx * k, ty * k
-            t_rp = [t * k for t in t_rp]
+            rp = [t * k for t in rp]
+            lo_rp, hi_rp = lo_rp * k, hi_rp * k
             saturated = True
-        base = total / 4.0
-        lo, hi = base + min(t_rp), base + max(t_rp)
-        if lo < tmin:
-            base += tmin - lo
+        base = total * 0.25
+        if base + lo_rp < tmin:
+            base = tmin - lo_rp
             saturated = True
-        elif hi > tmax:
-            base -= hi - tmax
+        elif base + hi_rp > tmax:
+            base = tmax - hi_rp
             saturated = True
         # then yaw within what is left
-        t_y = rotor(0.0, 0.0, 0.0, tz)
-        room_up = min(tmax - (base + t_rp[i]) for i in range(4))
-        room_dn = min((base + t_rp[i]) - tmin for i in range(4))
-        ymax = max(t_y)
-        if ymax > 1e-12:
-            k = min(1.0, room_up / ymax, room_dn / ymax)
-            if k < 1.0:
-                saturated = True
-            k = max(k, 0.0)
-        else:
-            k = 1.0
-        thrusts = tuple(_clip(base + t_rp[i] + k * t_y[i], tmin, tmax) for i in range(4))
-        throttles = tuple(self.af.throttle_for(t) for t in thrusts)
-        collective = self.af.thrust_n_to_collective(sum(thrusts))
+        yw = [y0 * tz, y1 * tz, y2 * tz, y3 * tz]
+        t = [base + rp[i] for i in range(4)]
+        k = 1.0
+        for i in range(4):
+            y = yw[i]
+            if y > 1e-12:
+                room = tmax - t[i]
+                if y > room:
+                    k = min(k, max(room, 0.0) / y)
+            elif y < -1e-12:
+                room = t[i] - tmin
+                if -y > room:
+                    k = min(k, max(room, 0.0) / -y)
+        if k < 1.0:
+            saturated = True
+        thrusts = tuple(_clip(t[i] + k * yw[i], tmin, tmax) for i in range(4))
+        tf = self.af.throttle_for
+        throttles = tuple(tf(x) for x in thrusts)
+        collective = tf(sum(thrusts) * 0.25)
         return MotorOutput(throttles, thrusts, collective, saturated)
 
     def idle(self) -> MotorOutput:

@@ -149,6 +149,7 @@ class JsbsimQuad:
             fdm["simulation/do_simple_trim"] = 2
         self._fdm = fdm
         self._n_gear = 4
+        self._bind()
         if time_s is not None:
             self.time_s = float(time_s)
         self._time0 = self.time_s - fdm.get_sim_time()
@@ -170,38 +171,43 @@ class JsbsimQuad:
 
     # -- stepping -------------------------------------------------------------------------------
 
+    def _bind(self) -> None:
+        """Look the per-step properties up once (node access is about twice as fast as by name)."""
+        pm = self._fdm.get_property_manager()
+        node = pm.get_node
+        self._n_throttle = [node(f"fcs/throttle-cmd-norm[{i}]") for i in range(4)]
+        self._n_force = [node(f"external_reactions/{k}/magnitude") for k in ("asv_north", "asv_east", "asv_down")]
+        self._n_read = [node(k) for k in (
+            "position/lat-geod-rad", "position/long-gc-rad", "position/h-agl-ft",
+            "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+            "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+            "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec")]
+        self._n_thrust = [node(f"propulsion/engine[{i}]/thrust-lbs") for i in range(4)]
+        self._n_wow = [node(f"gear/unit[{i}]/WOW") for i in range(self._n_gear)]
+
     def step(self, throttles, force_ned_n=(0.0, 0.0, 0.0)) -> BodyState:
         """Advance one physics step (1 / rate_hz) with these throttles and external force."""
-        fdm = self._fdm
-        for i in range(4):
-            u = throttles[i]
-            fdm[f"fcs/throttle-cmd-norm[{i}]"] = 0.0 if not math.isfinite(u) else min(1.0, max(0.0, u))
-        fn, fe, fd = force_ned_n
+        for node, u in zip(self._n_throttle, throttles):
+            node.set_double_value(0.0 if not math.isfinite(u) else (1.0 if u > 1.0 else 0.0 if u < 0.0 else u))
         # JSBSim's external force magnitudes are in pounds-force
-        fdm["external_reactions/asv_north/magnitude"] = fn / LBF_N
-        fdm["external_reactions/asv_east/magnitude"] = fe / LBF_N
-        fdm["external_reactions/asv_down/magnitude"] = fd / LBF_N
-        fdm.run()
+        for node, f in zip(self._n_force, force_ned_n):
+            node.set_double_value(f / LBF_N if math.isfinite(f) else 0.0)
+        self._fdm.run()
         self.state = self._read()
         return self.state
 
     def _read(self) -> BodyState:
-        fdm = self._fdm
-        lat = fdm["position/lat-geod-rad"]
-        lon = fdm["position/long-gc-rad"]
+        (lat, lon, agl_ft, vn, ve, vd, roll, pitch, yaw, p, q, r) = [n.get_double_value() for n in self._n_read]
         n = self._origin_ne[0] + (lat - self._lat0_rad) * self._r_north
         e = self._origin_ne[1] + (lon - self._lon0_rad) * self._r_east
-        agl = fdm["position/h-agl-ft"] * FT_M
-        vel = (fdm["velocities/v-north-fps"] * FT_M, fdm["velocities/v-east-fps"] * FT_M,
-               fdm["velocities/v-down-fps"] * FT_M)
-        roll, pitch, yaw = fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], fdm["attitude/psi-rad"]
+        agl = agl_ft * FT_M
         yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
-        rates = (fdm["velocities/p-rad_sec"], fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"])
-        thrust = tuple(fdm[f"propulsion/engine[{i}]/thrust-lbs"] * LBF_N for i in range(4))
-        wow = any(fdm[f"gear/unit[{i}]/WOW"] > 0.5 for i in range(self._n_gear))
-        self.time_s = self._time0 + fdm.get_sim_time()
-        return BodyState(self.time_s, (n, e, -agl), vel, quat_from_euler(roll, pitch, yaw), rates,
-                         roll, pitch, yaw, thrust, wow, agl)  # type: ignore[arg-type]
+        thrust = tuple(nd.get_double_value() * LBF_N for nd in self._n_thrust)
+        wow = any(nd.get_double_value() > 0.5 for nd in self._n_wow)
+        self.time_s = self._time0 + self._fdm.get_sim_time()
+        return BodyState(self.time_s, (n, e, -agl), (vn * FT_M, ve * FT_M, vd * FT_M),
+                         quat_from_euler(roll, pitch, yaw), (p, q, r), roll, pitch, yaw,
+                         thrust, wow, agl)  # type: ignore[arg-type]
 
 
 def measure_thrust_curve(rate_hz: float = 250.0, throttles=(0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8,

@@ -348,11 +348,8 @@ class SimVehicle:
         if not self.shaper.active:
             self.shaper.reset(body.pos_ned_m, body.vel_ned_m_s, self._acc, body.yaw_rad,
                               body.rates_frd_rad_s[2])
-        if kind is CommandKind.LAND:
-            lim = self.shaper.limits
-            if lim.max_vel_m_s[2] < extra_vz:
-                self.shaper._limits[2] = extra_vz   # land speed overrides the profile's z limit
-        ref = self.shaper.update(pos_sp, vel_sp, acc_sp, yaw_sp, yaw_rate_sp)
+        # LAND: the land speed overrides the profile's vertical speed limit
+        ref = self.shaper.update(pos_sp, vel_sp, acc_sp, yaw_sp, yaw_rate_sp, min_vel_limit_z_m_s=extra_vz)
         self.last_reference = ref
         pos_c = tuple(pos_sp is not None and math.isfinite(pos_sp[i]) for i in range(3))
         vel_c = tuple(pos_c[i] or (vel_sp is not None and math.isfinite(vel_sp[i])) for i in range(3))
