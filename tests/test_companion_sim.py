@@ -1,0 +1,92 @@
+"""``asv companion`` (a process) flying ``asv sim`` (a process) while an operator, in a third process
+(``asv op``) and a separate zenoh session, watches telemetry and commands: takeoff, goto, land; then
+SIGTERM in flight -> the safe ending lands the vehicle and the daemon exits 0."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.simproc import start_sim
+from tests.test_companion_process import operator_session, start_companion, wait_until
+
+SPEED = 3.0
+
+
+def op(cp, *args, timeout_s=60) -> dict:
+    r = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", cp.zenoh_endpoint, "--vehicle-id",
+                        cp.vehicle_id, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+                       env=dict(os.environ, MAVLINK20="1"))
+    assert r.stdout.strip(), r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.scenario
+def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
+    from pymavlink import mavutil
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        with start_companion(tmp_path, sim.api_url, speed=SPEED) as cp:
+            with operator_session(cp.zenoh_endpoint) as s:
+                tel: dict[str, dict] = {}
+                s.declare_subscriber(f"asv/{cp.vehicle_id}/telemetry/*", lambda smp: tel.__setitem__(
+                    str(smp.key_expr).rsplit("/", 1)[-1], json.loads(smp.payload.to_bytes())))
+                wait_until(lambda: tel.get("landed", {}).get("landed_state") == "ON_GROUND", 30, "on ground")
+
+                rep = op(cp, "goto", "1", "1", "-2")
+                assert rep["accepted"] is False and "not flying" in rep["reason"]
+                rep = op(cp, "takeoff", "3")
+                assert rep["accepted"] is True, rep
+                wait_until(lambda: (tel.get("pose", {}).get("down_m") or 0) < -2.6, 60, "takeoff altitude")
+                rep = op(cp, "goto", "2", "1", "-3", "0.5")
+                assert rep["accepted"] is True, rep
+
+                def near():
+                    p = tel.get("pose", {})
+                    return p.get("north_m") is not None and math.dist(
+                        (p["north_m"], p["east_m"], p["down_m"]), (2, 1, -3)) < 0.3 and tel["mode"]["mode"] == "OFFBOARD"
+
+                wait_until(near, 60, "goto target")
+                rep = op(cp, "goto", "2", "1", "-300")        # bad input in flight: refused, vehicle stays
+                assert rep["accepted"] is False and "maximum" in rep["reason"]
+                time.sleep(1.0)
+                assert near()
+                rep = op(cp, "land")
+                assert rep["accepted"] is True
+                wait_until(lambda: tel.get("landed", {}).get("landed_state") == "ON_GROUND"
+                           and tel.get("armed", {}).get("armed") is False, 90, "landed and disarmed")
+                assert tel["link"]["ok"] is True and tel["link"]["offboard"] != "streaming"
+
+                # take off again and stop the daemon in flight: the configured safe ending (land) happens
+                assert op(cp, "takeoff", "3")["accepted"] is True
+                wait_until(lambda: (tel.get("pose", {}).get("down_m") or 0) < -2.6, 60, "second takeoff")
+            gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{sim.gcs_port}", source_system=250)
+            try:
+                assert cp.stop() == 0
+                modes = set()
+                t0 = time.monotonic()
+                landed = False
+                while time.monotonic() - t0 < 60 and not landed:
+                    m = gcs.recv_match(type=["HEARTBEAT", "EXTENDED_SYS_STATE"], blocking=True, timeout=1)
+                    if m is None or m.get_srcComponent() != 1:
+                        continue
+                    if m.get_type() == "HEARTBEAT":
+                        modes.add(mavutil.mode_string_v10(m))
+                    elif m.landed_state == 1:
+                        landed = True
+                assert landed, modes
+            finally:
+                gcs.close()
+        events = [json.loads(l) for l in (cp.run_dir / "events.jsonl").read_text().splitlines()]
+        ending = [e for e in events if e["kind"] == "safe_ending"]
+        assert ending and ending[0]["action"] == "land" and ending[0]["ok"] is True
+        verbs = [(e["verb"], e["accepted"]) for e in events if e["kind"] == "operator_command"]
+        assert ("takeoff", True) in verbs and ("goto", True) in verbs and ("land", True) in verbs
+        assert (cp.run_dir / "mavlink.tlog").stat().st_size > 10_000
