@@ -376,3 +376,41 @@ def test_physics_rates_where_the_gear_bounces_are_refused():
     from mapper.yamlio import load_yaml_text
     with pytest.raises(ConfigError, match="physics_rate_hz"):
         parse_vehicle_config(load_yaml_text("physics_rate_hz: 150\n", "v.yaml"), "v.yaml")
+
+
+def test_contact_model_spring_damper_and_friction():
+    from sim_autopilot.contact import ContactConfig, ContactModel
+    cfg = ContactConfig(body_radius_m=0.3, stiffness_n_m=2000.0, damping_n_s_m=90.0, friction_coeff=0.5)
+    cm = ContactModel(WORLD, cfg)
+    far = cm.update((15.0, 0.0, -3.0), (0.0, 0.0, 0.0), 0.004)
+    assert not far.in_contact and far.force_ned_n == (0.0, 0.0, 0.0)
+    # 2 cm into wall_a's near face (x = 19.8), sliding east at 0.5 m/s, pressing at 0.05 m/s
+    r = cm.update((19.52, 0.0, -3.0), (0.05, 0.5, 0.0), 0.004)
+    assert r.in_contact and r.object_name == "wall_a" and not r.new_collision
+    fn_expected = 2000.0 * 0.02 + 90.0 * 0.05
+    assert r.normal_force_n == pytest.approx(fn_expected, rel=1e-3)
+    fx, fy, fz = r.force_ned_n
+    assert fx == pytest.approx(-fn_expected, rel=1e-3)           # pushes the vehicle back out (north -)
+    assert fy == pytest.approx(-0.5 * fn_expected, rel=1e-3)     # Coulomb friction against the slide
+    assert abs(fz) < 1e-6
+    cm2 = ContactModel(WORLD, cfg)
+    hit = cm2.update((19.505, 0.0, -3.0), (1.0, 0.0, 0.0), 0.004)
+    assert hit.new_collision and hit.approach_speed_m_s == pytest.approx(1.0)
+
+
+def test_body_rate_command():
+    v = hovering("cont1", at=(0.0, 0.0, -6.0))
+    cmd = FlightCommand(CommandKind.ATTITUDE, body_rates_rad_s=(0.0, 0.0, 0.5), thrust=v.state.thrust)
+    states = fly(v, cmd, 1.5)
+    assert states[-1].rates_frd_rad_s[2] == pytest.approx(0.5, abs=0.05)
+    assert abs(states[-1].roll_rad) < 0.05 and abs(states[-1].pitch_rad) < 0.05
+
+
+def test_drag_opposes_motion_through_the_air():
+    from sim_autopilot.wind import Wind, WindConfig as WC
+    still = Wind(WC())
+    fx, fy, fz = still.drag_force_n((2.0, 0.0, 0.0))
+    assert fx < 0 and fy == 0 and fz == 0
+    windy = Wind(WC(mean_ned_m_s=(0.0, 3.0, 0.0)))
+    fx, fy, fz = windy.drag_force_n((0.0, 0.0, 0.0))
+    assert fy > 0 and fx == 0                   # a hovering vehicle is pushed downwind
