@@ -377,7 +377,9 @@ class SetpointShaper:
         if yaw_rad is not None and math.isfinite(yaw_rad):
             iface.append(ruckig.ControlInterface.Position)
             tp[3] = cur_p[3] + wrap_pi(yaw_rad - cur_p[3])
-            tv[3] = 0.0
+            # a yaw rate given with the yaw is the target's motion (feed-forward), as in PX4
+            yr = yaw_rate_rad_s if yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s) else 0.0
+            tv[3] = _clip(yr, -0.999 * vmax[3], 0.999 * vmax[3])
         elif yaw_rate_rad_s is not None and math.isfinite(yaw_rate_rad_s):
             iface.append(ruckig.ControlInterface.Velocity)
             tp[3], tv[3] = cur_p[3], _clip(yaw_rate_rad_s, -0.999 * vmax[3], 0.999 * vmax[3])

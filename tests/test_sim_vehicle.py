@@ -414,3 +414,23 @@ def test_drag_opposes_motion_through_the_air():
     windy = Wind(WC(mean_ned_m_s=(0.0, 3.0, 0.0)))
     fx, fy, fz = windy.drag_force_n((0.0, 0.0, 0.0))
     assert fy > 0 and fx == 0                   # a hovering vehicle is pushed downwind
+
+
+@pytest.mark.parametrize("name,radius_m,speed_m_s,max_err_m", [("transit", 3.0, 1.0, 0.15),
+                                                                ("cont1", 2.0, 0.4, 0.05)])
+def test_streamed_circle_with_feed_forward_is_tracked(name, radius_m, speed_m_s, max_err_m):
+    """What the companion does: stream position + velocity + acceleration (+ yaw, yaw rate) at 50 Hz."""
+    v = SimVehicle(None, PROFILES.by_name(name), start_pos_ned_m=(radius_m, 0.0, -3.0))
+    w = speed_m_s / radius_m
+    errs = []
+    for k in range(int(2 * math.pi / w / DT) + int(5.0 / DT)):
+        t = k * DT
+        c, s_ = math.cos(w * t), math.sin(w * t)
+        pos = (radius_m * c, radius_m * s_, -3.0)
+        vel = (-speed_m_s * s_, speed_m_s * c, 0.0)
+        acc = (-speed_m_s * w * c, -speed_m_s * w * s_, 0.0)
+        st_ = v.step(DT, FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc,
+                                       yaw_rad=math.atan2(vel[1], vel[0]), yaw_rate_rad_s=w))
+        if t > 5.0:      # after the start-up transient (the circle starts at full speed from rest)
+            errs.append(math.dist(st_.pos_ned_m, pos))
+    assert max(errs) < max_err_m
