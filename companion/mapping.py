@@ -1,0 +1,247 @@
+"""The companion's mapping component: stereo frames from zenoh → the occupancy map, summaries and snapshots.
+
+What it is for: the seed's "3D grid-map continuously updated from stereo" running inside the companion.
+It subscribes to ``asv/<vehicle_id>/sensors/stereo`` (the ``mapper.frames`` wire format, from
+``asv sim`` or a camera driver), integrates each frame at its capture pose in a worker thread
+(``asyncio.to_thread``: stereo matching and ray insertion never block the event loop), keeps only the
+latest frame when it falls behind (the skipped ones are counted as ``behind``), publishes a JSON summary
+on ``asv/<vehicle_id>/map/summary`` and answers queries on ``asv/<vehicle_id>/map/snapshot`` with the
+map as bytes (``{"format": "npz"}``, lossless, default, or ``{"format": "ply"}``).
+
+Consumes: a zenoh session, the vehicle id, an ``OccupancyMap`` (shared with the planner and monitor,
+which query it from other threads: the map locks itself), the companion clock (``now_s``/``sleep``), and
+optionally ``vehicle_time_us()`` (the vehicle's clock, for dropping stale frames) and listeners called in
+the event loop with each non-empty ``MapChange``.  Produces: the updated map, ``stats()``, zenoh output.
+Independent of the rest of the companion: everything comes through the constructor.
+Lifecycle: ``await start(tg)`` declares the subscriber and queryable and starts two tasks in the
+caller's ``TaskGroup``; ``await stop()`` ends them and undeclares everything.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import os
+import tempfile
+import threading
+import time
+from typing import Callable
+
+from mapper.frames import FrameError, StereoFrame
+from mapper.occupancy import OccupancyMap
+from mapper.pipeline import MapUpdater
+from mapper.types import DropReason, MapChange
+
+log = logging.getLogger("asv.mapping")
+
+
+class MappingComponent:
+    def __init__(self, zenoh_session, vehicle_id: str, occupancy: OccupancyMap, clock, *,
+                 updater: MapUpdater | None = None, matcher=None, summary_period_s: float = 1.0,
+                 vehicle_time_us: Callable[[], int] | None = None,
+                 listeners: tuple[Callable[[MapChange], None], ...] = ()):
+        if not vehicle_id or any(c in vehicle_id for c in "/*$?#@ "):
+            raise ValueError(f"vehicle_id must be a plain non-empty name, got {vehicle_id!r}")
+        if not summary_period_s > 0:
+            raise ValueError(f"summary_period_s must be positive, got {summary_period_s!r}")
+        self.session = zenoh_session
+        self.vehicle_id = vehicle_id
+        self.map = occupancy
+        self.clock = clock
+        self.updater = updater or MapUpdater(occupancy, matcher)
+        self.summary_period_s = float(summary_period_s)
+        self.vehicle_time_us = vehicle_time_us
+        self.listeners = list(listeners)
+        self.prefix = f"asv/{vehicle_id}"
+        self._slot: bytes | None = None          # the latest frame not yet integrated
+        self._slot_lock = threading.Lock()
+        self._received = 0
+        self._behind = 0
+        self._wake: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._sub = None
+        self._queryable = None
+        self._pub = None
+        self._tasks: list[asyncio.Task] = []
+        self._stopping = False
+        self._integrated_times: list[float] = []
+        self._last_latency_s = 0.0
+        self._last_change: MapChange | None = None
+        self.snapshots_served = 0
+
+    def add_listener(self, fn: Callable[[MapChange], None]) -> None:
+        self.listeners.append(fn)
+
+    # ------------------------------------------------------------------ lifecycle
+    async def start(self, tg: asyncio.TaskGroup) -> None:
+        import zenoh
+
+        self._loop = asyncio.get_running_loop()
+        self._wake = asyncio.Event()
+        self._pub = self.session.declare_publisher(f"{self.prefix}/map/summary",
+                                                   congestion_control=zenoh.CongestionControl.DROP)
+        self._sub = self.session.declare_subscriber(f"{self.prefix}/sensors/stereo", self._on_sample)
+        self._queryable = self.session.declare_queryable(f"{self.prefix}/map/snapshot", self._on_query)
+        self._tasks = [tg.create_task(self._integrate_loop(), name="mapping-integrate"),
+                       tg.create_task(self._summary_loop(), name="mapping-summary")]
+        log.info("mapping: subscribed to %s/sensors/stereo, map %s cells at %.2f m",
+                 self.prefix, self.map.shape, self.map.resolution_m)
+
+    async def stop(self) -> None:
+        self._stopping = True
+        for obj in (self._sub, self._queryable):
+            if obj is not None:
+                try:
+                    obj.undeclare()
+                except Exception:  # noqa: BLE001 - session may be closing
+                    pass
+        self._sub = self._queryable = None
+        if self._wake is not None:
+            self._wake.set()
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            try:
+                await t
+            except (asyncio.CancelledError, Exception):  # noqa: BLE001
+                pass
+        self._tasks = []
+        if self._pub is not None:
+            try:
+                self._pub.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+            self._pub = None
+
+    # ------------------------------------------------------------------ zenoh threads
+    def _on_sample(self, sample) -> None:
+        data = sample.payload.to_bytes()
+        with self._slot_lock:
+            self._received += 1
+            if self._slot is not None:
+                self._behind += 1  # replaced before it was integrated
+            self._slot = data
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._wake.set)
+
+    def _on_query(self, query) -> None:
+        loop = self._loop
+        if loop is None or loop.is_closed() or self._stopping:
+            return
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        asyncio.run_coroutine_threadsafe(self._serve_snapshot(query, raw), loop)
+
+    # ------------------------------------------------------------------ tasks
+    def _take(self) -> bytes | None:
+        with self._slot_lock:
+            data, self._slot = self._slot, None
+        return data
+
+    def _integrate_bytes(self, data: bytes):
+        try:
+            frame = StereoFrame.decode(data)
+        except FrameError as exc:
+            self.updater.count_drop(DropReason.INVALID)
+            return None, str(exc)
+        now_us = self.vehicle_time_us() if self.vehicle_time_us is not None else None
+        t0 = time.perf_counter()
+        res = self.updater.integrate(frame, now_us=now_us)
+        self._last_latency_s = time.perf_counter() - t0
+        return res, res.reason
+
+    async def _integrate_loop(self) -> None:
+        while not self._stopping:
+            await self._wake.wait()
+            self._wake.clear()
+            while not self._stopping:
+                data = self._take()
+                if data is None:
+                    break
+                res, why = await asyncio.to_thread(self._integrate_bytes, data)
+                if res is None or not res.accepted:
+                    log.debug("mapping: frame dropped: %s", why)
+                    continue
+                self._integrated_times.append(self.clock.now_s())
+                if len(self._integrated_times) > 1000:
+                    del self._integrated_times[:500]
+                change = res.change
+                self._last_change = change
+                if change is not None and not change.empty:
+                    for fn in list(self.listeners):
+                        try:
+                            fn(change)
+                        except Exception:  # noqa: BLE001 - a listener bug must not stop mapping
+                            log.exception("mapping: map-change listener failed")
+
+    async def _summary_loop(self) -> None:
+        while not self._stopping:
+            try:
+                self._pub.put(json.dumps(self.stats()).encode())
+            except Exception as exc:  # noqa: BLE001 - zenoh closing
+                log.debug("mapping: summary not published: %s", exc)
+            await self.clock.sleep(self.summary_period_s)
+
+    async def _serve_snapshot(self, query, raw: bytes) -> None:
+        try:
+            req = json.loads(raw) if raw else {}
+            fmt = req.get("format", "npz") if isinstance(req, dict) else None
+            if fmt not in ("npz", "ply"):
+                raise ValueError(f"format must be 'npz' or 'ply', got {fmt!r}")
+            data = await asyncio.to_thread(self._snapshot_bytes, fmt)
+            query.reply(query.key_expr, data)
+            self.snapshots_served += 1
+        except Exception as exc:  # noqa: BLE001 - a bad request gets an error reply, never a crash
+            try:
+                query.reply_err(json.dumps({"accepted": False, "reason": str(exc)}).encode())
+            except Exception:  # noqa: BLE001
+                pass
+        finally:
+            try:
+                query.drop()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def _snapshot_bytes(self, fmt: str) -> bytes:
+        from mapper import snapshot
+        if fmt == "npz":
+            return snapshot.to_npz_bytes(self.map)
+        fd, name = tempfile.mkstemp(suffix=".ply")
+        os.close(fd)
+        try:
+            snapshot.save_ply(self.map, name)
+            with open(name, "rb") as f:
+                return f.read()
+        finally:
+            os.unlink(name)
+
+    # ------------------------------------------------------------------ status
+    def rate_hz(self, window_s: float = 5.0) -> float:
+        now = self.clock.now_s()
+        self._integrated_times = [t for t in self._integrated_times if now - t <= window_s]
+        return len(self._integrated_times) / window_s
+
+    def stats(self) -> dict:
+        s = self.map.summary().as_dict()
+        counts = self.updater.counts
+        drops = dict(counts.by_reason)
+        with self._slot_lock:
+            received, behind = self._received, self._behind
+        if behind:
+            drops[DropReason.BEHIND.value] = drops.get(DropReason.BEHIND.value, 0) + behind
+        ch = self._last_change
+        s.update({
+            "vehicle_id": self.vehicle_id,
+            "frames_received": received,
+            "frames_integrated": counts.accepted,
+            "frames_dropped": sum(drops.values()),
+            "drops": drops,
+            "rate_hz": round(self.rate_hz(), 3),
+            "last_latency_ms": round(self._last_latency_s * 1e3, 2),
+            "last_change": None if ch is None or ch.empty else {
+                "version": ch.version, "dirty_min_ned_m": list(ch.dirty_min_ned_m),
+                "dirty_max_ned_m": list(ch.dirty_max_ned_m), "n_changed": ch.n_changed},
+            "snapshots_served": self.snapshots_served,
+        })
+        return s

@@ -1,0 +1,194 @@
+"""MappingComponent through real zenoh sessions: frames in, map summary and snapshots out, drops counted."""
+
+import asyncio
+import json
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import zenoh
+
+from companion.mapping import MappingComponent
+from mapper import snapshot
+from mapper.frames import euler_to_quat
+from mapper.occupancy import OccupancyMap
+from mapper.stereo import StereoMatcher
+from mapper.types import CellState
+from mapper.world import load_world
+from sim_autopilot.camera import CameraConfig, StereoCamera
+from sim_autopilot.sensor_pub import SensorPublisher
+from tests.conftest import CONFIGS, free_tcp_port
+
+VID = "mapper_t"
+
+
+def session(listen=(), connect=()):
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return zenoh.open(c)
+
+
+class Clock:
+    def now_s(self):
+        return time.monotonic()
+
+    async def sleep(self, s):
+        await asyncio.sleep(s)
+
+
+@pytest.fixture
+def sessions():
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    comp_s = session(listen=(ep,))
+    other = session(connect=(ep,))
+    time.sleep(0.5)  # let the peers connect
+    yield comp_s, other
+    other.close()
+    comp_s.close()
+
+
+def state(n, e, d, yaw=0.0):
+    return SimpleNamespace(pos_ned_m=(n, e, d), q_wxyz=euler_to_quat(0.0, 0.0, yaw))
+
+
+async def wait_for(pred, timeout_s=30.0):
+    t0 = time.monotonic()
+    while not pred():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError("condition not met in time")
+        await asyncio.sleep(0.02)
+
+
+def test_frames_over_zenoh_build_the_map_and_summary_and_snapshots_are_served(sessions):
+    comp_s, other = sessions
+    world = load_world(CONFIGS / "worlds" / "plant.yaml")
+    m = OccupancyMap.from_world(world)
+    summaries = []
+    other.declare_subscriber(f"asv/{VID}/map/summary", lambda s: summaries.append(json.loads(s.payload.to_bytes())))
+    changes = []
+    cam = StereoCamera(world, CameraConfig(width_px=320, height_px=240))
+    pub = SensorPublisher(other, VID, cam, rate_hz=10.0)
+
+    async def main():
+        comp = MappingComponent(comp_s, VID, m, Clock(), summary_period_s=0.2, listeners=(changes.append,))
+        async with asyncio.TaskGroup() as tg:
+            await comp.start(tg)
+            await asyncio.sleep(0.3)
+            for i, e in enumerate((-1.0, 0.0, 1.0)):
+                pub.wait_idle(10.0)
+                assert pub.offer(state(14.0, e, -3.0), 1_000_000 + 200_000 * i)
+                await wait_for(lambda: comp.stats()["frames_integrated"] >= i + 1)
+            # a corrupt payload on the sensor key is counted, not fatal
+            other.put(f"asv/{VID}/sensors/stereo", b"ASVS garbage")
+            await wait_for(lambda: comp.stats()["drops"].get("invalid", 0) == 1)
+            await wait_for(lambda: any(s["frames_integrated"] >= 3 for s in summaries))
+            # snapshots through a query from the other session
+            replies = await asyncio.to_thread(lambda: list(other.get(f"asv/{VID}/map/snapshot", timeout=20.0)))
+            snap = snapshot.from_npz_bytes(replies[0].ok.payload.to_bytes())
+            ply = await asyncio.to_thread(lambda: list(other.get(f"asv/{VID}/map/snapshot",
+                                                                payload=b'{"format": "ply"}', timeout=20.0)))
+            bad = await asyncio.to_thread(lambda: list(other.get(f"asv/{VID}/map/snapshot",
+                                                                payload=b'{"format": "jpeg"}', timeout=20.0)))
+            stats = comp.stats()
+            await comp.stop()
+        return snap, ply, bad, stats
+
+    try:
+        snap, ply, bad, stats = asyncio.run(asyncio.wait_for(main(), 120))
+    finally:
+        pub.close()
+    # the wall in front of the camera is in the map
+    occ = m.occupied_centers_ned_m()
+    assert np.count_nonzero(np.abs(world.object("wall_a").signed_distance_m(occ)) <= 0.3) > 500
+    assert m.state_at(np.array([[16.0, 0.0, -3.0]]))[0] == CellState.FREE  # the air in between
+    assert stats["frames_integrated"] == 3 and stats["frames_received"] == 4
+    assert stats["n_occupied"] > 1000 and stats["version"] == m.version
+    s = summaries[-1]
+    for key in ("n_occupied", "n_free", "n_unknown", "bounds_min_ned_m", "bounds_max_ned_m", "version",
+                "rate_hz", "drops", "resolution_m"):
+        assert key in s
+    assert s["n_occupied"] + s["n_free"] + s["n_unknown"] == int(np.prod(m.shape))
+    assert np.array_equal(snap.logodds_array(), m.logodds_array())
+    assert ply[0].ok.payload.to_bytes().startswith(b"ply")
+    assert bad[0].err is not None and b"format" in bad[0].err.payload.to_bytes()
+    assert changes and all(not c.empty for c in changes)
+
+
+class SlowMatcher:
+    """The real matcher, slowed down, so that frames arrive faster than they are integrated."""
+
+    def __init__(self, delay_s):
+        self.inner = StereoMatcher()
+        self.delay_s = delay_s
+        self.calls = 0
+
+    def points_from_frame(self, frame):
+        self.calls += 1
+        time.sleep(self.delay_s)
+        return self.inner.points_from_frame(frame)
+
+
+def test_when_behind_it_keeps_the_latest_frame_and_the_loop_stays_responsive(sessions):
+    comp_s, other = sessions
+    world = load_world(CONFIGS / "worlds" / "plant.yaml")
+    cam = StereoCamera(world, CameraConfig(width_px=160, height_px=120))
+    frames = [cam.render(state(14.0, 0.0, -3.0), 1_000_000 + 100_000 * i).encode() for i in range(8)]
+    m = OccupancyMap.from_world(world)
+    matcher = SlowMatcher(0.4)
+    pub = other.declare_publisher(f"asv/{VID}/sensors/stereo")
+
+    async def main():
+        comp = MappingComponent(comp_s, VID, m, Clock(), matcher=matcher, summary_period_s=0.2)
+        ticks = 0
+
+        async def ticker():
+            nonlocal ticks
+            while True:
+                await asyncio.sleep(0.01)
+                ticks += 1
+
+        async with asyncio.TaskGroup() as tg:
+            await comp.start(tg)
+            t = tg.create_task(ticker())
+            await asyncio.sleep(0.3)
+            for f in frames:
+                pub.put(f)
+                await asyncio.sleep(0.05)
+            await wait_for(lambda: comp.stats()["frames_received"] == len(frames))
+            await wait_for(lambda: comp.updater._last_ts_us == 1_000_000 + 100_000 * 7)  # the latest one
+            stats = comp.stats()
+            t.cancel()
+            await comp.stop()
+        return stats, ticks
+
+    stats, ticks = asyncio.run(asyncio.wait_for(main(), 120))
+    assert stats["frames_integrated"] < len(frames)
+    assert stats["drops"]["behind"] == len(frames) - stats["frames_integrated"]
+    assert matcher.calls == stats["frames_integrated"]
+    assert ticks > 50  # the event loop kept running while frames were being integrated
+
+
+def test_stop_without_frames_is_clean_and_bad_vehicle_id_is_refused(sessions):
+    comp_s, _ = sessions
+    m = OccupancyMap.from_world(load_world(CONFIGS / "worlds" / "plant.yaml"))
+    with pytest.raises(ValueError):
+        MappingComponent(comp_s, "a/b", m, Clock())
+
+    async def main():
+        comp = MappingComponent(comp_s, VID, m, Clock(), summary_period_s=0.05)
+        async with asyncio.TaskGroup() as tg:
+            await comp.start(tg)
+            await asyncio.sleep(0.2)
+            await comp.stop()
+        return [t.get_name() for t in asyncio.all_tasks() if t.get_name().startswith("mapping")]
+
+    left = asyncio.run(asyncio.wait_for(main(), 30))
+    assert left == []
+    assert threading.active_count() < 200
