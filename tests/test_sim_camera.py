@@ -323,3 +323,42 @@ def test_publisher_rejects_bad_states_and_survives_render_errors(camera):
         sub_s.close()
     with pytest.raises(ValueError):
         stereo_key("a/b")
+
+
+# ------------------------------------------------------------------------------- asv sim, as a process
+def test_asv_sim_process_publishes_frames_the_mapper_can_use(tmp_path, world):
+    """``asv sim --camera`` in its own process; a zenoh peer connects to its endpoint and receives frames."""
+    import zenoh
+
+    from mapper.stereo import points_from_frame
+    from tests.simproc import start_sim
+
+    with start_sim(tmp_path, speed=1.0, camera=True) as sim:
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps("peer"))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5("connect/endpoints", json.dumps([sim.zenoh_endpoint]))
+        session = zenoh.open(c)
+        got, ev = [], threading.Event()
+        try:
+            def on_sample(sample):
+                if len(got) < 3:
+                    got.append(StereoFrame.decode(sample.payload.to_bytes()))
+                if len(got) >= 3:
+                    ev.set()
+
+            sub = session.declare_subscriber(stereo_key("asv1"), on_sample)
+            assert ev.wait(30.0), f"no frames from asv sim\n{sim.stderr_text()[-2000:]}"
+            sub.undeclare()
+        finally:
+            session.close()
+    a, b = got[0], got[1]
+    assert b.seq > a.seq and b.timestamp_us > a.timestamp_us
+    # 10 Hz of sim time, captured at the first physics step at or after each due time (drops skip periods)
+    k = round((b.timestamp_us - a.timestamp_us) / 100_000)
+    assert k >= 1 and abs(b.timestamp_us - a.timestamp_us - k * 100_000) < 10_000
+    # the vehicle sits on the ground at the start pose, facing north
+    assert abs(a.position_ned_m[0]) < 0.1 and abs(a.position_ned_m[1]) < 0.1 and -0.5 < a.position_ned_m[2] <= 0.05
+    pts, origin = points_from_frame(a)
+    assert len(pts) > 5_000                       # the textured ground ahead (and the yard beyond)
+    assert np.median(np.abs(world.signed_distance_m(pts))) < 0.1
