@@ -64,11 +64,11 @@ class Reply:
         return {**self.data, "accepted": self.accepted, "reason": self.reason}
 
 
-def accepted(reason: str = "", **data) -> Reply:
+def accepted(reason: str = "", /, **data) -> Reply:
     return Reply(True, reason, data)
 
 
-def rejected(reason: str, **data) -> Reply:
+def rejected(reason: str, /, **data) -> Reply:
     return Reply(False, reason, data)
 
 
