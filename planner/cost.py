@@ -46,7 +46,14 @@ class ClearanceGrid:
             raise ValueError(f"map resolution must be > 0, got {res}")
         self.lo, self.hi = lo, hi
         self.res = f = max(config.grid_resolution_m, res)
-        self.B = B = config.block_cells
+        r_eff = config.min_clearance_m + math.sqrt(3.0) / 2.0 * f + config.check_step_m / 2.0
+        # maps that cap their clearance (an EDT up to max_clearance_m) need blocks small enough that a
+        # block can still be proven free from its centre's capped value
+        cap = float(getattr(cmap, "max_clearance_m", math.inf))
+        B = config.block_cells
+        while B > 2 and math.sqrt(3.0) / 2.0 * f * B > cap - r_eff - f:
+            B -= 1
+        self.B = B
         self.nb = nb = np.maximum(np.ceil((hi - lo) / (f * B)).astype(int), 1)
         self.n = n = nb * B
         self.nx, self.ny, self.nz = (int(v) for v in n)

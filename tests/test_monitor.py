@@ -1,0 +1,154 @@
+"""Path monitor (companion/monitor.py) and Algorithm 3 replanning (planner/replan.py).
+
+A straight inspection leg through open space; then the map learns of an obstacle on it.  What the
+vehicle does depends on how soon it would reach it: far → REPLAN, near → ESCAPE, imminent → BRAKE,
+none → CONTINUE.  Maps are real: exact world geometry (SdfMap) and the mapper's OccupancyMap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from companion.monitor import MonitorAction, MonitorLimits, assess
+from mapper.world import GeoOrigin, World, WorldObject
+from planner.config import load_planner_config
+from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
+from planner.rrt import RefineRRT
+from planner.types import PlanStatus, Pose4D
+from planner.worldmap import SdfMap
+from tests.conftest import CONFIGS
+
+CFG = load_planner_config(CONFIGS / "planner.yaml")
+G = 9.80665
+LIMITS = MonitorLimits.from_config(CFG, max_decel_m_s2=0.2 * G)   # Cont.1: 0.2 g
+PATH = (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(10.0, 0.0, -3.0, 0.0), Pose4D(20.0, 0.0, -3.0, 0.0))
+OPEN = World("open", GeoOrigin(0, 0, 0), (-5.0, -10.0, -10.0), (25.0, 10.0, 0.0), ())
+CRATE = WorldObject("crate", "box", (12.0, 0.0, -3.0), (1.0, 2.0, 2.0))     # near face at north 11.5
+WITH_CRATE = World("open+crate", OPEN.origin, OPEN.bounds_min_ned_m, OPEN.bounds_max_ned_m, (CRATE,))
+
+
+@dataclass(frozen=True)
+class State:
+    position_ned_m: tuple
+    velocity_ned_m_s: tuple
+    yaw_rad: float = 0.0
+
+
+def sdf(world: World) -> SdfMap:
+    return SdfMap(world.signed_distance_m, world.bounds_min_ned_m, world.bounds_max_ned_m, 0.1)
+
+
+def test_clear_path_continues():
+    d = assess(PATH, State((2.0, 0.0, -3.0), (0.5, 0.0, 0.0)), sdf(OPEN), LIMITS, CFG)
+    assert d.action is MonitorAction.CONTINUE and math.isinf(d.t_c_s)
+
+
+def test_far_obstacle_replans_from_a_deviation_waypoint_before_it():
+    m = sdf(WITH_CRATE)
+    d = assess(PATH, State((1.0, 0.0, -3.0), (0.5, 0.0, 0.0)), m, LIMITS, CFG)
+    assert d.action is MonitorAction.REPLAN, d.reason
+    assert d.t_c_s >= d.t_e_s > d.t_b_s
+    assert d.collision_ned_m[0] == pytest.approx(11.5 - CFG.min_clearance_m, abs=0.06)
+    wp = d.deviation.waypoint
+    assert d.deviation.feasible
+    assert 1.0 < wp.north_m < d.collision_ned_m[0] - d.brake_distance_m   # ahead, but short of the obstacle
+    assert float(m.clearance_m(np.array([wp.pos_ned_m]))[0]) >= CFG.min_clearance_m
+
+
+def test_near_obstacle_escapes_backwards_through_free_space():
+    m = sdf(WITH_CRATE)
+    # 1.5 m from the collision point at 0.5 m/s: 3 s — enough to stop (t_b ~ 0.33 s), not to replan + escape
+    d = assess(PATH, State((9.5, 0.0, -3.0), (0.5, 0.0, 0.0)), m, LIMITS, CFG)
+    assert d.action is MonitorAction.ESCAPE, d.reason
+    assert d.t_b_s <= d.t_c_s < d.t_e_s
+    wps = np.array([w.pos_ned_m for w in d.escape_waypoints])
+    assert len(wps) >= 2
+    assert wps[-1][0] < 9.5 + 0.5                                   # it ends up backing away, not closer
+    assert np.linalg.norm(wps[-1] - np.array(d.collision_ned_m)) > np.linalg.norm(
+        np.array([9.5, 0.0, -3.0]) - np.array(d.collision_ned_m))
+    assert WITH_CRATE.signed_distance_m(wps).min() >= CFG.min_clearance_m
+
+
+def test_imminent_obstacle_brakes():
+    m = sdf(WITH_CRATE)
+    # 2 m/s, the collision point 0.8 m ahead: stopping distance 2²/(2·1.96) + 2·0.2 = 1.42 m
+    d = assess(PATH, State((10.2, 0.0, -3.0), (2.0, 0.0, 0.0)), m, LIMITS, CFG)
+    assert d.action is MonitorAction.BRAKE, d.reason
+    assert d.t_c_s < d.t_b_s and d.brake_distance_m == pytest.approx(4 / (2 * 0.2 * G) + 0.4)
+
+
+def test_the_same_obstacle_by_speed_brake_escape_replan():
+    """At one spot, only the speed changes the answer: the seed's ordering t_b < t_e."""
+    m = sdf(WITH_CRATE)
+    acts = [assess(PATH, State((7.0, 0.0, -3.0), (v, 0.0, 0.0)), m, LIMITS, CFG).action
+            for v in (4.0, 1.5, 0.3)]
+    assert acts == [MonitorAction.BRAKE, MonitorAction.ESCAPE, MonitorAction.REPLAN]
+
+
+def test_deviation_from_the_path_replans_from_here():
+    d = assess(PATH, State((5.0, 2.0, -3.0), (0.5, 0.0, 0.0)), sdf(OPEN), LIMITS, CFG)
+    assert d.action is MonitorAction.REPLAN and "off the path" in d.reason
+    assert d.deviation.waypoint.pos_ned_m == (5.0, 2.0, -3.0)
+
+
+def test_bad_state_or_path_brakes_and_bad_limits_are_refused():
+    m = sdf(OPEN)
+    assert assess(PATH, State((float("nan"), 0.0, -3.0), (0.5, 0, 0)), m, LIMITS, CFG).action is MonitorAction.BRAKE
+    assert assess(PATH, object(), m, LIMITS, CFG).action is MonitorAction.BRAKE
+    assert assess((), State((0.0, 0.0, -3.0), (0, 0, 0)), m, LIMITS, CFG).action is MonitorAction.BRAKE
+    with pytest.raises(ValueError, match="max_decel_m_s2"):
+        MonitorLimits(max_decel_m_s2=0.0)
+    with pytest.raises(ValueError, match="latency_s"):
+        MonitorLimits(max_decel_m_s2=1.0, latency_s=float("nan"))
+
+
+def test_occupancy_map_obstacle_seen_on_the_path_triggers_replan():
+    """The mapper's real OccupancyMap: free prior, then occupied cells of a crate appear on the path."""
+    from mapper.occupancy import OccupancyMap
+    om = OccupancyMap.from_world(OPEN)
+    om.fill_unknown(-2.0)
+    assert assess(PATH, State((1.0, 0.0, -3.0), (0.5, 0.0, 0.0)), om, LIMITS, CFG).action is MonitorAction.CONTINUE
+    g = np.stack(np.meshgrid(np.arange(11.55, 12.5, 0.1), np.arange(-0.95, 1.0, 0.1), np.arange(-3.95, -2.0, 0.1),
+                             indexing="ij"), -1).reshape(-1, 3)
+    flat, inside = om._flat_index(g)
+    om.set_values(flat[inside], 3.0)
+    d = assess(PATH, State((1.0, 0.0, -3.0), (0.5, 0.0, 0.0)), om, LIMITS, CFG)
+    assert d.action is MonitorAction.REPLAN, d.reason
+    assert d.collision_ned_m[0] == pytest.approx(11.5 - CFG.min_clearance_m, abs=0.25)
+
+
+def test_algorithm3_replan_goes_round_the_new_obstacle():
+    m = sdf(WITH_CRATE)
+    here = Pose4D(1.0, 0.0, -3.0, 0.0)
+    d = assess(PATH, State(here.pos_ned_m, (0.5, 0.0, 0.0)), m, LIMITS, CFG)
+    assert d.action is MonitorAction.REPLAN
+    planner = RefineRRT(m, CFG)
+    r = replan(planner, PATH[-1], PATH, d.collision_ned_m, d.t_c_s, q_c=here, speed_m_s=0.5,
+               brake_distance_m=d.brake_distance_m, seed=3)
+    assert r.status is PlanStatus.SOLVED, r.message
+    assert r.deviation.waypoint == d.deviation.waypoint
+    pts = np.array([q.pos_ned_m for q in r.path])
+    assert np.allclose(pts[0], here.pos_ned_m) and np.allclose(pts[-1], PATH[-1].pos_ned_m)
+    # the kept prefix is the old path up to the deviation waypoint
+    assert all(abs(q.east_m) < 1e-9 for q in r.deviation.prefix)
+    dense = np.concatenate([a + (b - a) * np.linspace(0, 1, 200)[:, None] for a, b in zip(pts[:-1], pts[1:])])
+    assert WITH_CRATE.signed_distance_m(dense).min() >= CFG.min_clearance_m - 1e-6
+    assert 0 < r.t_rp_s <= CFG.replan_time_max_s
+    assert r.threshold > CFG.weights.length * r.deviation.waypoint.distance_m(PATH[-1])
+
+
+def test_replan_helpers_follow_the_seed():
+    here, goal = Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(20.0, 0.0, -3.0, 0.0)
+    t_near = estimated_rep_time(here, Pose4D(2.0, 0.0, -3.0, 0.0), PATH, None, CFG)
+    t_far = estimated_rep_time(here, goal, PATH, None, CFG)
+    assert CFG.replan_time_min_s <= t_near <= t_far <= CFG.replan_time_max_s
+    # less time to collision → a looser threshold (accept sooner)
+    assert set_threshold(here, goal, 0.2, 1.0, CFG) > set_threshold(here, goal, 0.2, 20.0, CFG)
+    # too little room between vehicle and obstacle: the deviation is reported infeasible
+    dev = select_deviation_wp(Pose4D(9.0, 0.0, -3.0, 0.0), (11.0, 0.0, -3.0), PATH, 1.0, speed_m_s=2.0, config=CFG,
+                              brake_distance_m=1.4)
+    assert not dev.feasible and "no room" in dev.reason
