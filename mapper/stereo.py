@@ -43,6 +43,8 @@ class StereoConfig:
 
     method: "sgbm3way" (default, fastest SGM), "sgbm" (5-path SGM) or "bm" (block matching).
     scale: match at this fraction of the input resolution (0.25..1); 0.5 is 4x fewer pixels.
+    scale_rows: a different fraction for the rows (None = ``scale``): ``scale=1, scale_rows=0.5`` keeps
+    full horizontal (disparity) resolution at half the cost of full resolution.
     num_disparities_px: disparity search range in *input* pixels (rounded up to a multiple of 16 at
     the match scale); sets the nearest measurable depth, fx * B / num_disparities_px.
     min_disparity_px: first disparity searched (input px).  block_size_px: matching window (odd, at
@@ -61,6 +63,7 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
 
     method: str = "sgbm3way"
     scale: float = 0.5
+    scale_rows: float | None = None
     num_disparities_px: int = 64
     min_disparity_px: int = 0
     block_size_px: int = 5
@@ -103,6 +106,10 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
                 raise ValueError(f"stereo.{name} must be a number in [{lo}, {hi}], got {v!r}")
+        if self.scale_rows is not None and (not isinstance(self.scale_rows, (int, float))
+                                            or not math.isfinite(self.scale_rows)
+                                            or not 0.25 <= self.scale_rows <= 1.0):
+            raise ValueError(f"stereo.scale_rows must be None or a number in [0.25, 1.0], got {self.scale_rows!r}")
         if self.min_depth_m >= self.max_depth_m:
             raise ValueError("stereo.min_depth_m must be below stereo.max_depth_m")
 
@@ -233,11 +240,16 @@ class StereoMatcher:
             raise FrameError(f"images {w}x{h} are too small for {self.config.num_disparities_px} disparities")
         return gl, gr
 
+    def _grid(self, width: int, height: int) -> tuple[int, int]:
+        """(columns, rows) of the match grid for an input size."""
+        sx = self.config.scale
+        sy = sx if self.config.scale_rows is None else self.config.scale_rows
+        return max(1, int(round(width * sx))), max(1, int(round(height * sy)))
+
     def _match(self, gl: np.ndarray, gr: np.ndarray) -> np.ndarray:
         """Disparity on the match grid, in match-grid pixels; NaN where invalid."""
-        s = self.config.scale
-        if s != 1.0:
-            size = (max(1, int(round(gl.shape[1] * s))), max(1, int(round(gl.shape[0] * s))))
+        size = self._grid(gl.shape[1], gl.shape[0])
+        if size != (gl.shape[1], gl.shape[0]):
             gl = cv2.resize(gl, size, interpolation=cv2.INTER_AREA)
             gr = cv2.resize(gr, size, interpolation=cv2.INTER_AREA)
         raw = self._matcher.compute(gl, gr)
@@ -253,9 +265,9 @@ class StereoMatcher:
         When ``scale`` < 1 the match-grid result is scaled and upsampled (nearest)."""
         gl, gr = self._check_pair(left, right)
         disp = self._match(gl, gr)
-        if self.config.scale != 1.0:
+        if disp.shape != gl.shape:
+            disp *= np.float32(gl.shape[1] / disp.shape[1])          # to input pixels
             disp = cv2.resize(disp, (gl.shape[1], gl.shape[0]), interpolation=cv2.INTER_NEAREST)
-            disp *= np.float32(1.0 / self.config.scale)
         return disp
 
     # ---------------------------------------------------------------- rectification
@@ -286,9 +298,8 @@ class StereoMatcher:
             gl = cv2.remap(gl, rect.map_left[0], rect.map_left[1], cv2.INTER_LINEAR)
             gr = cv2.remap(gr, rect.map_right[0], rect.map_right[1], cv2.INTER_LINEAR)
             cal, r_cam_rect = rect.calibration, rect.r_cam_rect
-        s = self.config.scale
-        sx = (round(frame.width * s) / frame.width) if s != 1.0 else 1.0
-        sy = (round(frame.height * s) / frame.height) if s != 1.0 else 1.0
+        gw, gh = self._grid(frame.width, frame.height)
+        sx, sy = gw / frame.width, gh / frame.height
         disp = self._match(gl, gr)
         fx, fy = cal.fx * sx, cal.fy * sy
         cx, cy = (cal.cx + 0.5) * sx - 0.5, (cal.cy + 0.5) * sy - 0.5

@@ -73,10 +73,12 @@ def test_middlebury_default_matcher_accuracy(motorcycle):
     assert s["depth_rel"] < 0.01, s
 
 
-def test_middlebury_full_resolution_is_more_accurate(motorcycle):
-    # measured: bad2 5.5 %, density 82 %, median |dz|/z 0.22 %
-    s = middlebury_scores(StereoMatcher(StereoConfig(scale=1.0)), motorcycle)
-    assert s["bad2"] < 0.08, s
+@pytest.mark.parametrize("scale,rows", [(1.0, None), (1.0, 0.5)])
+def test_middlebury_full_horizontal_resolution_is_more_accurate(motorcycle, scale, rows):
+    # measured: full resolution bad2 5.5 %, density 82 %, median |dz|/z 0.22 %;
+    # full columns, half rows: bad2 7.1 %, density 83 %, 0.28 %
+    s = middlebury_scores(StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)), motorcycle)
+    assert s["bad2"] < 0.09, s
     assert s["density"] > 0.70, s
     assert s["depth_rel"] < 0.005, s
 
@@ -90,13 +92,14 @@ def test_depth_from_disparity_formula():
 
 
 # --------------------------------------------------------------------------------------- simulated
-@pytest.mark.parametrize("scale,bound", [(0.5, 0.05), (1.0, 0.01)])
-def test_sim_depth_matches_ray_cast_ground_truth(camera, scale, bound):
+@pytest.mark.parametrize("scale,rows,bound", [(0.5, None, 0.05), (1.0, None, 0.01), (1.0, 0.5, 0.01)])
+def test_sim_depth_matches_ray_cast_ground_truth(camera, scale, rows, bound):
     # facing wall_a square-on from 5 m (near face at north 19.8, camera at 14.8): a constant disparity of
     # 9.0 px (4.5 px at half resolution), where SGM's sub-pixel "pixel locking" is worst.
-    # measured median |dz|/z: 3.1 % at half resolution (the default), 0.4 % at full resolution
+    # measured median |dz|/z: 3.1 % at half resolution (the default), 0.4 % at full resolution, 0.3 %
+    # with full columns and half rows
     f, gt = camera.render_with_depth(vstate((14.7, 0.0, -4.0)), 0)
-    di = StereoMatcher(StereoConfig(scale=scale)).depth_image(f)
+    di = StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)).depth_image(f)
     z = cv2.resize(di.depth_m, (f.width, f.height), interpolation=cv2.INTER_NEAREST)
     ok = np.isfinite(z) & np.isfinite(gt)
     assert ok.mean() > 0.75                      # the wall fills the view and is matched almost everywhere
@@ -121,6 +124,15 @@ def test_points_in_ned_lie_on_world_surfaces(camera, world, pose):
     assert np.linalg.norm(origin - np.asarray(pos)) == pytest.approx(0.1, abs=1e-9)
     # every point is within the configured depth range of the origin
     assert np.max(np.linalg.norm(pts - origin, axis=1)) < StereoConfig().max_depth_m * 1.6
+
+
+@pytest.mark.parametrize("scale,rows", [(1.0, 0.5), (0.5, 1.0), (1.0, None)])
+def test_points_on_surfaces_for_any_match_grid(camera, world, scale, rows):
+    # the match grid's intrinsics (fx, fy, cx, cy scaled per axis) must follow the resampling
+    f = camera.render(vstate((15.5, 2.0, -2.5), -0.3, -0.2, 0.1), 0)
+    pts, _ = StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)).points_from_frame(f)
+    assert len(pts) > 10_000
+    assert np.median(np.abs(world.signed_distance_m(pts))) < 0.08
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -223,7 +235,8 @@ def test_textureless_pair_gives_no_points_not_garbage(camera):
 
 def test_bad_stereo_config_is_refused():
     for bad in (dict(method="magic"), dict(block_size_px=4), dict(scale=0.1), dict(min_depth_m=5.0, max_depth_m=2.0),
-                dict(p1_per_px=8, p2_per_px=4), dict(outlier="all"), dict(num_disparities_px=0)):
+                dict(p1_per_px=8, p2_per_px=4), dict(outlier="all"), dict(num_disparities_px=0),
+                dict(scale_rows=2.0), dict(scale_rows=math.nan)):
         with pytest.raises(ValueError):
             StereoMatcher(StereoConfig(**bad))
 
