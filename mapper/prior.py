@@ -46,7 +46,7 @@ def _rasterize(m: OccupancyMap, sdf, i0: np.ndarray, i1: np.ndarray) -> np.ndarr
         ijk = np.stack([np.repeat(xs, ny * nz), np.tile(gy.ravel(), len(xs)), np.tile(gz.ravel(), len(xs))],
                        axis=1)
         centres = bmin + (ijk + 0.5) * res
-        inside = sdf(centres) < 0.5 * res
+        inside = sdf(centres) < 0.5 * res - 1e-9  # a centre exactly half a cell away is outside
         out.append(ijk[inside] @ np.array([m.shape[1] * m.shape[2], m.shape[2], 1]))
     return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 

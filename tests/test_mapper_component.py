@@ -192,3 +192,50 @@ def test_stop_without_frames_is_clean_and_bad_vehicle_id_is_refused(sessions):
     left = asyncio.run(asyncio.wait_for(main(), 30))
     assert left == []
     assert threading.active_count() < 200
+
+
+BOX_WORLD = """
+name: mapper_box
+origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
+bounds_ned_m: {min: [-5, -8, -6], max: [12, 8, 0]}
+objects:
+  - {name: crate, type: box, center_ned_m: [4.0, 0.0, -0.75], size_m: [1.0, 2.0, 1.5], known: false}
+"""
+
+
+@pytest.mark.scenario
+def test_asv_sim_process_frames_reveal_an_unknown_crate(tmp_path):
+    """`asv sim` as a process publishes its camera over zenoh; the component maps what the prior lacks."""
+    from mapper.prior import map_from_world
+    from mapper.world import load_world_text
+    from tests.simproc import start_sim
+
+    world_path = tmp_path / "box.yaml"
+    world_path.write_text(BOX_WORLD)
+    world = load_world_text(BOX_WORLD)
+    m = map_from_world(world)  # prior: the ground only (the crate is not known)
+    crate = world.object("crate")
+    def crate_cells(occ):  # occupied cells on the crate, above the ground
+        return np.count_nonzero((np.abs(crate.signed_distance_m(occ)) <= 0.15) & (occ[:, 2] < -0.25))
+
+    assert m.counts()[0] > 0 and crate_cells(m.occupied_centers_ned_m()) == 0
+    with start_sim(tmp_path, world=world_path, camera=True, extra_args=["--vehicle-id", VID]) as sim:
+        s = session(connect=(sim.zenoh_endpoint,))
+        try:
+            async def main():
+                comp = MappingComponent(s, VID, m, Clock(), summary_period_s=0.5)
+                async with asyncio.TaskGroup() as tg:
+                    await comp.start(tg)
+                    await wait_for(lambda: comp.stats()["frames_integrated"] >= 3, timeout_s=90.0)
+                    stats = comp.stats()
+                    await comp.stop()
+                return stats
+
+            stats = asyncio.run(asyncio.wait_for(main(), 150))
+        finally:
+            s.close()
+    assert stats["frames_integrated"] >= 3
+    occ = m.occupied_centers_ned_m()
+    assert crate_cells(occ) >= 50, crate_cells(occ)
+    # the air between the vehicle and the crate is known free
+    assert np.all(m.state_at(np.array([[1.5, 0.0, -0.4], [2.5, 0.0, -0.5], [3.0, 0.3, -0.6]])) == CellState.FREE)
