@@ -182,12 +182,22 @@ def test_setpoint_type_masks_rate_and_deadman_stops_streaming():
                     sysm.offboard.feed(Setpoint(pos_ned_m=(0, 0, math.nan)))
                 with pytest.raises(ValueError):
                     Setpoint()
-                sysm.offboard.feed(Setpoint(pos_ned_m=(1, 2, -3), yaw_rad=0.5))
+                current = [Setpoint(pos_ned_m=(1, 2, -3), yaw_rad=0.5)]
+
+                async def producer():               # feeds while start() waits for the mode change
+                    while True:
+                        sysm.offboard.feed(current[0])
+                        await asyncio.sleep(0.02)
+
+                sysm.offboard.feed(current[0])
+                prod = asyncio.ensure_future(producer())
                 await sysm.offboard.start()
                 await sysm.wait_for(lambda s: s.mode == "OFFBOARD", 3)
-                for _ in range(10):
-                    sysm.offboard.feed(Setpoint(vel_ned_m_s=(0.5, 0, 0), yaw_rad=0.0))
-                    await asyncio.sleep(0.05)
+                await asyncio.sleep(0.2)
+                current[0] = Setpoint(vel_ned_m_s=(0.5, 0, 0), yaw_rad=0.0)
+                await asyncio.sleep(0.3)
+                assert sysm.offboard.state == StreamState.STREAMING
+                prod.cancel()
                 # producer stalls: the dead-man stops the stream within deadman_s + a cycle
                 await asyncio.sleep(0.8)
                 assert sysm.offboard.state == StreamState.DEADMAN

@@ -106,14 +106,14 @@ def test_fly_takeoff_goto_deadman_failsafe_land_and_tlog(tmp_path):
             assert s.state.armed and s.state.in_air
             target = Setpoint(pos_ned_m=(3.0, 1.0, -3.0), yaw_rad=0.3)
             s.offboard.feed(target)
-            await s.offboard.start()
 
             async def producer():
                 while True:
                     s.offboard.feed(target)
                     await clock.sleep(0.05)
 
-            prod = asyncio.ensure_future(producer())
+            prod = asyncio.ensure_future(producer())      # feeding while start() waits for the mode change
+            await s.offboard.start()
             st = await s.wait_for(lambda st: st.mode == "OFFBOARD" and st.position_ned_m is not None
                                   and abs(st.position_ned_m[0] - 3) < 0.3 and abs(st.position_ned_m[1] - 1) < 0.3
                                   and abs(st.position_ned_m[2] + 3) < 0.3, 60)
