@@ -52,6 +52,8 @@ class StereoConfig:
 1 px and of more, per pixel of the window (P = value * block_size_px**2, P2 > P1; smaller P1
 follows slanted surfaces better).  uniqueness_pct: best cost must beat the second best by this (0..100).
     speckle_window_px: blobs of disparity smaller than this (px at match scale) are removed; 0 = off.
+    600 (not OpenCV's usual 100) removes most of the random matches of a surface nearer than the
+    search range allows (fx * B / num_disparities_px) at no cost on Middlebury or the sim views.
     speckle_range_px: disparity variation allowed inside a blob.  lr_max_diff_px: left-right check
     tolerance (px at match scale); negative = off.  min_texture: pixels whose 7x7 neighbourhood (match
     scale) has a grey-level standard deviation below this get no disparity (SGM otherwise spreads
@@ -70,7 +72,7 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     p1_per_px: int = 2
     p2_per_px: int = 8
     uniqueness_pct: int = 10
-    speckle_window_px: int = 100
+    speckle_window_px: int = 600
     speckle_range_px: int = 2
     lr_max_diff_px: int = 1
     min_texture: float = 1.0

@@ -222,6 +222,19 @@ def test_missing_calibration_raises_frame_error(camera):
         points_from_frame("not a frame")
 
 
+@pytest.mark.parametrize("dist_m", [0.4, 0.65])
+def test_wall_nearer_than_the_search_range_gives_few_points(camera, dist_m):
+    # nearest measurable depth: fx * B / 64 px = 381 * 0.12 / 64 = 0.71 m. Nearer, the true disparity is
+    # outside the search and matches are random: the speckle filter must remove nearly all of them
+    # (measured ~3 k of 77 k match pixels survive), or the map would carve free space through the wall.
+    f = camera.render(vstate((19.7 - dist_m, 0.0, -4.0)), 0)
+    pts, _ = points_from_frame(f)
+    assert len(pts) < 0.08 * (f.width // 2) * (f.height // 2)
+    # with a search range that covers it, the wall is measured
+    pts_wide, _ = StereoMatcher(StereoConfig(num_disparities_px=128)).points_from_frame(f)
+    assert len(pts_wide) > 40_000
+
+
 def test_textureless_pair_gives_no_points_not_garbage(camera):
     f = camera.render(vstate((14.7, 0.0, -4.0)), 0)
     blank = np.full_like(f.left, 128)
