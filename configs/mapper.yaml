@@ -14,3 +14,5 @@ mapper:
   prior_free_space: unknown    # unknown | free: what the prior makes of cells no known object occupies
   prior_include_ground: true   # rasterize the ground at z = 0 as occupied
   max_frame_age_s: 2.0         # older frames are dropped as stale
+  rolling_window: false        # true: the box follows the camera (recentred by whole cells) instead of staying fixed
+  recenter_distance_m: 4.0     # rolling window: recentre when the camera is this far from the box centre (per axis)

@@ -53,6 +53,10 @@ class MapperConfig:
     prior_include_ground: bool = True
     #: frames older than this against the caller's clock are dropped as stale (s)
     max_frame_age_s: float = 2.0
+    #: rolling window: the box follows the camera (``MapUpdater`` recentres it) instead of staying fixed
+    rolling_window: bool = False
+    #: rolling window: recentre when the camera is this far (per axis) from the box centre (m)
+    recenter_distance_m: float = 4.0
 
     def validate(self) -> None:
         def bad(name: str, msg: str) -> ConfigError:
@@ -83,6 +87,8 @@ class MapperConfig:
             raise bad("max_clearance_m", f"{self.max_clearance_m} must be within [resolution_m, 20] m")
         if self.max_frame_age_s <= 0:
             raise bad("max_frame_age_s", "must be positive")
+        if self.recenter_distance_m < self.resolution_m:
+            raise bad("recenter_distance_m", "must be at least one cell")
         if (self.bounds_min_ned_m is None) != (self.bounds_max_ned_m is None):
             raise bad("bounds_max_ned_m", "give both bounds_min_ned_m and bounds_max_ned_m, or neither")
         if self.bounds_min_ned_m is not None:
@@ -131,6 +137,8 @@ def parse_mapper_config(data, source: str = "<mapper config>") -> MapperConfig:
                                              choices=[p.value for p in PriorFreeSpace])),
         prior_include_ground=f.bool("prior_include_ground", d.prior_include_ground),
         max_frame_age_s=f.float("max_frame_age_s", d.max_frame_age_s, min=0.0, exclusive_min=True),
+        rolling_window=f.bool("rolling_window", d.rolling_window),
+        recenter_distance_m=f.float("recenter_distance_m", d.recenter_distance_m, min=0.0, exclusive_min=True),
     )
     if f.has("bounds_ned_m"):
         b = f.sub("bounds_ned_m")

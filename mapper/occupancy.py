@@ -20,7 +20,8 @@ Traversal: exact 3D DDA compiled with numba (``mapper.raycast``), rays deduplica
 update per cell per scan (as OctoMap's key sets); queries are vectorized numpy.  Thread safety: every public method holds one
 lock, so a worker thread may integrate while another thread queries.
 
-Config: ``mapper.config.MapperConfig``.  Bounds are a fixed box (no rolling window).
+Config: ``mapper.config.MapperConfig``.  Bounds are a fixed box, or a rolling window of the same size
+that ``recenter`` moves by whole cells (what stays inside keeps its values, what enters is unknown).
 """
 
 from __future__ import annotations
@@ -352,6 +353,42 @@ class OccupancyMap:
         with self._lock:
             flat = np.flatnonzero(self._lo == UNKNOWN_Q)
         return self.set_values(flat, logodds)
+
+    # ---------------------------------------------------------------- rolling window
+    def recenter(self, center_ned_m) -> MapChange:
+        """Move the box (same size, whole cells) so that it is centred on ``center_ned_m``.
+
+        Cells still inside keep their values; cells that enter are unknown; what leaves is forgotten.  The
+        clearance field is recomputed; the change covers the whole new box.
+        """
+        c = np.asarray(center_ned_m, dtype=float).reshape(3)
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"window centre must be finite, got {c.tolist()}")
+        shape = np.asarray(self._shape)
+        with self._lock:
+            cur = self._bmin + shape * self._res / 2.0
+            shift = np.round((c - cur) / self._res).astype(np.int64)  # cells the box moves by
+            if not np.any(shift):
+                return MapChange(self._version, None, None)
+            old = self._lo.reshape(self._shape)
+            new = np.full(self._shape, UNKNOWN_Q, dtype=np.int8)
+            src = tuple(slice(max(0, s), min(n, n + s)) for s, n in zip(shift, shape))
+            dst = tuple(slice(max(0, -s), min(n, n - s)) for s, n in zip(shift, shape))
+            if all(a.stop > a.start for a in src):
+                new[dst] = old[src]
+            self._lo = new.ravel()
+            self._bmin = self._bmin + shift * self._res
+            self._bmax = self._bmin + shape * self._res
+            unk = int(np.count_nonzero(self._lo == UNKNOWN_Q))
+            occ = int(np.count_nonzero(self._lo > self._occ))
+            self._counts[:] = (self._lo.size - unk - occ, occ, unk)
+            self._version += 1
+            ch = MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()), -1)
+            self._history.clear()  # earlier boxes are in another frame of cells
+            self._history.append(ch)
+            self._last_change = ch
+            self._clear.mark_all_dirty()
+            return ch
 
     # ---------------------------------------------------------------- raw access (snapshots)
     def logodds_array(self) -> np.ndarray:

@@ -130,6 +130,11 @@ class MapUpdater:
         if len(p) == 0:
             return self._drop(DropReason.EMPTY, "no valid disparity in the frame")
         t0 = self._perf()
+        cfg = self.map.config
+        if cfg.rolling_window:
+            centre = (self.map.bounds_min_ned_m + self.map.bounds_max_ned_m) / 2.0
+            if np.any(np.abs(np.asarray(origin, dtype=float) - centre) > cfg.recenter_distance_m):
+                self.map.recenter(origin)
         change = self.map.insert_rays(origin, p)
         self.last_insert_s = self._perf() - t0
         self._last_ts_us = ts_us

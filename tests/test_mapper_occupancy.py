@@ -225,3 +225,29 @@ def test_plant_map_memory_is_one_byte_per_cell_plus_clearance():
     m = OccupancyMap.from_world(w)
     assert m.memory_bytes == 2 * int(np.prod(m.shape))
     assert math.isclose(m.known_fraction(), 0.0)
+
+
+def test_rolling_window_keeps_what_stays_inside_and_follows_the_camera():
+    m = OccupancyMap(MapperConfig(), (0, 0, -2), (4, 4, 0))
+    wall = np.array([[3.05, 2.05, -1.05]])
+    m.insert_rays((0.25, 2.05, -1.05), wall)  # frees cells 2..29 along north
+    assert m.counts()[:2] == (1, 28)
+    v = m.version
+    ch = m.recenter((3.0, 2.0, -1.0))  # move the box 1 m north
+    assert m.bounds_min_ned_m.tolist() == pytest.approx([1.0, 0.0, -2.0])
+    assert m.state_at(wall)[0] == CellState.OCCUPIED  # same place in the world
+    assert m.state_at(np.array([[1.55, 2.05, -1.05]]))[0] == CellState.FREE
+    assert m.state_at(np.array([[0.5, 2.05, -1.05]]))[0] == CellState.UNKNOWN  # left the box
+    assert m.state_at(np.array([[4.5, 2.05, -1.05]]))[0] == CellState.UNKNOWN  # entered it
+    assert ch.version == v + 1 and m.changes_since(v).touches((4.5, 0, -1), (4.6, 1, 0))
+    occ, free, unk = m.counts()
+    assert occ == 1 and free == 20 and occ + free + unk == int(np.prod(m.shape))
+    assert m.clearance_m(np.array([[3.05, 2.05, -1.55]]))[0] == pytest.approx(0.45, abs=0.01)
+    assert m.recenter((3.01, 2.0, -1.0)).empty  # less than half a cell: no move
+    # the pipeline recentres a rolling map when the camera leaves the middle of the box
+    from mapper.pipeline import MapUpdater
+    rm = OccupancyMap(MapperConfig(rolling_window=True, recenter_distance_m=1.0), (0, 0, -2), (4, 4, 0))
+    up = MapUpdater(rm, matcher=object())
+    assert up.integrate_points(np.array([[6.0, 2.0, -1.0]]), (4.5, 2.0, -1.0), 1).accepted
+    assert rm.bounds_min_ned_m[0] == pytest.approx(2.5)
+    assert rm.state_at(np.array([[6.0, 2.0, -1.0]]))[0] == CellState.OCCUPIED
