@@ -174,3 +174,26 @@ class Action:
         return await self.commands.int_(mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_FRAME_GLOBAL, speed,
                                         mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, yaw,
                                         int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), float(alt_amsl_m))
+
+
+class CommandServer:
+    """Answer commands addressed to us (our sysid and compid) as a well-behaved MAVLink component does:
+    REQUEST_MESSAGE for HEARTBEAT is served, everything else is ACKed UNSUPPORTED - never ignored.
+    (pymavlink's common dialect lacks PROTOCOL_VERSION, so a request for it is UNSUPPORTED too.)"""
+
+    def __init__(self, conn: MavConnection):
+        self.conn = conn
+        self.answered = 0
+        conn.subscribe("COMMAND_LONG", self._on_command)
+        conn.subscribe("COMMAND_INT", self._on_command)
+
+    def _on_command(self, m) -> None:
+        c = self.conn
+        if m.target_system != c.sysid or m.target_component != c.compid:
+            return
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            c._send_heartbeat()
+            result = mavlink.MAV_RESULT_ACCEPTED
+        c.send(c.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+        self.answered += 1

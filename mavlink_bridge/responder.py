@@ -214,6 +214,11 @@ class Responder:
         self.mav.send(self.mav.mission_request_int_encode(m.get_srcSystem(), m.get_srcComponent(), 0, 0))
 
     def _on_mission_item_int(self, m) -> None:
+        if self._upload is None and self.mission and m.seq == len(self.mission) - 1:
+            # our final ACK was lost: the client re-sends its last item; acknowledge again
+            self.mav.send(self.mav.mission_ack_encode(m.get_srcSystem(), m.get_srcComponent(),
+                                                      mavlink.MAV_MISSION_ACCEPTED, 0))
+            return
         if self._upload is None or not 0 <= m.seq < len(self._upload):
             return
         self._upload[m.seq] = m

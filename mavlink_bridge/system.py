@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 from typing import Callable
 
-from mavlink_bridge.commands import Action, CommandSender
+from mavlink_bridge.commands import Action, CommandSender, CommandServer
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock, forward
 from mavlink_bridge.errors import ConnectTimeout
 from mavlink_bridge.links import Link, make_link
@@ -37,6 +37,7 @@ class System:
         self.params = ParamClient(conn)
         self.commands = CommandSender(conn, timeout_s=command_timeout_s, retries=command_retries)
         self.action = Action(self.commands, self.params)
+        self.command_server = CommandServer(conn)
         self.offboard = SetpointStreamer(conn, clock=conn.clock, rate_hz=setpoint_rate_hz, deadman_s=deadman_s,
                                          set_mode=self.action.set_mode)
         self.mission = MissionClient(conn)
