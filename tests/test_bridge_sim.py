@@ -192,3 +192,32 @@ def test_vehicle_refusals_are_typed(tmp_path):
 
     with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
         run(main(sim))
+
+
+@pytest.mark.scenario
+def test_params_and_mission_against_sim(tmp_path):
+    from mavlink_bridge import MissionItem, ParamError
+
+    async def main(sim):
+        s = await System.connect(sim.api_url, clock=ScaledClock(SPEED), timeout_s=30)
+        try:
+            assert await s.params.get("SYS_AUTOSTART") == 4001                  # INT32, PX4 bytewise
+            assert await s.params.set("COM_OBL_RC_ACT", 1) == 1
+            assert await s.params.get("COM_OBL_RC_ACT") == 1
+            assert await s.params.set("NAV_ACC_RAD", 0.75) == pytest.approx(0.75)
+            with pytest.raises(ParamError, match="reports"):
+                await s.params.set("MIS_TAKEOFF_ALT", 400.0)                   # out of the sim's range
+            assert await s.params.get("MIS_TAKEOFF_ALT") <= 50.0
+            home = await s.wait_for(lambda st: st.home is not None, 20)
+            lat, lon = home.home.lat_deg, home.home.lon_deg
+            items = [MissionItem.waypoint(i, lat + i * 1e-5, lon, 3.0) for i in range(4)]
+            await s.mission.upload(items)
+            back = await s.mission.download()
+            assert [(b.x, b.y, round(b.z, 3)) for b in back] == [(i.x, i.y, 3.0) for i in items]
+            await s.mission.clear()
+            assert await s.mission.download() == []
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
+        run(main(sim))
