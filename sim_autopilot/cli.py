@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s asv sim %(levelname)s %(message)s")
     log = logging.getLogger("asv.sim")
     stop = _Stop()
+    import faulthandler
+    faulthandler.register(signal.SIGUSR1, file=sys.stderr)   # `kill -USR1 <pid>`: where is it stuck?
     signal.signal(signal.SIGTERM, stop.handler)
     signal.signal(signal.SIGINT, stop.handler)
     try:

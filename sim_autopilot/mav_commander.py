@@ -138,6 +138,7 @@ class Commander:
         self.texts: list[StatusText] = []
         self.reached: list[int] = []
         self.mode_changed = False       # set on mode/arming change: the server sends a heartbeat now
+        self.failsafe_active = False    # an automatic failsafe switched the mode (cleared by a user mode change)
         self.mission: list[MissionItem] = []
         self.mission_current = 0
         self.mission_changed = False
@@ -329,6 +330,7 @@ class Commander:
             return Reply(RESULT_DENIED, "not landed")
         self.armed = False
         self.mode_changed = True
+        self.failsafe_active = False
         self._leg = None
         self._say(f"Disarmed by {reason}")
         return ACCEPTED
@@ -345,6 +347,7 @@ class Commander:
         if name == "AUTO.MISSION" and not self.mission_valid():
             self._say("Mission mode not available: no valid mission", SEV_CRITICAL)
             return Reply(RESULT_TEMPORARILY_REJECTED, "no valid mission")
+        self.failsafe_active = False
         self._enter_mode(name)
         return ACCEPTED
 
@@ -775,6 +778,7 @@ class Commander:
         if sp is None or self.t_s - sp.received_s > loss:
             action = FAILSAFE_MODES.get(self.params.get_int("COM_OBL_RC_ACT"), "AUTO.LOITER")
             self._say(f"Failsafe: offboard lost, switching to {action}", SEV_CRITICAL)
+            self.failsafe_active = True
             self._enter_mode(action)
             return self._update()
         if self._landed and not self._wants_climb():

@@ -55,6 +55,7 @@ COMPID = 1
 MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
+RANGE_PERIOD_S = 0.05      # forward range finder sample period (sim seconds), 20 Hz
 
 
 @dataclass(slots=True)
@@ -121,8 +122,7 @@ class MavlinkServer:
         self.sim_time_s = 0.0
         self._logged_errors: set[str] = set()
         self._collisions_seen = 0
-        self._range_cache: tuple[float, float | None] = (-1.0, None)
-        self._failsafe_until = -1.0
+        self._range_cache: tuple[float, float | None] = (-1e9, None)
         self.commands = CommandHandler(commander, request_message=self._request_message,
                                        set_message_interval=self._set_message_interval,
                                        get_message_interval=self._get_message_interval)
@@ -131,6 +131,11 @@ class MavlinkServer:
                                        items=lambda: commander.mission,
                                        say=lambda t: commander.texts.append(StatusText(SEV_WARNING, t[:50])))
         self._current_link: Link | None = None
+        self._after_ack: list = []
+        self.rx_counts: dict[str, int] = {}
+        self._next_debug_s = 0.0
+        self._now_wall_s = 0.0
+        self._warn_times: dict[str, float] = {}
         self._last_reached_sent: list[int] = []
 
     # ---- links ------------------------------------------------------------------------------------------
@@ -192,6 +197,7 @@ class MavlinkServer:
 
     def _handle(self, lk: Link, m, now_wall_s: float) -> None:
         t = m.get_type()
+        self.rx_counts[t] = self.rx_counts.get(t, 0) + 1
         if t == "HEARTBEAT":
             return
         self._current_link = lk
@@ -205,11 +211,14 @@ class MavlinkServer:
             else:
                 req = CommandRequest(int(m.command), (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y),
                                                       m.z), peer, True, frame=int(m.frame), x=int(m.x), y=int(m.y))
+            self._now_wall_s = now_wall_s
             reply = self.commands.handle(req, now_wall_s)
             lk.send(lk.mav.command_ack_encode(req.command, reply.result, 0, 0, peer[0], peer[1]))
+            after, self._after_ack = self._after_ack, []
+            for msg in after:          # replies that follow their ACK (MESSAGE_INTERVAL, requested messages)
+                lk.send(msg)
             if reply.text and not reply.ok:
                 self.log.info("command %d from %s: result %d: %s", req.command, peer, reply.result, reply.text)
-            self._after_command(lk, req, reply)
             return
         if t == "SET_POSITION_TARGET_LOCAL_NED":
             if not self._for_us(m):
@@ -226,7 +235,7 @@ class MavlinkServer:
                 if why:
                     raise SetpointRejected(f"geofence: {why}")
             except SetpointRejected as exc:
-                self._warn_rate_limited(lk, f"Offboard setpoint ignored: {exc}", now_wall_s)
+                self._warn_rate_limited(lk, f"Setpoint ignored: {exc}", now_wall_s)
                 return
             self.commander.offboard_setpoint(sp)
             return
@@ -238,7 +247,7 @@ class MavlinkServer:
                                             body_pitch_rate=m.body_pitch_rate, body_yaw_rate=m.body_yaw_rate,
                                             thrust=m.thrust, now_s=self.sim_time_s)
             except SetpointRejected as exc:
-                self._warn_rate_limited(lk, f"Attitude setpoint ignored: {exc}", now_wall_s)
+                self._warn_rate_limited(lk, f"Setpoint ignored: {exc}", now_wall_s)
                 return
             self.commander.offboard_setpoint(sp)
             return
@@ -318,25 +327,24 @@ class MavlinkServer:
             lk.send(getattr(lk.mav, name + "_encode")(**fields))
 
     def _warn_rate_limited(self, lk: Link, text: str, now_wall_s: float) -> None:
-        key = f"{lk.name}:{text[:24]}"
-        last = getattr(self, "_warn_times", {})
+        key = f"{lk.name}:{text}"
+        last = self._warn_times
         if now_wall_s - last.get(key, -10.0) >= 1.0:
             last[key] = now_wall_s
-            self._warn_times = last
+            self.log.info("%s link: %s", lk.name, text)
             lk.send(lk.mav.statustext_encode(SEV_WARNING, text[:50].encode()))
-
-    def _after_command(self, lk: Link, req: CommandRequest, reply: Reply) -> None:
-        if not reply.ok and reply.text and reply.result != RESULT_UNSUPPORTED:
-            pass  # the commander already announced refusals that a user must see
 
     # ---- command hooks (per link) ----------------------------------------------------------------------------
     def _request_message(self, msg_id: int, req: CommandRequest) -> Reply:
         lk = self._current_link
         name = NAMES_BY_ID.get(msg_id)
-        if name is None or lk is None or self.state is None:
+        snap = self.snapshot()
+        if name is None or lk is None or snap is None:
             return Reply(RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
-        self._pending_oneshot = getattr(self, "_pending_oneshot", [])
-        self._pending_oneshot.append((lk, name))
+        msg = build(name, snap, lk.mav)
+        if msg is None:
+            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
+        self._after_ack.append(msg)
         return ACCEPTED
 
     def _set_message_interval(self, msg_id: int, interval_us: float, req: CommandRequest) -> Reply:
@@ -346,8 +354,7 @@ class MavlinkServer:
             return Reply(RESULT_UNSUPPORTED, f"message {msg_id} is not a stream here")
         if interval_us > 0 and interval_us < 1000:
             return Reply(2, "interval below 1 ms")
-        import time as _t
-        lk.streams.set_interval(name, interval_us, _t.monotonic())
+        lk.streams.set_interval(name, interval_us, self._now_wall_s)
         return ACCEPTED
 
     def _get_message_interval(self, msg_id: int, req: CommandRequest) -> Reply:
@@ -356,7 +363,7 @@ class MavlinkServer:
             return Reply(RESULT_UNSUPPORTED)
         name = NAMES_BY_ID.get(msg_id)
         iv = lk.streams.interval_us(name) if name else 0
-        lk.send(lk.mav.message_interval_encode(msg_id, iv if name else 0))
+        self._after_ack.append(lk.mav.message_interval_encode(msg_id, iv if name else 0))
         return ACCEPTED
 
     # ---- mission item validation -----------------------------------------------------------------------------
@@ -420,10 +427,10 @@ class MavlinkServer:
 
     # ---- sending --------------------------------------------------------------------------------------------
     def _system_status(self) -> int:
+        """MAV_STATE: CRITICAL while a failsafe holds (offboard loss, critical battery), else PX4's
+        STANDBY (disarmed) / ACTIVE (armed)."""
         c = self.commander
-        if self.state is not None and c.armed and any(tx.severity <= SEV_CRITICAL for tx in c.texts):
-            self._failsafe_until = self.sim_time_s + 2.0
-        if self.sim_time_s < self._failsafe_until:
+        if c.armed and c.failsafe_active:
             return MAV_STATE_CRITICAL
         return MAV_STATE_ACTIVE if c.armed else MAV_STATE_STANDBY
 
@@ -432,7 +439,8 @@ class MavlinkServer:
         if st is None:
             return None
         c = self.commander
-        if self._range_cache[0] != st.time_s:
+        # the range finder is sampled at most every RANGE_PERIOD_S of sim time (ray casts are not free)
+        if st.time_s - self._range_cache[0] >= RANGE_PERIOD_S or st.time_s < self._range_cache[0]:
             try:
                 r = self.hooks.range_m(st)
             except Exception:   # noqa: BLE001 - a sensor failure reads as "no echo"
@@ -455,24 +463,26 @@ class MavlinkServer:
         s = self.snapshot()
         if s is None:
             return
+        if self.log.isEnabledFor(logging.DEBUG) and now_wall_s >= self._next_debug_s:
+            self._next_debug_s = now_wall_s + 1.0
+            self.log.debug("sim %.2f s, rx %s, links %s", self.sim_time_s, self.rx_counts,
+                           [(lk.name, lk.remote, lk.stats) for lk in self.links])
         texts, c.texts = c.texts, []
         reached, c.reached = c.reached, []
         mode_changed, c.mode_changed = c.mode_changed, False
         mission_changed, c.mission_changed = c.mission_changed, False
-        if texts:
-            s.system_status = self._system_status()
         for tx in texts:
             self.log.info("STATUSTEXT %d: %s", tx.severity, tx.text)
-        oneshots = getattr(self, "_pending_oneshot", [])
-        self._pending_oneshot = []
+        if mode_changed:
+            self.log.info("mode %s, %s", c.mode, "armed" if c.armed else "disarmed")
         for lk in self.links:
+            for tx in texts:
+                lk.send(lk.mav.statustext_encode(tx.severity, tx.text.encode()[:50]))
             if mode_changed or now_wall_s >= lk.next_heartbeat_s:
                 lk.send(build("HEARTBEAT", s, lk.mav))
                 lk.next_heartbeat_s = now_wall_s + 1.0
                 if mode_changed:
                     lk.send(build("EXTENDED_SYS_STATE", s, lk.mav))
-            for tx in texts:
-                lk.send(lk.mav.statustext_encode(tx.severity, tx.text.encode()[:50]))
             for seq in reached:
                 lk.send(lk.mav.mission_item_reached_encode(seq))
             if mission_changed:
@@ -482,11 +492,6 @@ class MavlinkServer:
                 if msg is not None:
                     lk.send(msg)
                     lk.streams.count(name)
-            for olk, name in oneshots:
-                if olk is lk:
-                    msg = build(name, s, lk.mav)
-                    if msg is not None:
-                        lk.send(msg)
             for name, fields in self.params_proto.drain(lk):
                 lk.send(getattr(lk.mav, name + "_encode")(**fields))
         for o in self.mission.poll(now_wall_s):

@@ -100,7 +100,7 @@ BASE_PARAMS: tuple[ParamDef, ...] = (
     _p("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max height above home (0: off)"),
     _p("BAT_LOW_THR", REAL32, 0.15, 0.05, 0.5, "", "battery low threshold (fraction)"),
     _p("BAT_CRIT_THR", REAL32, 0.07, 0.02, 0.5, "", "battery critical threshold (fraction)"),
-    _p("ASV_CTRL_PROF", INT32, 1, 1, 99, "", "controller profile index (configs/profiles.yaml)"),
+    _p("ASV_CTRL_PROF", INT32, 1, 0, 99, "", "controller profile index (configs/profiles.yaml)"),
     _p("ASV_COLLISIONS", INT32, 0, 0, 2 ** 31 - 1, "", "collisions with world geometry since start",
        readonly=True),
 )
