@@ -221,3 +221,58 @@ def test_params_and_mission_against_sim(tmp_path):
 
     with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
         run(main(sim))
+
+
+@pytest.mark.scenario
+def test_autopilot_restart_is_a_link_loss_then_reconnect(tmp_path):
+    """The vehicle process dies and comes back on the same port (a reboot): the bridge reports the
+    loss, picks up the new process (new source port) and commands work again."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import ROOT, free_tcp_port
+    from tests.simproc import READY_MARK, sim_command
+
+    api_port, gcs_port = free_udp_port(), free_udp_port()
+
+    def launch(n):
+        err = tmp_path / f"sim{n}.stderr"
+        cmd = sim_command(api_port=api_port, gcs_port=gcs_port, zenoh_endpoint=f"tcp/127.0.0.1:{free_tcp_port()}",
+                          state_dir=tmp_path / "state", speed=SPEED, extra_args=("--vehicle", "kinematic"))
+        with open(err, "wb") as f:
+            p = subprocess.Popen(cmd, cwd=ROOT, stdout=f, stderr=f, env=dict(os.environ, MAVLINK20="1"))
+        t0 = time.monotonic()
+        while READY_MARK not in err.read_text(errors="replace"):
+            assert p.poll() is None and time.monotonic() - t0 < 60, err.read_text()
+            time.sleep(0.05)
+        return p
+
+    async def main():
+        events = []
+        first = launch(1)
+        try:
+            s = await System.connect(f"udpin://127.0.0.1:{api_port}", clock=ScaledClock(SPEED), timeout_s=30,
+                                     link_timeout_s=1.0, on_event=events.append)
+            first.terminate()
+            first.wait(20)
+            await s.wait_for(lambda st: not st.link_ok, 10)
+            second = launch(2)
+            try:
+                await s.wait_for(lambda st: st.link_ok, 20)
+                await s.wait_for(lambda st: st.health.all_ok, 20)
+                await s.action.arm()
+                await s.wait_for(lambda st: st.armed, 10)
+                await s.action.disarm()
+                kinds = [e.kind for e in events]
+                assert EventKind.LINK_LOST in kinds and EventKind.LINK_REGAINED in kinds
+            finally:
+                await s.close()
+                second.terminate()
+                second.wait(20)
+        finally:
+            if first.poll() is None:
+                first.kill()
+
+    run(main())

@@ -130,6 +130,8 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
                 seen: dict[str, dict] = {}
                 sub = s.declare_subscriber(f"{prefix}/telemetry/*", lambda smp: seen.__setitem__(
                     str(smp.key_expr).rsplit("/", 1)[-1], json.loads(smp.payload.to_bytes())))
+                zevents: list[dict] = []
+                esub = s.declare_subscriber(f"{prefix}/events", lambda smp: zevents.append(json.loads(smp.payload.to_bytes())))
                 wait_until(lambda: {"mode", "armed", "landed", "link", "pose"} <= set(seen), 20, "telemetry topics")
                 assert seen["mode"]["mode"] == "AUTO.LOITER" and seen["link"]["ok"] is True
 
@@ -156,6 +158,9 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
                 rep = query(s, f"{prefix}/cmd/arm")
                 assert rep["accepted"] is True and r.armed
                 wait_until(lambda: seen.get("armed", {}).get("armed") is True, 10, "armed telemetry")
+                wait_until(lambda: any(e["kind"] == "armed" for e in zevents), 10, "armed event on zenoh")
+                assert any(e["kind"] == "operator_command" and e["verb"] == "arm" and e["accepted"] for e in zevents)
+                esub.undeclare()
                 status = query(s, f"{prefix}/status")
                 assert status["accepted"] and status["armed"]["armed"] is True
                 help_ = query(s, f"{prefix}/cmd/help")
