@@ -239,8 +239,9 @@ def _octomap(clouds, world, dense) -> list[Figure]:
             Figure("insertion rate", npts / max(1e-9, sum(ins)), "points/s", dict(ctx, stage="insert")),
             Figure("memory after the flight", tree.memoryUsage() / 2**20, "MiB",
                    dict(ctx, stage=f"{tree.getNumLeafNodes()} leaves")),
-            Figure("memory, full grid of the flown map", tree.memoryFullGrid() / 2**20, "MiB",
-                   dict(ctx, stage="memoryFullGrid()"))]
+            Figure("memory, 40x40x15 m at 0.1 m, projected", tree.memoryUsage() / max(1, tree.getNumLeafNodes())
+                   * 400 * 400 * 150 / 2**20, "MiB",
+                   dict(ctx, stage="bytes per leaf x 24 M cells, all known, before pruning (upper bound)"))]
     rng = np.random.default_rng(0)
     q = rng.uniform([10, -6, -5], [19, 6, -1], (5000, 3))
     t0 = time.perf_counter()
@@ -301,7 +302,9 @@ def _voxel_block_grid(clouds, matcher) -> list[Figure]:
     ctx = dict(method="open3d VoxelBlockGrid (TSDF)", resolution="same frames")
     return [Figure("map insertion p50", percentile(_ms(ts), 50), "ms", dict(ctx, stage="integrate (depth image)")),
             Figure("memory after the flight", n_blocks * 512 * 8 / 2**20, "MiB",
-                   dict(ctx, stage=f"{n_blocks} blocks of 8^3 voxels, surfaces only: no free/unknown"))]
+                   dict(ctx, stage=f"{n_blocks} blocks of 8^3 voxels, surfaces only: no free/unknown")),
+            Figure("memory, 40x40x15 m at 0.1 m, all blocks", 400 * 400 * 150 * 8 / 2**20, "MiB",
+                   dict(ctx, stage="tsdf + weight float32 per voxel (upper bound; it allocates near surfaces)"))]
 
 
 def _jit_time() -> list[Figure]:
