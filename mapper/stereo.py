@@ -57,7 +57,11 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     speckle_range_px: disparity variation allowed inside a blob.  lr_max_diff_px: left-right check
     tolerance (px at match scale); negative = off.  min_texture: pixels whose 7x7 neighbourhood (match
     scale) has a grey-level standard deviation below this get no disparity (SGM otherwise spreads
-    disparities into sky and blank walls: phantom obstacles); 0 = off.  min_depth_m, max_depth_m: points outside are
+    disparities into sky and blank walls: phantom obstacles); 0 = off.  pad_left: pad both images on
+    the left by the search range before matching, so the left ``num_disparities`` columns (which
+    OpenCV leaves without disparity) are matched too wherever their match lies inside the right image
+    (+5 % density on Middlebury at the same bad-pixel rate, but in the sim 1-15 % of those columns'
+    points are > 0.5 m off against 0.2-3 % elsewhere: off by default).  min_depth_m, max_depth_m: points outside are
     dropped (max also bounds stereo's depth noise, which grows with depth squared).
     stride_px: keep every stride-th pixel in each direction.  outlier: "none", "statistical" or
     "radius" (open3d); outlier_neighbours, outlier_std_ratio, outlier_radius_m: their parameters.
@@ -76,6 +80,7 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     speckle_range_px: int = 2
     lr_max_diff_px: int = 1
     min_texture: float = 1.0
+    pad_left: bool = False
     min_depth_m: float = 0.3
     max_depth_m: float = 12.0
     stride_px: int = 1
@@ -254,7 +259,13 @@ class StereoMatcher:
         if size != (gl.shape[1], gl.shape[0]):
             gl = cv2.resize(gl, size, interpolation=cv2.INTER_AREA)
             gr = cv2.resize(gr, size, interpolation=cv2.INTER_AREA)
+        pad = self._num_disp + max(self._min_disp, 0) if self.config.pad_left else 0
+        if pad:
+            gl = cv2.copyMakeBorder(gl, 0, 0, pad, 0, cv2.BORDER_REPLICATE)
+            gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_REPLICATE)
         raw = self._matcher.compute(gl, gr)
+        if pad:
+            raw, gl = raw[:, pad:], gl[:, pad:]
         disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
         invalid = raw < self._min_disp * 16
         if self.config.min_texture > 0:

@@ -83,6 +83,14 @@ def test_middlebury_full_horizontal_resolution_is_more_accurate(motorcycle, scal
     assert s["depth_rel"] < 0.005, s
 
 
+def test_left_padding_matches_the_left_columns(motorcycle):
+    plain = StereoMatcher(StereoConfig()).disparity(motorcycle[0], motorcycle[1])
+    padded = StereoMatcher(StereoConfig(pad_left=True)).disparity(motorcycle[0], motorcycle[1])
+    assert np.isfinite(plain[:, :60]).mean() < 0.01 < 0.5 < np.isfinite(padded[:, 40:60]).mean()
+    s = middlebury_scores(StereoMatcher(StereoConfig(pad_left=True)), motorcycle)
+    assert s["bad2"] < 0.12 and s["density"] > 0.85, s     # measured 8.7 %, 90.6 %
+
+
 def test_depth_from_disparity_formula():
     d = np.array([[10.0, 0.0, np.nan, -5.0]], dtype=np.float32)
     z = depth_from_disparity(d, 500.0, 0.1, 0.0)
