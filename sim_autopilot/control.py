@@ -248,11 +248,15 @@ class Reference:
     yaw_rate_rad_s: float
 
 
+_XY_FLOOR = 0.05
+
+
 class SetpointShaper:
     """Jerk-limited shaping of raw set-points (ruckig, 4 DoF: north, east, down, yaw).
 
     Per axis: a position target (with optional velocity / acceleration feed-forward as the target's
-    motion), or a velocity target.  The reference's jerk is also capped at ``airframe_max_jerk_m_s3``:
+    motion), or a velocity target.  Horizontal speed is limited as a norm (PX4's MPC_XY_VEL_MAX),
+    acceleration and jerk per axis (as PX4's smoothers do).  The reference's jerk is also capped at ``airframe_max_jerk_m_s3``:
     the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's attitude loop
     cannot follow (they would only turn into velocity overshoot).  Axes given only an acceleration pass it through (clipped).  Limits
     follow the profile; a profile change slews the limits with time constant ``limit_tau_s`` so the
@@ -274,7 +278,7 @@ class SetpointShaper:
         self._otg = ruckig.Ruckig(4, dt_s)
         self._inp = ruckig.InputParameter(4)
         self._out = ruckig.OutputParameter(4)
-        self._inp.synchronization = ruckig.Synchronization.No
+        self._inp.synchronization = ruckig.Synchronization.No   # per-axis time-optimal
         self._active = False
         self.failures = 0
 
@@ -347,11 +351,23 @@ class SetpointShaper:
         amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
         ja = self.airframe_max_jerk_m_s3
         jmax = [min(j, ja) for j in lim.max_jerk_m_s3] + [lim.yaw_max_jerk_rad_s3]
+        cur_p = list(inp.current_position)
+        cur_v = list(inp.current_velocity)
+        # horizontal speed is a norm limit (PX4 MPC_XY_VEL_MAX): share it between north and east along
+        # the direction of travel = (target - reference) + target velocity x 1 s; each axis keeps at
+        # least ``_XY_FLOOR`` of it so the other can still correct small deviations
+        dxy = [0.0, 0.0]
+        for i in (0, 1):
+            p = pos_ned_m[i] if pos_ned_m is not None else math.nan
+            v = vel_ned_m_s[i] if vel_ned_m_s is not None else math.nan
+            dxy[i] = (p - cur_p[i] if math.isfinite(p) else 0.0) + (v if math.isfinite(v) else 0.0)
+        nxy = math.hypot(dxy[0], dxy[1])
+        if nxy > 1e-3:
+            vmax[0] *= max(abs(dxy[0]) / nxy, _XY_FLOOR)
+            vmax[1] *= max(abs(dxy[1]) / nxy, _XY_FLOOR)
         inp.max_velocity = vmax
         inp.max_acceleration = amax
         inp.max_jerk = jmax
-        cur_p = list(inp.current_position)
-        cur_v = list(inp.current_velocity)
         iface = []
         tp, tv, ta = [0.0] * 4, [0.0] * 4, [0.0] * 4
         passthrough_acc = [math.nan] * 4
@@ -391,7 +407,10 @@ class SetpointShaper:
         inp.target_velocity = tv
         inp.target_acceleration = ta
         cur_a = list(inp.current_acceleration)
-        res = self._otg.update(inp, self._out)
+        try:
+            res = self._otg.update(inp, self._out)
+        except ruckig.RuckigError:  # raised (not returned) for some synchronization failures
+            res = ruckig.Result.Error
         out = self._out
         dt = self.dt_s
         jerk_cap = self._transition_jerk

@@ -16,7 +16,8 @@ Command semantics (PX4-like):
   IDLE        motors at idle; on the ground the vehicle rests on its gear; controllers reset.
   TRAJECTORY  position / velocity / acceleration set-points (NaN per axis = not controlled), shaped by
               the profile's jerk-limited limits; on the ground it stays idle until the set-point asks
-              it to climb (take-off).
+              it to climb (take-off: vertical first, horizontal once off the gear).  A position given
+              with a velocity is a moving target, carried on between set-points (at most 0.5 s).
   ATTITUDE    attitude quaternion (or body rates) + normalized collective thrust 0..1 (PX4 sense:
               the throttle all four rotors would share; hover is about 0.41 here).
   LAND        hold the horizontal position where LAND began, descend at ``land_speed_m_s`` (PX4
@@ -46,6 +47,7 @@ from sim_autopilot.profiles import params_to_limits
 from sim_autopilot.types import CommandKind, ControllerProfile, FlightCommand, VehicleState
 from sim_autopilot.wind import Wind, WindConfig
 
+MAX_EXTRAPOLATION_S = 0.5     # how far a held moving set-point is carried on (see _control)
 DEFAULT_VEHICLE_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "vehicle.yaml"
 
 
@@ -174,6 +176,8 @@ class SimVehicle:
         self.faults: list[str] = []
         self.last_reference: Reference | None = None
         self._time_acc_s = 0.0
+        self._cmd_age_s = 0.0               # time since the current command arrived
+        self._last_cmd: FlightCommand | None = None
         self._motor = self.mixer.idle()
         self._acc = (0.0, 0.0, 0.0)
         self._last_vel = (0.0, 0.0, 0.0)
@@ -236,11 +240,15 @@ class SimVehicle:
                 or dt_s < 0 or dt_s > 10.0:
             raise ValueError(f"dt_s must be a finite number within 0..10 s, got {dt_s!r}")
         validate_command(cmd)
+        if cmd is not self._last_cmd and cmd != self._last_cmd:
+            self._last_cmd = cmd
+            self._cmd_age_s = 0.0
         self._time_acc_s += dt_s
         n = int(self._time_acc_s / self.dt_phys_s + 1e-9)
         self._time_acc_s -= n * self.dt_phys_s
         for _ in range(n):
             self._physics_step(cmd)
+            self._cmd_age_s += self.dt_phys_s
         return self._state
 
     # -- one physics step -----------------------------------------------------------------------
@@ -331,6 +339,19 @@ class SimVehicle:
             return self._rates_to_motors(dt, rates_sp, body, thrust_n)
         # TRAJECTORY or LAND
         pos_sp, vel_sp, acc_sp = cmd.pos_ned_m, cmd.vel_ned_m_s, cmd.acc_ned_m_s2
+        if kind is CommandKind.TRAJECTORY and pos_sp is not None and vel_sp is not None:
+            # a position set-point with a velocity is a moving target: between set-points (a client
+            # streams at 10-50 Hz) move it on with its velocity (and acceleration), for at most
+            # MAX_EXTRAPOLATION_S, so the shaper never chases a target that stands still
+            t = min(self._cmd_age_s, MAX_EXTRAPOLATION_S)
+            if t > 0.0:
+                acc = acc_sp if acc_sp is not None else (0.0, 0.0, 0.0)
+                pos_sp = tuple(pos_sp[i] + vel_sp[i] * t + 0.5 * (acc[i] if math.isfinite(acc[i]) else 0.0) * t * t
+                               if math.isfinite(pos_sp[i]) and math.isfinite(vel_sp[i]) else pos_sp[i]
+                               for i in range(3))
+                if acc_sp is not None:
+                    vel_sp = tuple(vel_sp[i] + (acc_sp[i] * t if math.isfinite(acc_sp[i]) else 0.0)
+                                   for i in range(3))
         yaw_sp, yaw_rate_sp = cmd.yaw_rad, cmd.yaw_rate_rad_s
         extra_vz = 0.0
         if kind is CommandKind.LAND:
@@ -345,6 +366,17 @@ class SimVehicle:
         if self._landed or body.weight_on_wheels:
             if not self._wants_climb(pos_sp, vel_sp, acc_sp, body):
                 return self._ground_idle(body)
+            if kind is CommandKind.TRAJECTORY:
+                # take-off (PX4's spool-up / take-off state): climb straight up first; horizontal
+                # set-points apply once the gear is off the ground (no tipping on the skids)
+                z = pos_sp[2] if pos_sp is not None else math.nan
+                vz = vel_sp[2] if vel_sp is not None else math.nan
+                az = acc_sp[2] if acc_sp is not None else math.nan
+                pos_sp = (body.pos_ned_m[0], body.pos_ned_m[1], z)
+                vel_sp = (0.0, 0.0, vz)
+                acc_sp = (math.nan, math.nan, az)
+                yaw_sp, yaw_rate_sp = None, None
+                self.pos_ctl.vel_int[0] = self.pos_ctl.vel_int[1] = 0.0
         if not self.shaper.active:
             self.shaper.reset(body.pos_ned_m, body.vel_ned_m_s, self._acc, body.yaw_rad,
                               body.rates_frd_rad_s[2])

@@ -98,9 +98,10 @@ def _run_shaper(lim: ControlLimits, target, seconds: float, dt=0.004):
 def test_position_step_reference_stays_within_profile_limits(target, name):
     p = load_profiles(CONFIGS / "profiles.yaml").by_name(name)
     lim = ControlLimits.from_profile(p)
-    vmax = max(abs(target[i]) / p.max_vel_m_s[i] for i in range(3))
-    sh, refs = _run_shaper(lim, target, seconds=vmax + 8.0)
+    t_move = max(math.hypot(target[0], target[1]) / p.max_vel_m_s[0], abs(target[2]) / p.max_vel_m_s[2])
+    sh, refs = _run_shaper(lim, target, seconds=t_move + 8.0)
     for r in refs:
+        assert math.hypot(r.vel_ned_m_s[0], r.vel_ned_m_s[1]) <= p.max_vel_m_s[0] * (1 + 1e-6) + 1e-9
         for i in range(3):
             assert abs(r.vel_ned_m_s[i]) <= p.max_vel_m_s[i] * (1 + 1e-6) + 1e-9
             assert abs(r.acc_ned_m_s2[i]) <= p.max_acc_m_s2[i] * (1 + 1e-6) + 1e-9
@@ -229,3 +230,19 @@ def test_thrust_curve_inverse():
     af = F450_AIRFRAME
     for u in (0.1, 0.25, 0.41, 0.6, 0.95):
         assert af.throttle_for(af.thrust_at(u)) == pytest.approx(u, abs=1e-9)
+
+
+@pytest.mark.parametrize("direction_deg", [0.0, 30.0, 45.0, 80.0])
+def test_horizontal_speed_is_a_norm_limit(direction_deg):
+    p = load_profiles(CONFIGS / "profiles.yaml").by_name("transit")
+    a = math.radians(direction_deg)
+    target = (8.0 * math.cos(a), 8.0 * math.sin(a), 0.0)
+    _, refs = _run_shaper(ControlLimits.from_profile(p), target, 10.0)
+    speeds = [math.hypot(r.vel_ned_m_s[0], r.vel_ned_m_s[1]) for r in refs]
+    assert max(speeds) <= p.max_vel_m_s[0] * 1.05
+    assert max(speeds) >= p.max_vel_m_s[0] * 0.95          # and it does use the allowed speed
+    assert refs[-1].pos_ned_m == pytest.approx(target, abs=1e-3)
+    # nearly a straight line (acceleration is limited per axis, as in PX4: the path bows a little)
+    for r in refs[::25]:
+        cross = r.pos_ned_m[0] * math.sin(a) - r.pos_ned_m[1] * math.cos(a)
+        assert abs(cross) < 0.15
