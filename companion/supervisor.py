@@ -147,6 +147,7 @@ class Execution:
         self._last_step_s: float | None = None
         self.preemption: Preemption | None = None
         self.result: PrimitiveResult | None = None
+        self._history: list[tuple[float, tuple]] = []
 
     @property
     def e_max_m(self) -> float:
@@ -174,8 +175,30 @@ class Execution:
         self.planned_s = (self.gen.time_s - 0.0) + self.gen.remaining_s
         self._done_since = None
 
-    def step(self, now_s: float, measured_pos_ned_m) -> StepOutput:
-        """Advance the reference to ``now_s`` (whole cycles, up to the catch-up cap) and judge."""
+    def _ref_at(self, t_s: float):
+        """The reference position handed out at clock time ``t_s`` (interpolated over recent cycles)."""
+        h = self._history
+        if not h or t_s >= h[-1][0]:
+            return h[-1][1] if h else None
+        if t_s <= h[0][0]:
+            return h[0][1]
+        lo, hi = 0, len(h) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if h[mid][0] <= t_s:
+                lo = mid
+            else:
+                hi = mid
+        (t0, p0), (t1, p1) = h[lo], h[hi]
+        u = (t_s - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return tuple(a + u * (b - a) for a, b in zip(p0, p1))
+
+    def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None) -> StepOutput:
+        """Advance the reference to ``now_s`` (whole cycles, up to the catch-up cap) and judge.
+
+        The tracking error compares the measured position with the reference of the instant it was
+        measured (``measured_time_s``, clock time; None = now), so telemetry latency is not counted
+        as tracking error."""
         n = 1
         if self._last_step_s is not None:
             n = int(round((now_s - self._last_step_s) / self.cfg.dt_s))
@@ -183,9 +206,14 @@ class Execution:
         self._last_step_s = now_s if self._last_step_s is None else self._last_step_s + n * self.cfg.dt_s
         for _ in range(n):
             sample = self.gen.update()
+        self._history.append((now_s, sample.pos_ned_m))
+        while len(self._history) > 2 and self._history[0][0] < now_s - 2.0:
+            self._history.pop(0)
         err = math.inf
         if measured_pos_ned_m is not None:
-            err = float(np.linalg.norm(np.asarray(measured_pos_ned_m) - np.asarray(sample.pos_ned_m)))
+            t_m = now_s if measured_time_s is None else min(now_s, measured_time_s)
+            ref = self._ref_at(t_m)
+            err = float(np.linalg.norm(np.asarray(measured_pos_ned_m) - np.asarray(ref)))
             self.stats.add(err)
         if self.result is not None:
             return StepOutput(sample, err, self.result)
@@ -255,6 +283,7 @@ class PrimitiveSupervisor:
         self._task: asyncio.Task | None = None
         self._wake = asyncio.Event()
         self.setpoints: list[TrajectorySample] | None = None   # record of fed samples (tests, logs)
+        self.trace: list[tuple[float, tuple, tuple | None]] | None = None   # (time, reference, measured)
         self.fed = 0
         self.last_error_m = 0.0
         self._seen_offboard = False     # telemetry has shown OFFBOARD since the stream started
@@ -336,8 +365,10 @@ class PrimitiveSupervisor:
                     self._hold = None
                     await self.system.offboard.stop()
                 else:
-                    out = ex.step(now, st.position_ned_m)
+                    out = ex.step(now, st.position_ned_m, st.position_time_s)
                     self.last_error_m = out.tracking_error_m
+                    if self.trace is not None:
+                        self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
                     self._feed(out.sample)
                     if r.on_progress is not None:
                         try:
@@ -398,6 +429,7 @@ class PrimitiveSupervisor:
             old = r
             ex = Execution(name, old.execution.gen, choice, self.cfg, now)
             ex._last_step_s = old.execution._last_step_s
+            ex._history = old.execution._history
             old.execution.preemption = Preemption.REPLAN
             self._resolve(old.execution._finish(PrimitiveStatus.PREEMPTED, now, f"replaced by {name}"))
             return await self._run(ex, on_progress, switch=False)
