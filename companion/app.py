@@ -48,6 +48,8 @@ class CompanionApp:
         self._stop = asyncio.Event()
         self.stop_reason = ""
         self._early: list = []
+        self._wound_down = False
+        self.failed = False
         self.events = EventRecorder(self.bus, None if run_dir is None else run_dir / "events.jsonl", self.zenoh,
                                     clock=clock)
         system.on_event(self.events.on_bridge_event)
@@ -82,9 +84,11 @@ class CompanionApp:
             self._stop.set()
 
     async def run(self) -> None:
+        """Run until ``request_stop``; a component that fails (its start, or a task it created, raises)
+        ends the run the same safe way, with ``failed`` set and a ``component_failed`` event."""
+        started: list[Any] = []
         try:
             async with asyncio.TaskGroup() as tg:
-                started = []
                 for c in self.components:
                     await c.start(tg)
                     started.append(c)
@@ -93,22 +97,35 @@ class CompanionApp:
                 self.event("started", vehicle_id=self.vehicle_id, components=[type(c).__name__ for c in started])
                 await self._stop.wait()
                 self.event("stopping", reason=self.stop_reason)
-                await self.safe_ending()
-                for c in reversed(started):
-                    try:
-                        await c.stop()
-                    except Exception as exc:
-                        log.error("component stop failed", extra={"fields": {"component": type(c).__name__,
-                                                                              "error": repr(exc)}})
+                await self._wind_down(started)
                 raise _Shutdown()
         except* _Shutdown:
             pass
+        except* Exception as eg:
+            self.failed = True
+            first = eg.exceptions[0]
+            self.stop_reason = self.stop_reason or f"component failed: {type(first).__name__}: {first}"
+            log.error("component failed", extra={"fields": {"error": repr(first)}})
+            self.event("component_failed", error=f"{type(first).__name__}: {first}")
+            await self._wind_down(started)
         finally:
             self.event("stopped", reason=self.stop_reason)
             await self.system.close()
             if self.zenoh is not None:
                 self.zenoh.close()
             self.events.close()
+
+    async def _wind_down(self, started: list[Any]) -> None:
+        if self._wound_down:
+            return
+        self._wound_down = True
+        await self.safe_ending()
+        for c in reversed(started):
+            try:
+                await c.stop()
+            except Exception as exc:
+                log.error("component stop failed", extra={"fields": {"component": type(c).__name__,
+                                                                      "error": repr(exc)}})
 
     async def safe_ending(self) -> None:
         """Land or hold (``shutdown.action``) when the vehicle is flying; never raises."""

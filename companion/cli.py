@@ -211,8 +211,8 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
                 session.close()
             except Exception:
                 pass
-    log.info("exit", extra={"fields": {"reason": app.stop_reason}})
-    return 0
+    log.info("exit", extra={"fields": {"reason": app.stop_reason, "failed": app.failed}})
+    return 1 if app.failed else 0
 
 
 def _extend(app) -> None:

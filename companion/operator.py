@@ -24,7 +24,7 @@ from typing import Any, Awaitable, Callable
 
 from companion.bus import Bus, Event, OperatorCommand
 from companion.clock import Clock
-from mavlink_bridge import CommandError, CommandTimeout, OffboardError, Setpoint
+from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError, Setpoint
 from mavlink_bridge.types import LandedState
 
 
@@ -199,6 +199,8 @@ class Operator:
             reply = rejected(f"vehicle did not answer: {exc}")
         except (OffboardError, ValueError) as exc:
             reply = rejected(str(exc))
+        except BridgeError as exc:          # params, missions, link: a typed failure, said plainly
+            reply = rejected(f"{type(exc).__name__}: {exc}")
         if not isinstance(reply, Reply):
             reply = rejected(f"internal error: handler for {verb!r} returned {type(reply).__name__}")
         self._record(verb, kwargs, reply)

@@ -129,3 +129,33 @@ def test_app_lifecycle_starts_stops_components_and_leaves_no_tasks(tmp_path):
     assert log == ["start", "stop"] and others == []
     text = (tmp_path / "events.jsonl").read_text()
     assert '"kind": "started"' in text and '"kind": "safe_ending"' in text and '"kind": "stopped"' in text
+
+
+def test_a_failing_component_ends_the_run_safely(tmp_path):
+    from mavlink_bridge import System
+    from mavlink_bridge.responder import Responder
+
+    port = free_udp_port()
+
+    class Crasher:
+        async def start(self, tg):
+            async def boom():
+                await asyncio.sleep(0.2)
+                raise RuntimeError("planner thread died")
+            tg.create_task(boom())
+
+        async def stop(self):
+            pass
+
+    async def main():
+        with Responder(port):
+            system = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
+            app = CompanionApp(load_config(None), ScaledClock(1.0), system, None, run_dir=tmp_path)
+            app.add(Crasher())
+            await asyncio.wait_for(app.run(), 10)
+            return app
+
+    app = asyncio.run(main())
+    assert app.failed and "planner thread died" in app.stop_reason
+    text = (tmp_path / "events.jsonl").read_text()
+    assert '"kind": "component_failed"' in text and '"kind": "safe_ending"' in text
