@@ -1,0 +1,132 @@
+"""The Primitive Supervisor's pure core (companion.supervisor.Execution): stepping a trajectory against a
+vehicle, judging the tracking error against the profile's e_max, typed results, preemption at any cycle.
+
+The vehicle here is a small model (the reference passed through a first-order lag) so every branch can
+be driven deterministically; flights of the real ``asv sim`` are in tests/test_supervisor_sim.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+from companion.supervisor import Execution, Preemption, PrimitiveStatus, SupervisorConfig
+from planner.motion_types import TrajectoryState
+from planner.trajectory import TrajectoryGenerator
+
+CM = ControlManager(load_control_profiles(default_profiles_path()))
+CFG = SupervisorConfig(dt_s=0.02, error_grace_s=0.5, settle_timeout_s=3.0)
+
+
+def make(profile="cont1", wps=((2, 0, -2), (2, 2, -2)), start=(0, 0, -2)):
+    choice = CM.select(None, profile=profile)
+    gen = TrajectoryGenerator(choice.limits, CFG.dt_s, start=TrajectoryState(start))
+    gen.set_waypoints(list(wps))
+    return Execution("FlyLinearTo", gen, choice, CFG, 0.0)
+
+
+def fly(ex, *, lag_s=0.05, stuck_after_s=None, until=lambda t: False, max_s=120.0):
+    """Step the execution with a lagging vehicle; returns (result, samples, positions)."""
+    pos = np.asarray(ex.gen.state.pos_ned_m, dtype=float)
+    t = 0.0
+    samples, positions = [], []
+    while t < max_s:
+        t += CFG.dt_s
+        out = ex.step(t, tuple(pos))
+        samples.append(out.sample)
+        positions.append(pos.copy())
+        if out.result is not None:
+            return out.result, samples, positions
+        if stuck_after_s is None or t < stuck_after_s:
+            pos = pos + (np.asarray(out.sample.pos_ned_m) - pos) * (CFG.dt_s / lag_s)
+        until(t)
+    raise AssertionError("no result")
+
+
+def test_tracked_flight_succeeds_and_reports_its_error():
+    ex = make()
+    res, samples, _ = fly(ex)
+    assert res.status is PrimitiveStatus.SUCCEEDED and res.ok
+    assert res.profile == "cont1" and res.e_max_m == 0.25
+    assert 0 < res.max_tracking_error_m < 0.25 and res.cycles == len(samples)
+    assert np.allclose(samples[-1].pos_ned_m, (2, 2, -2))
+    assert ex.progress(res.duration_s, 0.0).fraction == pytest.approx(1.0)
+
+
+def test_vehicle_that_stops_following_fails_with_tracking_error():
+    res, _, _ = fly(make(), stuck_after_s=1.0)
+    assert res.status is PrimitiveStatus.TRACKING_ERROR
+    assert "e_max 0.25" in res.message
+
+
+def test_vehicle_that_never_settles_fails():
+    # it follows but stays 0.3 m off the end (beyond cont3's e_max 0.1 m, inside the 2 x e_max failure band)
+    ex = make("cont3", wps=((0.5, 0, -2),))
+    pos_off = np.array([0.0, 0.15, 0.0])
+    t = 0.0
+    while True:
+        t += CFG.dt_s
+        out = ex.step(t, tuple(np.asarray(ex.gen.state.pos_ned_m) + pos_off))
+        if out.result is not None:
+            break
+    assert out.result.status is PrimitiveStatus.TRACKING_ERROR and "did not settle" in out.result.message
+
+
+def test_brake_preemption_at_any_cycle_stops_and_reports_preempted():
+    for k in (1, 17, 60, 140):
+        ex = make()
+        n = [0]
+
+        def at(t):
+            n[0] += 1
+            if n[0] == k:
+                ex.preempt(Preemption.BRAKE, t)
+
+        res, samples, _ = fly(ex, until=at)
+        assert res.status is PrimitiveStatus.PREEMPTED and res.preemption is Preemption.BRAKE
+        assert np.allclose(samples[-1].vel_ned_m_s, 0) and not np.allclose(samples[-1].pos_ned_m, (2, 2, -2))
+        # the reference is continuous through the brake (no jump in position or velocity)
+        P = np.array([s.pos_ned_m for s in samples])
+        V = np.array([s.vel_ned_m_s for s in samples])
+        assert np.all(np.abs(np.diff(P, axis=0)) <= 0.5 * CFG.dt_s * 1.0001 + 1e-9)
+        assert np.all(np.abs(np.diff(V, axis=0)) <= 1.96133 * CFG.dt_s * 1.0001 + 1e-9)
+
+
+def test_replan_continues_from_the_current_reference():
+    ex = make()
+    n = [0]
+
+    def at(t):
+        n[0] += 1
+        if n[0] == 80:
+            ex.replan([(0, 3, -2.5)])
+
+    res, samples, _ = fly(ex, until=at)
+    assert res.status is PrimitiveStatus.SUCCEEDED and ex.preemption is Preemption.REPLAN
+    assert np.allclose(samples[-1].pos_ned_m, (0, 3, -2.5))
+    V = np.array([s.vel_ned_m_s for s in samples])
+    assert np.all(np.abs(np.diff(V, axis=0)) <= 1.96133 * CFG.dt_s * 1.0001 + 1e-9)
+
+
+def test_superseded_execution_finishes_at_once():
+    ex = make()
+    ex.step(0.02, (0, 0, -2))
+    res = ex.preempt(Preemption.SUPERSEDED, 0.02)
+    assert res.status is PrimitiveStatus.PREEMPTED and res.preemption is Preemption.SUPERSEDED
+
+
+def test_late_cycles_catch_up_and_latency_is_not_tracking_error():
+    ex = make()
+    out = ex.step(0.02, (0, 0, -2))
+    t0 = out.sample.time_s
+    out = ex.step(0.02 + 3 * CFG.dt_s, (0, 0, -2))          # the loop was late by two cycles
+    assert out.sample.time_s == pytest.approx(t0 + 3 * CFG.dt_s)
+    # a measurement taken at 0.02 s compares with the reference of 0.02 s, not the current one
+    out2 = ex.step(0.02 + 4 * CFG.dt_s, ex._ref_at(0.02), measured_time_s=0.02)
+    assert out2.tracking_error_m == pytest.approx(0.0, abs=1e-12)
+
+
+def test_config_rejects_nonsense():
+    for k in ("dt_s", "error_fail_factor", "settle_timeout_s"):
+        with pytest.raises(ValueError, match=k):
+            SupervisorConfig(**{k: 0.0})
