@@ -41,6 +41,7 @@ CMD_NAV_LOITER_TIME = 19
 CMD_NAV_RETURN_TO_LAUNCH = 20
 CMD_NAV_LAND = 21
 CMD_NAV_TAKEOFF = 22
+CMD_NAV_DELAY = 93
 CMD_DO_CHANGE_SPEED = 178
 NAV_ITEMS = (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM, CMD_NAV_LOITER_TIME, CMD_NAV_RETURN_TO_LAUNCH,
              CMD_NAV_LAND, CMD_NAV_TAKEOFF)
@@ -552,6 +553,11 @@ class Commander:
         if run.phase == "start":
             self.mission_current = run.seq
             self.mission_changed = True
+            if it.command == CMD_NAV_DELAY:          # hold where we are for param1 seconds (MAVSDK's loiter)
+                run.phase = "hold"
+                run.hold_until_s = now + max(0.0, float(it.param1))
+                self._hold_pos = self._stop_point() if not self._landed else self._pos()
+                return self._hold_cmd() if not self._landed else FlightCommand(CommandKind.IDLE)
             if it.command not in NAV_ITEMS:
                 if it.command == CMD_DO_CHANGE_SPEED:
                     self.change_speed(int(it.param1), it.param2)
@@ -604,8 +610,8 @@ class Commander:
             return self._traj(pos, vel, yaw)
         if run.phase == "hold":
             if now >= run.hold_until_s:
-                return self._mission_advance(reached_already=True)
-            return self._hold_cmd()
+                return self._mission_advance(reached_already=it.command != CMD_NAV_DELAY)
+            return self._hold_cmd() if not self._landed else FlightCommand(CommandKind.IDLE)
         if run.phase == "land":
             if self._landed:
                 self.reached.append(run.seq)

@@ -32,7 +32,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from mapper.world import World  # noqa: E402
-from sim_autopilot.mav_commander import (CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM,  # noqa: E402
+from sim_autopilot.mav_commander import (CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM,  # noqa: E402
                                          CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT,
                                          FRAME_LOCAL_NED, FRAME_MISSION, GLOBAL_FRAMES, NAV_ITEMS,
                                          SKIPPED_DO_ITEMS, Commander)
@@ -399,6 +399,10 @@ class MavlinkServer:
             why = self.commander.fence_violation(check)
             if why:
                 return MAV_MISSION_DENIED, f"outside geofence: {why}"
+            return MAV_MISSION_ACCEPTED, ""
+        if it.command == CMD_NAV_DELAY:
+            if not math.isfinite(it.param1) or it.param1 < 0:
+                return MAV_MISSION_INVALID_PARAM1, "delay must be a time in seconds (>= 0)"
             return MAV_MISSION_ACCEPTED, ""
         if it.command in SKIPPED_DO_ITEMS:
             if it.command == 178 and not (math.isfinite(it.param2)):
