@@ -13,6 +13,8 @@ which query it from other threads: the map locks itself), the companion clock (`
 optionally ``vehicle_time_us()`` (the vehicle's clock, for dropping stale frames) and listeners called in
 the event loop with each non-empty ``MapChange``.  Produces: the updated map, ``stats()``, zenoh output.
 Independent of the rest of the companion: everything comes through the constructor.
+With ``refresh_clearance`` (default) the worker thread also brings the clearance field up to date after
+each frame (and once at start for the prior), so queries from the planner and the monitor stay fast.
 Lifecycle: ``await start(tg)`` declares the subscriber and queryable and starts two tasks in the
 caller's ``TaskGroup``; ``await stop()`` ends them and undeclares everything.
 """
@@ -40,7 +42,7 @@ class MappingComponent:
     def __init__(self, zenoh_session, vehicle_id: str, occupancy: OccupancyMap, clock, *,
                  updater: MapUpdater | None = None, matcher=None, summary_period_s: float = 1.0,
                  vehicle_time_us: Callable[[], int] | None = None,
-                 listeners: tuple[Callable[[MapChange], None], ...] = ()):
+                 listeners: tuple[Callable[[MapChange], None], ...] = (), refresh_clearance: bool = True):
         if not vehicle_id or any(c in vehicle_id for c in "/*$?#@ "):
             raise ValueError(f"vehicle_id must be a plain non-empty name, got {vehicle_id!r}")
         if not summary_period_s > 0:
@@ -53,6 +55,7 @@ class MappingComponent:
         self.summary_period_s = float(summary_period_s)
         self.vehicle_time_us = vehicle_time_us
         self.listeners = list(listeners)
+        self.refresh_clearance = bool(refresh_clearance)
         self.prefix = f"asv/{vehicle_id}"
         self._slot: bytes | None = None          # the latest frame not yet integrated
         self._slot_lock = threading.Lock()
@@ -149,9 +152,13 @@ class MappingComponent:
         t0 = time.perf_counter()
         res = self.updater.integrate(frame, now_us=now_us)
         self._last_latency_s = time.perf_counter() - t0
+        if res.accepted and self.refresh_clearance:
+            self.map.refresh_clearance()  # here, so that planner and monitor queries find it current
         return res, res.reason
 
     async def _integrate_loop(self) -> None:
+        if self.refresh_clearance:
+            await asyncio.to_thread(self.map.refresh_clearance)  # the prior's clearance, off the loop
         while not self._stopping:
             await self._wake.wait()
             self._wake.clear()

@@ -326,7 +326,7 @@ def _jit_time() -> list[Figure]:
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
         warm = [float(x) for x in out.stdout.split()] if out.returncode == 0 else [math.nan] * 3
     ctx = dict(method="dense int8 grid (ours)", stage="numba")
-    return [Figure("import (numba, open3d-free)", 1e3 * cold[0], "ms", dict(ctx, stage="import")),
+    return [Figure("import mapper.occupancy (numba)", 1e3 * cold[0], "ms", dict(ctx, stage="import")),
             Figure("JIT compile: ray insertion, empty cache", 1e3 * cold[1], "ms", ctx),
             Figure("JIT compile: EDT, empty cache", 1e3 * cold[2], "ms", ctx),
             Figure("ray insertion first call, cached", 1e3 * warm[1], "ms", ctx),
