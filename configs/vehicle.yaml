@@ -14,6 +14,7 @@ contact:
   damping_n_s_m: 90.0          # normal damper (about 0.85 of critical for 1.4 kg)
   friction_coeff: 0.5          # Coulomb friction along the surface
   collision_speed_m_s: 0.35    # a new contact faster than this (normal speed) is a collision
+  collision_rearm_s: 1.0       # bounces within this time after a contact are the same collision
 battery:
   cells: 4
   capacity_mah: 5000.0

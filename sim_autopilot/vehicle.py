@@ -74,7 +74,8 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
         stiffness_n_m=c.float("stiffness_n_m", 2000.0, min=1.0, max=1e5),
         damping_n_s_m=c.float("damping_n_s_m", 90.0, min=0.0, max=1e4),
         friction_coeff=c.float("friction_coeff", 0.5, min=0.0, max=2.0),
-        collision_speed_m_s=c.float("collision_speed_m_s", 0.35, min=0.0, max=20.0))
+        collision_speed_m_s=c.float("collision_speed_m_s", 0.35, min=0.0, max=20.0),
+        collision_rearm_s=c.float("collision_rearm_s", 1.0, min=0.0, max=60.0))
     c.done()
     b = f.sub("battery", {})
     battery = BatteryConfig(
@@ -200,6 +201,11 @@ class SimVehicle:
     @property
     def limits(self) -> ControlLimits:
         return self.shaper.limits
+
+    @property
+    def hover_thrust(self) -> float:
+        """Normalized collective that holds this airframe in hover (PX4's MPC_THR_HOVER)."""
+        return self.af.thrust_n_to_collective(self.af.mass_kg * 9.80665)
 
     def set_profile(self, profile: ControllerProfile) -> None:
         """Switch controller profile in flight: integrators kept, limits slewed (bumpless)."""

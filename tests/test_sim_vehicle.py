@@ -295,6 +295,8 @@ def test_per_axis_nan_means_not_controlled():
 def test_vehicle_config_file_and_errors():
     cfg = load_vehicle_config(CONFIGS / "vehicle.yaml")
     assert cfg.physics_rate_hz == 250 and cfg.contact.body_radius_m == 0.3
+    assert cfg.contact.collision_rearm_s == 1.0 and cfg.battery.capacity_mah == 5000.0
+    assert 0.38 < SimVehicle(None, PROFILES.default, config=cfg).hover_thrust < 0.45
     with pytest.raises(ConfigError, match=r"v.yaml:2: contact.body_radius_m: .*must be >= 0.05"):
         from mapper.yamlio import load_yaml_text
         parse_vehicle_config(load_yaml_text("physics_rate_hz: 250\ncontact: {body_radius_m: -1}\n", "v.yaml"),
