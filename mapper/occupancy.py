@@ -323,7 +323,11 @@ class OccupancyMap:
         o = np.asarray(origin_ned_m, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(o)):
             raise ValueError(f"ray origin must be finite, got {o.tolist()}")
-        p = np.ascontiguousarray(np.asarray(points_ned_m, dtype=np.float64).reshape(-1, 3))
+        p = np.asarray(points_ned_m, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            if not (p.ndim == 1 and p.shape == (3,)):
+                raise ValueError(f"points must be an (N, 3) array of NED metres, got shape {p.shape}")
+        p = np.ascontiguousarray(p.reshape(-1, 3))
         max_r = self.config.max_range_m if max_range_m is None else float(max_range_m)
         if not (np.isfinite(max_r) and max_r > 0):
             raise ValueError(f"max_range_m must be positive, got {max_r}")

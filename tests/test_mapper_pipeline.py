@@ -9,7 +9,7 @@ import pytest
 from scipy import ndimage
 
 from mapper.config import MapperConfig
-from mapper.frames import StereoCalibration, StereoFrame, euler_to_quat
+from mapper.frames import StereoCalibration, euler_to_quat
 from mapper.occupancy import OccupancyMap
 from mapper.pipeline import MapUpdater
 from mapper.planes import planes_near
