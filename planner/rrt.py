@@ -115,7 +115,7 @@ class _Checker:
         L = math.sqrt(h2 + dz * dz)
         n = int(L * self.inv_step) + 1
         point_ok = self.point_ok
-        if n <= 24:
+        if n <= 64:
             for t in range(1, n + 1):
                 u = t / n
                 if not point_ok(ax + dx * u, ay + dy * u, az + dz * u):
@@ -284,7 +284,11 @@ class RefineRRT:
         deadline = t0 + float(timeout_s)
         s4 = np.array([start.north_m, start.east_m, start.down_m, start.yaw_rad])
         g4 = np.array([goal.north_m, goal.east_m, goal.down_m, start.yaw_rad + wrap_pi(goal.yaw_rad - start.yaw_rad)])
-        checker = _Checker(grid, self.map, cfg, [tuple(s4[:3]), tuple(g4[:3])])
+        # exact checks near start / goal only for those the grid's margin would wrongly reject
+        def special_for(g: ClearanceGrid) -> list:
+            return [tuple(float(v) for v in q[:3]) for q in (s4, g4) if not g.valid_points(q[None, :3])[0]]
+
+        checker = _Checker(grid, self.map, cfg, special_for(grid))
         rng = np.random.default_rng(seed)
         max_it = max_iterations if max_iterations is not None else cfg.max_iterations
 
@@ -320,6 +324,7 @@ class RefineRRT:
         pdef.setStartAndGoalStates(ompl_start, ompl_goal, cfg.goal_tolerance_m)
 
         algo = cfg.algorithm
+        single = algo != "refine_rrt"
         if algo in ("refine_rrt", "rrtconnect"):
             planner = og.RRTConnect(si)
         else:
@@ -342,6 +347,7 @@ class RefineRRT:
         steps = [0, cfg.solve_steps]  # steps taken in this solve, the cap (0 = none)
         variants = self.variants()
         vgrids = [grid] + [self.grid(v) for v in variants[1:]]
+        vspecial = [checker.special] + [special_for(g) for g in vgrids[1:]]
         vcaps = [cfg.solve_steps] * len(variants)
         vfails = [0] * len(variants)
         active = list(range(len(variants)))
@@ -363,32 +369,47 @@ class RefineRRT:
 
         def consider(arr: np.ndarray) -> None:
             nonlocal best, best_cost, time_to_first, rejected, last_reason
+            c = self._cost(arr, grid)
+            if best is not None and not c.total < best_cost.total:
+                return   # no better: not worth the dense re-check
             ok, why, _ = verify_path(arr, self.map, cfg)
             if not ok:
                 rejected += 1
                 last_reason = why
                 return
-            c = self._cost(arr, grid)
             if math.isnan(time_to_first):
                 time_to_first = clock() - t0
-            if best is None or c.total < best_cost.total:
-                best, best_cost = arr, c
-                history.append(c.total)
+            best, best_cost = arr, c
+            history.append(c.total)
 
         for arr in candidates:
             consider(arr)
 
-        single = algo != "refine_rrt"
         while not (best is not None and (best_cost.total < threshold or single)):
             if terminate() or (max_it and iterations >= max_it):
                 break
             planner.clear()
             pdef.clearSolutionPaths()
-            if single:
+            vi = 0
+            if single and algo != "rrtconnect":
+                # an optimizing planner: stop at its first exact solution (to time it), then resume it
+                first = ob.PlannerTerminationCondition(lambda: terminate() or pdef.hasExactSolution())
+                status = planner.solve(first)
+                if status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION:
+                    if math.isnan(time_to_first) and verify_path(self._to_array(pdef.getSolutionPath(), w),
+                                                                 self.map, cfg)[0]:
+                        time_to_first = clock() - t0
+                    if not terminate():
+                        first_path = og.PathGeometric(pdef.getSolutionPath())
+                        pdef.clearSolutionPaths()
+                        status = planner.solve(ptc)
+                        if not pdef.hasExactSolution():
+                            pdef.addSolutionPath(first_path)
+            elif single:
                 status = planner.solve(ptc)
             else:
                 vi = active[iterations % len(active)]
-                checker.grid = vgrids[vi]
+                checker.grid, checker.special = vgrids[vi], vspecial[vi]
                 steps[0], steps[1] = 0, vcaps[vi]
                 status = planner.solve(ptc_solve)
                 found = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
@@ -418,10 +439,13 @@ class RefineRRT:
                         consider(self._refine(arr, checker, grid, rng, deadline, clock, stop))
                 elif approx is None and verify_path(arr, self.map, cfg)[0]:
                     approx = arr
-            elif st == ob.PlannerStatus.INVALID_START:
-                return fail(PlanStatus.START_INVALID, "start: OMPL found it invalid on the planning grid")
-            elif st == ob.PlannerStatus.INVALID_GOAL:
-                return fail(PlanStatus.GOAL_INVALID, "goal: OMPL found it invalid on the planning grid")
+            elif st in (ob.PlannerStatus.INVALID_START, ob.PlannerStatus.INVALID_GOAL):
+                if single or vi == 0:
+                    which = "start" if st == ob.PlannerStatus.INVALID_START else "goal"
+                    return fail(PlanStatus.START_INVALID if which == "start" else PlanStatus.GOAL_INVALID,
+                                f"{which}: OMPL found it invalid on the planning grid")
+                if vi in active and len(active) > 1:
+                    active.remove(vi)
             if single:
                 break
 
@@ -520,10 +544,16 @@ class RefineRRT:
         out = []
         min_all = math.inf
         min_piece = 0.5
-        for a, b in zip(arr[:-1], arr[1:]):
-            d, ds = densify(np.stack([a[:3], b[:3]]), min(0.05, cfg.check_step_m))
-            clr = np.asarray(self.map.clearance_m(d), dtype=float)
-            unk = np.asarray(self.map.unknown_mask(d), dtype=bool)
+        step = min(0.05, cfg.check_step_m)
+        pieces = [densify(np.stack([a[:3], b[:3]]), step) for a, b in zip(arr[:-1], arr[1:])]
+        if pieces:
+            allp = np.concatenate([pc[0] for pc in pieces])
+            all_c = np.asarray(self.map.clearance_m(allp), dtype=float)
+            all_u = np.asarray(self.map.unknown_mask(allp), dtype=bool)
+        off = 0
+        for (a, b), (d, ds) in zip(zip(arr[:-1], arr[1:]), pieces):
+            clr, unk = all_c[off:off + len(d)], all_u[off:off + len(d)]
+            off += len(d)
             min_all = min(min_all, float(clr.min()))
             band = np.searchsorted(below, clr, side="right")   # first band with clr < below
             band = np.minimum(band, len(bands) - 1)

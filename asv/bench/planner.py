@@ -59,7 +59,7 @@ def random_world(seed: int, n_boxes: int, n_pillars: int, size_m=(20.0, 20.0, 8.
                  bounds_max_ned_m=(sx, sy, 0.0), objects=tuple(objs))
 
 
-def narrow_passage_world(gap_m: float = 1.8) -> World:
+def narrow_passage_world(gap_m: float = 2.2) -> World:
     """A wall across the whole volume at north = 10 m with one square window of side gap_m."""
     sy, sz = 20.0, 8.0
     gy, gz = 10.0, -4.0
