@@ -164,7 +164,6 @@ class JsbsimQuad:
         for _ in range(int(duration_s * self.rate_hz)):
             lift = sum(self.state.rotor_thrust_n)
             self.step((throttle,) * 4, (0.0, 0.0, lift - mass_kg * 9.80665))
-        n, e, d = self.state.pos_ned_m
         self._time0 = t - self._fdm.get_sim_time()
         self.state = self._read()
         return self.state

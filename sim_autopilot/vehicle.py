@@ -31,7 +31,7 @@ and the event is recorded in ``faults``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
 
@@ -294,7 +294,9 @@ class SimVehicle:
         good = self._last_good
         self.faults.append(f"t={bad.time_s:.3f}s: non-finite dynamics state; restarted at rest at "
                            f"{tuple(round(x, 2) for x in good.pos_ned_m)}")
-        self.dyn.reset(good.pos_ned_m, good.yaw_rad, time_s=good.time_s)
+        body = self.dyn.reset(good.pos_ned_m, good.yaw_rad, time_s=good.time_s)
+        if not body.weight_on_wheels:
+            self.dyn.spin_up(self.hover_thrust)
         self.shaper.deactivate()
         self.pos_ctl.reset_integrators()
         self.rate_ctl.reset_integrators()

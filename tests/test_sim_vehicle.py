@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import replace
 
 import pytest
 from hypothesis import given, settings
@@ -436,3 +435,26 @@ def test_streamed_circle_with_feed_forward_is_tracked(name, radius_m, speed_m_s,
         if t > 5.0:      # after the start-up transient (the circle starts at full speed from rest)
             errs.append(math.dist(st_.pos_ned_m, pos))
     assert max(errs) < max_err_m
+
+
+def test_a_non_finite_physics_state_is_never_returned():
+    """The guard behind 'never NaN': JSBSim cannot be driven to NaN on purpose through our inputs
+    (they are sanitized), so one physics step is replaced by one that returns NaN."""
+    v = hovering("cont1", at=(2.0, 1.0, -4.0))
+    real_step = v.dyn.step
+    calls = {"n": 0}
+
+    def poisoned(throttles, force):
+        s = real_step(throttles, force)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            return type(s)(s.time_s, (math.nan,) * 3, s.vel_ned_m_s, s.q_wxyz, s.rates_frd_rad_s, s.roll_rad,
+                           s.pitch_rad, s.yaw_rad, s.rotor_thrust_n, s.weight_on_wheels, s.height_agl_m)
+        return s
+
+    v.dyn.step = poisoned
+    states = fly(v, pos_cmd(2.0, 1.0, -4.0), 2.0)
+    assert all(finite_state(s) for s in states)
+    assert len(v.faults) == 1 and "non-finite" in v.faults[0]
+    assert states[-1].pos_ned_m == pytest.approx((2.0, 1.0, -4.0), abs=0.1)
+    assert states[-1].time_s > states[0].time_s
