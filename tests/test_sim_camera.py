@@ -300,6 +300,57 @@ def test_offer_returns_at_once_while_a_render_is_in_flight_and_counts_drops(came
         sub_s.close()
 
 
+class _ReplayCamera:
+    """Renders one real frame, then hands out copies with new seq/timestamp at once: a flood source
+    (the real renderer is too slow to flood a link, which is the point of this test)."""
+
+    def __init__(self, camera):
+        self.config = camera.config
+        self._frame = camera.render(vstate((14.7, 0.0, -4.0)), 0)
+        self._seq = 0
+
+    def render(self, state, timestamp_us):
+        import dataclasses
+        self._seq += 1
+        return dataclasses.replace(self._frame, seq=self._seq, timestamp_us=timestamp_us)
+
+
+def test_slow_subscriber_loses_nothing_that_was_published(camera):
+    """RELIABLE + BLOCK: back-pressure from a slow consumer becomes counted drops at the source, never
+    frames that were published and lost on the way (with zenoh's default, DROP, frames go missing here:
+    1 of 131 in one run; 60 of 150 when put back to back without the worker)."""
+    import time
+    pub_s, sub_s = _zenoh_pair()
+    got, lock = [], threading.Lock()
+    try:
+        def on_sample(sample):
+            time.sleep(0.02)                                   # a consumer slower than the source
+            with lock:
+                got.append(StereoFrame.decode(sample.payload.to_bytes()).seq)
+
+        sub = sub_s.declare_subscriber(stereo_key("v4"), on_sample)
+        _wait_for_subscriber(pub_s, stereo_key("v4"))
+        with SensorPublisher(pub_s, "v4", _ReplayCamera(camera), rate_hz=10.0) as sp:
+            for i in range(150):                               # 150 frames due as fast as the worker takes them
+                sp.offer(vstate((14.7, 0.0, -4.0)), i * 100_000)
+                sp.wait_idle(0.002)
+            assert sp.wait_idle(60.0)
+            st = sp.stats
+        pause = threading.Event()
+        for _ in range(600):
+            with lock:
+                if len(got) >= st.published:
+                    break
+            pause.wait(0.1)
+        sub.undeclare()
+    finally:
+        pub_s.close()
+        sub_s.close()
+    assert st.due == 150 and st.published + st.dropped_busy == 150 and st.errors == 0
+    assert st.published >= 30
+    assert got == sorted(got) and len(got) == st.published     # every published frame arrived, in order
+
+
 def test_publisher_rejects_bad_states_and_survives_render_errors(camera):
     import dataclasses
     pub_s, sub_s = _zenoh_pair()
