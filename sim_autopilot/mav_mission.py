@@ -8,7 +8,8 @@ pymavlink encoder name, e.g. ``"mission_request_int"``).
 Spec: https://mavlink.io/en/services/mission.html (MISSION_ITEM_INT; MISSION_ITEM accepted too),
 as PX4 implements it: the vehicle requests items in order; a duplicate of the last item is answered by
 re-requesting the next one; an item beyond the next one, an item outside any transfer, or a count
-beyond capacity is NACKed (MAV_MISSION_INVALID_SEQUENCE / NO_SPACE); an invalid item NACKs the upload
+beyond capacity is NACKed (MAV_MISSION_INVALID_SEQUENCE / NO_SPACE), except a repeat of the final item
+just after completion (the ACK was lost), which is acknowledged again; an invalid item NACKs the upload
 with the reason (UNSUPPORTED, UNSUPPORTED_FRAME, INVALID_PARAMn, DENIED for targets outside the
 geofence) and leaves the stored mission untouched; a stalled upload is re-requested every
 ``retry_s`` and cancelled (MAV_MISSION_OPERATION_CANCELLED) after ``retries`` tries.
@@ -76,6 +77,7 @@ class MissionProtocol:
         self.retry_s = retry_s
         self.retries = retries
         self._up: _Upload | None = None
+        self._last_done: tuple | None = None      # (peer, count, time) of the last completed upload
         self.uploads_accepted = 0
         self.uploads_rejected = 0
 
@@ -111,6 +113,10 @@ class MissionProtocol:
             return [self._ack(peer, MAV_MISSION_UNSUPPORTED, item.mission_type)]
         up = self._up
         if up is None:
+            last = self._last_done
+            if last is not None and last[0] == peer and item.seq == last[1] - 1 and now_s - last[2] < 3.0:
+                # a retransmission of the final item (our ACK was lost): acknowledge it again
+                return [self._ack(peer, MAV_MISSION_ACCEPTED)]
             return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE)]
         if not is_int:
             up.use_int = False
@@ -137,6 +143,7 @@ class MissionProtocol:
             return [self._request(up)]
         self._up = None
         self._commit(list(up.items))
+        self._last_done = (peer, up.count, now_s)
         self.uploads_accepted += 1
         return [self._ack(peer, MAV_MISSION_ACCEPTED)]
 

@@ -1,0 +1,319 @@
+"""The pure cores behind ``asv sim``'s MAVLink server, without sockets: offboard decoding, the mission
+protocol under loss and duplication, parameters, command de-duplication, the commander's failsafes
+(with the kinematic stand-in vehicle, stepped with an explicit dt)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mapper.world import load_world
+from sim_autopilot.mav_commander import Commander, Leg
+from sim_autopilot.mav_commands import CommandDeduper, CommandHandler, CommandRequest
+from sim_autopilot.mav_mission import MissionProtocol
+from sim_autopilot.mav_offboard import SetpointRejected, decode_attitude_target, decode_position_target
+from sim_autopilot.mav_standin import KinematicVehicle
+from sim_autopilot.mav_types import ACCEPTED, MissionItem, OffboardSetpoint
+from sim_autopilot.params import ParamError, ParamStore, decode_wire, encode_value
+from sim_autopilot.profiles import load_profiles
+from tests.conftest import CONFIGS
+
+NAN = float("nan")
+PLANT = load_world(CONFIGS / "worlds" / "plant.yaml")
+PROFILES = load_profiles(CONFIGS / "profiles.yaml")
+
+
+def _pt(type_mask, frame=1, x=1.0, y=2.0, z=-3.0, vx=0.1, vy=0.2, vz=0.3, a=(0.0, 0.0, 0.0), yaw=0.5, yaw_rate=0.1,
+        pos=(0.0, 0.0, -2.0), cur_yaw=0.0):
+    return decode_position_target(type_mask=type_mask, frame=frame, x=x, y=y, z=z, vx=vx, vy=vy, vz=vz, afx=a[0],
+                                  afy=a[1], afz=a[2], yaw=yaw, yaw_rate=yaw_rate, pos_ned_m=pos, yaw_rad=cur_yaw,
+                                  now_s=1.0)
+
+
+def test_mavsdk_type_masks():
+    sp = _pt(2552)                  # MAVSDK set_position_ned: position + yaw
+    assert sp.pos_ned_m == (1.0, 2.0, -3.0) and sp.vel_ned_m_s is None and sp.acc_ned_m_s2 is None
+    assert sp.yaw_rad == pytest.approx(0.5) and sp.yaw_rate_rad_s is None
+    sp = _pt(2503)                  # MAVSDK set_velocity_ned: velocity + yaw
+    assert sp.pos_ned_m is None and sp.vel_ned_m_s == (0.1, 0.2, 0.3) and sp.yaw_rad == pytest.approx(0.5)
+    sp = _pt(0b100000111111)        # acceleration + yaw
+    assert sp.acc_ned_m_s2 == (0.0, 0.0, 0.0) and sp.pos_ned_m is None and sp.vel_ned_m_s is None
+    sp = _pt(1528)                  # position + yaw rate
+    assert sp.yaw_rad is None and sp.yaw_rate_rad_s == pytest.approx(0.1)
+    sp = _pt(0b110111111011)         # z only (altitude hold), nothing else
+    assert math.isnan(sp.pos_ned_m[0]) and math.isnan(sp.pos_ned_m[1]) and sp.pos_ned_m[2] == -3.0
+
+
+def test_frames():
+    sp = _pt(2552, frame=7, pos=(10.0, 0.0, -2.0))                      # LOCAL_OFFSET_NED
+    assert sp.pos_ned_m == (11.0, 2.0, -5.0)
+    sp = _pt(2503, frame=8, cur_yaw=math.pi / 2)                        # BODY_NED: velocity in heading frame
+    assert sp.vel_ned_m_s == pytest.approx((-0.2, 0.1, 0.3))
+    sp = _pt(2552, frame=9, pos=(10.0, 0.0, -2.0), cur_yaw=math.pi / 2)  # BODY_OFFSET_NED
+    assert sp.pos_ned_m == pytest.approx((8.0, 1.0, -5.0))
+    assert sp.yaw_rad == pytest.approx(0.5 + math.pi / 2)
+    with pytest.raises(SetpointRejected, match="frame"):
+        _pt(2552, frame=3)
+
+
+def test_bad_setpoints_are_rejected_with_a_reason():
+    with pytest.raises(SetpointRejected, match="finite"):
+        _pt(2552, x=math.inf)
+    with pytest.raises(SetpointRejected, match="finite"):
+        _pt(2503, vy=-math.inf)
+    with pytest.raises(SetpointRejected, match="force"):
+        _pt(512)
+    with pytest.raises(SetpointRejected, match="nothing"):
+        _pt(0b110111111111)
+    with pytest.raises(SetpointRejected, match="nothing"):
+        _pt(0b110111111000, x=NAN, y=NAN, z=NAN)
+    with pytest.raises(SetpointRejected, match="thrust"):
+        decode_attitude_target(type_mask=7, q=(1, 0, 0, 0), body_roll_rate=0, body_pitch_rate=0, body_yaw_rate=0,
+                               thrust=1.5, now_s=0)
+    with pytest.raises(SetpointRejected, match="unit"):
+        decode_attitude_target(type_mask=7, q=(2, 0, 0, 0), body_roll_rate=0, body_pitch_rate=0, body_yaw_rate=0,
+                               thrust=0.5, now_s=0)
+    ok = decode_attitude_target(type_mask=7, q=(1, 0, 0, 0), body_roll_rate=0, body_pitch_rate=0, body_yaw_rate=0,
+                                thrust=0.5, now_s=0)
+    assert ok.q_wxyz == (1.0, 0.0, 0.0, 0.0) and ok.body_rates_rad_s is None and ok.thrust == 0.5
+
+
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32), st.just(NAN), st.just(math.inf))
+
+
+@settings(max_examples=400, deadline=None)
+@given(tm=st.integers(0, 0xFFFF), frame=st.integers(0, 25), vals=st.lists(floats, min_size=11, max_size=11))
+def test_any_setpoint_decodes_to_finite_values_or_a_rejection(tm, frame, vals):
+    try:
+        sp = _pt(tm, frame=frame, x=vals[0], y=vals[1], z=vals[2], vx=vals[3], vy=vals[4], vz=vals[5],
+                 a=tuple(vals[6:9]), yaw=vals[9], yaw_rate=vals[10])
+    except SetpointRejected:
+        return
+    for vec in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2):
+        if vec is not None:
+            assert all(math.isnan(c) or math.isfinite(c) for c in vec)
+    assert sp.yaw_rad is None or math.isfinite(sp.yaw_rad)
+    assert sp.yaw_rate_rad_s is None or math.isfinite(sp.yaw_rate_rad_s)
+
+
+# ---- mission protocol ---------------------------------------------------------------------------------------
+
+def _mi(seq, cmd=16):
+    return MissionItem(seq, 6, cmd, 0, 1, 0.0, 0.0, 0.0, NAN, 473977420 + seq, 85455940, 2.0)
+
+
+def _proto(store):
+    return MissionProtocol(validate=lambda it: (0, "") if it.command != 999 else (3, "unsupported"),
+                           commit=lambda items: store.__setitem__(0, items), items=lambda: store[0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_mission_upload_survives_loss_and_duplicates(seed):
+    """Packets dropped and duplicated both ways: the client retries, the vehicle re-requests; the
+    mission that lands is exactly the one sent (MAVSDK's lossy-transfer test, in miniature)."""
+    rng = random.Random(seed)
+    store = {0: []}
+    p = _proto(store)
+    items = [_mi(i) for i in range(12)]
+    now = 0.0
+    outs = p.on_count("gcs", len(items), 0, now)
+    done = None
+    for _ in range(2000):
+        now += 0.1
+        delivered = [o for o in outs if rng.random() > 0.3]
+        if rng.random() < 0.2:
+            delivered += delivered[:1]          # duplicate
+        outs = []
+        for o in delivered:
+            if o.name == "mission_ack" and done is None:
+                done = o.fields["type"]
+                if done == 15:              # the vehicle gave up: the client starts the upload again
+                    done = None
+                    outs = p.on_count("gcs", len(items), 0, now)
+                    break
+            elif o.name == "mission_request_int":
+                for _ in range(2 if rng.random() < 0.2 else 1):
+                    if rng.random() > 0.3:
+                        outs += p.on_item("gcs", items[o.fields["seq"]], now)
+        if done is not None:
+            break
+        if not outs:
+            outs = p.poll(now)        # the vehicle's retry after its timeout
+            if not outs and not p.uploading:
+                outs = p.on_count("gcs", len(items), 0, now)   # the client's retry of the whole upload
+    assert done == 0
+    assert [it.seq for it in store[0]] == list(range(12))
+
+
+def test_mission_protocol_errors_leave_the_stored_mission():
+    store = {0: [_mi(0)]}
+    p = _proto(store)
+    p.on_count("gcs", 3, 0, 0.0)
+    p.on_item("gcs", _mi(0), 0.1)
+    out = p.on_item("gcs", _mi(2), 0.2)
+    assert out[0].name == "mission_ack" and out[0].fields["type"] == 13
+    p.on_count("gcs", 2, 0, 1.0)
+    out = p.on_item("gcs", _mi(0, cmd=999), 1.1)
+    assert out[0].fields["type"] == 3
+    p.on_count("gcs", 2, 0, 2.0)
+    assert p.poll(2.6)[0].name == "mission_request_int"
+    for t in range(1, 10):
+        out = p.poll(2.6 + t * 0.6)
+        if out and out[0].name == "mission_ack":
+            break
+    assert out[0].fields["type"] == 15
+    assert len(store[0]) == 1
+    assert p.on_item("gcs", _mi(0), 20.0)[0].fields["type"] == 13   # no transfer running
+    assert p.on_count("gcs", 100000, 0, 21.0)[0].fields["type"] == 4
+
+
+# ---- parameters ---------------------------------------------------------------------------------------------
+
+def test_params_bytewise_and_persistence(tmp_path):
+    path = tmp_path / "params.json"
+    ps = ParamStore(path=path)
+    d = ps.definition("COM_OBL_RC_ACT")
+    for v in (0, 1, 5, 3):
+        assert decode_wire(encode_value(d, v), 6) == v
+    ps.set("COM_OBL_RC_ACT", 4)
+    ps.set("COM_OF_LOSS_T", 0.5)
+    with pytest.raises(ParamError, match="read-only"):
+        ps.set("ASV_COLLISIONS", 3)
+    with pytest.raises(ParamError, match="finite"):
+        ps.set("COM_OF_LOSS_T", NAN)
+    with pytest.raises(ParamError, match="integer"):
+        ps.set("COM_OBL_RC_ACT", 1.5)
+    with pytest.raises(ParamError, match="outside"):
+        ps.set("MIS_TAKEOFF_ALT", -3)
+    h = ps.hash_value()
+    again = ParamStore(path=path)
+    assert again.get("COM_OBL_RC_ACT") == 4 and again.get("COM_OF_LOSS_T") == 0.5
+    assert again.hash_value() == h
+    path.write_text('{"params": {"COM_OBL_RC_ACT": 9}}')
+    with pytest.raises(ParamError, match="COM_OBL_RC_ACT"):
+        ParamStore(path=path)
+
+
+# ---- commands -----------------------------------------------------------------------------------------------
+
+def test_duplicates_answered_again_but_acted_once():
+    calls = []
+
+    class FakeCommander:
+        world = PLANT
+        home_ned_m = (0.0, 0.0, 0.0)
+
+        def arm(self, force=False):
+            calls.append("arm")
+            return ACCEPTED
+
+        def disarm(self, force=False):
+            calls.append("disarm")
+            return ACCEPTED
+
+    h = CommandHandler(FakeCommander(), request_message=lambda *a: ACCEPTED,
+                       set_message_interval=lambda *a: ACCEPTED, get_message_interval=lambda *a: ACCEPTED)
+    arm = CommandRequest(400, (1.0, 0, 0, 0, 0, 0, 0), (245, 190))
+    disarm = CommandRequest(400, (0.0, 0, 0, 0, 0, 0, 0), (245, 190))
+    for t in (0.0, 0.5, 0.9):
+        assert h.handle(arm, t) == ACCEPTED
+    assert calls == ["arm"]
+    assert h.handle(arm, 2.5).ok and calls == ["arm", "arm"]        # outside the window: a new command
+    assert h.handle(disarm, 2.6).ok and h.handle(arm, 2.7).ok      # a different command ends the window
+    assert calls == ["arm", "arm", "disarm", "arm"]
+    other = CommandRequest(400, (1.0, 0, 0, 0, 0, 0, 0), (1, 191))
+    assert h.handle(other, 2.8).ok and calls[-1] == "arm" and len(calls) == 5
+    assert h.handle(CommandRequest(400, (NAN, 0, 0, 0, 0, 0, 0), (245, 190)), 3.0).result == 2
+    assert h.handle(CommandRequest(12345, (0,) * 7, (245, 190)), 3.0).result == 3
+    assert CommandDeduper.key(CommandRequest(1, (NAN,) * 7, (1, 1))) == CommandDeduper.key(
+        CommandRequest(1, (NAN,) * 7, (1, 1)))
+
+
+# ---- commander + kinematic vehicle --------------------------------------------------------------------------
+
+class Loop:
+    def __init__(self, **params):
+        self.params = ParamStore()
+        for k, v in params.items():
+            self.params.set(k, v, save=False)
+        self.vehicle = KinematicVehicle(PLANT, PROFILES.by_name("transit"))
+        self.c = Commander(self.params, PLANT)
+        self.t = 0.0
+
+    def run(self, seconds: float, feed=None):
+        for _ in range(int(round(seconds / 0.02))):
+            if feed is not None:
+                feed(self)
+            cmd = self.c.update(self.t, self.vehicle.state)
+            self.vehicle.step(0.02, cmd)
+            self.t += 0.02
+
+    def setpoint(self, x, y, z):
+        self.c.offboard_setpoint(OffboardSetpoint("trajectory", self.t, pos_ned_m=(x, y, z), yaw_rad=0.0))
+
+
+def test_takeoff_with_nan_altitude_uses_mis_takeoff_alt_then_loiters():
+    lp = Loop(MIS_TAKEOFF_ALT=2.0)
+    lp.run(0.5)
+    assert lp.c.arm() == ACCEPTED
+    assert lp.c.takeoff(None) == ACCEPTED and lp.c.mode == "AUTO.TAKEOFF"
+    lp.run(10.0)
+    assert lp.c.mode == "AUTO.LOITER"
+    assert lp.vehicle.state.pos_ned_m[2] == pytest.approx(-2.0, abs=0.2)
+    assert lp.c.landed_state() == 2
+
+
+@pytest.mark.parametrize("action, mode", [(0, "POSCTL"), (1, "ALTCTL"), (3, "AUTO.RTL"), (4, "AUTO.LAND"),
+                                          (5, "AUTO.LOITER")])
+def test_offboard_loss_triggers_the_configured_failsafe_after_com_of_loss_t(action, mode):
+    lp = Loop(COM_OBL_RC_ACT=action, COM_OF_LOSS_T=0.8)
+    lp.run(0.2)
+    lp.c.arm()
+    lp.c.takeoff(2.0)
+    lp.run(8.0)
+    assert lp.c.request_mode("OFFBOARD").result == 1           # not streaming yet
+    feed = lambda loop: loop.setpoint(1.0, 0.0, -2.0)           # noqa: E731
+    lp.run(0.5, feed)
+    assert lp.c.request_mode("OFFBOARD") == ACCEPTED
+    lp.run(3.0, feed)
+    assert lp.c.mode == "OFFBOARD"
+    t_stop = lp.t
+    while lp.c.mode == "OFFBOARD" and lp.t < t_stop + 5:
+        lp.run(0.02)
+    assert lp.c.mode == mode
+    assert 0.8 - 0.05 <= lp.t - t_stop <= 0.8 + 0.1
+    assert lp.c.failsafe_active
+    assert any("Failsafe" in tx.text for tx in lp.c.texts)
+
+
+def test_arming_refused_where_px4_refuses_it():
+    lp = Loop()
+    lp.run(0.2)
+    assert lp.c.request_mode("AUTO.RTL") == ACCEPTED
+    r = lp.c.arm()
+    assert r.result == 1 and "not armable" in r.text
+    assert lp.c.request_mode("AUTO.MISSION").result == 1        # no mission
+    assert lp.c.request_mode("ACRO").result == 3                 # a PX4 mode this vehicle does not fly
+    assert lp.c.request_mode("POSCTL") == ACCEPTED
+    assert lp.c.arm(force=False) == ACCEPTED
+    assert lp.c.disarm() == ACCEPTED
+
+
+@settings(max_examples=200, deadline=None)
+@given(start=st.tuples(*[st.floats(-20, 20)] * 3), target=st.tuples(*[st.floats(-20, 20)] * 3),
+       vxy=st.floats(0.05, 5), vz=st.floats(0.05, 3), acc=st.floats(0.1, 5))
+def test_auto_mode_legs_respect_speed_limits_and_arrive(start, target, vxy, vz, acc):
+    leg = Leg(start, target, vxy, vz, acc)
+    pos = start
+    for _ in range(200000):
+        pos, vel = leg.step(0.02)
+        assert math.hypot(vel[0], vel[1]) <= vxy + 1e-6
+        assert abs(vel[2]) <= vz + 1e-6
+        if leg.done:
+            break
+    assert leg.done
+    assert math.dist(pos, target) < 1e-6
