@@ -458,3 +458,21 @@ def test_a_non_finite_physics_state_is_never_returned():
     assert len(v.faults) == 1 and "non-finite" in v.faults[0]
     assert states[-1].pos_ned_m == pytest.approx((2.0, 1.0, -4.0), abs=0.1)
     assert states[-1].time_s > states[0].time_s
+
+
+def test_docking_push_with_commanded_acceleration_gives_that_force():
+    """Dock / Manipulate: touch the wall gently, then press along the normal with an acceleration
+    set-point; the contact force is mass x acceleration (bounded by the profile's acceleration)."""
+    v = hovering("cont3", at=(19.3, 0.0, -3.0), world=WORLD)
+    fly(v, pos_cmd(19.49, 0.0, -3.0), 4.0)
+    push = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, 0.0, -3.0),
+                         acc_ned_m_s2=(0.4, math.nan, math.nan))
+    s = fly(v, push, 5.0)[-1]
+    assert s.in_contact and s.collisions == 0
+    assert s.contact_force_n == pytest.approx(F450_AIRFRAME.mass_kg * 0.4, rel=0.15)
+    assert abs(s.pos_ned_m[1]) < 0.05 and abs(s.pos_ned_m[2] + 3.0) < 0.05
+    strong = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, 0.0, -3.0),
+                           acc_ned_m_s2=(5.0, math.nan, math.nan))
+    s = fly(v, strong, 3.0)[-1]
+    cont3_acc = PROFILES.by_name("cont3").max_acc_m_s2[0]
+    assert s.contact_force_n == pytest.approx(F450_AIRFRAME.mass_kg * cont3_acc, rel=0.15)
