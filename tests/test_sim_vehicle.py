@@ -476,3 +476,17 @@ def test_docking_push_with_commanded_acceleration_gives_that_force():
     s = fly(v, strong, 3.0)[-1]
     cont3_acc = PROFILES.by_name("cont3").max_acc_m_s2[0]
     assert s.contact_force_n == pytest.approx(F450_AIRFRAME.mass_kg * cont3_acc, rel=0.15)
+
+
+def test_wall_sliding_keeps_contact_against_friction():
+    """Slide along wall_a while pressing on it: contact all the way, no collision, friction felt
+    (the vehicle rolls into the slide to overcome it) and progress along the wall."""
+    v = hovering("cont3", at=(19.3, 0.0, -3.0), world=WORLD)
+    fly(v, pos_cmd(19.49, 0.0, -3.0), 4.0)
+    slide = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, math.nan, -3.0),
+                          vel_ned_m_s=(math.nan, 0.1, math.nan), acc_ned_m_s2=(0.4, math.nan, math.nan))
+    states = fly(v, slide, 10.0)
+    assert all(s.in_contact for s in states[25:]) and states[-1].collisions == 0
+    assert states[-1].pos_ned_m[1] > 0.3
+    assert 0.05 < states[-1].vel_ned_m_s[1] <= 0.12
+    assert states[-1].roll_rad > math.radians(0.5)        # leaning into the slide against friction
