@@ -7,7 +7,10 @@
 #   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), and ASV_CTRL_PROF (the profile index below).
 #
 # Each profile may override the yaw row with yaw_max_step_rad / yaw_max_rate_rad_s / yaw_max_acc_rad_s2 /
-# yaw_max_jerk_rad_s3.  Velocity / acceleration / jerk are per axis [x (north), y (east), z (down)].
+# yaw_max_jerk_rad_s3.  Velocity / acceleration / jerk are per axis [x (north), y (east), z (down)];
+# the simulated autopilot applies the horizontal speed along the direction of travel (a norm limit, as
+# PX4's MPC_XY_VEL_MAX), accelerations per axis, and caps jerk at 10 m/s^3 (what this airframe's
+# attitude loop can follow; the seed's 500-2000 m/s^3 are in effect unlimited).
 profiles:
   # --- asv addition, NOT in the seed's table: a faster profile for transit flight in known free space.
   - name: transit
