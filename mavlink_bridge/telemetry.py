@@ -165,7 +165,7 @@ class Telemetry:
             volt = volt if volt is not None else old.voltage_v
             cur = cur if cur is not None else old.current_a
             rem = rem if rem is not None else old.remaining
-        self._set(health=health, battery=Battery(volt, cur, rem))
+        self._set(health=health, battery=Battery(volt, cur, rem), sys_status_time_s=self.conn.clock.now_s())
 
     def _on_battery_status(self, m) -> None:
         if not self._from_autopilot(m) or m.id != 0:
@@ -183,8 +183,9 @@ class Telemetry:
             ls = LandedState(m.landed_state)
         except ValueError:
             ls = LandedState.UNKNOWN
-        if ls != self.state.landed_state:
-            self._set(landed_state=ls)
+        changed = ls != self.state.landed_state
+        self._set(landed_state=ls, landed_state_time_s=self.conn.clock.now_s())
+        if changed:
             self.conn.emit(EventKind.LANDED_STATE, landed_state=ls.name)
 
     def _on_distance_sensor(self, m) -> None:

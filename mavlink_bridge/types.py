@@ -180,6 +180,8 @@ class VehicleStateView:
     distance_sensor_m: float | None = None
     distance_sensor_time_s: float | None = None
     health: Health = field(default_factory=Health)
+    sys_status_time_s: float | None = None     # when health/battery (SYS_STATUS) last arrived
+    landed_state_time_s: float | None = None   # when EXTENDED_SYS_STATE last arrived
     status_texts: tuple[StatusText, ...] = ()   # the most recent ones, oldest first (bounded)
     link_ok: bool = False
     autopilot_sysid: int = 0

@@ -261,8 +261,17 @@ def test_autopilot_restart_is_a_link_loss_then_reconnect(tmp_path):
             second = launch(2)
             try:
                 await s.wait_for(lambda st: st.link_ok, 20)
-                await s.wait_for(lambda st: st.health.all_ok, 20)
-                await s.action.arm()
+                t_back = s.clock.now_s()
+                # the state kept from before the loss is stale: wait for the new process's own reports
+                await s.wait_for(lambda st: st.health.all_ok and (st.landed_state_time_s or 0) > t_back
+                                 and st.landed_state == LandedState.ON_GROUND, 20)
+                for _ in range(40):                      # a freshly booted vehicle may not be armable yet
+                    try:
+                        await s.action.arm()
+                        break
+                    except CommandError as exc:
+                        assert exc.result_name == "TEMPORARILY_REJECTED", exc
+                        await asyncio.sleep(0.5)
                 await s.wait_for(lambda st: st.armed, 10)
                 await s.action.disarm()
                 kinds = [e.kind for e in events]
