@@ -239,3 +239,55 @@ def test_asv_sim_process_frames_reveal_an_unknown_crate(tmp_path):
     assert crate_cells(occ) >= 50, crate_cells(occ)
     # the air between the vehicle and the crate is known free
     assert np.all(m.state_at(np.array([[1.5, 0.0, -0.4], [2.5, 0.0, -0.5], [3.0, 0.3, -0.6]])) == CellState.FREE)
+
+
+@pytest.mark.scenario
+def test_flying_asv_sim_past_the_plant_maps_the_wall_and_the_unknown_pallets(tmp_path):
+    """Arm, take off and fly `asv sim` north over MAVLink; its camera frames, over zenoh, build the map
+    (starting from nothing) of wall_a ahead and of the pallet stack that no prior knows."""
+    from mapper.world import ned_to_geodetic
+    from tests.simproc import MavClient, start_sim
+
+    world = load_world(CONFIGS / "worlds" / "plant.yaml")
+    m = OccupancyMap.from_world(world)
+    nan = float("nan")
+    with start_sim(tmp_path, speed=2.0, camera=True, extra_args=["--vehicle-id", VID]) as sim:
+        s = session(connect=(sim.zenoh_endpoint,))
+        c = MavClient(sim.api_port)
+        try:
+            async def main():
+                comp = MappingComponent(s, VID, m, Clock(), summary_period_s=0.5)
+                async with asyncio.TaskGroup() as tg:
+                    await comp.start(tg)
+
+                    def fly():
+                        assert c.set_param("MIS_TAKEOFF_ALT", 3.0) == pytest.approx(3.0)
+                        assert c.command(400, 1) == 0                      # arm
+                        assert c.command(22, *[nan] * 7) == 0             # take off
+                        c.wait_mode("AUTO.LOITER", timeout_s=60)
+                        lat, lon, _ = ned_to_geodetic(world.origin, 15.0, 0.0, 0.0)
+                        assert c.command_int(192, 6, -1, 1, 0, nan, int(lat * 1e7), int(lon * 1e7), 3.0) == 0
+                        c.wait_position(lambda p: abs(p.x - 15.0) < 0.4 and abs(p.y) < 0.4, timeout_s=90)
+
+                    await asyncio.to_thread(fly)
+                    n = comp.stats()["frames_integrated"]
+                    await wait_for(lambda: comp.stats()["frames_integrated"] >= n + 3, timeout_s=90.0)
+                    stats = comp.stats()
+                    await comp.stop()
+                return stats
+
+            stats = asyncio.run(asyncio.wait_for(main(), 240))
+        finally:
+            c.close()
+            s.close()
+    assert stats["frames_integrated"] >= 5
+    occ = m.occupied_centers_ned_m()
+    wall = np.abs(world.object("wall_a").signed_distance_m(occ)) <= 0.3
+    assert np.count_nonzero(wall) >= 300, np.count_nonzero(wall)
+    pallets = (np.abs(world.object("pallet_stack").signed_distance_m(occ)) <= 0.2) & (occ[:, 2] < -0.3)
+    assert np.count_nonzero(pallets) >= 30, np.count_nonzero(pallets)
+    # the air the vehicle flew through is known free
+    path = np.array([[x, 0.0, -3.0] for x in np.arange(4.0, 12.0, 1.0)])
+    print(f"frames {stats['frames_integrated']} drops {stats['drops']} wall cells {np.count_nonzero(wall)} "
+          f"pallet cells {np.count_nonzero(pallets)} path free {np.mean(m.state_at(path) == CellState.FREE):.2f}")
+    assert np.mean(m.state_at(path) == CellState.FREE) >= 0.9
