@@ -157,7 +157,7 @@ def test_link_loss_reported_then_reconnected_and_flight_carries_on(tmp_path):
             proxy.cut = True
             await s.wait_for(lambda st: not st.link_ok, 10)
             assert s.state.armed and s.state.mode == "AUTO.LOITER"      # last known state kept
-            await asyncio.sleep(2.0)
+            await asyncio.sleep(1.0)
             proxy.cut = False
             await s.wait_for(lambda st: st.link_ok, 10)
             kinds = [e.kind for e in events]

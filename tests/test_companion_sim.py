@@ -17,7 +17,7 @@ from tests.conftest import ROOT
 from tests.simproc import start_sim
 from tests.test_companion_process import operator_session, start_companion, wait_until
 
-SPEED = 3.0
+SPEED = 4.0
 
 
 def op(cp, *args, timeout_s=60) -> dict:
