@@ -117,3 +117,38 @@ def test_timesync_estimates_offset_and_rtt():
     n, rtt, offset = run(main())
     # the responder's clock is time.monotonic(), the bridge's default clock too: offset ~ 0
     assert n >= 3 and 0 < rtt < 0.5 and abs(offset) < 0.25e9
+
+
+def test_serial_link_over_a_pty_and_bad_device_is_a_clear_error(tmp_path):
+    """A pseudo-terminal stands in for a serial port (the only serial device a test machine has)."""
+    import pytest
+
+    from mavlink_bridge.errors import LinkError
+    from mavlink_bridge.links import SerialLink
+
+    master, slave = os.openpty()
+    name = os.ttyname(slave)
+
+    async def main():
+        link = SerialLink(parse_link_url(f"serial://{name}:921600"))
+        got = []
+        await link.open(got.append)
+        link.send(b"\xfd ping")
+        await asyncio.sleep(0.1)
+        assert os.read(master, 100) == b"\xfd ping"
+        os.write(master, b"pong")
+        await asyncio.sleep(0.1)
+        assert b"".join(got) == b"pong"
+        await link.close()
+        with pytest.raises(LinkError, match="cannot open"):
+            await SerialLink(parse_link_url(f"serial://{tmp_path}/nope:57600")).open(got.append)
+        plain = tmp_path / "plain"
+        plain.write_text("x")
+        with pytest.raises(LinkError, match="not a usable serial port"):
+            await SerialLink(parse_link_url(f"serial://{plain}:57600")).open(got.append)
+
+    try:
+        run(main())
+    finally:
+        os.close(master)
+        os.close(slave)
