@@ -188,3 +188,27 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
         assert {"HEARTBEAT", "COMMAND_LONG", "COMMAND_ACK"} <= types
         ours = [rec for rec in recs if rec.msg.get_type() == "HEARTBEAT" and rec.msg.get_srcComponent() == 191]
         assert ours and ours[0].msg.type == 18           # MAV_TYPE_ONBOARD_CONTROLLER
+
+
+def test_companion_signing_from_config(tmp_path):
+    """Signing configured in the YAML (key file, persisted timestamp) against a signing responder."""
+    from mavlink_bridge.responder import Responder
+    from mavlink_bridge.signing import key_from_passphrase
+
+    key = key_from_passphrase("fleet key")
+    (tmp_path / "fleet.key").write_text(key.hex())
+    cfg = tmp_path / "signed.yaml"
+    cfg.write_text("bridge:\n  signing:\n    enabled: true\n    key_file: fleet.key\n    timestamp_file: sig.ts\n")
+    port = free_udp_port()
+    with Responder(port, signing_key=key) as r:
+        with start_companion(tmp_path, f"udpin://127.0.0.1:{port}", config=cfg) as cp:
+            with operator_session(cp.zenoh_endpoint) as s:
+                rep = query(s, f"asv/{cp.vehicle_id}/cmd/arm")
+                assert rep["accepted"] is True and r.armed and r.log.rejected == 0
+            assert cp.stop() == 0
+    assert int((cp.run_dir.parent / "sig.ts").read_text()) > 0
+    cfg.write_text("bridge:\n  signing:\n    enabled: true\n    key_file: fleet.key\n    unsigned_whitelist: [NOPE]\n")
+    r2 = subprocess.run([sys.executable, "-m", "asv", "companion", "--config", str(cfg), "--run-dir",
+                         str(tmp_path / "r2"), "--no-zenoh", "--autopilot", f"udpin://127.0.0.1:{free_udp_port()}"],
+                        cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r2.returncode == 2 and "NOPE" in r2.stderr
