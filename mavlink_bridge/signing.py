@@ -104,7 +104,31 @@ class Signing:
         mav.signing.sign_outgoing = True
         mav.signing.timestamp = self.initial_timestamp()
         mav.signing.allow_unsigned_callback = self._allow_unsigned
+        # pymavlink 2.4.50 records a stream's timestamp before it checks the signature, so one forged
+        # packet with a far-future timestamp would lock the real sender out; check the hash first.
+        mav.check_signature = lambda msgbuf, src_sys, src_comp: self._check_signature(mav, msgbuf, src_sys, src_comp)
         self._mav = mav
+
+    def _check_signature(self, mav, msgbuf: bytearray, src_sys: int, src_comp: int) -> bool:
+        sig = mav.signing
+        h = hashlib.sha256()
+        h.update(sig.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        link_id = msgbuf[-13]
+        tlow, thigh = mav.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        key = (link_id, src_sys, src_comp)
+        last = sig.stream_timestamps.get(key)
+        if last is not None:
+            if timestamp <= last:            # replay, or a reordered old packet
+                return False
+        elif timestamp + 6000 * 1000 < sig.timestamp:   # a new stream more than a minute behind us
+            return False
+        sig.stream_timestamps[key] = timestamp
+        sig.timestamp = max(sig.timestamp, timestamp)
+        return True
 
     def _allow_unsigned(self, mav, msg_id: int) -> bool:
         # pymavlink asks this both for unsigned packets and for packets whose signature or timestamp

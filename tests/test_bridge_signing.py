@@ -132,13 +132,17 @@ def test_replayed_packets_refused(tmp_path):
             bad = bytearray(out[-1])
             bad[12] ^= 0x20
             sock.sendto(bytes(bad), ("127.0.0.1", port))
+            # a forged packet (wrong key) with a far-future timestamp must not lock the real sender out
+            forger, fout = _peer_packets(OTHER, 1, now + 10**12)
+            forger.send(forger.statustext_encode(4, b"forged"))
+            sock.sendto(fout[-1], ("127.0.0.1", port))
             mav.send(mav.statustext_encode(4, b"later"))
             sock.sendto(out[-1], ("127.0.0.1", port))
             await sysm.wait_for(lambda s: any(t.text == "later" for t in s.status_texts), 3)
             texts = [t.text for t in sysm.state.status_texts]
-            assert texts.count("fresh") == 1 and "replayed" not in texts
+            assert texts.count("fresh") == 1 and "replayed" not in texts and "forged" not in texts
             assert not any("amper" in t or "AMPER" in t.upper() for t in texts)   # tampered one refused
-            assert sig.refused >= refused0 + 2
+            assert sig.refused >= refused0 + 3
         finally:
             await sysm.close()
 
