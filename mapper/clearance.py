@@ -78,8 +78,10 @@ class ClearanceField:
         occ = occupied_of(read)
         inner = tuple(slice(int(a - c), int(b - c) + 1) for a, b, c in zip(w_lo, w_hi, r_lo))
         if occ.any():
-            d2 = edt_squared_cells(np.ascontiguousarray(occ), self._margin)
-            code = _encode(d2[inner], self.res, self.cap_m, self.quantum_m)
+            lo = np.array([sl.start for sl in inner], np.int64)
+            hi = np.array([sl.stop for sl in inner], np.int64)
+            d2 = edt_squared_cells(np.ascontiguousarray(occ), self._margin, lo, hi)
+            code = _encode(d2, self.res, self.cap_m, self.quantum_m)
         else:
             code = np.full(tuple(int(b - a) + 1 for a, b in zip(w_lo, w_hi)), _CAP_CODE, dtype=np.uint8)
         self._grid.reshape(self.shape)[tuple(slice(int(a), int(b) + 1) for a, b in zip(w_lo, w_hi))] = code
@@ -119,74 +121,91 @@ def _dt1d(f, n, out, v, z):
         out[q] = dq * dq + f[v[k]]
 
 
-@njit(cache=True, nogil=True)
-def edt_squared_cells(occ, cap_cells):
+def edt_squared_cells(occ, cap_cells, lo=None, hi=None):
     """Squared distance (in cells²) from every cell of the 3D boolean grid to the nearest True cell.
 
     Distances beyond ``cap_cells`` are not needed exactly: lines are seeded with (cap + 1)² so that the
-    result is exact below the cap and at least the cap above it.
+    result is exact below the cap and at least the cap above it.  With ``lo``/``hi`` (cell indices,
+    ``hi`` exclusive) only that window is returned, and each pass only computes what the later passes
+    need of it (the z pass keeps the window's z, the y pass its y and z), so padding costs less.
     """
+    shape = np.asarray(occ.shape)
+    lo = np.zeros(3, np.int64) if lo is None else np.asarray(lo, np.int64)
+    hi = shape.astype(np.int64) if hi is None else np.asarray(hi, np.int64)
+    return _edt_window(occ, int(cap_cells), lo, hi)
+
+
+@njit(cache=True, nogil=True)
+def _edt_window(occ, cap_cells, lo, hi):
     nx, ny, nz = occ.shape
+    x0, y0, z0 = lo[0], lo[1], lo[2]
+    wx, wy, wz = hi[0] - x0, hi[1] - y0, hi[2] - z0
     big = float((cap_cells + 1) * (cap_cells + 1))
-    d = np.empty((nx, ny, nz), np.float32)
-    # pass 1 along z: 1D distance to the nearest occupied cell of a binary line, two sweeps
+    # pass 1 along z (every column of the box; z kept for the window only): distance along a binary line
+    d1 = np.empty((nx, ny, wz), np.float32)
+    col = np.empty(nz, np.float64)
     for i in range(nx):
         for j in range(ny):
             last = -1
             for k in range(nz):
                 if occ[i, j, k]:
                     last = k
-                    d[i, j, k] = 0.0
+                    col[k] = 0.0
                 elif last >= 0:
                     dd = k - last
-                    d[i, j, k] = min(float(dd * dd), big)
+                    col[k] = min(float(dd * dd), big)
                 else:
-                    d[i, j, k] = big
+                    col[k] = big
             last = -1
             for k in range(nz - 1, -1, -1):
                 if occ[i, j, k]:
                     last = k
                 elif last >= 0:
                     dd = last - k
-                    if dd * dd < d[i, j, k]:
-                        d[i, j, k] = float(dd * dd)
+                    if dd * dd < col[k]:
+                        col[k] = float(dd * dd)
+            for k in range(wz):
+                d1[i, j, k] = col[z0 + k]
     m = max(nx, ny, nz)
     f = np.empty(m, np.float64)
     out = np.empty(m, np.float64)
     v = np.empty(m, np.int64)
     z = np.empty(m + 1, np.float64)
-    # pass 2 along y; lines with no obstacle within the cap stay at the cap (most of the open air)
+    # pass 2 along y (all x; y kept for the window); lines with no obstacle within the cap stay at it
+    d2 = np.empty((nx, wy, wz), np.float32)
     for i in range(nx):
-        for k in range(nz):
-            lo = big
+        for k in range(wz):
+            low = big
             for j in range(ny):
-                f[j] = d[i, j, k]
-                lo = min(lo, f[j])
-            if lo >= big:
+                f[j] = d1[i, j, k]
+                low = min(low, f[j])
+            if low >= big:
+                for j in range(wy):
+                    d2[i, j, k] = big
                 continue
             _dt1d(f, ny, out, v, z)
-            for j in range(ny):
-                d[i, j, k] = out[j]
-    # pass 3 along x, one (x, z) slab per y through a small transposed buffer (stays in cache)
-    buf = np.empty((nz, nx), np.float64)
-    for j in range(ny):
+            for j in range(wy):
+                d2[i, j, k] = out[y0 + j]
+    # pass 3 along x over the window's (y, z), one slab per y through a small transposed buffer
+    d3 = np.empty((wx, wy, wz), np.float32)
+    buf = np.empty((wz, nx), np.float64)
+    for j in range(wy):
         for i in range(nx):
-            for k in range(nz):
-                buf[k, i] = d[i, j, k]
-        for k in range(nz):
+            for k in range(wz):
+                buf[k, i] = d2[i, j, k]
+        for k in range(wz):
             line = buf[k]
-            lo = big
+            low = big
             for i in range(nx):
-                lo = min(lo, line[i])
-            if lo >= big:
-                continue
-            _dt1d(line, nx, out, v, z)
-            for i in range(nx):
-                line[i] = out[i]
-        for i in range(nx):
-            for k in range(nz):
-                d[i, j, k] = buf[k, i]
-    return d
+                low = min(low, line[i])
+            if low < big:
+                _dt1d(line, nx, out, v, z)
+                for i in range(nx):
+                    line[i] = out[i]
+        for i in range(wx):
+            for k in range(wz):
+                d3[i, j, k] = buf[k, x0 + i]
+    return d3
 
 
 def _encode(d2_cells: np.ndarray, res: float, cap_m: float, quantum_m: float) -> np.ndarray:
