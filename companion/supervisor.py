@@ -102,6 +102,7 @@ class SupervisorConfig:
     land_timeout_s: float = 120.0
     max_catch_up_cycles: int = 5        # a late loop steps the reference up to this many cycles at once
     geofence_ned_m: tuple | None = None  # ((min n, e, d), (max n, e, d)) or None
+    feed_acceleration: bool = True      # send the reference's acceleration as feed-forward
 
     def __post_init__(self) -> None:
         for k in ("dt_s", "error_fail_factor", "error_grace_s", "settle_timeout_s", "timeout_factor",
@@ -252,14 +253,14 @@ class Execution:
         return Progress(self.name, now_s, frac, err, self.gen.limits.profile_name)
 
 
-def setpoint_of(s: TrajectorySample):
+def setpoint_of(s: TrajectorySample, *, acceleration: bool = True):
     """A bridge ``Setpoint`` from a sample: position with velocity and acceleration feed-forward, yaw.
 
     (The bridge's Setpoint takes yaw or yaw rate, not both; the reference's yaw is sent.)
     """
     from mavlink_bridge.types import Setpoint
     return Setpoint(pos_ned_m=tuple(s.pos_ned_m), vel_ned_m_s=tuple(s.vel_ned_m_s),
-                    acc_ned_m_s2=tuple(s.acc_ned_m_s2), yaw_rad=float(s.yaw_rad))
+                    acc_ned_m_s2=tuple(s.acc_ned_m_s2) if acceleration else None, yaw_rad=float(s.yaw_rad))
 
 
 @dataclass(slots=True)
@@ -338,7 +339,7 @@ class PrimitiveSupervisor:
         log.info("primitive %s: %s %s", result.primitive, result.status.value, result.message)
 
     def _feed(self, s: TrajectorySample) -> None:
-        self.system.offboard.feed(setpoint_of(s))
+        self.system.offboard.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration))
         self._ref = s.state() if self._running is None else self._running.execution.gen.state
         self.fed += 1
         if self.setpoints is not None:
@@ -404,6 +405,12 @@ class PrimitiveSupervisor:
         try:
             choice = self.control.select(demand, mode, profile=profile)
             st = self.system.state
+            # geometry first (NaN, geofence, circles), whatever the vehicle is doing
+            probe = self._measured_state() if st.position_ned_m is not None else TrajectoryState((0.0, 0.0, 0.0))
+            probe_items = plan_items(prim, probe)
+            if probe_items:
+                TrajectoryGenerator(choice.limits, self.cfg.dt_s, start=probe,
+                                    geofence_ned_m=self.cfg.geofence_ned_m).validate(probe_items)
             if isinstance(prim, TakeOff) and not (st.armed and st.in_air):
                 items = plan_items(prim, self._measured_state())
                 gen0 = TrajectoryGenerator(choice.limits, self.cfg.dt_s, geofence_ned_m=self.cfg.geofence_ned_m)
@@ -458,7 +465,7 @@ class PrimitiveSupervisor:
             # the stream starts on the reference's current state; OFFBOARD needs a fresh stream first
             s0 = ex.gen.sample_at(ex.gen.time_s)
             self._hold = s0
-            self.system.offboard.feed(setpoint_of(s0))
+            self.system.offboard.feed(setpoint_of(s0, acceleration=self.cfg.feed_acceleration))
             await self.start()
             self._seen_offboard = False
             try:

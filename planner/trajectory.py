@@ -542,6 +542,11 @@ class TrajectoryGenerator:
         return k, [c.spec for c in self._segs[k:] if c.spec is not None]
 
     # ------------------------------------------------------------------- API
+    def validate(self, items: Sequence) -> None:
+        """Check ``items`` (finite, inside the geofence, arcs inside too) without changing anything."""
+        if not self._specs_from(items, self._state.yaw_rad):
+            raise MotionError("waypoints: at least one is needed")
+
     def set_waypoints(self, items: Sequence) -> None:
         """Fly to (through) ``items`` — ``Waypoint``s, 3-tuples or ``ArcPath``s — from the current state,
         replacing whatever was planned (ReplanFlyLinearTo).  Validates everything before changing anything."""

@@ -1,0 +1,192 @@
+"""The Primitive Supervisor and Control Manager flying ``asv sim`` (its own process, real UDP MAVLink
+through mavlink_bridge): FlyLinearTo through several waypoints, FlyCircular and FlyArc with each
+controller profile, tracking error within the profile's e_max; a profile change in flight without a
+setpoint jump (and the autopilot's parameters switched); brake preemption; bad input refused before
+anything moves."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+import pytest
+
+from companion.clock import ScaledClock
+from companion.control_manager import (ControlManager, OperativeMode, SegmentDemand, default_profiles_path,
+                                       load_control_profiles)
+from companion.supervisor import PrimitiveStatus, PrimitiveSupervisor, SupervisorConfig
+from mapper.world import load_world
+from mavlink_bridge import System
+from planner.motion_types import ArcPath
+from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, Land, TakeOff, circle_through
+from tests.conftest import CONFIGS
+from tests.simproc import start_sim
+
+SPEED = 4.0
+TABLE = load_control_profiles(default_profiles_path())
+WORLD = load_world(CONFIGS / "worlds" / "plant.yaml")
+FENCE = (tuple(WORLD.bounds_min_ned_m), tuple(WORLD.bounds_max_ned_m))
+ALT = 2.0
+
+
+def run(coro, timeout_s=240):
+    return asyncio.run(asyncio.wait_for(coro, timeout_s))
+
+
+async def connect(sim):
+    clock = ScaledClock(SPEED)
+    s = await System.connect(sim.api_url, clock=clock, timeout_s=30)
+    await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
+    cm = ControlManager(TABLE, s.params)
+    sup = PrimitiveSupervisor(s, clock, cm, SupervisorConfig(geofence_ned_m=FENCE))
+    sup.setpoints = []
+    return s, cm, sup
+
+
+def assert_continuous(samples, vmax, amax, dt):
+    """Consecutive setpoints: no jump in position, velocity or acceleration beyond what the limits allow
+    over the cycles between them (the loop may step several cycles at once when late)."""
+    for a, b in zip(samples[:-1], samples[1:]):
+        n = max(1, round((b.time_s - a.time_s) / dt))
+        for k in range(3):
+            assert abs(b.pos_ned_m[k] - a.pos_ned_m[k]) <= vmax * n * dt * 1.001 + 1e-6, (a, b)
+            assert abs(b.vel_ned_m_s[k] - a.vel_ned_m_s[k]) <= amax * n * dt * 1.001 + 1e-6, (a, b)
+
+
+@pytest.mark.scenario
+@pytest.mark.parametrize("profile", ["cont1", "cont2", "cont3"])
+def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
+    k = {"cont1": 1.2, "cont2": 0.6, "cont3": 0.3}[profile]
+    e_max = TABLE.by_name(profile).e_max_m
+
+    async def main(sim):
+        s, cm, sup = await connect(sim)
+        try:
+            r = await sup.execute(TakeOff(ALT), profile=profile)
+            assert r.ok, r
+            results = []
+            results.append(await sup.execute(FlyLinearTo([(k, 0, -ALT), (k, k, -ALT), (0, k, -ALT - 0.3 * k),
+                                                          (0, 0, -ALT)]), profile=profile))
+            results.append(await sup.execute(FlyCircular((0, 0, -ALT), (k, k, -ALT), (0, 2 * k, -ALT)),
+                                             profile=profile))
+            s2 = math.sqrt(0.5)
+            results.append(await sup.execute(FlyArc((0, 0, -ALT), (2 * k, 0, -ALT), (k - k * s2, -k * s2, -ALT)),
+                                             profile=profile))
+            assert await s.params.get("ASV_CTRL_PROF") == TABLE.by_name(profile).index
+            await sup.stop()
+            return results, list(sup.setpoints)
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        results, sps = run(main(sim))
+    for r in results:
+        assert r.status is PrimitiveStatus.SUCCEEDED, r
+        assert r.profile == profile
+        assert r.max_tracking_error_m <= e_max, (r.primitive, r.max_tracking_error_m, e_max)
+    lim = TABLE.by_name(profile)
+    assert_continuous(sps, max(lim.max_vel_m_s), max(lim.max_acc_m_s2), 0.02)
+
+
+@pytest.mark.scenario
+def test_profile_change_in_flight_gives_no_setpoint_jump(tmp_path):
+    async def main(sim):
+        s, cm, sup = await connect(sim)
+        try:
+            assert (await sup.execute(TakeOff(ALT), profile="cont1")).ok
+            fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(3, 0, -ALT), (3, 1, -ALT)]), profile="cont1"))
+            await sup.clock.sleep(3.0)                 # cruising at cont1's speed
+            n_before = len(sup.setpoints)
+            switch = sup.switch_profile("cont3")
+            res = await fly
+            await switch
+            prof = await s.params.get("ASV_CTRL_PROF")
+            vmax = await s.params.get("MPC_XY_VEL_MAX")
+            await sup.stop()
+            return res, list(sup.setpoints), n_before, prof, vmax
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        res, sps, n_before, prof, vmax = run(main(sim))
+    assert res.status is PrimitiveStatus.SUCCEEDED, res
+    assert prof == 3 and vmax == pytest.approx(0.1)
+    c1 = TABLE.by_name("cont1")
+    assert_continuous(sps, max(c1.max_vel_m_s), max(c1.max_acc_m_s2), 0.02)
+    speeds = [math.hypot(*s.vel_ned_m_s[:2]) for s in sps]
+    assert max(speeds[:n_before]) > 0.4                     # it was cruising at cont1's speed
+    assert max(speeds[-len(speeds) // 4:]) <= 0.1 * 0.97 + 1e-6   # and ends at cont3's
+
+
+@pytest.mark.scenario
+def test_brake_preempts_a_flight_and_stops_within_the_bound(tmp_path):
+    async def main(sim):
+        s, cm, sup = await connect(sim)
+        try:
+            assert (await sup.execute(TakeOff(ALT), profile="cont1")).ok
+            fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(4, 0, -ALT)]), profile="cont1"))
+            await sup.clock.sleep(3.0)
+            ref = sup._running.execution.gen.state
+            brake = await sup.brake()
+            flown = await fly
+            await sup.clock.sleep(2.0)
+            pos = s.state.position_ned_m
+            await sup.stop()
+            return ref, brake, flown, pos
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        ref, brake, flown, pos = run(main(sim))
+    assert flown.status is PrimitiveStatus.PREEMPTED and brake.status is PrimitiveStatus.SUCCEEDED
+    lim = ControlManager(TABLE).select(None, profile="cont1").limits
+    from planner.trajectory import brake_bound
+    bound = brake_bound(ref, lim)
+    assert pos[0] < 4.0 - 1.0                                        # it did not fly on to the target
+    assert abs(pos[0] - ref.pos_ned_m[0]) <= bound.distance_ned_m[0] + 0.5 + lim.e_max_m  # + reference lag
+
+
+@pytest.mark.scenario
+def test_bad_input_is_refused_before_anything_moves(tmp_path):
+    async def main(sim):
+        s, cm, sup = await connect(sim)
+        out = {}
+        try:
+            # on the ground: geometry errors are found before the vehicle state is even considered
+            out["nan_on_ground"] = await sup.execute(FlyLinearTo([(1, 0, -2)]), SegmentDemand(e_max_m=0.01))
+            out["fence_on_ground"] = await sup.execute(FlyLinearTo([(100, 0, -2)]))
+            assert s.offboard.sent == 0 and not s.state.armed
+            assert (await sup.execute(TakeOff(ALT), profile="cont2")).ok
+            assert (await sup.execute(FlyLinearTo([(0.5, 0, -ALT)]), profile="cont2")).ok
+            here = s.state.position_ned_m
+            n_sp = len(sup.setpoints)
+            switches = len(cm.switches)
+            out["fence"] = await sup.execute(FlyLinearTo([(0.5, 0, -ALT), (0.5, 60, -ALT)]))
+            out["profile"] = await sup.execute(FlyLinearTo([(1, 0, -ALT)]), profile="cont9")
+            out["demand"] = await sup.execute(FlyLinearTo([(1, 0, -ALT)]), SegmentDemand(e_max_m=0.05))
+            out["mode"] = await sup.execute(FlyLinearTo([(1, 0, -ALT)]), mode="hovering")
+            out["circle_fence"] = await sup.execute(FlyCircular((0.5, 0, -ALT), (30, 30, -ALT), (60, 0, -ALT)))
+            with pytest.raises(Exception, match="collinear"):
+                FlyCircular((0, 0, -ALT), (1, 0, -ALT), (2, 0, -ALT))
+            with pytest.raises(Exception, match="must be finite"):
+                FlyLinearTo([(1, math.nan, -ALT)])
+            await sup.clock.sleep(2.0)
+            held = sup.setpoints[n_sp:]
+            after = s.state.position_ned_m
+            await sup.stop()
+            return out, here, after, held, switches, len(cm.switches)
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED) as sim:
+        out, here, after, held, sw0, sw1 = run(main(sim))
+    assert out["nan_on_ground"].status is PrimitiveStatus.BAD_INPUT      # no profile meets e_max 0.01
+    assert out["fence_on_ground"].status is PrimitiveStatus.BAD_INPUT and "geofence" in out["fence_on_ground"].message
+    for key in ("fence", "profile", "demand", "mode", "circle_fence"):
+        assert out[key].status is PrimitiveStatus.BAD_INPUT, (key, out[key])
+    assert "cont9" in out["profile"].message and "e_max" in out["demand"].message
+    # nothing moved: the held setpoint never changed, no profile switch, the vehicle stayed put
+    assert held and all(h.pos_ned_m == held[0].pos_ned_m for h in held)
+    assert sw1 == sw0
+    assert math.dist(here, after) < TABLE.by_name("cont2").e_max_m
