@@ -248,7 +248,10 @@ class MappingComponent:
             "last_latency_ms": round(self._last_latency_s * 1e3, 2),
             "last_change": None if ch is None or ch.empty else {
                 "version": ch.version, "dirty_min_ned_m": list(ch.dirty_min_ned_m),
-                "dirty_max_ned_m": list(ch.dirty_max_ned_m), "n_changed": ch.n_changed},
+                "dirty_max_ned_m": list(ch.dirty_max_ned_m), "n_changed": ch.n_changed,
+                "n_became_occupied": ch.n_became_occupied,
+                "occupied_min_ned_m": None if ch.occupied_min_ned_m is None else list(ch.occupied_min_ned_m),
+                "occupied_max_ned_m": None if ch.occupied_max_ned_m is None else list(ch.occupied_max_ned_m)},
             "snapshots_served": self.snapshots_served,
         })
         return s

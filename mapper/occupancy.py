@@ -264,22 +264,29 @@ class OccupancyMap:
             if version >= self._version:
                 return MapChange(self._version, None, None)
             if not self._history or self._history[0].version > version + 1:
-                return MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()),
-                                 n_changed=-1)
+                return self._whole_map_change()
             lo = np.full(3, np.inf)
             hi = np.full(3, -np.inf)
+            olo = np.full(3, np.inf)
+            ohi = np.full(3, -np.inf)
             n = occ = free = 0
             for ch in self._history:
                 if ch.version <= version or ch.empty:
                     continue
                 lo = np.minimum(lo, ch.dirty_min_ned_m)
                 hi = np.maximum(hi, ch.dirty_max_ned_m)
-                n += ch.n_changed
+                if ch.occupied_min_ned_m is not None:
+                    olo = np.minimum(olo, ch.occupied_min_ned_m)
+                    ohi = np.maximum(ohi, ch.occupied_max_ned_m)
+                n += ch.n_changed if ch.n_changed > 0 else 0
                 occ += ch.n_became_occupied
                 free += ch.n_became_free
-            if n == 0:
+            if not np.all(np.isfinite(lo)):
                 return MapChange(self._version, None, None)
-            return MapChange(self._version, tuple(lo.tolist()), tuple(hi.tolist()), n, occ, free)
+            has_occ = bool(np.all(np.isfinite(olo)))
+            return MapChange(self._version, tuple(lo.tolist()), tuple(hi.tolist()), n, occ, free,
+                             occupied_min_ned_m=tuple(olo.tolist()) if has_occ else None,
+                             occupied_max_ned_m=tuple(ohi.tolist()) if has_occ else None)
 
     # ---------------------------------------------------------------- updates
     def _record(self, flat: np.ndarray, old: np.ndarray, n_rays: int, n_hits: int) -> MapChange:
@@ -305,11 +312,17 @@ class OccupancyMap:
             if np.any(occ_changed):
                 oj = ijk[occ_changed]
                 self._clear.mark_dirty(oj.min(axis=0), oj.max(axis=0))
+            became_occ = (nw == CellState.OCCUPIED) & (o != CellState.OCCUPIED)
+            occ_lo = occ_hi = None
+            if np.any(became_occ):
+                oj = ijk[became_occ]
+                occ_lo = tuple((self._bmin + oj.min(axis=0) * self._res).tolist())
+                occ_hi = tuple((self._bmin + (oj.max(axis=0) + 1) * self._res).tolist())
             ch = MapChange(self._version, tuple((self._bmin + i0 * self._res).tolist()),
                            tuple((self._bmin + (i1 + 1) * self._res).tolist()), int(len(cflat)),
-                           int(np.count_nonzero((nw == CellState.OCCUPIED) & (o != CellState.OCCUPIED))),
+                           int(np.count_nonzero(became_occ)),
                            int(np.count_nonzero((nw == CellState.FREE) & (o != CellState.FREE))),
-                           n_rays, n_hits)
+                           n_rays, n_hits, occ_lo, occ_hi)
         self._history.append(ch)
         self._last_change = ch
         return ch
@@ -387,7 +400,7 @@ class OccupancyMap:
             occ = int(np.count_nonzero(self._lo > self._occ))
             self._counts[:] = (self._lo.size - unk - occ, occ, unk)
             self._version += 1
-            ch = MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()), -1)
+            ch = self._whole_map_change()
             self._history.clear()  # earlier boxes are in another frame of cells
             self._history.append(ch)
             self._last_change = ch
@@ -411,10 +424,14 @@ class OccupancyMap:
             occ = int(np.count_nonzero(self._lo > self._occ))
             self._counts[:] = (self._lo.size - unk - occ, occ, unk)
             self._version = max(self._version + 1, int(version or 0))
-            ch = MapChange(self._version, tuple(self._bmin.tolist()), tuple(self._bmax.tolist()), -1)
+            ch = self._whole_map_change()
             self._history.append(ch)
             self._last_change = ch
             self._clear.mark_all_dirty()
+
+    def _whole_map_change(self) -> MapChange:
+        box = tuple(self._bmin.tolist()), tuple(self._bmax.tolist())
+        return MapChange(self._version, box[0], box[1], -1, occupied_min_ned_m=box[0], occupied_max_ned_m=box[1])
 
     # ---------------------------------------------------------------- clearance upkeep
     def _refresh_clearance(self) -> None:

@@ -44,6 +44,8 @@ class MapChange:
 
     ``version`` is the map version after the change; ``dirty_min_ned_m``/``dirty_max_ned_m`` bound
     (cell faces, metres) every cell whose state changed; ``empty`` when nothing changed state.
+    ``occupied_min_ned_m``/``occupied_max_ned_m`` bound only the cells that became occupied (new
+    obstacles: what a path monitor must re-check paths against), None when none did.
     """
 
     version: int
@@ -54,18 +56,22 @@ class MapChange:
     n_became_free: int = 0
     n_rays: int = 0
     n_hits: int = 0
+    occupied_min_ned_m: tuple[float, float, float] | None = None
+    occupied_max_ned_m: tuple[float, float, float] | None = None
 
     @property
     def empty(self) -> bool:
         return self.dirty_min_ned_m is None
 
-    def touches(self, min_ned_m, max_ned_m, margin_m: float = 0.0) -> bool:
-        """True when the changed region overlaps the box [min, max] grown by ``margin_m``."""
-        if self.dirty_min_ned_m is None:
+    def touches(self, min_ned_m, max_ned_m, margin_m: float = 0.0, *, new_obstacles_only: bool = False) -> bool:
+        """True when the changed region (or, with ``new_obstacles_only``, the box of cells that became
+        occupied) overlaps the box [min, max] grown by ``margin_m``."""
+        a, b = ((self.occupied_min_ned_m, self.occupied_max_ned_m) if new_obstacles_only
+                else (self.dirty_min_ned_m, self.dirty_max_ned_m))
+        if a is None:
             return False
         return all(lo - margin_m <= dmax and dmin <= hi + margin_m
-                   for lo, hi, dmin, dmax in zip(min_ned_m, max_ned_m, self.dirty_min_ned_m,
-                                                 self.dirty_max_ned_m))
+                   for lo, hi, dmin, dmax in zip(min_ned_m, max_ned_m, a, b))
 
 
 @dataclass(frozen=True, slots=True)

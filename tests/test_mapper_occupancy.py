@@ -131,6 +131,15 @@ def test_an_object_removed_from_the_world_is_carved_away_when_seen_again():
     # the change record says where: the crate's box is inside the dirty region since then
     since = m.changes_since(before)
     assert since.touches((3.5, 0.5, -2.0), (4.5, 1.5, -1.0)) and since.n_became_free > 0
+    # a crate appearing is a new obstacle; the box of new obstacles says where
+    m2 = OccupancyMap.from_world(w)
+    pts, o = WorldCaster(gone).points((0.0, 1.0, -1.5), 0.0)
+    v0 = m2.insert_rays(o, pts).version
+    pts, o = WorldCaster(w).points((0.0, 1.0, -1.5), 0.0)
+    appeared = m2.insert_rays(o, pts)
+    assert appeared.touches((3.4, 0.4, -2.1), (3.6, 1.6, -0.9), new_obstacles_only=True)
+    assert not appeared.touches((0.0, -5.0, -5.0), (2.0, 5.0, 0.0), new_obstacles_only=True)
+    assert m2.changes_since(v0).occupied_min_ned_m == appeared.occupied_min_ned_m
     assert ch.version == m.version
 
 
