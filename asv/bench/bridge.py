@@ -4,7 +4,7 @@ Setup: the autopilot side is ``mavlink_bridge.responder`` in its own process (so
 do not share a GIL with the sender); the bridge streams SET_POSITION_TARGET_LOCAL_NED through
 ``SetpointStreamer`` while a third process spins a busy loop (the "other core busy" condition), and
 the responder records the arrival time of every setpoint.  Baseline in the same run: a naive asyncio
-loop that sends then ``sleep(period)`` (drifts by the send and wake-up time each cycle), and both idle.
+loop that sends then ``sleep(period)`` (drifts by the send and wake-up time each cycle), and both without the extra busy process (the machine is shared: ``loadavg_1m`` says how loaded).
 Command round trip: COMMAND_LONG -> COMMAND_ACK through ``CommandSender`` (ms, p50/p99), beside a raw
 blocking-socket pymavlink round trip as the floor.
 """
@@ -159,8 +159,8 @@ def run(args) -> list[Figure]:
     for method, naive in (("SetpointStreamer", False), ("naive sleep loop", True)):
         for busy in (True, False):
             iv = [x * 1000.0 for x in _jitter_run(args.rate, args.seconds, busy, naive)]
-            ctx = {"method": method, "load": "other core busy" if busy else "idle", "rate_hz": args.rate,
-                   "samples": len(iv)}
+            ctx = {"method": method, "load": "+busy-loop process" if busy else "no extra load", "rate_hz": args.rate,
+                   "samples": len(iv), "loadavg_1m": round(os.getloadavg()[0], 2)}
             dev = [abs(x - period_ms) for x in iv]
             achieved = 1000.0 / (sum(iv) / len(iv)) if iv else float("nan")
             figs += [Figure("setpoint interval p50", percentile(iv, 50), "ms", ctx),
@@ -169,7 +169,8 @@ def run(args) -> list[Figure]:
                      Figure("setpoint rate achieved", achieved, "Hz", ctx)]
     for method, raw in (("CommandSender (asyncio)", False), ("raw blocking socket (floor)", True)):
         rtt = [x * 1000.0 for x in _rtt_run(args.commands, raw, busy=True)]
-        ctx = {"method": method, "load": "other core busy", "samples": len(rtt)}
+        ctx = {"method": method, "load": "+busy-loop process", "samples": len(rtt),
+               "loadavg_1m": round(os.getloadavg()[0], 2)}
         figs += [Figure("command round trip p50", percentile(rtt, 50), "ms", ctx),
                  Figure("command round trip p99", percentile(rtt, 99), "ms", ctx)]
     return figs
