@@ -4,7 +4,8 @@ Setup: the autopilot side is ``mavlink_bridge.responder`` in its own process (so
 do not share a GIL with the sender); the bridge streams SET_POSITION_TARGET_LOCAL_NED through
 ``SetpointStreamer`` while a third process spins a busy loop (the "other core busy" condition), and
 the responder records the arrival time of every setpoint.  Baseline in the same run: a naive asyncio
-loop that sends then ``sleep(period)`` (drifts by the send and wake-up time each cycle), and both without the extra busy process (the machine is shared: ``loadavg_1m`` says how loaded).
+loop that sends then ``sleep(period)`` (drifts by the send and wake-up time each cycle), and both
+without the extra busy process (the machine is shared: ``loadavg_1m`` says how loaded).
 Command round trip: COMMAND_LONG -> COMMAND_ACK through ``CommandSender`` (ms, p50/p99), beside a raw
 blocking-socket pymavlink round trip as the floor.
 """
