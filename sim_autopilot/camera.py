@@ -115,12 +115,12 @@ def _rpy_matrix(rpy) -> np.ndarray:
 def _band_tile(rng: np.random.Generator, lo_m: float, hi_m: float) -> np.ndarray:
     """A periodic (seamless) noise tile holding wavelengths lo_m..hi_m, unit standard deviation."""
     n = _TILE_TEXELS
-    white = rng.standard_normal((n, n))
-    f = np.fft.fftfreq(n, d=_TEXEL_M)                      # cycles per metre
-    fr = np.hypot(f[:, None], f[None, :])
-    band = (fr >= 1.0 / hi_m) & (fr <= 1.0 / lo_m)
-    spec = np.fft.fft2(white) * band / np.maximum(fr, 1e-6) ** 0.5
-    tile = np.real(np.fft.ifft2(spec))
+    white = rng.standard_normal((n, n), dtype=np.float32)
+    fy = np.fft.fftfreq(n, d=_TEXEL_M)                     # cycles per metre
+    fx = np.fft.rfftfreq(n, d=_TEXEL_M)
+    fr = np.hypot(fy[:, None], fx[None, :])
+    gain = ((fr >= 1.0 / hi_m) & (fr <= 1.0 / lo_m)) / np.maximum(fr, 1e-6) ** 0.5
+    tile = np.fft.irfft2(np.fft.rfft2(white) * gain, s=(n, n))
     tile = (tile - tile.mean()) / (tile.std() + 1e-12)
     return tile.astype(np.float32)
 

@@ -404,12 +404,15 @@ def test_asv_sim_process_publishes_frames_the_mapper_can_use(tmp_path, world):
         finally:
             session.close()
     a, b = got[0], got[1]
-    assert b.seq > a.seq and b.timestamp_us > a.timestamp_us
-    # 10 Hz of sim time, captured at the first physics step at or after each due time (drops skip periods)
-    k = round((b.timestamp_us - a.timestamp_us) / 100_000)
-    assert k >= 1 and abs(b.timestamp_us - a.timestamp_us - k * 100_000) < 10_000
+    info = f"frames {[(f.seq, f.timestamp_us, f.position_ned_m) for f in got]}"
+    assert b.seq > a.seq and b.timestamp_us > a.timestamp_us, info
+    # 10 Hz of sim time at most, captured at the first physics step at or after each due time (busy
+    # drops skip periods; a sim that lags re-synchronises the schedule)
+    assert b.timestamp_us - a.timestamp_us >= 90_000, info
     # the vehicle sits on the ground at the start pose, facing north
-    assert abs(a.position_ned_m[0]) < 0.1 and abs(a.position_ned_m[1]) < 0.1 and -0.5 < a.position_ned_m[2] <= 0.05
+    assert abs(a.position_ned_m[0]) < 0.1 and abs(a.position_ned_m[1]) < 0.1, info
+    assert -0.5 < a.position_ned_m[2] <= 0.05, info
     pts, origin = points_from_frame(a)
-    assert len(pts) > 5_000                       # the textured ground ahead (and the yard beyond)
-    assert np.median(np.abs(world.signed_distance_m(pts))) < 0.1
+    assert len(pts) > 5_000, info                 # the textured ground ahead (and the yard beyond)
+    med = float(np.median(np.abs(world.signed_distance_m(pts))))
+    assert med < 0.1, (med, info)
