@@ -166,7 +166,12 @@ class MappingComponent:
                 data = self._take()
                 if data is None:
                     break
-                res, why = await asyncio.to_thread(self._integrate_bytes, data)
+                try:
+                    res, why = await asyncio.to_thread(self._integrate_bytes, data)
+                except Exception:  # noqa: BLE001 - one bad frame must never stop the mapping loop
+                    log.exception("mapping: frame integration failed")
+                    self.updater.count_drop(DropReason.INVALID)
+                    continue
                 if res is None or not res.accepted:
                     log.debug("mapping: frame dropped: %s", why)
                     continue

@@ -336,6 +336,8 @@ class OccupancyMap:
         o = np.asarray(origin_ned_m, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(o)):
             raise ValueError(f"ray origin must be finite, got {o.tolist()}")
+        if np.any(np.abs(o - (self._bmin + self._bmax) / 2) > 1e6):
+            raise ValueError(f"ray origin {o.tolist()} is more than 1000 km from the map")
         p = np.asarray(points_ned_m, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
             if not (p.ndim == 1 and p.shape == (3,)):

@@ -135,7 +135,10 @@ class MapUpdater:
             centre = (self.map.bounds_min_ned_m + self.map.bounds_max_ned_m) / 2.0
             if np.any(np.abs(np.asarray(origin, dtype=float) - centre) > cfg.recenter_distance_m):
                 self.map.recenter(origin)
-        change = self.map.insert_rays(origin, p)
+        try:
+            change = self.map.insert_rays(origin, p)
+        except ValueError as exc:
+            return self._drop(DropReason.INVALID, f"cannot insert: {exc}", len(p))
         self.last_insert_s = self._perf() - t0
         self._last_ts_us = ts_us
         self._accepted += 1

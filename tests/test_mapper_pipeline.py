@@ -151,3 +151,15 @@ def test_matcher_failure_is_a_drop_not_a_crash(plant):
     assert r.dropped == DropReason.NAN_POSE
     r = up.integrate_points(np.array([[3.0, 0.0, -1.0]]), (1.0, 0, -1), 4)
     assert r.accepted and m.state_at(np.array([[3.0, 0.0, -1.0]]))[0] == CellState.OCCUPIED
+
+
+def test_absurd_poses_and_points_are_dropped_not_raised():
+    m = OccupancyMap(MapperConfig(), (0, -2, -3), (4, 2, 0))
+    up = MapUpdater(m, matcher=object())
+    for origin in ((1e300, 0.0, -1.0), (-1e12, 5.0, 0.0)):
+        r = up.integrate_points(np.array([[1.0, 0.0, -1.0]]), origin, 10)
+        assert not r.accepted and r.dropped == DropReason.INVALID, r
+    r = up.integrate_points(np.array([[1e300, 0.0, -1.0], [np.nan, 1, 1], [2.0, 0.0, -1.0]]), (0.5, 0.0, -1.0), 11)
+    assert r.accepted and m.state_at(np.array([[2.0, 0.0, -1.0]]))[0] == CellState.OCCUPIED
+    occ, free, unk = m.counts()
+    assert occ + free + unk == int(np.prod(m.shape)) and occ == 1
