@@ -355,7 +355,8 @@ class SetpointShaper:
         cur_v = list(inp.current_velocity)
         # horizontal speed is a norm limit (PX4 MPC_XY_VEL_MAX): share it between north and east along
         # the direction of travel = (target - reference) + target velocity x 1 s; each axis keeps at
-        # least ``_XY_FLOOR`` of it so the other can still correct small deviations
+        # least ``_XY_FLOOR`` of it so the other can still correct small deviations (so the norm may
+        # exceed the limit by at most a factor hypot(1, _XY_FLOOR) = 1.00125)
         dxy = [0.0, 0.0]
         for i in (0, 1):
             p = pos_ned_m[i] if pos_ned_m is not None else math.nan
