@@ -9,7 +9,7 @@ planner:
   max_yaw_change_rad: 1.5708     # per segment
   max_climb_angle_rad: 1.0472    # 60 deg climb / dive per segment
   yaw_weight_m_per_rad: 0.5      # metric weight of yaw in the planner's state space
-  unknown: forbid                # forbid | penalise
+  unknown: penalise              # penalise (the seed's c_unk term, weight below) | forbid
   obstacle_range_m: 1.5          # proximity cost grows inside this clearance
   weights: {length: 1.0, angular: 0.5, waypoints: 0.2, obstacle: 3.0, unknown: 10.0}
   range_m: 0.0                   # RRT extension length, 0 = OMPL default

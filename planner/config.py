@@ -63,7 +63,7 @@ class PlannerConfig:
     max_yaw_change_rad: float = math.pi / 2    # per segment
     max_climb_angle_rad: float = math.radians(60.0)  # |climb or dive| of a segment vs the horizontal
     yaw_weight_m_per_rad: float = 0.5      # how far one radian of yaw counts in the planner's metric
-    unknown: str = "forbid"                # forbid | penalise: what never-observed space is
+    unknown: str = "penalise"              # penalise (the seed's c_unk term) | forbid: never-observed space
     obstacle_range_m: float = 1.5          # proximity cost grows inside this clearance
     weights: CostWeights = field(default_factory=CostWeights)
     range_m: float = 0.0                   # RRT extension length; 0 = OMPL's default

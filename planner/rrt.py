@@ -215,7 +215,12 @@ class RefineRRT:
         cfg = self.config
         if cfg.algorithm != "refine_rrt":
             return [cfg]
-        out = [cfg, cfg.with_(min_clearance_m=cfg.min_clearance_m + 0.5 * cfg.obstacle_range_m, unknown="forbid")]
+        wide = cfg.min_clearance_m + 0.5 * cfg.obstacle_range_m
+        cap = float(getattr(self.map, "max_clearance_m", math.inf))   # maps whose clearance saturates
+        wide = min(wide, cap - 1.0)
+        out = [cfg]
+        if wide > cfg.min_clearance_m + 0.1:
+            out.append(cfg.with_(min_clearance_m=wide, unknown="forbid"))
         if cfg.unknown == "penalise":
             out.append(cfg.with_(unknown="forbid"))
         return out
@@ -394,7 +399,11 @@ class RefineRRT:
             if single and algo != "rrtconnect":
                 # an optimizing planner: stop at its first exact solution (to time it), then resume it
                 first = ob.PlannerTerminationCondition(lambda: terminate() or pdef.hasExactSolution())
+                if hasattr(planner, "setStopOnSolnImprovement"):
+                    planner.setStopOnSolnImprovement(True)   # BIT*: return at its first solution
                 status = planner.solve(first)
+                if hasattr(planner, "setStopOnSolnImprovement"):
+                    planner.setStopOnSolnImprovement(False)
                 if status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION:
                     if math.isnan(time_to_first) and verify_path(self._to_array(pdef.getSolutionPath(), w),
                                                                  self.map, cfg)[0]:
@@ -408,7 +417,8 @@ class RefineRRT:
             elif single:
                 status = planner.solve(ptc)
             else:
-                vi = active[iterations % len(active)]
+                # the configured search alone until there is a path; then alternate with the others
+                vi = 0 if best is None else active[iterations % len(active)]
                 checker.grid, checker.special = vgrids[vi], vspecial[vi]
                 steps[0], steps[1] = 0, vcaps[vi]
                 status = planner.solve(ptc_solve)
