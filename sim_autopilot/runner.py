@@ -45,7 +45,10 @@ class RunStats:
 class Runner:
     def __init__(self, vehicle, server: MavlinkServer, *, speed: float = 1.0, control_rate_hz: float = 50.0,
                  publisher=None, clock: Callable[[], float] = time.monotonic, max_lag_s: float = 1.0,
-                 duration_s: float | None = None, log: logging.Logger | None = None):
+                 duration_s: float | None = None, log: logging.Logger | None = None,
+                 wait: Callable[[list[int], float], bool] | None = None):
+        """``wait(fds, timeout_s) -> readable`` blocks until a socket is readable or the timeout ends
+        (default: ``select``); tests inject it with a manual clock."""
         if not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be a finite number > 0, got {speed!r}")
         self.vehicle = vehicle
@@ -61,6 +64,7 @@ class Runner:
         self.sim_t_s = 0.0
         self._cmd = FlightCommand(CommandKind.IDLE)
         self._logged_vehicle_error = False
+        self.wait = wait or _select_wait
 
     def tick(self) -> None:
         """One control tick: commander → vehicle step → state to the server and the camera."""
@@ -125,12 +129,15 @@ class Runner:
             next_tick_wall = wall0 + (self.sim_t_s + self.tick_s) / self.speed
             wake = min(next_tick_wall, srv.next_wake_s())
             timeout = max(0.0, min(wake - self.clock(), 0.05))
-            if timeout > 0:
-                try:
-                    ready, _, _ = select.select(fds, [], [], timeout)
-                except (InterruptedError, OSError):
-                    ready = []
-                if ready:
-                    srv.receive(self.clock())
+            if timeout > 0 and self.wait(fds, timeout):
+                srv.receive(self.clock())
         self.stats.wall_s = self.clock() - start
         return self.stats
+
+
+def _select_wait(fds: list[int], timeout_s: float) -> bool:
+    try:
+        ready, _, _ = select.select(fds, [], [], timeout_s)
+    except (InterruptedError, OSError):
+        return False
+    return bool(ready)

@@ -317,3 +317,113 @@ def test_auto_mode_legs_respect_speed_limits_and_arrive(start, target, vxy, vz, 
             break
     assert leg.done
     assert math.dist(pos, target) < 1e-6
+
+
+# ---- the runner's pacing (manual clock, fake server) -------------------------------------------------------
+
+class _FakeServer:
+    def __init__(self):
+        self.ticks = []
+
+    def fileno_list(self):
+        return []
+
+    def control(self, t_s, state):
+        from sim_autopilot.types import CommandKind, FlightCommand
+        self.ticks.append(t_s)
+        return FlightCommand(CommandKind.IDLE)
+
+    def observe(self, t_s, state):
+        pass
+
+    def receive(self, now_s):
+        return 0
+
+    def service(self, now_s):
+        pass
+
+    def next_wake_s(self):
+        return math.inf
+
+
+def _paced_run(speed, stalls, wall_s=10.0, max_lag_s=1.0):
+    from sim_autopilot.runner import Runner
+    now = [0.0]
+    pending = dict(stalls)          # wall time → stall length
+
+    def wait(fds, timeout_s):
+        for at in list(pending):
+            if now[0] >= at:
+                now[0] += pending.pop(at)   # the machine froze (another process, a GC pause...)
+        now[0] += timeout_s
+        return False
+
+    srv = _FakeServer()
+    r = Runner(KinematicVehicle(PLANT, PROFILES.default), srv, speed=speed, clock=lambda: now[0], wait=wait,
+               max_lag_s=max_lag_s)
+    stats = r.run(lambda: now[0] >= wall_s)
+    return r, srv, stats
+
+
+def test_runner_keeps_sim_time_at_speed_times_wall_and_catches_up_in_batches():
+    r, srv, stats = _paced_run(3.0, {4.0: 0.6})
+    assert stats.sim_s == pytest.approx(3.0 * stats.wall_s, abs=0.05)     # no drift, stall made up
+    assert stats.dropped_sim_s == 0.0
+    assert stats.max_batch >= int(0.6 * 3.0 / 0.02) - 1                  # the stall was caught up at once
+    assert all(b - a == pytest.approx(0.02) for a, b in zip(srv.ticks, srv.ticks[1:]))   # fixed sim steps
+
+
+def test_runner_drops_a_backlog_it_cannot_catch_up():
+    r, srv, stats = _paced_run(2.0, {3.0: 5.0}, wall_s=12.0)
+    assert stats.dropped_sim_s == pytest.approx(2.0 * 5.0, abs=0.1)
+    assert stats.rtf == pytest.approx(2.0 * (12.0 - 5.0) / 12.0, abs=0.05)
+    assert stats.max_batch <= int(1.0 * 2.0 / 0.02) + 1
+
+
+# ---- missions and geofence in the commander -----------------------------------------------------------------
+
+def _local_item(seq, cmd, n=0.0, e=0.0, alt=2.0, p1=0.0):
+    from mapper.world import ned_to_geodetic
+    lat, lon, _ = ned_to_geodetic(PLANT.origin, n, e, 0.0)
+    return MissionItem(seq, 6 if cmd != 20 else 2, cmd, 0, 1, p1, 0.0, 0.0, NAN, int(round(lat * 1e7)),
+                       int(round(lon * 1e7)), alt)
+
+
+def test_mission_takeoff_loiter_time_waypoint_rtl():
+    lp = Loop(RTL_RETURN_ALT=3.0, MPC_XY_VEL_MAX=2.0)
+    lp.run(0.2)
+    items = [_local_item(0, 22, alt=2.0), _local_item(1, 19, n=3.0, alt=2.0, p1=2.0),
+             _local_item(2, 16, n=3.0, e=3.0, alt=2.5), _local_item(3, 20)]
+    lp.c.set_mission(items)
+    assert lp.c.request_mode("AUTO.MISSION") == ACCEPTED
+    assert lp.c.arm() == ACCEPTED
+    reached, times = [], {}
+    for _ in range(3000):
+        lp.run(0.1)
+        for seq in lp.c.reached:
+            if seq not in reached:
+                reached.append(seq)
+                times[seq] = lp.t
+        lp.c.reached.clear()
+        if not lp.c.armed:
+            break
+    assert reached == [0, 1, 2, 3]
+    assert lp.c.mode in ("AUTO.RTL", "AUTO.LOITER") and not lp.c.armed
+    p = lp.vehicle.state.pos_ned_m
+    assert math.hypot(p[0], p[1]) < 0.6 and p[2] > -0.05            # back home, on the ground
+
+
+def test_geofence_params_reject_targets():
+    lp = Loop(GF_MAX_HOR_DIST=4.0, GF_MAX_VER_DIST=5.0)
+    lp.run(0.2)
+    lp.c.arm()
+    lp.c.takeoff(2.0)
+    lp.run(8.0)
+    assert lp.c.reposition((3.0, 0.0, -2.0), None, None) == ACCEPTED
+    r = lp.c.reposition((6.0, 0.0, -2.0), None, None)
+    assert r.result == 2 and "GF_MAX_HOR_DIST" in r.text
+    r = lp.c.reposition((1.0, 0.0, -7.0), None, None)
+    assert r.result == 2 and "GF_MAX_VER_DIST" in r.text
+    r = lp.c.reposition((1.0, 0.0, 1.0), None, None)               # below ground: outside the world
+    assert r.result == 2
+    assert lp.c.takeoff(30.0).result == 2
