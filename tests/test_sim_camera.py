@@ -192,6 +192,32 @@ def test_analytic_and_open3d_renderers_agree(world, pose):
     assert np.median(diff) == 0 and np.percentile(diff, 99) <= 8
 
 
+ODD_WORLD = """
+name: odd
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400.0}
+bounds_ned_m: {min: [-20, -20, -15], max: [20, 20, 0]}
+objects:
+  - {name: slab, type: box, center_ned_m: [8, 1, -2], size_m: [0.5, 6, 4], yaw_rad: 0.6}
+  - {name: crate, type: box, center_ned_m: [5, -3, -0.5], size_m: [1, 1, 1], yaw_rad: -1.1, known: false}
+  - {name: silo, type: cylinder, center_ned_m: [6, 5, -2], radius_m: 1.0, height_m: 4.0}
+  - {name: slope, type: plane, point_ned_m: [15, 0, 0], normal_ned: [-0.7, 0, -0.7]}
+"""
+
+
+@pytest.mark.parametrize("pose", [((0.0, 0.0, -2.0), 0.0, 0.0, 0.0), ((2.0, 6.0, -7.0), 0.2, -0.9, 0.0),
+                                  ((6.0, 7.5, -5.0), -1.5708, -0.8, 0.0), ((3.0, -6.0, -1.5), 0.9, -0.1, 0.3)])
+def test_renderers_agree_on_yawed_boxes_planes_and_cylinder_caps(pose):
+    from mapper.world import load_world_text
+    odd = load_world_text(ODD_WORLD)
+    pos, yaw, pitch, roll = pose
+    s = vstate(pos, yaw, pitch, roll)
+    da = StereoCamera(odd, CameraConfig(renderer="analytic")).render_with_depth(s, 0)[1]
+    do = StereoCamera(odd, CameraConfig(renderer="open3d")).render_with_depth(s, 0)[1]
+    assert np.mean(np.isfinite(da) != np.isfinite(do)) < 2e-3
+    both = np.isfinite(da) & np.isfinite(do)
+    assert np.percentile(np.abs(da[both] - do[both]), 99) < 0.01
+
+
 def test_auto_renderer_uses_open3d_only_for_distortion(world):
     assert StereoCamera(world, CameraConfig()).renderer == "analytic"
     assert StereoCamera(world, CameraConfig(distortion=(-0.05, 0, 0, 0, 0))).renderer == "open3d"
