@@ -105,9 +105,9 @@ class OccupancyMap:
         that of the cell holding the point (centre-to-centre EDT minus half a cell), so it is within
         ±(√3/2)·resolution of the point's own distance.
         """
-        flat, inside = self._flat_index(points_ned_m)
-        out = np.zeros(len(inside), dtype=float)
-        with self._lock:
+        with self._lock:  # indices under the lock too: a rolling window may move the box
+            flat, inside = self._flat_index(points_ned_m)
+            out = np.zeros(len(inside), dtype=float)
             self._refresh_clearance()
             out[inside] = self._clear.lookup(flat[inside])
         return out
@@ -164,9 +164,9 @@ class OccupancyMap:
 
     def state_at(self, points_ned_m: np.ndarray) -> np.ndarray:
         """``CellState`` of each point's cell as int8 (UNKNOWN outside the map)."""
-        flat, inside = self._flat_index(points_ned_m)
-        out = np.full(len(inside), CellState.UNKNOWN, dtype=np.int8)
         with self._lock:
+            flat, inside = self._flat_index(points_ned_m)
+            out = np.full(len(inside), CellState.UNKNOWN, dtype=np.int8)
             out[inside] = self._state_of_values(self._lo[flat[inside]])
         return out
 
@@ -175,9 +175,9 @@ class OccupancyMap:
 
     def probability_at(self, points_ned_m: np.ndarray) -> np.ndarray:
         """Occupancy probability of each point's cell (0.5 for unknown or outside)."""
-        flat, inside = self._flat_index(points_ned_m)
-        out = np.full(len(inside), 0.5)
         with self._lock:
+            flat, inside = self._flat_index(points_ned_m)
+            out = np.full(len(inside), 0.5)
             v = self._lo[flat[inside]].astype(float)
         known = v != UNKNOWN_Q
         pv = np.full(len(v), 0.5)
