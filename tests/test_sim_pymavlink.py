@@ -438,3 +438,70 @@ def test_garbage_never_crashes_nor_moves(tmp_path):
         assert c.command(CMD_ARM, 0) == ACCEPTED
         c.close()
     assert "Traceback" not in sim.stderr_text()
+
+
+CRASH_WORLD = """
+name: crash_test
+origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
+bounds_ned_m: {min: [-10, -10, -10], max: [10, 10, 0]}
+objects:
+  - {name: test_wall, type: box, center_ned_m: [3.0, 0, -2], size_m: [0.4, 6, 4], surface: true}
+"""
+
+
+def test_collision_announced_and_counted_and_range_finder_sees_the_wall(tmp_path):
+    world = tmp_path / "crash.yaml"
+    world.write_text(CRASH_WORLD)
+    with start_sim(tmp_path, speed=3.0, world=world) as sim:
+        c = MavClient(sim.api_port)
+        # the forward range finder (orientation 0, body x = north here) sees the wall's near face at 2.8 m
+        ds = c.latest("DISTANCE_SENSOR")
+        assert ds.orientation == 0
+        assert ds.current_distance / 100.0 == pytest.approx(2.8, abs=0.05)
+        assert c.get_param("ASV_COLLISIONS") == 0
+        assert c.set_param("ASV_CTRL_PROF", 0, int32=True) == 0          # transit profile: up to 2 m/s
+        assert c.set_param("MIS_TAKEOFF_ALT", 1.5) == pytest.approx(1.5)
+        assert c.command(CMD_ARM, 1) == ACCEPTED
+        assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
+        c.wait_mode("AUTO.LOITER", timeout_s=30)
+        # fly into the wall at 1.5 m/s (inside the world bounds, so the geofence lets it)
+        _stream(c, 8, type_mask=2503, x=NAN, y=NAN, z=NAN, vx=1.5)
+        assert c.set_mode("OFFBOARD") == ACCEPTED
+        end = time.monotonic() + 15
+        while time.monotonic() < end and not any("Collision" in t for t in c.texts):
+            _stream(c, 4, type_mask=2503, x=NAN, y=NAN, z=NAN, vx=1.5)
+        assert any(t.startswith("Collision with test_wall") for t in c.texts)
+        assert c.get_param("ASV_COLLISIONS") >= 1
+        p = c.latest("LOCAL_POSITION_NED")
+        assert p.x < 2.8                                                   # it did not pass through
+        _stream(c, 20, x=0.0, y=0.0, z=-1.5)
+        c.close()
+
+
+def test_attitude_setpoints_over_the_wire(tmp_path):
+    from mapper.frames import euler_to_quat
+    with start_sim(tmp_path, speed=2.0) as sim:
+        c = MavClient(sim.api_port)
+        assert c.set_param("MIS_TAKEOFF_ALT", 2.0) == pytest.approx(2.0)
+        assert c.command(CMD_ARM, 1) == ACCEPTED
+        assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
+        c.wait_mode("AUTO.LOITER", timeout_s=30)
+        q = euler_to_quat(math.radians(8.0), 0.0, 0.0)
+
+        def att(n, thrust=0.45):
+            for _ in range(n):
+                c.mav.set_attitude_target_send(0, 1, 1, 0b00000111, list(q), 0, 0, 0, thrust)   # rates ignored
+                c.pump()
+                time.sleep(0.05)
+        att(6)
+        assert c.set_mode("OFFBOARD") == ACCEPTED
+        att(16)
+        a = c.latest("ATTITUDE")
+        assert math.degrees(a.roll) == pytest.approx(8.0, abs=2.0)
+        assert abs(math.degrees(a.pitch)) < 2.0
+        p = c.latest("LOCAL_POSITION_NED")
+        assert p.vy > 0.05                                                # rolled right: drifting east
+        # back to position control before it goes far
+        _stream(c, 6, x=p.x, y=p.y + 0.5, z=-2.0)
+        assert c.set_mode("AUTO.LOITER") == ACCEPTED
+        c.close()
