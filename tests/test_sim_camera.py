@@ -442,3 +442,17 @@ def test_asv_sim_process_publishes_frames_the_mapper_can_use(tmp_path, world):
     assert len(pts) > 5_000, info                 # the textured ground ahead (and the yard beyond)
     med = float(np.median(np.abs(world.signed_distance_m(pts))))
     assert med < 0.1, (med, info)
+
+
+def test_empty_world_shows_ground_and_sky():
+    from mapper.world import load_world_text
+    bare = load_world_text("name: bare\norigin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400.0}\n"
+                           "bounds_ned_m: {min: [-10, -10, -10], max: [10, 10, 0]}\n")
+    f, depth = StereoCamera(bare).render_with_depth(vstate((0.0, 0.0, -2.0), pitch=-0.3), 0)
+    assert np.isinf(depth[0]).all()                         # the top row looks above the horizon: sky
+    assert f.left[0].std() < 3.0 and f.left[-60:].std() > 8.0   # flat sky, textured ground
+    # bottom centre pixel: the ground below, at the z-depth a flat plane gives
+    cam_down_m = 2.0 - 0.1 * math.sin(0.3)                   # camera 0.1 m ahead on a nose-down body
+    below = math.atan((479 - 239.5) / f.calibration.fy)      # the pixel's angle below the optical axis
+    rng_m = cam_down_m / math.sin(0.3 + below)
+    assert depth[479, 320] == pytest.approx(rng_m * math.cos(below), rel=2e-3)

@@ -268,3 +268,13 @@ def test_decoded_frame_gives_the_same_points(camera):
     a, oa = m.points_from_frame(f)
     b, ob = m.points_from_frame(StereoFrame.decode(f.encode()))
     assert np.array_equal(a, b) and np.array_equal(oa, ob)
+
+
+def test_colour_frames_are_matched_like_mono(camera, world):
+    f = camera.render(vstate((15.5, 2.0, -2.5), -0.3, -0.2), 0)
+    bgr = dataclasses.replace(f, encoding="bgr8", left=cv2.cvtColor(f.left, cv2.COLOR_GRAY2BGR),
+                              right=cv2.cvtColor(f.right, cv2.COLOR_GRAY2BGR))
+    g = StereoFrame.decode(bgr.encode())
+    pts, _ = points_from_frame(g)
+    ref, _ = points_from_frame(f)
+    assert len(pts) == len(ref) and np.allclose(pts, ref)
