@@ -490,3 +490,14 @@ def test_wall_sliding_keeps_contact_against_friction():
     assert states[-1].pos_ned_m[1] > 0.3
     assert 0.05 < states[-1].vel_ned_m_s[1] <= 0.12
     assert states[-1].roll_rad > math.radians(0.5)        # leaning into the slide against friction
+
+
+def test_sim_time_follows_the_sum_of_steps():
+    """dt that is not a multiple of the physics step: the remainder carries over, time never drifts."""
+    v = SimVehicle(None, PROFILES.default)
+    t0 = v.state.time_s
+    total = 0.0
+    for dt in [0.003, 0.0071, 0.02, 0.0005, 0.05] * 40:
+        v.step(dt, FlightCommand(CommandKind.IDLE))
+        total += dt
+        assert total - v.dt_phys_s - 1e-9 <= v.state.time_s - t0 <= total + 1e-9
