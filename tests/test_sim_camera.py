@@ -271,7 +271,6 @@ class _SlowCamera:
 
 
 def test_publisher_delivers_decodable_frames_over_zenoh(camera):
-    import zenoh
     pub_s, sub_s = _zenoh_pair()
     got, ev = [], threading.Event()
     try:
