@@ -112,6 +112,7 @@ def plot(rec: RunRecord, out_dir: Path) -> list[str]:
             _draw_world(ax, rec.world, view)
         if rec.map_points_ned_m is not None and len(rec.map_points_ned_m):
             mp_ = np.asarray(rec.map_points_ned_m).reshape(-1, 3)
+            mp_ = mp_[mp_[:, 2] < -0.25]                      # the ground would cover the top view
             if len(mp_) > 60000:
                 mp_ = mp_[:: len(mp_) // 60000 + 1]
             xy = (mp_[:, 1], mp_[:, 0]) if view == "top" else (mp_[:, 1], -mp_[:, 2])

@@ -55,7 +55,7 @@ class Teleport:
         self.st.armed, self.st.landed_state = False, "ON_GROUND"
         return Outcome(True)
 
-    async def fly_path(self, poses, cons):
+    async def fly_path(self, poses, cons, segments=None):
         self.calls.append(("path", list(poses)))
         for q in poses:
             self._go(q)

@@ -73,13 +73,13 @@ def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3) -> dict:
         out["armed"] = bool(armed)
     landed = getattr(state, "landed_state", None)
     name = str(getattr(landed, "name", landed) or "").upper()
-    if name:
-        on_ground = "ON_GROUND" in name or name == "UNDEFINED" and not armed
-        in_air = "IN_AIR" in name or "TAKEOFF" in name or "LANDING" in name
-        if in_air or on_ground:
-            out["airborne"] = bool(in_air)
-            out["landed"] = bool(on_ground)
+    on_ground = "ON_GROUND" in name
+    in_air = any(k in name for k in ("IN_AIR", "TAKEOFF", "TAKING_OFF", "LANDING"))
+    if in_air or on_ground:
+        out["airborne"] = bool(in_air)
+        out["landed"] = bool(on_ground)
     elif pos is not None and armed is not None:
+        # landed state unknown: armed and above the take-off height threshold counts as flying
         out["airborne"] = bool(armed) and -float(pos[2]) > airborne_alt_m
         out["landed"] = not out["airborne"]
     mode = getattr(state, "mode", None)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import asyncio
 import math
 import threading
+from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -40,7 +41,7 @@ class Flight(Protocol):
 
     async def land(self, constraints: dict) -> Outcome: ...
 
-    async def fly_path(self, poses: list, constraints: dict) -> Outcome: ...
+    async def fly_path(self, poses: list, constraints: dict, segments=None) -> Outcome: ...
 
     async def fly_circle(self, p1, p2, p3, face_center: bool, constraints: dict, arc: bool = False) -> Outcome: ...
 
@@ -51,6 +52,55 @@ class Flight(Protocol):
     async def brake(self) -> Outcome: ...
 
     async def hold(self, reason: str) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class _Seg:
+    """Segment constraints of a path the planner did not produce (scan rows): its known clearance."""
+
+    max_speed_m_s: float | None
+    min_clearance_m: float | None
+    e_max_m: float | None
+
+
+class ObservedWorldMap:
+    """The map the executor plans on: the known world's exact geometry, tightened by every cell the
+    mapper has seen occupied that the prior does not explain (a pallet stack nobody put in the world
+    file).  ``current()`` gives a ``planner.worldmap.SdfMap`` (cached per map version): exact and fast for
+    the planner's clearance grid, where planning on the dense voxel map itself took tens of seconds."""
+
+    def __init__(self, world: World, occupancy, *, explained_m: float = 0.6):
+        self.world = world.known_only()
+        self.occupancy = occupancy
+        self.explained_m = explained_m
+        self._cache = None
+        self._key = None
+        self.extra_cells = 0
+
+    def current(self):
+        from planner.worldmap import SdfMap
+        from scipy.spatial import cKDTree
+        ver = getattr(self.occupancy, "version", None)
+        if self._cache is not None and ver == self._key:
+            return self._cache
+        w = self.world
+        pts = np.asarray(self.occupancy.occupied_centers_ned_m(), dtype=float).reshape(-1, 3)
+        if len(pts):
+            pts = pts[(w.signed_distance_m(pts, include_ground=False) > self.explained_m) & (pts[:, 2] < -0.15)]
+        self.extra_cells = int(len(pts))
+        half = 0.5 * float(getattr(self.occupancy, "resolution_m", 0.1)) * math.sqrt(3.0)
+        tree = cKDTree(pts) if len(pts) else None
+
+        def sdf(p: np.ndarray) -> np.ndarray:
+            d = w.signed_distance_m(p)
+            if tree is not None:
+                dm, _ = tree.query(p, k=1, distance_upper_bound=5.0)
+                d = np.minimum(d, np.where(np.isfinite(dm), dm - half, np.inf))
+            return d
+
+        self._cache = SdfMap(sdf, w.bounds_min_ned_m, w.bounds_max_ned_m, 0.1, version=int(ver or 0))
+        self._key = ver
+        return self._cache
 
 
 class MotionExecutor:
@@ -95,14 +145,14 @@ class MotionExecutor:
             cfg = replace(cfg, min_clearance_m=float(constraints["min_clearance_m"]))
         return cfg
 
-    async def _plan(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> tuple[list | None, str]:
+    async def _plan(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> tuple[list | None, str, tuple]:
         """Refine_RRT from the current pose to the goal, in a worker thread (cancellable)."""
         from planner.rrt import RefineRRT
         from planner.types import PlanStatus, Pose4D
         p, yaw = self._pose()
         goal = np.asarray(goal_xyz, dtype=float)
         if np.linalg.norm(goal - p) < 0.15:
-            return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], ""
+            return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], "", ()
         planner = RefineRRT(self._map(), self._config(constraints))
         stop = threading.Event()
         budget = float(constraints.get("planner_timeout_s", self.planner_timeout_s))
@@ -116,16 +166,16 @@ class MotionExecutor:
         self.plan_stats.append({"label": label, "status": res.status.value, "elapsed_s": round(res.elapsed_s, 3),
                                 "waypoints": len(res.path)})
         if res.status is not PlanStatus.SOLVED:
-            return None, res.status.value
+            return None, res.status.value, ()
         path = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path]
-        self.planned_paths.append((label, [q[:3] for q in [tuple(p)] + path]))
-        return path[1:] if len(path) > 1 else path, ""
+        self.planned_paths.append((label, [q[:3] for q in path]))
+        return (path[1:] if len(path) > 1 else path), "", tuple(res.segments)
 
     async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> Outcome:
-        path, why = await self._plan(goal_xyz, goal_yaw, constraints, label)
+        path, why, segments = await self._plan(goal_xyz, goal_yaw, constraints, label)
         if path is None:
             return Outcome(False, why)
-        return await self.flight.fly_path(path, constraints)
+        return await self.flight.fly_path(path, constraints, segments)
 
     # ---------------------------------------------------------------- primitives
 
@@ -194,7 +244,7 @@ class MotionExecutor:
         if not out.ok:
             return out
         self.planned_paths.append((f"Scan {args['surface']}", [r[:3] for r in rows]))
-        return await self.flight.fly_path(rows[1:], cons)
+        return await self.flight.fly_path(rows[1:], cons, (_Seg(None, float(args["standoff_m"]), None),))
 
     async def _circle(self, args, cons, arc: bool) -> Outcome:
         p, yaw = self._pose()

@@ -158,11 +158,18 @@ class DirectFlight:
         s = first
         t_end_hold = None
         t_done = None
+        last_t = None
         while True:
             st = self.system.state
             if st.mode != "OFFBOARD":
                 return Outcome(False, f"offboard_lost: vehicle in {st.mode}")
-            s = gen.update()
+            # advance the reference by the time that really passed (a late loop catches up, bounded)
+            now = self.clock.now_s()
+            due = 1 if last_t is None else max(1, int(round((now - last_t) / self.dt_s)))
+            steps = min(due, 10)
+            last_t = now if (last_t is None or due > steps) else last_t + steps * self.dt_s
+            for _ in range(steps):
+                s = gen.update()
             self._ref = s.state()
             self.system.offboard.feed(self._setpoint(s))
             pos = np.asarray(st.position_ned_m or s.pos_ned_m)
@@ -224,7 +231,7 @@ class DirectFlight:
             return Outcome(False, "timeout: not landed")
         return Outcome(True)
 
-    async def fly_path(self, poses, cons: dict) -> Outcome:
+    async def fly_path(self, poses, cons: dict, segments=None) -> Outcome:
         from planner.motion_types import Waypoint
         items = [Waypoint(tuple(q[:3]), (q[3] if len(q) > 3 else None)) for q in poses]
         return await self._run(items, cons)
@@ -283,4 +290,129 @@ class DirectFlight:
             await self.system.offboard.stop()
 
 
-__all__ = ["DirectFlight", "default_profiles_path", "load_motion_limits"]
+class SupervisorFlight:
+    """The executor's motion primitives through the Primitive Supervisor (and its Control Manager).
+
+    Demands: the task's constraints (``max_speed_m_s``; ``profile`` when the mission names one) and,
+    for planned paths, the tightest of the planner's per-segment constraints (clearance, e_max), so the
+    Control Manager picks the profile (transit in the open, the seed's Cont.1/2/3 near surfaces).
+    Approach runs in the APPROACH operative mode.  ``hold`` brakes the running primitive; the
+    supervisor then holds the reference (OFFBOARD).  ``release`` (operator takeover) stops streaming and
+    puts the vehicle in AUTO.LOITER so the operator's own commands fly it.
+    """
+
+    def __init__(self, supervisor, system, clock):
+        self.sup = supervisor
+        self.system = system
+        self.clock = clock
+        self.max_tracking_error_m = 0.0
+        self.results: list = []
+
+    def _demand(self, cons: dict, segments=()):
+        from companion.control_manager import SegmentDemand
+        speed = cons.get("max_speed_m_s")
+        clear = None
+        e_max = None
+        for s in segments or ():
+            if s.max_speed_m_s and s.max_speed_m_s > 0:
+                speed = s.max_speed_m_s if speed is None else min(speed, s.max_speed_m_s)
+            if s.min_clearance_m and s.min_clearance_m > 0 and math.isfinite(s.min_clearance_m):
+                clear = s.min_clearance_m if clear is None else min(clear, s.min_clearance_m)
+            if s.e_max_m and s.e_max_m > 0:
+                e_max = s.e_max_m if e_max is None else min(e_max, s.e_max_m)
+        return SegmentDemand(speed, clear, e_max)
+
+    def _outcome(self, res) -> Outcome:
+        self.results.append(res)
+        self.max_tracking_error_m = max(self.max_tracking_error_m, float(res.max_tracking_error_m or 0.0))
+        if res.ok:
+            return Outcome(True, data={"profile": res.profile, "max_tracking_error_m":
+                                       round(float(res.max_tracking_error_m or 0.0), 3)})
+        return Outcome(False, f"{res.status.value}: {res.message}" if res.message else res.status.value)
+
+    async def _exec(self, prim, cons: dict, segments=(), mode=None) -> Outcome:
+        from companion.control_manager import ControlError, OperativeMode
+        try:
+            demand = self._demand(cons, segments)
+        except ControlError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        res = await self.sup.execute(prim, demand, mode or OperativeMode.FREE_FLIGHT, profile=cons.get("profile"))
+        return self._outcome(res)
+
+    async def takeoff(self, alt_m: float, cons: dict) -> Outcome:
+        from planner.primitives import TakeOff
+        return await self._exec(TakeOff(alt_m), cons)
+
+    async def land(self, cons: dict) -> Outcome:
+        from planner.primitives import Land
+        return await self._exec(Land(), cons)
+
+    async def fly_path(self, poses, cons: dict, segments=None) -> Outcome:
+        from planner.motion_types import MotionError, Waypoint
+        from planner.primitives import FlyLinearTo
+        try:
+            prim = FlyLinearTo(tuple(Waypoint(tuple(q[:3]), (q[3] if len(q) > 3 else None)) for q in poses))
+        except MotionError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        return await self._exec(prim, cons, segments or ())
+
+    async def fly_circle(self, p1, p2, p3, face_center: bool, cons: dict, arc: bool = False) -> Outcome:
+        from planner.motion_types import MotionError
+        from planner.primitives import FlyArc, FlyCircular, YawMode
+        mode = YawMode.FACE_CENTER if face_center else YawMode.HOLD
+        try:
+            prim = (FlyArc if arc else FlyCircular)(tuple(p1), tuple(p2), tuple(p3), mode)
+        except MotionError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        return await self._exec(prim, cons)
+
+    async def approach(self, wall_point, distance_m: float, normal, cons: dict) -> Outcome:
+        from companion.control_manager import OperativeMode
+        from planner.motion_types import MotionError
+        from planner.primitives import Approach
+        try:
+            prim = Approach(tuple(wall_point), float(distance_m), tuple(normal))
+        except MotionError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        c = dict(cons)
+        if c.get("profile") in ("transit", "cont1"):
+            c.pop("profile")          # the approach mode's own profiles (cont2/cont3) decide
+        return await self._exec(prim, c, mode=OperativeMode.APPROACH)
+
+    async def hover(self, duration_s: float, yaw_rad, cons: dict) -> Outcome:
+        from planner.motion_types import Waypoint
+        from planner.primitives import FlyLinearTo
+        p = self.system.state.position_ned_m
+        if p is None:
+            return Outcome(False, "denied: no vehicle position")
+        out = await self._exec(FlyLinearTo((Waypoint(tuple(p), yaw_rad),)), cons)
+        if not out.ok:
+            return out
+        await self.clock.sleep(float(duration_s))       # the supervisor holds the reference meanwhile
+        return out
+
+    async def brake(self) -> Outcome:
+        return self._outcome(await self.sup.brake())
+
+    async def hold(self, reason: str) -> None:
+        if self.sup.running is not None:
+            self.sup.preempt_operator()
+            for _ in range(200):
+                if self.sup.running is None:
+                    break
+                await self.clock.sleep(0.05)
+
+    async def release(self) -> None:
+        await self.hold("takeover")
+        await self.sup.stop()
+        try:
+            await self.system.offboard.stop(mode="AUTO.LOITER")
+        except Exception as exc:
+            log.warning("release: %s", exc)
+            await self.system.offboard.stop()
+
+    async def close(self) -> None:
+        pass
+
+
+__all__ = ["DirectFlight", "SupervisorFlight", "default_profiles_path", "load_motion_limits"]

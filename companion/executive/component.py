@@ -1,0 +1,153 @@
+"""The executive inside ``CompanionApp``: runtime + executor + flight, and its operator verbs.
+
+What it is for: one call, ``install_executive(app, world=..., ...)``, wires the BDI executive into a
+running companion: the Primitive Supervisor (or the executive's own ``DirectFlight``), the motion
+executor over the known world and the mapper's map (when a ``MappingComponent`` is given), the runtime
+publishing on the app's zenoh interface, and these verbs on the app's operator (``asv/<id>/cmd/<verb>``):
+
+    mission       {"yaml": "<mission file text>"}   upload and start a mission (validated first;
+                                                     refused while another runs: never merged)
+    pause / resume                                   stop where it is (hold) / continue the mission
+    takeover / handback                              sliding autonomy: the operator flies (AUTO.LOITER,
+                                                     the companion's goto/land verbs), then hands back
+    abort                                            end the mission (safe ending: land or hold)
+    drop / suspend / resume_goal  {"goal_id": N}    one goal of the mission
+    executive                                        beliefs summary, goals and intention stacks
+
+Consumes: the app (``operator``, ``zenoh``, ``system``, ``clock``, ``run_dir``), the plan library, the
+world.  Produces: a component (``start(tg)`` / ``stop()``) added to the app; ``.runtime`` for callers.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from companion.executive.engine import Engine
+from companion.executive.executor import MotionExecutor
+from companion.executive.missions import load_mission_text
+from companion.executive.plan_library import default_plan_library_path, load_plan_library
+from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
+from companion.executive.types import Mission, PlanLibrary
+from mapper.world import World
+from mapper.yamlio import ConfigError
+
+log = logging.getLogger("asv.executive")
+
+
+class ExecutiveComponent:
+    def __init__(self, app, world: World, *, library: PlanLibrary | None = None, flight: str = "supervisor",
+                 occupancy=None, mission: Mission | None = None, mission_base_dir: Path | None = None,
+                 settings: RuntimeSettings = RuntimeSettings(), on_notify=None, resume: bool = True):
+        self.app = app
+        self.world = world
+        self.library = library or load_plan_library(default_plan_library_path())
+        self.occupancy = occupancy
+        self.initial_mission = mission
+        self.mission_base_dir = mission_base_dir
+        self.supervisor = None
+        if flight == "supervisor":
+            from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+            from companion.executive.flight import SupervisorFlight
+            from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
+            cm = ControlManager(load_control_profiles(default_profiles_path()), app.system.params)
+            fence = (tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m))
+            self.supervisor = PrimitiveSupervisor(app.system, app.clock, cm, SupervisorConfig(geofence_ned_m=fence))
+            self.flight = SupervisorFlight(self.supervisor, app.system, app.clock)
+        elif flight == "direct":
+            from companion.executive.flight import DirectFlight, default_profiles_path, load_motion_limits
+            self.flight = DirectFlight(app.system, app.clock, load_motion_limits(default_profiles_path()),
+                                       geofence_ned_m=(tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m)))
+        else:
+            raise ValueError(f"flight must be 'supervisor' or 'direct', got {flight!r}")
+        from companion.executive.executor import ObservedWorldMap
+        self.plan_map = ObservedWorldMap(world, occupancy) if occupancy is not None else None
+        self.executor = MotionExecutor(self.flight, world, state_source=lambda: app.system.state,
+                                       map_source=self.plan_map.current if self.plan_map is not None else None)
+        extra = None
+        if occupancy is not None:
+            def extra() -> dict:
+                return {"map_version": int(getattr(occupancy, "version", 0))}
+        zen = app.zenoh
+        self.runtime = ExecutiveRuntime(
+            Engine(self.library), self.executor, clock=app.clock, run_dir=app.run_dir,
+            publish=(lambda k, o: zen.publish(k, o)) if zen is not None else None,
+            state_source=lambda: app.system.state, extra_beliefs=extra, settings=settings,
+            resume=resume, on_notify=self._on_notify)
+        self._user_notify = on_notify
+        self._register(app.operator)
+
+    # ---------------------------------------------------------------- verbs
+
+    def _register(self, op) -> None:
+        from companion.operator import Arg, accepted, rejected
+
+        async def mission(yaml: str) -> object:
+            try:
+                m = load_mission_text(yaml, self.library, self.world, source="cmd/mission",
+                                      base_dir=self.mission_base_dir)
+            except ConfigError as exc:
+                return rejected(f"mission refused: {exc}")
+            ok, why = await self.runtime.submit_mission(m)
+            return accepted(f"mission {m.name!r} started", tasks=[t.label for t in m.tasks]) if ok else rejected(why)
+
+        def simple(verb: str):
+            async def handler() -> object:
+                ok, why = await self.runtime.operator(verb)
+                if ok and verb == "takeover" and hasattr(self.flight, "release"):
+                    await self.flight.release()
+                return accepted(verb) if ok else rejected(why)
+            return handler
+
+        def goal(verb: str):
+            async def handler(goal_id: int) -> object:
+                ok, why = await self.runtime.operator(verb, goal_id)
+                return accepted(f"{verb} {goal_id}") if ok else rejected(why)
+            return handler
+
+        async def status() -> object:
+            return accepted("executive", **self.runtime.status())
+
+        op.register("mission", mission, (Arg("yaml", str, doc="the mission file's text (YAML)"),),
+                    doc="upload and start a mission (refused while one runs)")
+        docs = {"pause": "pause the mission: the vehicle holds where it is",
+                "resume": "resume the paused mission", "takeover": "the operator takes control (sliding autonomy)",
+                "handback": "give control back to the executive", "abort": "end the mission (safe ending)"}
+        for v, d in docs.items():
+            op.register(v, simple(v), (), doc=d)
+        for v, d in (("drop", "drop one goal"), ("suspend", "suspend one goal"),
+                     ("resume_goal", "resume a suspended goal")):
+            op.register(v, goal(v), (Arg("goal_id", int, min=1, doc="goal id (asv op call executive)"),), doc=d)
+        op.register("executive", status, (), doc="beliefs, goals and intention stacks")
+
+    def _on_notify(self, n) -> None:
+        if self._user_notify is not None:
+            self._user_notify(n)
+
+    # ---------------------------------------------------------------- lifecycle
+
+    async def start(self, tg) -> None:
+        if self.supervisor is not None:
+            await self.supervisor.start(tg)
+        await self.runtime.start(tg)
+        if self.initial_mission is not None and not self.runtime.resumed:
+            ok, why = await self.runtime.submit_mission(self.initial_mission)
+            if not ok:
+                log.error("executive: mission refused: %s", why)
+
+    async def stop(self) -> None:
+        await self.runtime.stop()
+        if self.supervisor is not None:
+            await self.supervisor.stop()
+        close = getattr(self.flight, "close", None)
+        if close is not None:
+            await close()
+
+
+def install_executive(app, world: World, **kw) -> ExecutiveComponent:
+    comp = ExecutiveComponent(app, world, **kw)
+    app.add(comp)
+    return comp
+
+
+__all__ = ["ExecutiveComponent", "install_executive"]
