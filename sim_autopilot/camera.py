@@ -52,8 +52,8 @@ class CameraConfig:
     baseline_m: distance between the optical centres (m), > 0.  rate_hz: frame rate the publisher aims
     for (Hz), > 0.  mount: left optical centre and orientation on the body (``mapper.frames.CameraMount``).
     noise_std: Gaussian pixel noise (grey levels, >= 0).  max_range_m: rays longer than this see sky.
-    right_rpy_rad: rotation of the right eye relative to the left (roll, pitch, yaw about the left optical
-    axes z, x... as ZYX on optical x/y/z) -- non-zero makes the pair unrectified.  distortion: OpenCV
+    right_rpy_rad: rotation of the right eye relative to the left: angles (rad) about the left optical
+    x, y, z axes, composed Rz Ry Rx (right optical -> left optical) -- non-zero makes the pair unrectified.  distortion: OpenCV
     (k1, k2, p1, p2, k3) of both eyes -- non-zero makes the pair unrectified.  seed: noise RNG seed.
     renderer: "analytic" (exact numpy ray casting of the primitives, fastest, no distortion), "open3d"
     (Embree on the tessellated world) or "auto" (analytic unless there is distortion).
@@ -284,7 +284,6 @@ class _AnalyticCaster:
     def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray) -> _Hits:
         h, w = self.h, self.w
         r_eye = r_nc @ self._r_eye[eye]                 # eye optical -> NED
-        r_left = r_nc
         inf = np.float32(np.inf)
         T = np.full((h, w), inf, dtype=np.float32)
         G = np.full((h, w), self.n_geom, dtype=np.intp)
@@ -307,7 +306,7 @@ class _AnalyticCaster:
                 S[ok] = _shade_of(self._albedo[-1], (0.0, 0.0, -1.0))
                 M[ok] = 2
             for gi, o in enumerate(self._objects):
-                rect = self._rect(o, origin_ned, r_left)
+                rect = self._rect(o, origin_ned, r_eye)
                 if rect is None:
                     continue
                 i0, i1, j0, j1 = rect

@@ -218,6 +218,16 @@ def test_renderers_agree_on_yawed_boxes_planes_and_cylinder_caps(pose):
     assert np.percentile(np.abs(da[both] - do[both]), 99) < 0.01
 
 
+def test_renderers_agree_on_a_rotated_right_eye(world):
+    # an unrectified pair without distortion: the analytic renderer handles the rotated right eye
+    cfg = dict(right_rpy_rad=(0.01, 0.03, -0.02), noise_std=0.0)
+    s = vstate((11.0, -6.0, -2.0), 0.1, -0.05)            # pallet stack, rack legs, pipes, vent stack
+    fa = StereoCamera(world, CameraConfig(renderer="analytic", **cfg)).render(s, 0)
+    fo = StereoCamera(world, CameraConfig(renderer="open3d", **cfg)).render(s, 0)
+    diff = np.abs(fa.right.astype(int) - fo.right.astype(int))
+    assert np.mean(diff > 20) < 2e-3 and np.median(diff) == 0
+
+
 def test_auto_renderer_uses_open3d_only_for_distortion(world):
     assert StereoCamera(world, CameraConfig()).renderer == "analytic"
     assert StereoCamera(world, CameraConfig(distortion=(-0.05, 0, 0, 0, 0))).renderer == "open3d"
