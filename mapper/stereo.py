@@ -206,7 +206,9 @@ def _gray(img: np.ndarray) -> np.ndarray:
 
 
 class StereoMatcher:
-    """Disparity, depth and points from stereo pairs (one ``StereoConfig``; reuse it across frames)."""
+    """Disparity, depth and points from stereo pairs (one ``StereoConfig``; reuse it across frames).
+    One caller at a time: the OpenCV matcher object and the rectification cache are not shared safely
+    between threads (give each worker thread its own matcher)."""
 
     def __init__(self, config: StereoConfig = StereoConfig(), *, cache_size: int = 4) -> None:
         config.validate()
