@@ -26,6 +26,7 @@ that ``recenter`` moves by whole cells (what stays inside keeps its values, what
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 
@@ -37,6 +38,7 @@ from mapper.raycast import insert_scan
 from mapper.types import CellState, MapChange, MapSummary
 
 UNKNOWN_Q = -128
+_FREE, _OCC, _UNK = int(CellState.FREE), int(CellState.OCCUPIED), int(CellState.UNKNOWN)
 _HISTORY = 256
 
 
@@ -105,6 +107,14 @@ class OccupancyMap:
         that of the cell holding the point (centre-to-centre EDT minus half a cell), so it is within
         ±(√3/2)·resolution of the point's own distance.
         """
+        one = self._single(points_ned_m)
+        if one is not None:  # the planner's one-point checks: no numpy temporaries
+            with self._lock:
+                flat = self._flat_of_point(*one)
+                if flat < 0:
+                    return np.zeros(1)
+                self._refresh_clearance()
+                return self._clear.lookup(np.array([flat]))
         with self._lock:  # indices under the lock too: a rolling window may move the box
             flat, inside = self._flat_index(points_ned_m)
             out = np.zeros(len(inside), dtype=float)
@@ -114,7 +124,13 @@ class OccupancyMap:
 
     def unknown_mask(self, points_ned_m: np.ndarray) -> np.ndarray:
         """True where the point is in a never-observed cell or outside the map."""
-        return self.state_at(points_ned_m) == CellState.UNKNOWN
+        one = self._single(points_ned_m)
+        if one is not None:
+            with self._lock:
+                flat = self._flat_of_point(*one)
+                unknown = flat < 0 or int(self._lo[flat]) == UNKNOWN_Q
+            return np.array([unknown])
+        return self.state_at(points_ned_m) == np.int8(CellState.UNKNOWN)
 
     # ---------------------------------------------------------------- geometry
     @property
@@ -136,6 +152,26 @@ class OccupancyMap:
     @property
     def memory_bytes(self) -> int:
         return int(self._lo.nbytes + self._clear.nbytes)
+
+    @staticmethod
+    def _single(points_ned_m):
+        """(x, y, z) floats when the input is exactly one point, else None."""
+        if isinstance(points_ned_m, np.ndarray) and points_ned_m.size == 3 and points_ned_m.ndim <= 2:
+            x, y, z = points_ned_m.reshape(3).tolist()
+            return float(x), float(y), float(z)
+        return None
+
+    def _flat_of_point(self, x: float, y: float, z: float) -> int:
+        """Flat index of one point's cell, -1 outside the map or not finite.  Caller holds the lock."""
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return -1
+        b, r, (nx, ny, nz) = self._bmin, self._res, self._shape
+        i = math.floor((x - b[0]) / r)
+        j = math.floor((y - b[1]) / r)
+        k = math.floor((z - b[2]) / r)
+        if not (0 <= i < nx and 0 <= j < ny and 0 <= k < nz):
+            return -1
+        return (i * ny + j) * nz + k
 
     def _cells_of(self, points_ned_m) -> tuple[np.ndarray, np.ndarray]:
         p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
@@ -164,6 +200,15 @@ class OccupancyMap:
 
     def state_at(self, points_ned_m: np.ndarray) -> np.ndarray:
         """``CellState`` of each point's cell as int8 (UNKNOWN outside the map)."""
+        one = self._single(points_ned_m)
+        if one is not None:
+            with self._lock:
+                flat = self._flat_of_point(*one)
+                if flat < 0:
+                    return np.array([CellState.UNKNOWN], dtype=np.int8)
+                v = int(self._lo[flat])
+            s = _UNK if v == UNKNOWN_Q else (_OCC if v > self._occ else _FREE)
+            return np.array([s], dtype=np.int8)
         with self._lock:
             flat, inside = self._flat_index(points_ned_m)
             out = np.full(len(inside), CellState.UNKNOWN, dtype=np.int8)

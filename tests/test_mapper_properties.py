@@ -87,3 +87,18 @@ def test_incremental_clearance_equals_a_fresh_full_recompute(seed):
         full = OccupancyMap(m.config, BMIN, BMAX)
         full.load_logodds_array(m.logodds_array())
         assert np.array_equal(incremental, full.clearance_m(q))
+
+
+@SETTINGS
+@given(points=st.lists(coord, min_size=1, max_size=30), seed=st.integers(0, 1000))
+def test_one_point_queries_agree_with_batch_queries(points, seed):
+    """The planner's one-point fast path gives exactly what the vectorized path gives."""
+    rng = np.random.default_rng(seed)
+    m = fresh()
+    m.insert_rays((2.0, 1.5, -1.5), rng.uniform(BMIN, BMAX, (50, 3)))
+    q = np.array(points + [(np.nan, 0.0, 0.0)])
+    for f in (m.clearance_m, m.state_at, m.unknown_mask):
+        batch = f(q)
+        one = np.concatenate([f(p[None]) for p in q])
+        assert np.array_equal(one, batch) and one.dtype == batch.dtype
+        assert np.array_equal(np.concatenate([f(p) for p in q]), batch)  # (3,) input too

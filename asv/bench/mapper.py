@@ -149,7 +149,14 @@ def _queries(m, ctx) -> list[Figure]:
     t3 = time.perf_counter()
     m.segment_collides(a, b, 0.5)
     t4 = time.perf_counter()
+    one = q[:20000]
+    t5 = time.perf_counter()
+    for p in one:
+        m.clearance_m(p)
+    t6 = time.perf_counter()
     return [Figure("clearance queries", 5 * len(q) / (t1 - t0), "queries/s", dict(ctx, stage="batch 200k")),
+            Figure("clearance queries, one point per call", len(one) / (t6 - t5), "queries/s",
+                   dict(ctx, stage="python loop")),
             Figure("occupancy state queries", 5 * len(q) / (t2 - t1), "queries/s", dict(ctx, stage="batch 200k")),
             Figure("segment collision checks", len(a) / (t4 - t3), "segments/s", dict(ctx, stage="~2 m, r 0.5 m"))]
 
