@@ -61,7 +61,12 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     the left by the search range before matching, so the left ``num_disparities`` columns (which
     OpenCV leaves without disparity) are matched too wherever their match lies inside the right image
     (+5 % density on Middlebury at the same bad-pixel rate, but in the sim 1-15 % of those columns'
-    points are > 0.5 m off against 0.2-3 % elsewhere: off by default).  min_depth_m, max_depth_m: points outside are
+    points are > 0.5 m off against 0.2-3 % elsewhere: off by default).  subpixel_refine: re-estimate
+    the sub-pixel part of every disparity by a parabola through the zero-mean SSD of a
+    ``refine_window_px`` window at d - 1, d, d + 1 (right image resampled linearly): SGM's own sub-pixel
+    step "pixel-locks" (biased towards integers).  Measured: on the sim's walls it halves the disparity
+    error and removes the +0.1 px bias (~3 ms at half resolution), but on Middlebury bad pixels rise
+    from 8.7 % to 9.6 % and the depth error from 0.44 % to 0.49 %: off by default.  min_depth_m, max_depth_m: points outside are
     dropped (max also bounds stereo's depth noise, which grows with depth squared).
     stride_px: keep every stride-th pixel in each direction.  outlier: "none", "statistical" or
     "radius" (open3d); outlier_neighbours, outlier_std_ratio, outlier_radius_m: their parameters.
@@ -81,6 +86,8 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     lr_max_diff_px: int = 1
     min_texture: float = 1.0
     pad_left: bool = False
+    subpixel_refine: bool = False
+    refine_window_px: int = 7
     min_depth_m: float = 0.3
     max_depth_m: float = 12.0
     stride_px: int = 1
@@ -98,7 +105,8 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
         ints = (("num_disparities_px", 16, 1024), ("min_disparity_px", -512, 512), ("block_size_px", 3, 21),
                 ("p1_per_px", 0, 256), ("p2_per_px", 1, 1024),
                 ("uniqueness_pct", 0, 100), ("speckle_window_px", 0, 10000), ("speckle_range_px", 0, 64),
-                ("lr_max_diff_px", -1, 64), ("stride_px", 1, 64), ("outlier_neighbours", 1, 200))
+                ("lr_max_diff_px", -1, 64), ("stride_px", 1, 64), ("outlier_neighbours", 1, 200),
+                ("refine_window_px", 3, 31))
         for name, lo, hi in ints:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
@@ -234,6 +242,7 @@ class StereoMatcher:
         self._matcher = m
         self._cache: OrderedDict = OrderedDict()
         self._cache_size = cache_size
+        self._grids: dict = {}
 
     # ---------------------------------------------------------------- disparity
     def _check_pair(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -267,13 +276,41 @@ class StereoMatcher:
             gr = cv2.copyMakeBorder(gr, 0, 0, pad, 0, cv2.BORDER_REPLICATE)
         raw = self._matcher.compute(gl, gr)
         if pad:
-            raw, gl = raw[:, pad:], gl[:, pad:]
+            raw, gl, gr = raw[:, pad:], gl[:, pad:], gr[:, pad:]
         disp = raw.astype(np.float32) * np.float32(1.0 / 16.0)
         invalid = raw < self._min_disp * 16
         if self.config.min_texture > 0:
             invalid |= _local_std(gl) < np.float32(self.config.min_texture)
+        if self.config.subpixel_refine:
+            disp = self._refine(gl, gr, np.where(invalid, np.float32(0.0), disp))
         disp[invalid] = np.nan
         return disp
+
+    def _refine(self, gl: np.ndarray, gr: np.ndarray, disp: np.ndarray) -> np.ndarray:
+        """Sub-pixel re-estimate: parabola through zero-mean SSD costs at d - 1, d, d + 1."""
+        h, w = gl.shape
+        grid = self._grids.get((h, w))
+        if grid is None:
+            grid = (np.broadcast_to(np.arange(w, dtype=np.float32), (h, w)).copy(),
+                    np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)).copy())
+            self._grids = {(h, w): grid}
+        xs, ys = grid
+        left = gl.astype(np.float32)
+        right = gr.astype(np.float32)
+        win = (self.config.refine_window_px, self.config.refine_window_px)
+        base = xs - disp
+        costs = []
+        for delta in (-1.0, 0.0, 1.0):
+            shifted = cv2.remap(right, base - np.float32(delta), ys, cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)
+            diff = left - shifted
+            mean = cv2.boxFilter(diff, -1, win)
+            costs.append(cv2.boxFilter(diff * diff, -1, win) - mean * mean)
+        c_m, c_0, c_p = costs
+        curv = c_m - 2.0 * c_0 + c_p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            off = np.where(curv > 1e-6, 0.5 * (c_m - c_p) / curv, 0.0)
+        return disp + np.clip(off, -1.0, 1.0).astype(np.float32)
 
     def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Disparity of a rectified pair at the input resolution, in input pixels (float32, NaN = none).

@@ -91,6 +91,20 @@ def test_left_padding_matches_the_left_columns(motorcycle):
     assert s["bad2"] < 0.12 and s["density"] > 0.85, s     # measured 8.7 %, 90.6 %
 
 
+def test_subpixel_refinement_removes_the_sim_bias(camera):
+    # square-on at 5 m, half resolution: SGM's sub-pixel step is biased (+0.11 px of the match grid
+    # measured); the parabola refinement is not (+0.00 px, median |error| 0.045 px)
+    f, gt = camera.render_with_depth(vstate((14.7, 0.0, -4.0)), 0)
+    truth = f.calibration.fx * f.calibration.baseline_m / gt            # input pixels
+    errs = {}
+    for refine in (False, True):
+        d = StereoMatcher(StereoConfig(subpixel_refine=refine)).disparity(f.left, f.right)
+        ok = np.isfinite(d) & np.isfinite(truth)
+        errs[refine] = d[ok] - truth[ok]
+    assert abs(np.median(errs[True])) < 0.08 < abs(np.median(errs[False]))
+    assert np.median(np.abs(errs[True])) < 0.7 * np.median(np.abs(errs[False]))
+
+
 def test_depth_from_disparity_formula():
     d = np.array([[10.0, 0.0, np.nan, -5.0]], dtype=np.float32)
     z = depth_from_disparity(d, 500.0, 0.1, 0.0)
