@@ -63,46 +63,72 @@ class ClearanceGrid:
         self.r_eff = r + self.half_diag + config.check_step_m / 2.0
         self.forbid_unknown = config.unknown == "forbid"
         self.block_fills = 0
-        # coarse classification
-        bs = f * B
-        axes = [lo[i] + (np.arange(nb[i]) + 0.5) * bs for i in range(3)]
+        self.hdc = math.sqrt(3.0) / 2.0 * f * B
+        self.sx = self.ny * self.nz
+        self.sy = self.nz
+        self._local = None
+        self.coarse_class = np.full(tuple(nb), UNFILLED, dtype=np.uint8)
+        self.filled = np.zeros(tuple(nb), dtype=bool)
+        self.valid = bytearray(self.nx * self.ny * self.nz)
+        self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
+        if with_clearance:
+            self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
+            self.clear_flat = self.clear.reshape(-1)
+        self._classify((0, 0, 0), tuple(int(v) for v in nb))
+
+    def _classify(self, b0, b1) -> None:
+        """Coarse pass over the blocks [b0, b1): surely valid / surely blocked / to fill; resets their fine
+        cells accordingly."""
+        B, bs, hdc, cfg = self.B, self.res * self.B, self.hdc, self.config
+        b0 = np.maximum(np.asarray(b0, dtype=int), 0)
+        b1 = np.minimum(np.asarray(b1, dtype=int), self.nb)
+        if np.any(b1 <= b0):
+            return
+        shape = tuple(int(v) for v in b1 - b0)
+        axes = [self.lo[i] + (np.arange(b0[i], b1[i]) + 0.5) * bs for i in range(3)]
         cc = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        cclear = np.asarray(cmap.clearance_m(cc), dtype=float).reshape(tuple(nb))
-        hdc = math.sqrt(3.0) / 2.0 * bs
-        cls = np.full(tuple(nb), UNFILLED, dtype=np.uint8)
+        cclear = np.asarray(self.map.clearance_m(cc), dtype=float).reshape(shape)
+        cls = np.full(shape, UNFILLED, dtype=np.uint8)
         cls[cclear - hdc >= self.r_eff] = 1
         cls[cclear + hdc - self.half_diag < self.r_eff] = 0
         if self.forbid_unknown:
             offs = np.array([-1 / 3, 0.0, 1 / 3]) * bs
             o = np.stack(np.meshgrid(offs, offs, offs, indexing="ij"), -1).reshape(-1, 3)
             samples = (cc[:, None, :] + o[None, :, :]).reshape(-1, 3)
-            unk = np.asarray(cmap.unknown_mask(samples), dtype=bool).reshape(len(cc), len(o))
-            anyu = unk.any(axis=1).reshape(tuple(nb))
+            unk = np.asarray(self.map.unknown_mask(samples), dtype=bool).reshape(len(cc), len(o))
+            anyu = np.pad(unk.any(axis=1).reshape(shape), 1, mode="edge")
             dil = anyu.copy()
             for ax in range(3):
                 dil |= np.roll(anyu, 1, axis=ax) | np.roll(anyu, -1, axis=ax)
+            dil = dil[1:-1, 1:-1, 1:-1]
             cls[dil & (cls == 1)] = UNFILLED
         # blocks whose validity is settled but whose clearance matters to the proximity cost
-        cost_far = cclear - hdc >= config.obstacle_range_m + self.half_diag
-        self.filled = np.zeros(tuple(nb), dtype=bool)
-        self.filled[(cls == 0) | ((cls == 1) & cost_far)] = True
-        self.coarse_class = cls
-        # fine arrays, initialised from the coarse class (validity 2 = not filled yet; clearance NaN = idem)
-        self.valid = bytearray(self.nx * self.ny * self.nz)
-        self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
+        cost_far = cclear - hdc >= cfg.obstacle_range_m + self.half_diag
+        filled = (cls == 0) | ((cls == 1) & cost_far)
+        if not self.with_clearance:
+            filled |= cls == 1   # validity only: blocks need filling only where validity is unsettled
+        sl = tuple(slice(int(b0[i]), int(b1[i])) for i in range(3))
+        self.coarse_class[sl] = cls
+        self.filled[sl] = filled
+        nb = self.nb
         v6 = self.valid_np.reshape(nb[0], B, nb[1], B, nb[2], B)
-        v6[:] = cls[:, None, :, None, :, None]
-        if with_clearance:
-            self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
+        v6[sl[0], :, sl[1], :, sl[2], :] = cls[:, None, :, None, :, None]
+        if self.with_clearance:
             c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
-            cval = np.where(self.filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
-            c6[:] = cval[:, None, :, None, :, None]
-            self.clear_flat = self.clear.reshape(-1)
-        else:  # validity only: blocks need filling only where validity is unsettled
-            self.filled[cls == 1] = True
-        self.sx = self.ny * self.nz
-        self.sy = self.nz
-        self._local = None
+            cval = np.where(filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
+            c6[sl[0], :, sl[1], :, sl[2], :] = cval[:, None, :, None, :, None]
+
+    def update_region(self, min_ned_m, max_ned_m, reach_m: float) -> int:
+        """The map changed inside [min, max]: re-classify every block within ``reach_m`` of it (how far a
+        change can move clearance values, e.g. the map's clearance cap).  Returns the blocks reset."""
+        bs = self.res * self.B
+        lo = np.asarray(min_ned_m, dtype=float) - reach_m - bs
+        hi = np.asarray(max_ned_m, dtype=float) + reach_m + bs
+        b0 = np.floor((lo - self.lo) / bs).astype(int)
+        b1 = np.ceil((hi - self.lo) / bs).astype(int)
+        b0, b1 = np.maximum(b0, 0), np.minimum(b1, self.nb)
+        self._classify(b0, b1)
+        return int(np.prod(np.maximum(b1 - b0, 0)))
 
     # ---- fine blocks ---------------------------------------------------------------------------
     def _block_points(self, blocks: np.ndarray) -> np.ndarray:

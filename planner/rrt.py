@@ -197,8 +197,10 @@ class RefineRRT:
         ``version`` attribute, if any, changes."""
         cfg = config if config is not None else self.config
         mkey = (id(self.map), getattr(self.map, "version", None))
-        if self._grids.get("map") != mkey:
-            self._grids.clear()
+        old = self._grids.get("map")
+        if old != mkey:
+            if not self._update_grids(old, mkey):
+                self._grids.clear()
             self._grids["map"] = mkey
         base = config is None or config == self.config
         key = (cfg.min_clearance_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m, cfg.unknown,
@@ -207,6 +209,28 @@ class RefineRRT:
         if g is None:
             g = self._grids[key] = ClearanceGrid(self.map, cfg, with_clearance=base)
         return g
+
+    def _update_grids(self, old, new) -> bool:
+        """Bring cached grids to a newer map version through the map's change record (a mapper
+        ``OccupancyMap`` has ``changes_since(version)`` with a dirty box); False = rebuild instead."""
+        if old is None or old[0] != new[0] or old[1] is None or new[1] is None or new[1] < old[1]:
+            return False
+        since = getattr(self.map, "changes_since", None)
+        if since is None:
+            return False
+        try:
+            ch = since(old[1])
+        except Exception:  # noqa: BLE001 — any failure of the change record: rebuild, never trust stale
+            return False
+        if getattr(ch, "dirty_min_ned_m", None) is None:
+            return bool(getattr(ch, "empty", False))
+        reach = float(getattr(self.map, "max_clearance_m", math.inf))
+        if not math.isfinite(reach):
+            return False
+        for k, g in self._grids.items():
+            if isinstance(g, ClearanceGrid):
+                g.update_region(ch.dirty_min_ned_m, ch.dirty_max_ned_m, reach + g.res)
+        return True
 
     def variants(self) -> list[PlannerConfig]:
         """The searches Refine_RRT alternates between: the constraints as configured; a wider berth
