@@ -62,6 +62,8 @@ class BridgeSettings:
                                       doc="offboard setpoint rate, in vehicle time")
     deadman_s: float = setting(0.5, unit="s", min=0.02, max=10.0,
                                doc="stop streaming when the producer has not fed a setpoint for this long")
+    setpoint_thread: bool = setting(False, doc="stream setpoints from a dedicated thread instead of an asyncio "
+                                    "task (see asv bench bridge)")
     command_timeout_s: float = setting(0.5, unit="s", min=0.05, max=10.0, doc="wait per command attempt (wall)")
     command_retries: int = setting(3, min=0, max=10, doc="re-sends of a command without an ACK")
     signing: SigningSettings = field(default_factory=SigningSettings, metadata={"doc": "MAVLink 2 signing"})

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import threading
 import time
 from collections import defaultdict
 from typing import Any, Callable, Protocol
@@ -98,10 +99,17 @@ class MavConnection:
         self.losses = 0
         self._bad_burst = 0
         self._closed = False
+        # the MAVLink object (sequence numbers, signing timestamp) and the tlog are shared with a
+        # setpoint thread when the streamer runs threaded: one lock around packing, parsing and logging
+        self._lock = threading.RLock()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread = threading.get_ident()
 
     # ------------------------------------------------------------------ lifecycle
 
     async def open(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
         await self.link.open(self._on_bytes)
         loop = asyncio.get_running_loop()
         if self.send_heartbeats:
@@ -152,7 +160,18 @@ class MavConnection:
         self._event_subs.append(handler)
 
     def emit(self, kind: EventKind, **detail) -> None:
+        """Tell event listeners (in the event loop; safe to call from another thread)."""
         ev = BridgeEvent(kind, self.clock.now_s(), detail)
+        loop = self._loop
+        if loop is not None and threading.get_ident() != self._loop_thread:
+            try:
+                loop.call_soon_threadsafe(self._emit, ev)
+            except RuntimeError:      # the loop has closed: nobody is listening any more
+                pass
+            return
+        self._emit(ev)
+
+    def _emit(self, ev: BridgeEvent) -> None:
         for h in list(self._event_subs):
             try:
                 h(ev)
@@ -180,7 +199,8 @@ class MavConnection:
 
     def send(self, msg) -> None:
         """Pack (and sign) one message with our ids and send it."""
-        self.mav.send(msg)
+        with self._lock:
+            self.mav.send(msg)
 
     def _write(self, packet: bytes) -> None:
         self.link.send(packet)
@@ -190,13 +210,15 @@ class MavConnection:
 
     def send_raw(self, packet: bytes) -> None:
         """Send an already packed packet unchanged (forwarding another system's traffic)."""
-        self._write(packet)
+        with self._lock:
+            self._write(packet)
 
     # ------------------------------------------------------------------ receiving
 
     def _on_bytes(self, data: bytes) -> None:
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            with self._lock:
+                msgs = self.mav.parse_buffer(data) or []
         except Exception:  # robust parsing should not raise; never let garbage kill the reader
             self.bad_packets += 1
             msgs = []
@@ -222,7 +244,8 @@ class MavConnection:
         self._bad_burst = 0
         packet = m.get_msgbuf()
         if self.tlog is not None:
-            self.tlog.write(packet)
+            with self._lock:
+                self.tlog.write(packet)
         t = m.get_type()
         if t == "HEARTBEAT":
             self._heartbeat_in(m)

@@ -88,6 +88,11 @@ class Link:
     def can_send(self) -> bool:
         return True
 
+    @property
+    def thread_safe_send(self) -> bool:
+        """``send`` may be called from another thread (UDP and serial: one system call per packet)."""
+        return False
+
     async def close(self) -> None:
         raise NotImplementedError
 
@@ -109,6 +114,7 @@ class UdpLink(Link):
     def __init__(self, url: LinkUrl):
         super().__init__(url)
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self._on_bytes: OnBytes | None = None
         self.peer: tuple[str, int] | None = None if url.scheme == "udpin" else (url.host, url.port)
 
@@ -128,6 +134,7 @@ class UdpLink(Link):
             sock.close()
             raise LinkError(f"{self.url}: cannot open: {exc.strerror or exc}") from None
         self._transport, _ = await loop.create_datagram_endpoint(lambda: _Datagram(self), sock=sock)
+        self._sock = sock
 
     @property
     def local_port(self) -> int:
@@ -146,17 +153,25 @@ class UdpLink(Link):
     def can_send(self) -> bool:
         return self._transport is not None and self.peer is not None
 
+    @property
+    def thread_safe_send(self) -> bool:
+        return True
+
     def send(self, data: bytes) -> None:
-        if self._transport is None or self.peer is None:
+        # straight to the non-blocking socket (not the transport's buffer): thread-safe, and a datagram
+        # that would block is dropped and counted - a stale setpoint is worth nothing later
+        sock, peer = self._sock, self.peer
+        if sock is None or peer is None:
             self.send_errors += 1
             return
         try:
-            self._transport.sendto(data, self.peer)
+            sock.sendto(data, peer)
             self.bytes_out += len(data)
         except OSError:
             self.send_errors += 1
 
     async def close(self) -> None:
+        self._sock = None
         if self._transport is not None:
             self._transport.close()
             self._transport = None
@@ -280,6 +295,10 @@ class SerialLink(Link):
                 on_bytes(data)
 
         asyncio.get_running_loop().add_reader(fd, readable)
+
+    @property
+    def thread_safe_send(self) -> bool:
+        return True
 
     def send(self, data: bytes) -> None:
         if self._fd is None:

@@ -10,6 +10,13 @@ streamer STOPS sending (state ``DEADMAN``) and reports it, so the autopilot's ow
 failsafe (PX4 ``COM_OF_LOSS_T`` -> ``COM_OBL_RC_ACT``) fires.  It never repeats a stale setpoint
 forever - the flaw users report in MAVSDK's offboard plugin.  Only ``start()`` re-arms it.
 Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
+
+Two timing engines, same behaviour: an asyncio task with absolute deadlines (the default), or, with
+``threaded=True`` (UDP/serial links and a clock that can convert to wall time, e.g. ``ScaledClock``),
+a small dedicated thread.  ``asv bench bridge`` measures both: on this 2-core shared machine, with the
+event loop blocked 15 ms every 40 ms by GIL-holding Python, the thread did not beat the task reliably
+(p99 interval 35-72 ms vs 38-42 ms), so the simpler task is the default.  The producer always feeds
+from the event loop: if the loop stalls, feeds stop and the dead-man trips, which is the point.
 Spec: PX4 offboard mode (https://docs.px4.io/main/en/flight_modes/offboard.html).
 """
 
@@ -18,6 +25,8 @@ from __future__ import annotations
 import asyncio
 import enum
 import math
+import threading
+import time
 from typing import Callable
 
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock
@@ -35,7 +44,8 @@ class SetpointStreamer:
     """``feed(sp)`` from the producer; ``await start()`` streams (and switches to OFFBOARD); ``await stop()``."""
 
     def __init__(self, conn: MavConnection, *, clock: BridgeClock | None = None, rate_hz: float = 50.0,
-                 deadman_s: float = 0.5, set_mode: Callable | None = None, min_wall_interval_s: float = 0.002):
+                 deadman_s: float = 0.5, set_mode: Callable | None = None, min_wall_interval_s: float = 0.002,
+                 threaded: bool | None = None):
         self.conn = conn
         self.clock = clock or MonotonicClock()
         self.configure(rate_hz=rate_hz, deadman_s=deadman_s)
@@ -47,7 +57,22 @@ class SetpointStreamer:
         self._task: asyncio.Task | None = None
         self.sent = 0
         self.deadman_trips = 0
+        self.send_failures = 0
         self._t0_s = self.clock.now_s()
+        self._threaded_opt = threaded
+        self._thread: threading.Thread | None = None
+        self._thread_stop = threading.Event()
+
+    @property
+    def threaded(self) -> bool:
+        """Whether the next start() streams from a thread (see the module docstring)."""
+        possible = getattr(self.conn.link, "thread_safe_send", False) and \
+            (isinstance(self.clock, MonotonicClock) or hasattr(self.clock, "to_wall_s"))
+        return bool(self._threaded_opt) and possible
+
+    def _wall_s(self, clock_s: float) -> float:
+        to_wall = getattr(self.clock, "to_wall_s", None)
+        return clock_s if to_wall is None else to_wall(clock_s)
 
     def configure(self, *, rate_hz: float | None = None, deadman_s: float | None = None) -> None:
         if rate_hz is not None:
@@ -96,10 +121,19 @@ class SetpointStreamer:
         is stopped then)."""
         if not self.fresh:
             raise OffboardError("feed a setpoint before starting the stream (none fresh within deadman_s)")
-        if self._task is None or self._task.done():
+        running = (self._task is not None and not self._task.done()) or \
+            (self._thread is not None and self._thread.is_alive())
+        if not running:
             self.state = StreamState.STREAMING
-            self._task = asyncio.get_running_loop().create_task(self._run(), name="offboard-stream")
-            self.conn.emit(EventKind.STREAM_STARTED, rate_hz=self.rate_hz, deadman_s=self.deadman_s)
+            if self.threaded:
+                self._thread_stop = threading.Event()
+                self._thread = threading.Thread(target=self._thread_run, args=(self._thread_stop,),
+                                                name="offboard-stream", daemon=True)
+                self._thread.start()
+            else:
+                self._task = asyncio.get_running_loop().create_task(self._run(), name="offboard-stream")
+            self.conn.emit(EventKind.STREAM_STARTED, rate_hz=self.rate_hz, deadman_s=self.deadman_s,
+                           threaded=self._thread is not None and self._thread.is_alive())
         if set_mode:
             if self._set_mode is None:
                 raise OffboardError("no mode setter configured")
@@ -123,6 +157,10 @@ class SetpointStreamer:
                 await task
             except (asyncio.CancelledError, Exception):
                 pass
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._thread_stop.set()
+            await asyncio.to_thread(thread.join, 5.0)
         if self.state == StreamState.STREAMING:
             self.state = StreamState.IDLE
             self.conn.emit(EventKind.STREAM_STOPPED, reason="stopped")
@@ -141,6 +179,35 @@ class SetpointStreamer:
             sp.yaw_rad or 0.0, sp.yaw_rate_rad_s or 0.0))
         self.sent += 1
 
+    def _trip(self, age: float | None) -> None:
+        self.state = StreamState.DEADMAN
+        self.deadman_trips += 1
+        self.conn.emit(EventKind.DEADMAN, setpoint_age_s=None if age is None else round(age, 3),
+                       deadman_s=self.deadman_s)
+
+    def _thread_run(self, stop: threading.Event) -> None:
+        """The threaded engine: absolute wall deadlines, one packet per period, the same dead-man."""
+        next_wall = time.monotonic()
+        while not stop.is_set():
+            now = self.clock.now_s()
+            age = None if self._fed_s is None else now - self._fed_s
+            if age is None or age > self.deadman_s:
+                self._trip(age)
+                return
+            sp = self._sp
+            if sp is not None and self.conn.link.can_send:
+                try:
+                    self._send(sp)
+                except Exception:         # a send error must not kill the stream: count it
+                    self.send_failures += 1
+            period_wall = max(self._wall_s(1.0 / self.rate_hz), self.min_wall_interval_s)
+            next_wall += period_wall
+            delay = next_wall - time.monotonic()
+            if delay < -period_wall:      # fell behind: resync, no burst
+                next_wall = time.monotonic()
+                delay = 0.0
+            stop.wait(max(delay, 0.0))
+
     async def _run(self) -> None:
         period = 1.0 / self.rate_hz
         next_s = self.clock.now_s()
@@ -149,10 +216,7 @@ class SetpointStreamer:
             now = self.clock.now_s()
             age = None if self._fed_s is None else now - self._fed_s
             if age is None or age > self.deadman_s:
-                self.state = StreamState.DEADMAN
-                self.deadman_trips += 1
-                self.conn.emit(EventKind.DEADMAN, setpoint_age_s=None if age is None else round(age, 3),
-                               deadman_s=self.deadman_s)
+                self._trip(age)
                 self._task = None
                 return
             if self._sp is not None and self.conn.link.can_send:

@@ -167,12 +167,15 @@ def test_mission_upload_download_clear():
     run(main())
 
 
-def test_setpoint_type_masks_rate_and_deadman_stops_streaming():
+@pytest.mark.parametrize("threaded", [False, True], ids=["asyncio", "thread"])
+def test_setpoint_type_masks_rate_and_deadman_stops_streaming(threaded):
     port = free_udp_port()
 
     async def main():
         with Responder(port) as r:
             sysm = await _connect(port, deadman_s=0.3)
+            sysm.offboard._threaded_opt = threaded
+            assert sysm.offboard.threaded == threaded
             events = []
             sysm.on_event(events.append)
             try:

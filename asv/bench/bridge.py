@@ -2,10 +2,12 @@
 
 Setup: the autopilot side is ``mavlink_bridge.responder`` in its own process (so its receive timestamps
 do not share a GIL with the sender); the bridge streams SET_POSITION_TARGET_LOCAL_NED through
-``SetpointStreamer`` while a third process spins a busy loop (the "other core busy" condition), and
-the responder records the arrival time of every setpoint.  Baseline in the same run: a naive asyncio
-loop that sends then ``sleep(period)`` (drifts by the send and wake-up time each cycle), and both
-without the extra busy process (the machine is shared: ``loadavg_1m`` says how loaded).
+``SetpointStreamer`` (its thread engine and its asyncio engine) while a third process spins a busy loop
+(the "other core busy" condition), or while another task blocks the bridge's own event loop 15 ms
+every 40 ms (a component computing in the loop); the responder records every setpoint's arrival time.
+Baseline in the same run: a naive asyncio loop that sends then ``sleep(period)`` (drifts by the send
+and wake-up time each cycle); and each without the extra load (the machine is shared: ``loadavg_1m``
+says how loaded it was).
 Command round trip: COMMAND_LONG -> COMMAND_ACK through ``CommandSender`` (ms, p50/p99), beside a raw
 blocking-socket pymavlink round trip as the floor.
 """
@@ -49,13 +51,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _stream(port: int, rate: float, seconds: float, naive: bool) -> None:
+async def _loop_hog(block_s: float, every_s: float) -> None:
+    """Another component doing blocking work in the event loop (pure Python, holds the GIL)."""
+    while True:
+        await asyncio.sleep(every_s)
+        t_end = time.perf_counter() + block_s
+        x = 0
+        while time.perf_counter() < t_end:
+            x += 1
+
+
+async def _stream(port: int, rate: float, seconds: float, engine: str, loop_busy: bool) -> None:
     from mavlink_bridge import Setpoint, System
 
     s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=15, setpoint_rate_hz=rate, deadman_s=1.0)
+    hog = asyncio.ensure_future(_loop_hog(0.015, 0.04)) if loop_busy else None
     try:
         sp = Setpoint(pos_ned_m=(1.0, 2.0, -3.0), yaw_rad=0.0)
-        if naive:
+        if engine == "naive":
             c = s.conn
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
@@ -63,6 +76,7 @@ async def _stream(port: int, rate: float, seconds: float, naive: bool) -> None:
                                                                   sp.type_mask, 1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
                 await asyncio.sleep(1.0 / rate)
         else:
+            s.offboard._threaded_opt = engine == "thread"
             s.offboard.feed(sp)
             await s.offboard.start(set_mode=False)
             t_end = time.monotonic() + seconds
@@ -71,10 +85,12 @@ async def _stream(port: int, rate: float, seconds: float, naive: bool) -> None:
                 await asyncio.sleep(0.01)
             await s.offboard.stop()
     finally:
+        if hog is not None:
+            hog.cancel()
         await s.close()
 
 
-def _jitter_run(rate: float, seconds: float, busy: bool, naive: bool) -> list[float]:
+def _jitter_run(rate: float, seconds: float, busy: bool, engine: str, loop_busy: bool = False) -> list[float]:
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     port = _free_port()
@@ -83,7 +99,7 @@ def _jitter_run(rate: float, seconds: float, busy: bool, naive: bool) -> list[fl
     hog = _busy() if busy else None
     try:
         assert q.get(timeout=30)[0] == "ready"
-        asyncio.run(_stream(port, rate, seconds, naive))
+        asyncio.run(_stream(port, rate, seconds, engine, loop_busy))
         kind, stamps = q.get(timeout=seconds + 30)
     finally:
         if hog is not None:
@@ -157,11 +173,16 @@ def _rtt_run(n: int, raw: bool, busy: bool) -> list[float]:
 def run(args) -> list[Figure]:
     figs: list[Figure] = []
     period_ms = 1000.0 / args.rate
-    for method, naive in (("SetpointStreamer", False), ("naive sleep loop", True)):
-        for busy in (True, False):
-            iv = [x * 1000.0 for x in _jitter_run(args.rate, args.seconds, busy, naive)]
-            ctx = {"method": method, "load": "+busy-loop process" if busy else "no extra load", "rate_hz": args.rate,
-                   "samples": len(iv), "loadavg_1m": round(os.getloadavg()[0], 2)}
+    conditions = [("+busy-loop process", True, False), ("no extra load", False, False),
+                  ("event loop blocked 15 ms every 40 ms", False, True)]
+    for method, engine in (("SetpointStreamer thread", "thread"), ("SetpointStreamer asyncio", "asyncio"),
+                           ("naive sleep loop", "naive")):
+        for label, busy, loop_busy in conditions:
+            if engine == "naive" and loop_busy:
+                continue
+            iv = [x * 1000.0 for x in _jitter_run(args.rate, args.seconds, busy, engine, loop_busy)]
+            ctx = {"method": method, "load": label, "rate_hz": args.rate, "samples": len(iv),
+                   "loadavg_1m": round(os.getloadavg()[0], 2)}
             dev = [abs(x - period_ms) for x in iv]
             achieved = 1000.0 / (sum(iv) / len(iv)) if iv else float("nan")
             figs += [Figure("setpoint interval p50", percentile(iv, 50), "ms", ctx),
