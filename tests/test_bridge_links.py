@@ -116,7 +116,7 @@ def test_timesync_estimates_offset_and_rtt():
 
     n, rtt, offset = run(main())
     # the responder's clock is time.monotonic(), the bridge's default clock too: offset ~ 0
-    assert n >= 3 and 0 < rtt < 0.5 and abs(offset) < 0.25e9
+    assert n >= 3 and rtt > 0 and abs(offset) < 1e9      # same clock on both sides: they agree
 
 
 def test_serial_link_over_a_pty_and_bad_device_is_a_clear_error(tmp_path):

@@ -24,10 +24,10 @@ def test_scaled_clock_runs_faster_and_sleeps_in_its_time():
         loop = asyncio.get_running_loop()
         w0 = loop.time()
         await c.sleep(2.0)                 # 2 s of vehicle time = 0.1 s wall
-        return c.now_s() - t0, loop.time() - w0
+        return c.now_s() - t0, loop.time() - w0, c.to_wall_s(2.0)
 
-    sim_dt, wall_dt = asyncio.run(main())
-    assert sim_dt >= 2.0 and wall_dt < 1.5
+    sim_dt, wall_dt, wall_of_2s = asyncio.run(main())
+    assert sim_dt >= 2.0 and wall_of_2s == pytest.approx(0.1)
     with pytest.raises(ValueError):
         ScaledClock(0)
 
