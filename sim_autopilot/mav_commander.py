@@ -11,7 +11,7 @@ mission progress (current item, items reached) for telemetry.
 
 Behaviour follows PX4 v1.14 (commander, navigator, offboard failsafe) as measured in
 ../shared/FACTS.md: NAV_TAKEOFF with NaN altitude uses MIS_TAKEOFF_ALT and ends in AUTO.LOITER;
-OFFBOARD needs a setpoint stream first (two setpoints within COM_OF_LOSS_T, the last one fresh);
+OFFBOARD needs the setpoint stream to be present first (a setpoint younger than COM_OF_LOSS_T);
 losing it for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; after landing in OFFBOARD the vehicle stays in
 OFFBOARD and refuses to arm until the mode changes.  This vehicle has no RC: MANUAL and ALTCTL hold
 altitude with zero horizontal velocity (centred sticks), POSCTL holds position.  After an automatic
@@ -144,7 +144,6 @@ class Commander:
         self.mission_current = 0
         self.mission_changed = False
         self._run = _MissionRun()
-        self._sp_times: list[float] = []
         self._offboard_sp: OffboardSetpoint | None = None
         self._offboard_block_arm = False
         self._landed = True
@@ -458,18 +457,15 @@ class Commander:
     # ---- offboard -------------------------------------------------------------------------------------
     def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
         self._offboard_sp = sp
-        self._sp_times.append(sp.received_s)
-        cutoff = sp.received_s - max(self.params["COM_OF_LOSS_T"], 0.5)
-        while self._sp_times and self._sp_times[0] < cutoff:
-            self._sp_times.pop(0)
 
     def offboard_available(self) -> bool:
-        """Setpoints are streaming: the last is fresh and at least two arrived within COM_OF_LOSS_T."""
+        """The offboard signal is present, as PX4's commander judges it: the latest setpoint is younger
+        than COM_OF_LOSS_T (and than 0.5 s).  MAVSDK sends DO_SET_MODE right after its first streamed
+        setpoint, so one fresh setpoint must be enough."""
         if self._offboard_sp is None:
             return False
-        loss = max(self.params["COM_OF_LOSS_T"], 0.5)
-        recent = [t for t in self._sp_times if self.t_s - t <= loss]
-        return (self.t_s - self._offboard_sp.received_s) <= min(loss, 0.5) and len(recent) >= 2
+        age = self.t_s - self._offboard_sp.received_s
+        return age <= min(max(self.params["COM_OF_LOSS_T"], 0.05), 0.5)
 
     @property
     def offboard_setpoint_current(self) -> OffboardSetpoint | None:
