@@ -140,6 +140,13 @@ def test_fly_takeoff_goto_deadman_failsafe_land_and_tlog(tmp_path):
     for t in ("HEARTBEAT", "LOCAL_POSITION_NED", "COMMAND_LONG", "COMMAND_ACK", "SET_POSITION_TARGET_LOCAL_NED",
               "EXTENDED_SYS_STATE", "STATUSTEXT", "PARAM_SET", "PARAM_VALUE"):
         assert got[t] > 0, t
+    # asv log info's figures for our own flight
+    from mavlink_bridge.tlog import summarize
+
+    summ = summarize(tlog_path)
+    assert summ.autopilot == "PX4" and summ.bad_packets == 0
+    assert {"AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"} <= set(summ.modes)
+    assert summ.armed_s > 3 and summ.distance_m > 3 + 2.5      # climbed 3 m, flew ~3.2 m, descended
 
 
 @pytest.mark.scenario
