@@ -1,4 +1,4 @@
-"""A lossy link (packets dropped and duplicated on purpose, seeded) between the bridge and the in-test
+"""A lossy link (packets dropped, duplicated and reordered on purpose, seeded) between the bridge and the in-test
 responder (a test double): mission upload/download, parameters and commands still complete, nothing is
 lost or executed twice; commands addressed to the companion itself are answered, never ignored."""
 
@@ -16,9 +16,10 @@ from tests.conftest import free_udp_port
 
 
 class LossyProxy:
-    """responder -> [port] -> bridge and back, dropping ``drop`` and duplicating ``dup`` of packets."""
+    """responder -> [port] -> bridge and back, dropping ``drop``, duplicating ``dup`` and swapping
+    ``reorder`` of the packets with the next one."""
 
-    def __init__(self, bridge_port: int, *, drop: float, dup: float, seed: int = 7):
+    def __init__(self, bridge_port: int, *, drop: float, dup: float, reorder: float = 0.0, seed: int = 7):
         self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.a.bind(("127.0.0.1", 0))
         self.port = self.a.getsockname()[1]
@@ -26,7 +27,9 @@ class LossyProxy:
         self.b.bind(("127.0.0.1", 0))
         self.bridge = ("127.0.0.1", bridge_port)
         self.peer = None
-        self.drop, self.dup = drop, dup
+        self.drop, self.dup, self.reorder = drop, dup, reorder
+        self.held = {True: None, False: None}
+        self.reordered = 0
         self.rng = random.Random(seed)
         self.lock = threading.Lock()
         self.dropped = self.duplicated = 0
@@ -45,19 +48,25 @@ class LossyProxy:
             if from_vehicle:
                 self.peer = addr
             with self.lock:
-                r = self.rng.random()
-                d = self.rng.random()
+                r, d, o = self.rng.random(), self.rng.random(), self.rng.random()
             if r < self.drop:
                 self.dropped += 1
                 continue
-            copies = 2 if d < self.dup else 1
-            self.duplicated += copies - 1
-            for _ in range(copies):
+            if o < self.reorder and self.held[from_vehicle] is None:
+                self.held[from_vehicle] = data          # goes out after the next packet
+                continue
+            out = [data] * (2 if d < self.dup else 1)
+            self.duplicated += len(out) - 1
+            if self.held[from_vehicle] is not None:
+                out.append(self.held[from_vehicle])
+                self.held[from_vehicle] = None
+                self.reordered += 1
+            for pkt in out:
                 try:
                     if from_vehicle:
-                        self.b.sendto(data, self.bridge)
+                        self.b.sendto(pkt, self.bridge)
                     elif self.peer is not None:
-                        self.a.sendto(data, self.peer)
+                        self.a.sendto(pkt, self.peer)
                 except OSError:
                     pass
 
@@ -78,7 +87,7 @@ def test_mission_params_and_commands_survive_a_lossy_link():
     bridge_port = free_udp_port()
 
     async def main():
-        with LossyProxy(bridge_port, drop=0.15, dup=0.1) as proxy, Responder(proxy.port, heartbeat_hz=10) as r:
+        with LossyProxy(bridge_port, drop=0.15, dup=0.1, reorder=0.1) as proxy, Responder(proxy.port, heartbeat_hz=10) as r:
             s = await System.connect(f"udpin://127.0.0.1:{bridge_port}", timeout_s=10, command_retries=8)
             s.mission.retries = s.params.retries = 12
             s.mission.timeout_s = s.params.timeout_s = 0.3     # loopback: a lost packet is known lost fast
@@ -97,10 +106,10 @@ def test_mission_params_and_commands_survive_a_lossy_link():
                 assert r.mission == []
             finally:
                 await s.close()
-            return proxy.dropped, proxy.duplicated
+            return proxy.dropped, proxy.duplicated, proxy.reordered
 
-    dropped, duplicated = asyncio.run(asyncio.wait_for(main(), 90))
-    assert dropped > 10 and duplicated > 5          # the link really was lossy
+    dropped, duplicated, reordered = asyncio.run(asyncio.wait_for(main(), 90))
+    assert dropped > 10 and duplicated > 5 and reordered > 5     # the link really was that bad
 
 
 def test_commands_to_the_companion_are_answered():
