@@ -34,7 +34,7 @@ import numpy as np
 
 from mapper.clearance import ClearanceField
 from mapper.config import LOGODDS_QUANTUM, MapperConfig
-from mapper.raycast import insert_scan
+from mapper.raycast import flat_indices, insert_scan
 from mapper.types import CellState, MapChange, MapSummary
 
 UNKNOWN_Q = -128
@@ -182,9 +182,13 @@ class OccupancyMap:
         return ijk, inside
 
     def _flat_index(self, points_ned_m) -> tuple[np.ndarray, np.ndarray]:
-        ijk, inside = self._cells_of(points_ned_m)
-        flat = np.where(inside, ijk @ self._strides, 0)
-        return flat, inside
+        p = np.asarray(points_ned_m, dtype=np.float64).reshape(-1, 3)
+        if not p.flags.c_contiguous:
+            p = np.ascontiguousarray(p)
+        nx, ny, nz = self._shape
+        flat = flat_indices(p, self._bmin, self._res, nx, ny, nz)
+        inside = flat >= 0
+        return np.maximum(flat, 0), inside
 
     def cell_centers_ned_m(self, flat: np.ndarray) -> np.ndarray:
         """Centres (K, 3) of cells given by flat index."""

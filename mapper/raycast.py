@@ -172,3 +172,22 @@ def insert_scan(lo, nx, ny, nz, bmin, res, origin, points, min_range, max_range,
             ch_new[k] = sn
             k += 1
     return ch_flat[:k], ch_old[:k], ch_new[:k], n_rays, n_hits
+
+
+@njit(cache=True, nogil=True)
+def flat_indices(points, bmin, res, nx, ny, nz):
+    """Flat C-order cell index of each (N, 3) point, -1 outside the grid or not finite (one pass)."""
+    n = points.shape[0]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        # divide (not multiply by 1/res): the same rounding as insertion, so a point on a cell face
+        # always lands in the same cell whichever path computed it
+        x = (points[i, 0] - bmin[0]) / res
+        y = (points[i, 1] - bmin[1]) / res
+        z = (points[i, 2] - bmin[2]) / res
+        # NaN fails every comparison below, so it lands outside
+        if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < nx and y < ny and z < nz:
+            out[i] = (int(x) * ny + int(y)) * nz + int(z)
+        else:
+            out[i] = -1
+    return out
