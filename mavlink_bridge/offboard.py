@@ -48,6 +48,7 @@ class SetpointStreamer:
                  threaded: bool | None = None):
         self.conn = conn
         self.clock = clock or MonotonicClock()
+        self._threaded_opt = threaded
         self.configure(rate_hz=rate_hz, deadman_s=deadman_s)
         self._set_mode = set_mode            # async fn(name) -> ack; given by System (Action.set_mode)
         self.min_wall_interval_s = min_wall_interval_s
@@ -59,7 +60,6 @@ class SetpointStreamer:
         self.deadman_trips = 0
         self.send_failures = 0
         self._t0_s = self.clock.now_s()
-        self._threaded_opt = threaded
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
 
@@ -74,7 +74,11 @@ class SetpointStreamer:
         to_wall = getattr(self.clock, "to_wall_s", None)
         return clock_s if to_wall is None else to_wall(clock_s)
 
-    def configure(self, *, rate_hz: float | None = None, deadman_s: float | None = None) -> None:
+    def configure(self, *, rate_hz: float | None = None, deadman_s: float | None = None,
+                  threaded: bool | None = None) -> None:
+        """Change the rate and dead-man at any time; ``threaded`` takes effect at the next start()."""
+        if threaded is not None:
+            self._threaded_opt = bool(threaded)
         if rate_hz is not None:
             if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and 2.0 <= rate_hz <= 1000.0):
                 raise ValueError(f"setpoint rate_hz must be in 2..1000 (PX4 needs > 2 Hz), got {rate_hz!r}")

@@ -174,7 +174,7 @@ def test_setpoint_type_masks_rate_and_deadman_stops_streaming(threaded):
     async def main():
         with Responder(port) as r:
             sysm = await _connect(port, deadman_s=0.3)
-            sysm.offboard._threaded_opt = threaded
+            sysm.offboard.configure(threaded=threaded)
             assert sysm.offboard.threaded == threaded
             events = []
             sysm.on_event(events.append)

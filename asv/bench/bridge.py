@@ -76,7 +76,7 @@ async def _stream(port: int, rate: float, seconds: float, engine: str, loop_busy
                                                                   sp.type_mask, 1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
                 await asyncio.sleep(1.0 / rate)
         else:
-            s.offboard._threaded_opt = engine == "thread"
+            s.offboard.configure(threaded=engine == "thread")
             s.offboard.feed(sp)
             await s.offboard.start(set_mode=False)
             t_end = time.monotonic() + seconds
