@@ -16,6 +16,7 @@ planner:
   simplify: true
   refine_passes: 40
   max_iterations: 0              # 0 = until threshold / timeout / preemption
+  stall_iterations: 12           # and stop after this many solves without a better path (0 = off)
   solve_steps: 1000              # an RRT solve restarts after this many steps, each failed one doubles it
   goal_tolerance_m: 0.05
   # per-segment constraints from the segment's minimum clearance (the seed's Cont.3 / Cont.2 / Cont.1)

@@ -70,6 +70,8 @@ class PlannerConfig:
     simplify: bool = True                  # OMPL PathSimplifier (shortcutting) after each solve
     refine_passes: int = 40                # cost-aware shortcut/perturb attempts per solve (refine_rrt)
     max_iterations: int = 0                # RRT solves per plan() call; 0 = until threshold/timeout/stop
+    stall_iterations: int = 12             # also stop after this many solves without a better path (0 = off;
+                                           # ignored when plan() is given max_iterations)
     solve_steps: int = 1000                # an RRT solve restarts after this many planner steps, the next
                                            # failed one gets twice as many (cuts heavy tails, deterministic)
     goal_tolerance_m: float = 0.05         # accepted distance of the path's end to the goal
@@ -122,7 +124,7 @@ def validate(c: PlannerConfig) -> None:
     _num("obstacle_range_m", c.obstacle_range_m, lo=0.0, strict_lo=True)
     _num("range_m", c.range_m, lo=0.0)
     _num("goal_tolerance_m", c.goal_tolerance_m, lo=0.0, strict_lo=True)
-    for n in ("refine_passes", "max_iterations", "solve_steps"):
+    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations"):
         v = getattr(c, n)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(n, f"must be an integer >= 0, got {v!r}")

@@ -393,6 +393,8 @@ class RefineRRT:
         history: list[float] = []
         time_to_first = math.nan
         iterations = 0
+        improved_at = [0]   # iteration of the last improvement
+        stalled = False
         rejected = 0
         last_reason = ""
 
@@ -410,12 +412,17 @@ class RefineRRT:
                 time_to_first = clock() - t0
             best, best_cost = arr, c
             history.append(c.total)
+            improved_at[0] = iterations
 
         for arr in candidates:
             consider(arr)
 
         while not (best is not None and (best_cost.total < threshold or single)):
             if terminate() or (max_it and iterations >= max_it):
+                break
+            if (cfg.stall_iterations and best is not None and max_iterations is None
+                    and iterations - improved_at[0] >= cfg.stall_iterations):
+                stalled = True
                 break
             planner.clear()
             pdef.clearSolutionPaths()
@@ -501,7 +508,8 @@ class RefineRRT:
         else:
             status_out = PlanStatus.SOLVED
             msg = (f"cost {best_cost.total:.2f} after {iterations} solves"
-                   + (" (below threshold)" if best_cost.total < threshold else ""))
+                   + (" (below threshold)" if best_cost.total < threshold else "")
+                   + (f" (no better path in {cfg.stall_iterations} solves)" if stalled else ""))
         pts, segs, min_c = self._segments(best)
         path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in pts)
         return PlanResult(status=status_out, path=path, segments=segs, cost=best_cost, iterations=iterations,
