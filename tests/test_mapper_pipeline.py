@@ -163,3 +163,18 @@ def test_absurd_poses_and_points_are_dropped_not_raised():
     assert r.accepted and m.state_at(np.array([[2.0, 0.0, -1.0]]))[0] == CellState.OCCUPIED
     occ, free, unk = m.counts()
     assert occ + free + unk == int(np.prod(m.shape)) and occ == 1
+
+
+def test_wall_plane_from_one_frame_of_stereo_points(plant):
+    """Planes from recent points (no map): one rendered frame facing wall_a from 4 m."""
+    from mapper.planes import detect_planes
+    cam = StereoCamera(plant, CameraConfig(width_px=320, height_px=240))
+    f = cam.render(pose(15.7, -4.0, -4.0), 1)
+    pts, origin = StereoMatcher(StereoConfig(scale=1.0)).points_from_frame(f)
+    pts = pts[(pts[:, 2] < -0.3) & (np.linalg.norm(pts - origin, axis=1) < 6.0)]
+    planes = detect_planes(pts, origin, distance_threshold_m=0.1, min_inliers=500)
+    assert planes
+    wall = planes[0]
+    assert math.degrees(math.acos(min(1.0, -wall.normal_ned[0]))) < 5.0
+    assert wall.distance_m == pytest.approx(19.8 - origin[0], abs=0.15)
+    assert wall.rms_m < 0.1 and wall.n_inliers > 1000
