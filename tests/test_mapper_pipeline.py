@@ -178,3 +178,33 @@ def test_wall_plane_from_one_frame_of_stereo_points(plant):
     assert math.degrees(math.acos(min(1.0, -wall.normal_ned[0]))) < 5.0
     assert wall.distance_m == pytest.approx(19.8 - origin[0], abs=0.15)
     assert wall.rms_m < 0.1 and wall.n_inliers > 1000
+
+
+def test_removed_pallets_are_carved_from_the_map_through_stereo(plant):
+    """Seen with stereo, the pallet stack is mapped; once removed and seen again, its cells are freed."""
+    before = StereoCamera(plant, CameraConfig(width_px=320, height_px=240))
+    after = StereoCamera(plant.without(["pallet_stack"]), CameraConfig(width_px=320, height_px=240))
+    m = OccupancyMap.from_world(plant)
+    up = MapUpdater(m, StereoMatcher(StereoConfig(scale=1.0)))
+    stack = plant.object("pallet_stack")
+    views = [pose(8.5, e, -1.5, yaw) for e, yaw in ((-3.0, 0.2), (-2.0, 0.0), (-1.0, -0.2))]
+
+    def on_stack():
+        occ = m.occupied_centers_ned_m()
+        return int(np.count_nonzero((stack.signed_distance_m(occ) <= 0.1) & (occ[:, 2] < -0.3)))
+
+    t = 1_000_000
+    for p in views:
+        t += 100_000
+        assert up.integrate(before.render(p, t)).accepted
+    seen = on_stack()
+    assert seen >= 100, seen
+    for _ in range(4):
+        for p in views:
+            t += 100_000
+            assert up.integrate(after.render(p, t)).accepted
+    print(f"pallet cells before {seen}, after {on_stack()}")
+    assert on_stack() <= 0.05 * seen, (on_stack(), seen)
+    # and the space it stood in is now known free
+    inside = np.array([[12.0, e, d] for e in (-2.3, -2.0, -1.7) for d in (-1.6, -1.0, -0.6)])
+    assert np.mean(m.state_at(inside) == CellState.FREE) >= 0.6
