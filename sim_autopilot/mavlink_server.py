@@ -256,7 +256,7 @@ class MavlinkServer:
                 return
             name = mode_from_custom(m.custom_mode)
             reply = self.commander.request_mode(name) if name else Reply(RESULT_UNSUPPORTED)
-            lk.send(lk.mav.command_ack_encode(11, reply.result, 0, 0, peer[0], peer[1]))
+            lk.send(lk.mav.command_ack_encode(176, reply.result, 0, 0, peer[0], peer[1]))   # as PX4: DO_SET_MODE
             return
         if t == "PARAM_REQUEST_LIST":
             if self._for_us(m):

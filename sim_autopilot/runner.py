@@ -36,6 +36,7 @@ class RunStats:
     max_batch: int = 0
     vehicle_errors: int = 0
     offer_errors: int = 0
+    server_errors: int = 0
 
     @property
     def rtf(self) -> float:
@@ -70,7 +71,14 @@ class Runner:
         """One control tick: commander → vehicle step → state to the server and the camera."""
         srv = self.server
         state = self.vehicle.state
-        cmd = srv.control(self.sim_t_s, state)
+        try:
+            cmd = srv.control(self.sim_t_s, state)
+            self._cmd = cmd
+        except Exception:   # noqa: BLE001 - a bug in the commander must not drop the vehicle out of the sky
+            self.stats.server_errors += 1
+            if self.stats.server_errors == 1:
+                self.log.exception("commander failed; holding the last command")
+            cmd = self._cmd
         try:
             state = self.vehicle.step(self.tick_s, cmd)
         except ValueError as exc:
@@ -94,6 +102,17 @@ class Runner:
                 if self.stats.offer_errors == 1:
                     self.log.error("camera publisher failed: %r", exc)
 
+    def _io(self, now_s: float, send: bool = True) -> None:
+        """Take in packets and send what is due; an error here is logged, never fatal."""
+        try:
+            self.server.receive(now_s)
+            if send:
+                self.server.service(now_s)
+        except Exception:   # noqa: BLE001
+            self.stats.server_errors += 1
+            if self.stats.server_errors <= 3:
+                self.log.exception("MAVLink server error (continuing)")
+
     def run(self, stop: Callable[[], bool], on_ready: Callable[[], None] | None = None) -> RunStats:
         srv = self.server
         fds = srv.fileno_list()
@@ -116,21 +135,18 @@ class Runner:
                 self.tick()
                 batch += 1
                 if batch % 10 == 0:       # keep the links responsive during a long catch-up
-                    srv.receive(self.clock())
-                    srv.service(self.clock())
+                    self._io(self.clock())
                 if self.duration_s is not None and self.sim_t_s >= self.duration_s:
                     break
             self.stats.max_batch = max(self.stats.max_batch, batch)
-            now = self.clock()
-            srv.receive(now)
-            srv.service(now)
+            self._io(self.clock())
             if self.duration_s is not None and self.sim_t_s >= self.duration_s:
                 break
             next_tick_wall = wall0 + (self.sim_t_s + self.tick_s) / self.speed
             wake = min(next_tick_wall, srv.next_wake_s())
             timeout = max(0.0, min(wake - self.clock(), 0.05))
             if timeout > 0 and self.wait(fds, timeout):
-                srv.receive(self.clock())
+                self._io(self.clock(), send=False)
         self.stats.wall_s = self.clock() - start
         return self.stats
 

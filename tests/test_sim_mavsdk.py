@@ -135,6 +135,13 @@ def test_mavsdk_flies_it_like_px4(tmp_path):
             await asyncio.sleep(0.5)
             await d.offboard.stop()
             await d.wait_mode(FlightMode.HOLD, 10)
+            # goto (DO_REPOSITION as COMMAND_INT, AMSL altitude)
+            lat, lon, _ = ned_to_geodetic(PLANT.origin, 0.5, -0.5, 0.0)
+            await d.action.goto_location(lat, lon, PLANT.origin.alt_m + 2.5, 0.0)
+            async def at_goto():
+                q = await d.pos()
+                return math.dist((q.north_m, q.east_m, q.down_m), (0.5, -0.5, -2.5)) < 0.2
+            await _until(at_goto, 30, "goto location")
             # return to launch and land; auto-disarm
             await d.action.return_to_launch()
             await d.wait_mode(FlightMode.RETURN_TO_LAUNCH, 5)
