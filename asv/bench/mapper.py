@@ -323,7 +323,7 @@ def _jit_time() -> list[Figure]:
             "t1 = time.perf_counter()\n"
             "m.insert_rays((0.5, 0.5, -1), np.array([[1.5, 1.5, -1.5]]))\n"
             "t2 = time.perf_counter()\n"
-            "m.clearance_m(np.zeros((1, 3)))\n"
+            "m.clearance_m(np.zeros((4, 3)))\n"
             "t3 = time.perf_counter()\n"
             "print(t1 - t0, t2 - t1, t3 - t2)\n")
     with tempfile.TemporaryDirectory() as cache:
