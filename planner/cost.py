@@ -13,9 +13,10 @@ Produces:
   proximity + p_unk·unknown length (AIRobots seed, "Path Planner").
 - ``verify_path``: the dense re-check of a finished path against the map itself (not the grid).
 
-Unknown space: in ``forbid`` mode a coarse block is "mixed" when any of 27 samples in it or a neighbour
-is unknown, and fine cells are checked at their centres; the dense re-check of every returned path is the
-safety net (a path failing it is never returned as valid).
+Unknown space: in ``forbid`` mode every block that is not surely blocked gets the fine check (unknown is
+sampled on a sub-lattice no coarser than the map's cells, dilated by one sample), unless the map says it
+has no unknown space (``has_unknown`` False).  The dense re-check of every returned path against the map
+itself is the final safety net: a path failing it is never returned as valid.
 """
 
 from __future__ import annotations
@@ -91,17 +92,9 @@ class ClearanceGrid:
         cls = np.full(shape, UNFILLED, dtype=np.uint8)
         cls[cclear - hdc >= self.r_eff] = 1
         cls[cclear + hdc - self.half_diag < self.r_eff] = 0
-        if self.forbid_unknown:
-            offs = np.array([-1 / 3, 0.0, 1 / 3]) * bs
-            o = np.stack(np.meshgrid(offs, offs, offs, indexing="ij"), -1).reshape(-1, 3)
-            samples = (cc[:, None, :] + o[None, :, :]).reshape(-1, 3)
-            unk = np.asarray(self.map.unknown_mask(samples), dtype=bool).reshape(len(cc), len(o))
-            anyu = np.pad(unk.any(axis=1).reshape(shape), 1, mode="edge")
-            dil = anyu.copy()
-            for ax in range(3):
-                dil |= np.roll(anyu, 1, axis=ax) | np.roll(anyu, -1, axis=ax)
-            dil = dil[1:-1, 1:-1, 1:-1]
-            cls[dil & (cls == 1)] = UNFILLED
+        if self.forbid_unknown and getattr(self.map, "has_unknown", True):
+            # no sample of a block can prove it free of unknown pockets: free blocks get the fine check
+            cls[cls == 1] = UNFILLED
         # blocks whose validity is settled but whose clearance matters to the proximity cost
         cost_far = cclear - hdc >= cfg.obstacle_range_m + self.half_diag
         filled = (cls == 0) | ((cls == 1) & cost_far)

@@ -234,7 +234,7 @@ class RefineRRT:
 
     def variants(self) -> list[PlannerConfig]:
         """The searches Refine_RRT alternates between: the constraints as configured; a wider berth
-        (min clearance + half the obstacle range, unknown forbidden), whose paths score better on the
+        (min clearance + half the obstacle range), whose paths score better on the
         proximity term; and, when unknown space is only penalised, a search that avoids it."""
         cfg = self.config
         if cfg.algorithm != "refine_rrt":
@@ -244,7 +244,7 @@ class RefineRRT:
         wide = min(wide, cap - 1.0)
         out = [cfg]
         if wide > cfg.min_clearance_m + 0.1:
-            out.append(cfg.with_(min_clearance_m=wide, unknown="forbid"))
+            out.append(cfg.with_(min_clearance_m=wide))
         if cfg.unknown == "penalise":
             out.append(cfg.with_(unknown="forbid"))
         return out

@@ -56,6 +56,11 @@ class SdfMap:
         d = np.where(np.isfinite(d), d, 0.0)   # a NaN distance is treated as "in an obstacle"
         return np.maximum(d, 0.0)
 
+    @property
+    def has_unknown(self) -> bool:
+        """False when no ``unknown`` callable was given: everything is observed."""
+        return self._unknown is not None
+
     def unknown_mask(self, points_ned_m: np.ndarray) -> np.ndarray:
         p = np.asarray(points_ned_m, dtype=float).reshape(-1, 3)
         if self._unknown is None:
