@@ -4,6 +4,7 @@
             [--config configs/sim.yaml] [--state-dir DIR | --params-file FILE]
             [--zenoh-listen tcp/127.0.0.1:7447] [--zenoh-connect ENDPOINT] [--vehicle-id asv1]
             [--camera | --no-camera] [--vehicle jsbsim|kinematic] [--duration SIM_S] [--seed N]
+            [--signing-key FILE]
 
 Consumes: the sim config (configs/sim.yaml), the world, controller profiles and vehicle config it
 names, and the persisted parameter file.  Produces: MAVLink 2 on UDP (API link → 127.0.0.1:api_port,
@@ -145,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", choices=("jsbsim", "kinematic"), default="jsbsim",
                    help="jsbsim: the JSBSim vehicle (default); kinematic: a fast stand-in for protocol work")
     p.add_argument("--duration", type=_speed, default=None, help="stop after this many simulated seconds")
+    p.add_argument("--signing-key", default=None,
+                   help="MAVLink 2 signing key file (64 hex digits or 32 raw bytes): sign everything, "
+                        "drop unsigned packets")
     p.add_argument("--seed", type=int, default=0, help="seed of wind gusts and sensor noise")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
@@ -273,13 +277,14 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
                 return str(exc)[:40]
         return None
 
+    key = _load_key(args.signing_key) if args.signing_key else None
     range_fn = _range_function(world, cfg.range_max_m)
     now = time.monotonic()
     try:
         links = [Link("api", args.api_port, ONBOARD_RATES_HZ, now, bind_port=args.api_local_port,
-                      remote_host=args.remote_host),
+                      remote_host=args.remote_host, signing_key=key, link_id=0),
                  Link("gcs", args.gcs_port, NORMAL_RATES_HZ, now, bind_port=args.gcs_local_port,
-                      remote_host=args.remote_host)]
+                      remote_host=args.remote_host, signing_key=key, link_id=1)]
     except OSError as exc:
         raise _StartError(f"cannot open MAVLink links: {exc.strerror}") from None
     commander = Commander(params, world, rate_hz=cfg.control_rate_hz)
@@ -318,6 +323,23 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
              f" by signal {stop.signum}" if stop.signum else "", stats.sim_s, stats.wall_s, stats.rtf,
              stats.dropped_sim_s, vehicle.state.collisions)
     return 0
+
+
+def _load_key(path: str) -> bytes:
+    """A signing key file: 64 hex digits (whitespace ignored) or exactly 32 raw bytes."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise _StartError(f"{path}: cannot read signing key: {exc.strerror}") from None
+    if len(raw) == 32:
+        return raw
+    try:
+        key = bytes.fromhex(raw.decode("ascii").strip())
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise _StartError(f"{path}: signing key must be 64 hex digits or 32 raw bytes")
+    return key
 
 
 def _make_vehicle(args, cfg: SimConfig, world, profile, log):

@@ -25,6 +25,7 @@ import logging
 import math
 import os
 import socket
+import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -55,6 +56,7 @@ COMPID = 1
 MAV_STATE_STANDBY = 3
 MAV_STATE_ACTIVE = 4
 MAV_STATE_CRITICAL = 5
+UNSIGNED_OK = frozenset({109})   # RADIO_STATUS: radios cannot sign
 RANGE_PERIOD_S = 0.05      # forward range finder sample period (sim seconds), 20 Hz
 
 
@@ -71,7 +73,10 @@ class Link:
     """One UDP MAVLink endpoint: its socket, encoder/parser, remote address, streams."""
 
     def __init__(self, name: str, remote_port: int, rates_hz: dict[str, float], now_s: float, *,
-                 bind_host: str = "0.0.0.0", bind_port: int = 0, remote_host: str = "127.0.0.1"):
+                 bind_host: str = "0.0.0.0", bind_port: int = 0, remote_host: str = "127.0.0.1",
+                 signing_key: bytes | None = None, link_id: int = 0, wall_time_s: float | None = None):
+        """``signing_key``: MAVLink 2 signing (32 bytes): outgoing signed, incoming unsigned or badly
+        signed packets dropped except RADIO_STATUS (PX4's rule); None: no signing."""
         self.name = name
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -80,6 +85,16 @@ class Link:
         self.remote = (remote_host, int(remote_port))
         self.mav = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("signing key must be 32 bytes")
+            sg = self.mav.signing
+            sg.secret_key = bytes(signing_key)
+            sg.sign_outgoing = True
+            sg.link_id = link_id
+            sg.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_OK
+            wall = time.time() if wall_time_s is None else wall_time_s
+            sg.timestamp = int(max(wall - 1420070400, 0) * 100000)      # 10 us units since 2015-01-01
         self.streams = StreamSchedule(rates_hz, now_s)
         self.stats = LinkStats()
         self.next_heartbeat_s = now_s

@@ -182,12 +182,15 @@ class MavClient:
     keeps the latest message of each type (``last``) and every STATUSTEXT (``texts``).
     """
 
-    def __init__(self, port: int, *, sysid: int = 245, compid: int = 190, wait_heartbeat_s: float = 20.0):
+    def __init__(self, port: int, *, sysid: int = 245, compid: int = 190, wait_heartbeat_s: float = 20.0,
+                 signing_key: bytes | None = None):
         os.environ["MAVLINK20"] = "1"
         from pymavlink import mavutil
         self.mavutil = mavutil
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
                                                source_component=compid, dialect="common")
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=lambda m, i: False)
         self.mav = self.conn.mav
         self.last: dict = {}
         self.texts: list[str] = []

@@ -505,3 +505,35 @@ def test_attitude_setpoints_over_the_wire(tmp_path):
         _stream(c, 6, x=p.x, y=p.y + 0.5, z=-2.0)
         assert c.set_mode("AUTO.LOITER") == ACCEPTED
         c.close()
+
+
+def test_signing_refuses_unsigned_commands(tmp_path):
+    key = bytes(range(32))
+    keyfile = tmp_path / "sim.key"
+    keyfile.write_text(key.hex() + "\n")
+    with start_sim(tmp_path, speed=2.0, extra_args=["--signing-key", str(keyfile)]) as sim:
+        signed = MavClient(sim.api_port, signing_key=key)
+        hb = signed.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1)
+        assert hb.get_signed()                                         # the vehicle signs what it sends
+        # an unsigned client hears nothing it can trust and is not obeyed
+        plain = MavClient(sim.gcs_port, wait_heartbeat_s=0)
+        plain.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1)   # pymavlink reads signed packets too
+        plain.mav.command_long_send(1, 1, CMD_ARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        with pytest.raises(AssertionError):
+            plain.wait("COMMAND_ACK", timeout_s=2.0)
+        assert not signed.armed()
+        wrong = MavClient(sim.gcs_port, wait_heartbeat_s=0, signing_key=bytes(32))
+        pkt = wrong.mav.command_long_encode(1, 1, CMD_ARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(wrong.mav)
+        assert pkt[2] & 0x01                                           # it is signed, with the wrong key
+        wrong.conn.port.sendto(pkt, ("127.0.0.1", sim.gcs_local_port))
+        time.sleep(1.0)
+        assert not signed.armed()
+        # the key holder is obeyed
+        assert signed.command(CMD_ARM, 1) == ACCEPTED
+        assert signed.command(CMD_ARM, 0) == ACCEPTED
+        for c in (signed, plain, wrong):
+            c.close()
+    with pytest.raises(AssertionError, match="signing key"):
+        bad = tmp_path / "bad.key"
+        bad.write_text("abc")
+        start_sim(tmp_path / "b", extra_args=["--signing-key", str(bad)])
