@@ -126,15 +126,21 @@ class MappingComponent:
                 self._behind += 1  # replaced before it was integrated
             self._slot = data
         loop = self._loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(self._wake.set)
+        if loop is not None and not loop.is_closed() and not self._stopping:
+            try:
+                loop.call_soon_threadsafe(self._wake.set)
+            except RuntimeError:  # the loop closed in between: nothing left to wake
+                pass
 
     def _on_query(self, query) -> None:
         loop = self._loop
         if loop is None or loop.is_closed() or self._stopping:
             return
         raw = query.payload.to_bytes() if query.payload is not None else b""
-        asyncio.run_coroutine_threadsafe(self._serve_snapshot(query, raw), loop)
+        try:
+            asyncio.run_coroutine_threadsafe(self._serve_snapshot(query, raw), loop)
+        except RuntimeError:  # the loop closed in between: the query gets no reply (it times out)
+            pass
 
     # ------------------------------------------------------------------ tasks
     def _take(self) -> bytes | None:
