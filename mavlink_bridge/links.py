@@ -1,7 +1,8 @@
 """Byte links to an autopilot or a ground station, named by URL as MAVSDK names them.
 
-    udpin://[host]:port        listen on host:port (default 0.0.0.0); reply to whoever sent last
-                               (this is how a companion meets PX4 SITL / ``asv sim`` on 14540)
+    udpin://[host]:port        listen on host:port (default 0.0.0.0); send to every address heard from
+                               in the last ``peer_timeout_s`` (as MAVSDK does; this is how a companion
+                               meets PX4 SITL / ``asv sim`` on 14540, and a restarted one on a new port)
     udpout://host:port         send to host:port from an ephemeral port; take replies there
     tcpout://host:port         connect to a TCP server; reconnect when it drops
     serial:///dev/ttyACM0:921600   a serial port at a baud rate (termios, raw 8N1)
@@ -16,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import os
 import socket
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -109,14 +111,16 @@ class _Datagram(asyncio.DatagramProtocol):
 
 
 class UdpLink(Link):
-    """udpin (bind and reply to the last sender) or udpout (send to a fixed peer)."""
+    """udpin (bind; send to the addresses heard from recently) or udpout (send to a fixed peer)."""
 
-    def __init__(self, url: LinkUrl):
+    def __init__(self, url: LinkUrl, *, peer_timeout_s: float = 5.0):
         super().__init__(url)
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
         self._on_bytes: OnBytes | None = None
+        self.peer_timeout_s = peer_timeout_s
         self.peer: tuple[str, int] | None = None if url.scheme == "udpin" else (url.host, url.port)
+        self._peers: dict[tuple[str, int], float] = {}     # udpin: address -> last heard (monotonic)
 
     async def open(self, on_bytes: OnBytes) -> None:
         loop = asyncio.get_running_loop()
@@ -145,6 +149,10 @@ class UdpLink(Link):
     def _received(self, data: bytes, addr) -> None:
         if self.url.scheme == "udpin":
             self.peer = (addr[0], addr[1])
+            now = time.monotonic()
+            self._peers[self.peer] = now
+            if len(self._peers) > 16:
+                self._peers = {a: t for a, t in self._peers.items() if now - t <= self.peer_timeout_s}
         self.bytes_in += len(data)
         if self._on_bytes is not None:
             self._on_bytes(data)
@@ -164,11 +172,16 @@ class UdpLink(Link):
         if sock is None or peer is None:
             self.send_errors += 1
             return
-        try:
-            sock.sendto(data, peer)
-            self.bytes_out += len(data)
-        except OSError:
-            self.send_errors += 1
+        targets = [peer]
+        if len(self._peers) > 1:
+            now = time.monotonic()
+            targets = [a for a, t in list(self._peers.items()) if now - t <= self.peer_timeout_s or a == peer]
+        for addr in targets:
+            try:
+                sock.sendto(data, addr)
+                self.bytes_out += len(data)
+            except OSError:
+                self.send_errors += 1
 
     async def close(self) -> None:
         self._sock = None

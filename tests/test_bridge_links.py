@@ -152,3 +152,24 @@ def test_serial_link_over_a_pty_and_bad_device_is_a_clear_error(tmp_path):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_udpin_sends_to_every_recent_peer():
+    """Like MAVSDK's udpin: two senders on our port (an autopilot and, say, a second vehicle process
+    during a restart) both hear our heartbeat."""
+    port = free_udp_port()
+
+    async def main():
+        with Responder(port) as r1, Responder(port, sysid=2) as r2:
+            s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
+            try:
+                loop = asyncio.get_running_loop()
+                end = loop.time() + 5
+                while loop.time() < end and not (r1.log.messages.get("HEARTBEAT") and r2.log.messages.get("HEARTBEAT")):
+                    await asyncio.sleep(0.1)
+                return r1.log.messages.get("HEARTBEAT", 0), r2.log.messages.get("HEARTBEAT", 0), s.conn.target_system
+            finally:
+                await s.close()
+
+    hb1, hb2, target = run(main())
+    assert hb1 > 0 and hb2 > 0 and target in (1, 2)
