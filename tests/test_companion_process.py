@@ -155,6 +155,15 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
                 assert [c for c in r.log.commands[n_cmds:] if c[0] != 512] == []   # only REQUEST_MESSAGE(home)
                 assert not r.armed
 
+                # a vehicle that refuses, or never answers: the operator hears why
+                from mavlink_bridge.responder import DENY, SILENT
+                r.behaviour[400] = DENY                           # MAV_CMD_COMPONENT_ARM_DISARM
+                rep = query(s, f"{prefix}/cmd/arm")
+                assert rep["accepted"] is False and "DENIED" in rep["reason"] and rep["result"] == "DENIED"
+                r.behaviour[400] = SILENT
+                rep = query(s, f"{prefix}/cmd/arm")
+                assert rep["accepted"] is False and "did not answer" in rep["reason"]
+                del r.behaviour[400]
                 rep = query(s, f"{prefix}/cmd/arm")
                 assert rep["accepted"] is True and r.armed
                 wait_until(lambda: seen.get("armed", {}).get("armed") is True, 10, "armed telemetry")
