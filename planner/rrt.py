@@ -436,10 +436,11 @@ class RefineRRT:
                 if hasattr(planner, "setStopOnSolnImprovement"):
                     planner.setStopOnSolnImprovement(False)
                 if status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION:
-                    if math.isnan(time_to_first) and verify_path(self._to_array(pdef.getSolutionPath(), w),
-                                                                 self.map, cfg)[0]:
+                    arr0 = self._to_array(pdef.getSolutionPath(), w)
+                    good = verify_path(arr0, self.map, cfg)[0]
+                    if math.isnan(time_to_first) and good:
                         time_to_first = clock() - t0
-                    if not terminate():
+                    if not terminate() and not (good and self._cost(arr0, grid).total < threshold):
                         first_path = og.PathGeometric(pdef.getSolutionPath())
                         pdef.clearSolutionPaths()
                         status = planner.solve(ptc)

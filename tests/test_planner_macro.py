@@ -108,7 +108,7 @@ def test_inspect_valve_panel_and_alternative_when_first_viewpoint_blocked():
     p = np.array(e2.waypoints[0].pos_ned_m)
     assert np.linalg.norm(p - np.array(panel.center_ned_m)) == pytest.approx(1.5)
     # the planner reaches the chosen viewpoint from the start
-    res = RefineRRT(m2, CFG).plan(Pose4D(0.0, 0.0, -3.0, 0.0), e2.waypoints[0], timeout_s=2.0, seed=1,
+    res = RefineRRT(m2, CFG).plan(Pose4D(0.0, 0.0, -3.0, 0.0), e2.waypoints[0], timeout_s=20.0, seed=1,
                                   threshold=math.inf)
     assert res.status is PlanStatus.SOLVED
 

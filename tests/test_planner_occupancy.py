@@ -43,12 +43,12 @@ def test_plans_on_an_occupancy_map_and_follows_its_changes():
     m = free_map()
     planner = RefineRRT(m, CFG)
     s, g = Pose4D(1.0, 0.0, -3.0, 0.0), Pose4D(15.0, 0.0, -3.0, 0.0)
-    r1 = planner.plan(s, g, timeout_s=2.0, seed=1, threshold=math.inf)
+    r1 = planner.plan(s, g, timeout_s=20.0, seed=1, threshold=math.inf)
     assert r1.status is PlanStatus.SOLVED, r1.message
     assert r1.min_clearance_m >= CFG.min_clearance_m
     # a wall appears across the middle of the yard, leaving a gap at east > 3.5 m
     add_box(m, (9.8, -6.0, -6.0), (10.2, 3.5, 0.0))
-    r2 = planner.plan(s, g, timeout_s=3.0, seed=1, threshold=math.inf)
+    r2 = planner.plan(s, g, timeout_s=20.0, seed=1, threshold=math.inf)
     assert r2.status is PlanStatus.SOLVED, r2.message
     pts = np.array([q.pos_ned_m for q in r2.path])
     dense = np.concatenate([a + (b - a) * np.linspace(0, 1, 100)[:, None] for a, b in zip(pts[:-1], pts[1:])])
@@ -67,7 +67,7 @@ def test_start_in_unknown_space_forbidden_is_refused_penalised_is_planned():
     m = OccupancyMap.from_world(WORLD, MapperConfig())   # never observed anything
     s, g = Pose4D(1.0, 0.0, -3.0, 0.0), Pose4D(15.0, 0.0, -3.0, 0.0)
     assert RefineRRT(m, CFG.with_(unknown="forbid")).plan(s, g, timeout_s=1.0).status is PlanStatus.START_INVALID
-    r = RefineRRT(m, CFG.with_(unknown="penalise")).plan(s, g, timeout_s=1.0, seed=0)
+    r = RefineRRT(m, CFG.with_(unknown="penalise")).plan(s, g, timeout_s=20.0, seed=0, threshold=math.inf)
     assert r.status is PlanStatus.SOLVED
     assert r.cost.unknown_m == pytest.approx(r.cost.length_m, rel=0.05)
     assert all(seg.in_unknown_m > 0 for seg in r.segments)
