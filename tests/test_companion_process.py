@@ -214,7 +214,7 @@ def test_companion_signing_from_config(tmp_path):
             with operator_session(cp.zenoh_endpoint) as s:
                 rep = query(s, f"asv/{cp.vehicle_id}/cmd/arm")
                 assert rep["accepted"] is True and r.armed and r.log.rejected == 0
-            assert cp.stop() == 0
+            assert cp.stop(signal.SIGINT) == 0                     # Ctrl-C ends it as cleanly as SIGTERM
     assert int((cp.run_dir.parent / "sig.ts").read_text()) > 0
     cfg.write_text("bridge:\n  signing:\n    enabled: true\n    key_file: fleet.key\n    unsigned_whitelist: [NOPE]\n")
     r2 = subprocess.run([sys.executable, "-m", "asv", "companion", "--config", str(cfg), "--run-dir",
