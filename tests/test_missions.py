@@ -30,8 +30,8 @@ def test_the_default_mission_is_valid_and_round_trips():
     m = load_mission(CONFIGS / "missions" / "inspection.yaml", LIB)
     assert [t.task for t in m.tasks] == ["TakeOff", "Approach", "Scan", "Inspect", "MoveCircular", "MoveTo", "Land"]
     assert m.tasks[5].args["pos"] == [0.0, 0.0, -3.0]          # a named pose, resolved
-    assert m.tasks[1].constraints["profile"] == "cont2"       # per-task constraint over the default
-    assert m.tasks[2].constraints["profile"] == "cont1"
+    assert m.tasks[2].constraints == {"min_clearance_m": 0.8, "timeout_s": 900.0, "max_speed_m_s": 0.5}
+    assert m.tasks[1].constraints == {"min_clearance_m": 0.8, "timeout_s": 900.0}   # the mission's default
     assert [(t.task, t.args, t.constraints, t.label) for t in mission_from_dict(mission_to_dict(m)).tasks] == \
         [(t.task, t.args, t.constraints, t.label) for t in m.tasks]
 

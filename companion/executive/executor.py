@@ -106,7 +106,7 @@ class ObservedWorldMap:
 class MotionExecutor:
     def __init__(self, flight: Flight, world: World, *, state_source: Callable[[], Any],
                  map_source: Callable[[], Any] | None = None, planner_config=None, seed: int = 1,
-                 planner_timeout_s: float = 1.0, approach_lead_m: float = 1.5):
+                 planner_timeout_s: float = 3.0, approach_lead_m: float = 1.5):
         from planner.config import PlannerConfig
         self.flight = flight
         self.world = world.known_only()
