@@ -74,9 +74,11 @@ class ControlProfile:
         jerk = self.max_jerk_m_s3 if max_jerk_cap_m_s3 is None else tuple(
             min(j, max_jerk_cap_m_s3) for j in self.max_jerk_m_s3)
         vel = tuple(v * speed_margin for v in self.max_vel_m_s)
+        # PX4 limits the horizontal speed and acceleration as norms (MPC_XY_VEL_MAX, MPC_ACC_HOR)
         lim = MotionLimits(vel, self.max_acc_m_s2, jerk, self.yaw_max_rate_rad_s * speed_margin,
                            self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, e_max_m=self.e_max_m,
-                           profile_name=self.name)
+                           profile_name=self.name, max_speed_xy_m_s=min(vel[0], vel[1]),
+                           max_acc_xy_m_s2=min(self.max_acc_m_s2[0], self.max_acc_m_s2[1]))
         return lim.capped(max_speed_m_s)
 
     def stopping_distance_m(self) -> float:

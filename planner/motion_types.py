@@ -71,6 +71,8 @@ class MotionLimits:
     e_max_m: float = 0.25
     path_tolerance_m: float | None = None
     profile_name: str = ""
+    max_speed_xy_m_s: float | None = None     # horizontal speed as a norm (PX4 MPC_XY_VEL_MAX), or None
+    max_acc_xy_m_s2: float | None = None      # horizontal acceleration as a norm (PX4 MPC_ACC_HOR), or None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "max_vel_ned_m_s", _positive_vec("max_vel_ned_m_s", self.max_vel_ned_m_s))
@@ -83,6 +85,9 @@ class MotionLimits:
         tol = self.e_max_m * 0.5 if self.path_tolerance_m is None else _positive("path_tolerance_m",
                                                                                    self.path_tolerance_m)
         object.__setattr__(self, "path_tolerance_m", tol)
+        for k in ("max_speed_xy_m_s", "max_acc_xy_m_s2"):
+            if getattr(self, k) is not None:
+                object.__setattr__(self, k, _positive(k, getattr(self, k)))
 
     # 4-DoF views for the engines (n, e, d, yaw)
     @property
@@ -103,9 +108,15 @@ class MotionLimits:
             return self
         s = _positive("max_speed_m_s", max_speed_m_s)
         v = tuple(min(x, s) for x in self.max_vel_ned_m_s)
+        vxy = s if self.max_speed_xy_m_s is None else min(s, self.max_speed_xy_m_s)
         return MotionLimits(v, self.max_acc_ned_m_s2, self.max_jerk_ned_m_s3, self.yaw_max_rate_rad_s,
                             self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, self.e_max_m,
-                            self.path_tolerance_m, self.profile_name)
+                            self.path_tolerance_m, self.profile_name, vxy, self.max_acc_xy_m_s2)
+
+    def horizontal_norm_caps(self) -> tuple[float, float]:
+        """(speed, acceleration) bounds on the horizontal norm (inf where none is set)."""
+        return (math.inf if self.max_speed_xy_m_s is None else self.max_speed_xy_m_s,
+                math.inf if self.max_acc_xy_m_s2 is None else self.max_acc_xy_m_s2)
 
 
 @dataclass(frozen=True, slots=True)

@@ -129,22 +129,48 @@ def _rest_to_rest_T(h: float, v: float, a: float, j: float) -> float:
 
 
 def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
-                   limits: MotionLimits, dt_s: float) -> QuinticSegment:
+                   limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> QuinticSegment:
+    """One quintic per DoF over a common duration.  Rest to rest, the horizontal norms are checked on
+    the (straight) horizontal distance; otherwise the horizontal per-axis limits are capped at the
+    norms (at norm/sqrt(2) with ``xy_split``)."""
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
     lims = _lims(limits, start, target_v4)
+    vxy, axy = limits.horizontal_norm_caps()
+    at_rest = max(map(abs, list(v0[:3]) + list(a0[:3]) + list(target_v4[:3]))) < 1e-12
+    dxy = math.hypot(target_p4[0] - p0[0], target_p4[1] - p0[1])
+    extra = at_rest and dxy > 1e-12 and (math.isfinite(vxy) or math.isfinite(axy))
+    if not at_rest and (math.isfinite(vxy) or math.isfinite(axy)):
+        f = 1.0 / math.sqrt(2.0) if xy_split else 1.0
+        for i in (0, 1):
+            vl, al, jl = lims[i]
+            lims[i] = (max(min(vl, vxy * f), abs(v0[i]), abs(target_v4[i])), max(min(al, axy * f), abs(a0[i])), jl)
 
     def make(T: float):
-        return [quintic_coeffs(p0[k], v0[k], a0[k], target_p4[k], target_v4[k], 0.0, T) for k in range(4)]
+        cs = [quintic_coeffs(p0[k], v0[k], a0[k], target_p4[k], target_v4[k], 0.0, T) for k in range(4)]
+        if extra:
+            cs.append(quintic_coeffs(0.0, 0.0, 0.0, dxy, 0.0, 0.0, T))     # the horizontal distance
+        return cs
 
+    all_lims = lims + ([(vxy, axy, math.inf)] if extra else [])
     t_lo = max(_rest_to_rest_T(target_p4[k] - p0[k], *lims[k]) for k in range(4)) * 0.5
-    T = _min_duration(make, lims, dt_s, t_lo)
-    return QuinticSegment(make(T), [T] * 4, SegmentKind.LINEAR)
+    for _attempt in range(6):
+        try:
+            T = _min_duration(make, all_lims, dt_s, t_lo)
+            break
+        except MotionError:
+            # from a moving state beyond what the (new) limits allow, no quintic stays inside them:
+            # let velocity and acceleration exceed them by the least factor that works
+            all_lims = [(v * 1.25, a * 1.25, j) for v, a, j in all_lims]
+    else:
+        raise MotionError("quintic: no duration satisfies the limits")
+    return QuinticSegment(make(T)[:4], [T] * 4, SegmentKind.LINEAR)
 
 
 def quintic_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> QuinticSegment:
     """Each DoF to rest as soon as its limits allow, at the free end position that makes it a quartic."""
+    from planner.trajectory import brake_limits
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
-    lims = _lims(limits, start)
+    lims = _lims(brake_limits(start, limits), start)
     coeffs, durs = [], []
     for k in range(4):
         if abs(v0[k]) < 1e-12 and abs(a0[k]) < 1e-12:

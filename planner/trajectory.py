@@ -103,30 +103,82 @@ def _calc(inp: InputParameter, dt_s: float) -> Trajectory:
 
 
 def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
-                  limits: MotionLimits, dt_s: float) -> RuckigSegment:
+                  limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> RuckigSegment:
+    """A segment from ``start`` to the target state.  Rest to rest: the straight line, within the
+    per-axis limits and the horizontal norms.  Otherwise per-axis limits (horizontal ones capped at the
+    norms, or at norm/sqrt(2) with ``xy_split``, which guarantees the norms)."""
     inp = _input(start, limits)
     inp.target_position = list(target_p4)
     inp.target_velocity = list(target_v4)
     inp.target_acceleration = [0.0] * 4
     inp.synchronization = Synchronization.Phase
+    vxy, axy = limits.horizontal_norm_caps()
     at_rest = (max(map(abs, start.vel_ned_m_s + start.acc_ned_m_s2)) < 1e-12
                and max(abs(x) for x in target_v4[:3]) < 1e-12)
     d = np.asarray(target_p4[:3]) - np.asarray(start.pos_ned_m)
     if at_rest and np.linalg.norm(d) > 1e-9:
         # rest to rest: limits proportional to the displacement, so phase synchronization is always
-        # possible and the path is the straight line (each axis within its own limit)
+        # possible and the path is the straight line (each axis within its own limit, and the
+        # horizontal speed and acceleration within their norms)
         ad = np.abs(d)
+        dxy = math.hypot(d[0], d[1])
         mv = ad > 1e-9 * np.linalg.norm(d)
-        for name, lim in (("max_velocity", limits.max_vel_ned_m_s), ("max_acceleration", limits.max_acc_ned_m_s2),
-                          ("max_jerk", limits.max_jerk_ned_m_s3)):
+        for name, lim, norm in (("max_velocity", limits.max_vel_ned_m_s, vxy),
+                                ("max_acceleration", limits.max_acc_ned_m_s2, axy),
+                                ("max_jerk", limits.max_jerk_ned_m_s3, math.inf)):
             k = min(lim[i] / ad[i] for i in range(3) if mv[i])
+            if dxy > 1e-12 and math.isfinite(norm):
+                k = min(k, norm / dxy)
             cur = getattr(inp, name)
             setattr(inp, name, [k * ad[i] if mv[i] else lim[i] for i in range(3)] + [cur[3]])
+    elif math.isfinite(vxy) or math.isfinite(axy):
+        f = 1.0 / math.sqrt(2.0) if xy_split else 1.0
+        v = list(inp.max_velocity)
+        a = list(inp.max_acceleration)
+        for i in (0, 1):
+            v[i] = min(v[i], vxy * f)
+            a[i] = min(a[i], axy * f)
+        inp.max_velocity, inp.max_acceleration = v, a
     return RuckigSegment(_calc(inp, dt_s), SegmentKind.LINEAR)
 
 
+def horizontal_norm_ok(seg: Segment, limits: MotionLimits, dt_s: float = 0.02, max_n: int = 400) -> bool:
+    """Whether the segment's horizontal speed and acceleration stay within the norms: checked on the
+    control grid (at most ``max_n`` samples, with a 1 % margin for the peaks between samples)."""
+    vxy, axy = limits.horizontal_norm_caps()
+    if not (math.isfinite(vxy) or math.isfinite(axy)):
+        return True
+    T = seg.duration_s
+    n = max(8, min(max_n, int(math.ceil(T / dt_s))))
+    vlim, alim = 0.99 * vxy + 1e-9, 0.99 * axy + 1e-9
+    for i in range(n + 1):
+        _p, v, a = seg.at(T * i / n)
+        if math.hypot(v[0], v[1]) > vlim or math.hypot(a[0], a[1]) > alim:
+            return False
+    return True
+
+
+def brake_limits(state: TrajectoryState, limits: MotionLimits) -> MotionLimits:
+    """Per-axis limits of a brake: with a horizontal acceleration norm, each horizontal axis gets the
+    share of it along the current horizontal velocity, so the stop is straight and within the norm."""
+    vxy, axy = limits.horizontal_norm_caps()
+    if not math.isfinite(axy):
+        return limits
+    vn, ve = state.vel_ned_m_s[0], state.vel_ned_m_s[1]
+    sp = math.hypot(vn, ve)
+    acc = list(limits.max_acc_ned_m_s2)
+    if sp > 1e-9:
+        for i, c in ((0, vn), (1, ve)):
+            acc[i] = min(acc[i], max(axy * abs(c) / sp, 1e-3 * axy))
+    else:
+        acc[0], acc[1] = min(acc[0], axy / math.sqrt(2)), min(acc[1], axy / math.sqrt(2))
+    return MotionLimits(limits.max_vel_ned_m_s, tuple(acc), limits.max_jerk_ned_m_s3, limits.yaw_max_rate_rad_s,
+                        limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3, limits.e_max_m,
+                        limits.path_tolerance_m, limits.profile_name)
+
+
 def ruckig_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> RuckigSegment:
-    inp = _input(start, limits)
+    inp = _input(start, brake_limits(start, limits))
     inp.control_interface = ControlInterface.Velocity
     inp.target_velocity = [0.0] * 4
     inp.target_acceleration = [0.0] * 4
@@ -173,6 +225,10 @@ def arc_speed_limits(arc: ArcPath, limits: MotionLimits) -> tuple[float, float, 
     v_min = min(limits.max_vel_ned_m_s[k] / e for k, e in enumerate(ext) if e > 1e-9)
     a_min = min(limits.max_acc_ned_m_s2[k] / e for k, e in enumerate(ext) if e > 1e-9)
     j_min = min(limits.max_jerk_ned_m_s3[k] / e for k, e in enumerate(ext) if e > 1e-9)
+    vxy, axy = limits.horizontal_norm_caps()
+    if math.hypot(ext[0], ext[1]) > 1e-9:          # the circle has horizontal extent
+        v_min = min(v_min, vxy)
+        a_min = min(a_min, axy)
     v = min(v_min * 0.999, math.sqrt(0.7 * a_min * r))
     dyaw = abs(arc.yaw_end_rad - arc.yaw_start_rad)
     if dyaw > 1e-9:
@@ -240,6 +296,10 @@ def pass_through_speed_candidate(prev: np.ndarray, wp: np.ndarray, nxt: np.ndarr
     vmax = np.asarray(limits.max_vel_ned_m_s)
     amin = min(limits.max_acc_ned_m_s2)
     s = min(0.95 * vmax[k] / abs(b[k]) for k in range(3) if abs(b[k]) > 1e-9)
+    vxy, _axy = limits.horizontal_norm_caps()
+    bxy = math.hypot(b[0], b[1])
+    if bxy > 1e-9 and math.isfinite(vxy):
+        s = min(s, 0.95 * vxy / bxy)
     s = min(s, 0.8 * math.sqrt(2 * amin * min(np.linalg.norm(wp - prev), np.linalg.norm(nxt - wp))))
     if math.sin(half) > 1e-6:
         s = min(s, math.sqrt(2 * amin * limits.path_tolerance_m) / math.sin(half))
@@ -269,6 +329,7 @@ def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
     T = v1/a + a/j, distance v1*T/2 (exact when a0 = 0).  The time-optimal stop takes no longer.
     When a0 opposes v0 the optimal stop may reverse; its speed stays below v1, so distance <= v1*T.
     """
+    limits = brake_limits(state, limits)
     t_worst = 0.0
     dist = []
     for k in range(3):
@@ -435,11 +496,12 @@ class TrajectoryGenerator:
         return specs
 
     # ------------------------------------------------------------------ building
-    def _make_linear(self, start: TrajectoryState, target_p4, target_v4, limits: MotionLimits) -> Segment:
+    def _make_linear(self, start: TrajectoryState, target_p4, target_v4, limits: MotionLimits, *,
+                     xy_split: bool = False) -> Segment:
         if self.engine == "ruckig":
-            return ruckig_linear(start, target_p4, target_v4, limits, self.dt_s)
+            return ruckig_linear(start, target_p4, target_v4, limits, self.dt_s, xy_split=xy_split)
         from planner.polynomial import quintic_linear
-        return quintic_linear(start, target_p4, target_v4, limits, self.dt_s)
+        return quintic_linear(start, target_p4, target_v4, limits, self.dt_s, xy_split=xy_split)
 
     def _make_brake(self, start: TrajectoryState) -> Segment:
         if self.engine == "ruckig":
@@ -472,6 +534,8 @@ class TrajectoryGenerator:
                 moving = np.linalg.norm(cur.v4()) > 1e-9 or np.linalg.norm(cur.a4()) > 1e-9
                 if moving or np.linalg.norm(here - p0) > 1e-6 or abs(cur.yaw_rad - arc.yaw_start_rad) > 1e-6:
                     seg = self._make_linear(cur, p0_4, [0.0] * 4, lim)
+                    if not horizontal_norm_ok(seg, lim, self.dt_s):
+                        seg = self._make_linear(cur, p0_4, [0.0] * 4, lim, xy_split=True)
                     out.append(_Committed(seg, t, cur, _LinearSpec(p0_4),
                                           deviation_from_leg(seg, here, p0)))
                     t += seg.duration_s
@@ -507,19 +571,23 @@ class TrajectoryGenerator:
             v4 = [*(scale * v_end), 0.0]
             seg = self._make_linear(cur, spec.target_p4, v4, lim)
             dev = deviation_from_leg(seg, here, wp)
-            ok = dev <= tol
+            ok = dev <= tol and horizontal_norm_ok(seg, lim, self.dt_s)
             if ok and scale > 0 and isinstance(nxt, _LinearSpec):
                 # the next leg must still be able to stop within tolerance from this velocity
                 st = TrajectoryState(tuple(wp), tuple(scale * v_end), yaw_rad=spec.target_p4[3])
                 trial = self._make_linear(st, nxt.target_p4, [0.0] * 4, lim)
-                ok = deviation_from_leg(trial, wp, np.asarray(nxt.target_p4[:3])) <= tol
-            if best is None or dev < best[1]:
+                ok = (deviation_from_leg(trial, wp, np.asarray(nxt.target_p4[:3])) <= tol
+                      and horizontal_norm_ok(trial, lim, self.dt_s))
+            if horizontal_norm_ok(seg, lim, self.dt_s) and (best is None or dev < best[1]):
                 best = (seg, dev)
             if ok:
                 return seg, dev
             if scale == 0.0:
                 break
             scale = scale * 0.5 if scale > 0.1 else 0.0
+        if best is None:      # no candidate kept the horizontal norms: split them over the axes
+            seg = self._make_linear(cur, spec.target_p4, [0.0] * 4, lim, xy_split=True)
+            best = (seg, deviation_from_leg(seg, here, wp))
         return best
 
     def _rebuild_from_now(self, specs: list) -> None:
