@@ -159,3 +159,37 @@ def test_a_failing_component_ends_the_run_safely(tmp_path):
     assert app.failed and "planner thread died" in app.stop_reason
     text = (tmp_path / "events.jsonl").read_text()
     assert '"kind": "component_failed"' in text and '"kind": "safe_ending"' in text
+
+
+@pytest.mark.parametrize("action,expect_cmd", [("land", 21), ("hold", 176), ("none", None)])
+def test_safe_ending_follows_the_config_when_flying(tmp_path, action, expect_cmd):
+    """SIGTERM/stop while armed in the air: land (NAV_LAND=21), hold (DO_SET_MODE=176 AUTO.LOITER) or
+    nothing, as configured; the responder (a test double) records what it was told."""
+    from mavlink_bridge import System
+    from mavlink_bridge.responder import Responder
+    from mavlink_bridge.types import px4_custom_mode
+
+    port = free_udp_port()
+
+    async def main():
+        with Responder(port) as r:
+            r.armed = True
+            r.custom_mode = px4_custom_mode("POSCTL")
+            system = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
+            await system.wait_for(lambda s: s.armed, 5)
+            cfg = load_config_text(f"shutdown:\n  action: {action}\n")
+            app = CompanionApp(cfg, ScaledClock(1.0), system, None, run_dir=tmp_path)
+            runner = asyncio.ensure_future(app.run())
+            await asyncio.sleep(0.2)
+            n0 = len(r.log.commands)
+            app.request_stop("SIGTERM")
+            await asyncio.wait_for(runner, 10)
+            return [c for c, _ in r.log.commands[n0:] if c != 512], r.custom_mode
+
+    cmds, mode = asyncio.run(main())
+    if expect_cmd is None:
+        assert cmds == [] and mode == px4_custom_mode("POSCTL")
+    else:
+        assert cmds[:1] == [expect_cmd]
+    if action == "hold":
+        assert mode == px4_custom_mode("AUTO.LOITER")
