@@ -192,3 +192,84 @@ def escape_waypoints(here: Pose4D, vel_ned_m_s: np.ndarray, q_obs: np.ndarray, c
         pts += [stop + d * limits.escape_distance_m * (i / n_points) for i in range(1, n_points + 1)]
         return tuple(Pose4D(float(q[0]), float(q[1]), float(q[2]), here.yaw_rad) for q in pts)
     return ()
+
+
+class PathMonitor:
+    """Thin asyncio shell around ``assess``: re-assesses the active path every ``period_s`` of the
+    injected clock (and at once when ``poke()`` is called, e.g. on a new map version) and hands every
+    non-CONTINUE decision to ``on_decision`` (sync or async).  Component lifecycle: ``await start(tg)``,
+    ``await stop()``.  ``set_path(path)`` / ``clear_path()`` say what is being flown.
+
+    The sources are callables so that the shell knows nothing of the bridge or the mapper:
+    ``state_source() -> vehicle state``, ``map_source() -> ClearanceMap``,
+    ``limits_source() -> MonitorLimits`` (it follows the active controller profile).
+    """
+
+    def __init__(self, *, state_source, map_source, limits_source, on_decision, clock,
+                 config: PlannerConfig | None = None, period_s: float = 0.1):
+        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"PathMonitor.period_s must be > 0, got {period_s!r}")
+        self.state_source, self.map_source, self.limits_source = state_source, map_source, limits_source
+        self.on_decision, self.clock, self.config, self.period_s = on_decision, clock, config, period_s
+        self._path: tuple[Pose4D, ...] = ()
+        self._goal: Pose4D | None = None
+        self._task = None
+        self._wake = None
+        self.last: MonitorDecision | None = None
+        self.assessments = 0
+
+    def set_path(self, path: Sequence[Pose4D], goal: Pose4D | None = None) -> None:
+        self._path, self._goal = tuple(path), goal
+        self.poke()
+
+    def clear_path(self) -> None:
+        self._path, self._goal = (), None
+
+    def poke(self) -> None:
+        if self._wake is not None:
+            self._wake.set()
+
+    def assess_now(self) -> MonitorDecision | None:
+        if not self._path:
+            return None
+        d = assess(self._path, self.state_source(), self.map_source(), self.limits_source(), self.config,
+                   goal=self._goal)
+        self.last = d
+        self.assessments += 1
+        return d
+
+    async def start(self, tg) -> None:
+        import asyncio
+
+        self._wake = asyncio.Event()
+        self._task = tg.create_task(self._loop(), name="path-monitor")
+
+    async def stop(self) -> None:
+        import asyncio
+
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except asyncio.CancelledError:
+                pass
+            self._task = None
+
+    async def _loop(self) -> None:
+        import asyncio
+        import inspect
+
+        while True:
+            sleeper = asyncio.ensure_future(self.clock.sleep(self.period_s))
+            waker = asyncio.ensure_future(self._wake.wait())
+            try:
+                await asyncio.wait({sleeper, waker}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for f in (sleeper, waker):
+                    f.cancel()
+            self._wake.clear()
+            d = self.assess_now()
+            if d is not None and d.action is not MonitorAction.CONTINUE:
+                r = self.on_decision(d)
+                if inspect.isawaitable(r):
+                    await r

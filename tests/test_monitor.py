@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from companion.monitor import MonitorAction, MonitorLimits, assess
+from companion.monitor import MonitorAction, MonitorLimits, PathMonitor, assess
 from mapper.world import GeoOrigin, World, WorldObject
 from planner.config import load_planner_config
 from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
@@ -152,3 +152,34 @@ def test_replan_helpers_follow_the_seed():
     dev = select_deviation_wp(Pose4D(9.0, 0.0, -3.0, 0.0), (11.0, 0.0, -3.0), PATH, 1.0, speed_m_s=2.0, config=CFG,
                               brake_distance_m=1.4)
     assert not dev.feasible and "no room" in dev.reason
+
+
+def test_path_monitor_component_reports_a_new_obstacle_under_a_manual_clock():
+    import asyncio
+
+    from companion.clock import ManualClock
+
+    async def main():
+        clock = ManualClock()
+        maps = {"m": sdf(OPEN)}
+        seen = []
+        mon = PathMonitor(state_source=lambda: State((1.0, 0.0, -3.0), (0.5, 0.0, 0.0)),
+                          map_source=lambda: maps["m"], limits_source=lambda: LIMITS,
+                          on_decision=seen.append, clock=clock, config=CFG, period_s=0.1)
+        async with asyncio.TaskGroup() as tg:
+            await mon.start(tg)
+            mon.set_path(PATH)
+            for _ in range(3):
+                await asyncio.sleep(0)
+                clock.advance(0.1)
+                await asyncio.sleep(0)
+            assert mon.assessments >= 1 and not seen       # clear path: nothing to report
+            maps["m"] = sdf(WITH_CRATE)                    # the map learns of the crate
+            mon.poke()
+            for _ in range(5):
+                await asyncio.sleep(0)
+            await mon.stop()
+        return seen
+
+    seen = asyncio.run(main())
+    assert seen and seen[0].action is MonitorAction.REPLAN
