@@ -46,7 +46,9 @@ def test_looks_like_px4_on_the_wire(tmp_path):
         assert gp.lat == pytest.approx(PLANT.origin.lat_deg * 1e7, abs=20)
         assert gp.lon == pytest.approx(PLANT.origin.lon_deg * 1e7, abs=20)
         assert abs(gp.relative_alt) < 300
-        c.wait("HOME_POSITION", timeout_s=5)
+        assert c.command(CMD_REQUEST_MESSAGE, 242) == ACCEPTED          # MAVSDK keeps asking for home
+        home = c.wait("HOME_POSITION", timeout_s=5)
+        assert home.latitude == pytest.approx(PLANT.origin.lat_deg * 1e7, abs=20)
         ds = c.wait("DISTANCE_SENSOR")
         assert ds.orientation == 0 and ds.max_distance > ds.min_distance
         c.wait("GPS_RAW_INT", lambda m: m.fix_type >= 3)
@@ -72,9 +74,9 @@ def test_looks_like_px4_on_the_wire(tmp_path):
         mi = c.wait("MESSAGE_INTERVAL", lambda m: m.message_id == 141)
         assert mi.interval_us == 100000              # ALTITUDE at 10 Hz on the onboard link
         assert c.command(CMD_SET_INTERVAL, 141, -1) == ACCEPTED
-        c.pump(0.3)
+        c.pump(0.2)
         c.last.pop("ALTITUDE", None)
-        c.pump(1.0)
+        c.pump(0.6)
         assert "ALTITUDE" not in c.last
         assert c.command(CMD_SET_INTERVAL, 141, 20000) == ACCEPTED
         c.wait("ALTITUDE", timeout_s=2)
@@ -87,7 +89,7 @@ def test_looks_like_px4_on_the_wire(tmp_path):
         assert ts.tc1 > 0
         a0 = c.latest("ATTITUDE")
         w0 = time.monotonic()
-        c.pump(1.5)
+        c.pump(1.0)
         a1 = c.latest("ATTITUDE")
         w1 = time.monotonic()
         assert (a1.time_boot_ms - a0.time_boot_ms) / 1000.0 > 2.0 * (w1 - w0)
