@@ -151,3 +151,46 @@ def install_executive(app, world: World, **kw) -> ExecutiveComponent:
 
 
 __all__ = ["ExecutiveComponent", "install_executive"]
+
+
+# ---------------------------------------------------------------------------------------------- CLI hook
+# ``asv companion --mission FILE [--world FILE] [--flight supervisor|direct]``: companion/cli.py calls
+# ``check_cli_mission(args)`` while it validates its config (errors exit 2 before anything connects)
+# and ``install_from_cli(app, args)`` once the app exists.  A run folder holding a checkpoint of a
+# running mission resumes it (the executive is installed even without --mission then).
+
+
+def _cli_world(args, mission_path: Path | None):
+    from companion.executive.missions import load_mission
+    from mapper.world import load_world
+    library = load_plan_library(default_plan_library_path())
+    world = load_world(args.world) if getattr(args, "world", None) else None
+    mission = None
+    if mission_path is not None:
+        mission = load_mission(mission_path, library, world)
+        if world is None:
+            world = load_world(mission.world_path)
+    return library, world, mission
+
+
+def check_cli_mission(args) -> None:
+    """Validate ``--mission`` / ``--world`` (raises ``ConfigError`` naming file:line: field)."""
+    m = getattr(args, "mission", None)
+    if m or getattr(args, "world", None):
+        _cli_world(args, Path(m) if m else None)
+
+
+def install_from_cli(app, args) -> ExecutiveComponent | None:
+    from companion.executive import checkpoint as C
+    m = getattr(args, "mission", None)
+    has_ckpt = app.run_dir is not None and (Path(app.run_dir) / C.FILENAME).is_file()
+    if not (m or getattr(args, "world", None) or has_ckpt):
+        return None
+    library, world, mission = _cli_world(args, Path(m) if m else None)
+    if world is None:
+        from mapper.world import load_world
+        got = C.load(Path(app.run_dir) / C.FILENAME)
+        wpath = (got[2] or {}).get("world") if got else None
+        world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")
+    return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "supervisor",
+                             mission=mission, mission_base_dir=Path(m).parent if m else None)
