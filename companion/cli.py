@@ -67,6 +67,11 @@ def _companion_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-zenoh", action="store_true", help="run without zenoh (no telemetry, no operator)")
     p.add_argument("--gcs", help="forward autopilot traffic to this link URL (e.g. udpout://127.0.0.1:14551)")
     p.add_argument("--describe-config", action="store_true", help="print every setting and exit")
+    # the executive (companion/executive/component.py): a mission to fly; a run folder with a checkpoint resumes
+    p.add_argument("--mission", help="mission file to fly (validated before anything connects)")
+    p.add_argument("--world", help="world file of the executive (default: the mission's)")
+    p.add_argument("--flight", choices=("supervisor", "direct"), default="supervisor",
+                   help="the executive's low level: the Primitive Supervisor (default) or direct streaming")
     return p
 
 
@@ -88,6 +93,8 @@ def companion_main(argv: list[str]) -> int:
             cfg = cfg.replace("companion", vehicle_id=args.vehicle_id)
         if args.autopilot is not None:
             cfg = cfg.replace("bridge", autopilot_url=args.autopilot)
+        from companion.executive.component import check_cli_mission
+        check_cli_mission(args)
         if args.gcs is not None:
             cfg = cfg.replace("bridge", gcs_forward_url=args.gcs)
         from mavlink_bridge.links import parse_link_url
@@ -195,6 +202,8 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
     pending, early_events = early_events or [], None
     app.replay_bridge_events(pending)
     _extend(app)
+    from companion.executive.component import install_from_cli
+    install_from_cli(app, args)
 
     async def watch_stop() -> None:
         await stop.wait()
