@@ -287,6 +287,10 @@ class MavlinkServer:
                 self._send_outs(lk, outs)
                 if warn is not None:
                     lk.send(lk.mav.statustext_encode(warn.severity, warn.text.encode()))
+                else:       # a change is announced on the other links too, as PX4 does
+                    for other in self.links:
+                        if other is not lk:
+                            self._send_outs(other, outs)
             return
         if t == "TIMESYNC":
             if m.tc1 == 0:

@@ -273,8 +273,12 @@ def test_params_bytewise_hash_and_persistence(tmp_path):
         # _HASH_CHECK changes when a value changes
         c.mav.param_request_read_send(1, 1, b"_HASH_CHECK", -1)
         h0 = decode_param(c.wait("PARAM_VALUE", lambda m: m.param_id == "_HASH_CHECK"))
+        g = MavClient(sim.gcs_port)
         assert c.set_param("COM_OBL_RC_ACT", 3, int32=True) == 3
         assert c.set_param("COM_OF_LOSS_T", 0.7) == pytest.approx(0.7)
+        # a GCS on the other link hears of the change
+        assert g.wait("PARAM_VALUE", lambda m: m.param_id == "COM_OF_LOSS_T").param_value == pytest.approx(0.7)
+        g.close()
         c.mav.param_request_read_send(1, 1, b"_HASH_CHECK", -1)
         h1 = decode_param(c.wait("PARAM_VALUE", lambda m: m.param_id == "_HASH_CHECK"))
         assert h0 != h1
