@@ -163,7 +163,7 @@ class Commander:
 
     # ---- helpers --------------------------------------------------------------------------------------
     def _say(self, text: str, severity: int = SEV_INFO) -> None:
-        self.texts.append(StatusText(severity, text[:50]))
+        self.texts.append(StatusText(severity, text[:400]))
 
     def _set_mode(self, name: str) -> None:
         if name != self.mode:

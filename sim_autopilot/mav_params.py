@@ -74,7 +74,7 @@ class ParamProtocol:
     def on_set_request(self, param_id: str, value: float, wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
         """Apply a PARAM_SET; returns the messages to send (always the current value) and a warning."""
         if param_id not in self.store:
-            return [], StatusText(SEV_WARNING, f"Param set: unknown parameter {param_id}"[:50])
+            return [], StatusText(SEV_WARNING, f"Param set: unknown parameter {param_id}")
         d = self.store.definition(param_id)
         try:
             v = decode_wire(value, wire_type) if d.type == "INT32" else float(value)
@@ -90,4 +90,4 @@ class ParamProtocol:
             self.store.set(param_id, v)
             return [("param_value", self.value_fields(param_id))], None
         except ParamError as exc:
-            return [("param_value", self.value_fields(param_id))], StatusText(SEV_WARNING, f"Param rejected: {exc}"[:50])
+            return [("param_value", self.value_fields(param_id))], StatusText(SEV_WARNING, f"Param rejected: {exc}")

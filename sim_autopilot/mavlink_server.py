@@ -98,6 +98,7 @@ class Link:
         self.streams = StreamSchedule(rates_hz, now_s)
         self.stats = LinkStats()
         self.next_heartbeat_s = now_s
+        self._text_id = 0
 
     @property
     def local_port(self) -> int:
@@ -111,6 +112,19 @@ class Link:
             self.stats.tx_messages += 1
         except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, __import__("struct").error):
             self.stats.tx_errors += 1
+
+    def send_text(self, severity: int, text: str) -> None:
+        """STATUSTEXT; longer than 50 bytes: chunks sharing an id, as MAVLink 2 defines (PX4 does so)."""
+        data = text.encode("utf-8", errors="replace")[:50 * 8]
+        if len(data) <= 50:
+            self.send(self.mav.statustext_encode(severity, data))
+            return
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        for n, chunk in enumerate(chunks):
+            self.send(self.mav.statustext_encode(severity, chunk, self._text_id, n))
+        if len(chunks[-1]) == 50:
+            self.send(self.mav.statustext_encode(severity, b"\x00", self._text_id, len(chunks)))
 
     def close(self) -> None:
         self.sock.close()
@@ -144,7 +158,7 @@ class MavlinkServer:
         self.params_proto = ParamProtocol(params, on_set=self.hooks.on_param_set)
         self.mission = MissionProtocol(validate=self._validate_item, commit=commander.set_mission,
                                        items=lambda: commander.mission,
-                                       say=lambda t: commander.texts.append(StatusText(SEV_WARNING, t[:50])))
+                                       say=lambda t: commander.texts.append(StatusText(SEV_WARNING, t)))
         self._current_link: Link | None = None
         self._after_ack: list = []
         self.rx_counts: dict[str, int] = {}
@@ -286,7 +300,7 @@ class MavlinkServer:
                 outs, warn = self.params_proto.on_set_request(_param_id(m.param_id), m.param_value, int(m.param_type))
                 self._send_outs(lk, outs)
                 if warn is not None:
-                    lk.send(lk.mav.statustext_encode(warn.severity, warn.text.encode()))
+                    lk.send_text(warn.severity, warn.text)
                 else:       # a change is announced on the other links too, as PX4 does
                     for other in self.links:
                         if other is not lk:
@@ -331,7 +345,7 @@ class MavlinkServer:
             outs = self.mission.on_clear_all((lk, peer), mt)
         elif t == "MISSION_SET_CURRENT":
             if not self.commander.set_mission_current(int(m.seq)):
-                lk.send(lk.mav.statustext_encode(SEV_WARNING, f"No mission item {int(m.seq)}".encode()))
+                lk.send_text(SEV_WARNING, f"No mission item {int(m.seq)}")
             self._send_mission_current(lk)
             return
         elif t == "MISSION_ACK":
@@ -351,7 +365,7 @@ class MavlinkServer:
         if now_wall_s - last.get(key, -10.0) >= 1.0:
             last[key] = now_wall_s
             self.log.info("%s link: %s", lk.name, text)
-            lk.send(lk.mav.statustext_encode(SEV_WARNING, text[:50].encode()))
+            lk.send_text(SEV_WARNING, text)
 
     # ---- command hooks (per link) ----------------------------------------------------------------------------
     def _request_message(self, msg_id: int, req: CommandRequest) -> Reply:
@@ -438,7 +452,7 @@ class MavlinkServer:
             self.params.set_internal("ASV_COLLISIONS", state.collisions)
             obj, dist = self.world.nearest_object(state.pos_ned_m)
             what = obj.name if obj is not None else "ground"
-            self.commander.texts.append(StatusText(SEV_CRITICAL, f"Collision with {what}"[:50]))
+            self.commander.texts.append(StatusText(SEV_CRITICAL, f"Collision with {what}"))
             self.log.warning("collision #%d with %s at %s", state.collisions, what,
                              tuple(round(c, 2) for c in state.pos_ned_m))
         return self.commander.update(t_s, state)
@@ -500,7 +514,7 @@ class MavlinkServer:
             self.log.info("mode %s, %s", c.mode, "armed" if c.armed else "disarmed")
         for lk in self.links:
             for tx in texts:
-                lk.send(lk.mav.statustext_encode(tx.severity, tx.text.encode()[:50]))
+                lk.send_text(tx.severity, tx.text)
             if mode_changed or now_wall_s >= lk.next_heartbeat_s:
                 lk.send(build("HEARTBEAT", s, lk.mav))
                 lk.next_heartbeat_s = now_wall_s + 1.0
