@@ -54,6 +54,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="camera rate, Hz of vehicle time (default: 10/speed, at least 1: the mapper keeps up)")
     p.add_argument("--timeout", type=float, default=1800.0, help="give up after this many wall seconds")
     p.add_argument("--vehicle-id", default="asv1")
+    p.add_argument("--zenoh-listen", metavar="ENDPOINT", help="where operators connect (default: a free tcp port)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stdout")
     return p
 
@@ -173,7 +174,8 @@ def main(argv: list[str]) -> int:
     api_port, gcs_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
     while gcs_port == api_port:
         gcs_port = _free_port(socket.SOCK_DGRAM)
-    sim_ep, op_ep = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+    sim_ep = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+    op_ep = args.zenoh_listen or f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
     if not args.quiet:
         print(f"asv demo: mission {mission.name!r} ({len(mission.tasks)} tasks) in world {world.name!r} at "
               f"{args.speed:g}x; report in {out}", flush=True)
@@ -300,7 +302,8 @@ async def _fly(args, out: Path, mission, world, library, api_port: int, sim_ep: 
     if mapping is not None:
         try:
             st = mapping.stats()
-            extra["map_frames_integrated"] = st.get("integrated", st.get("frames", None))
+            extra["map_frames_integrated"] = st.get("frames_integrated")
+            extra["map_frames_received"] = st.get("frames_received")
         except Exception:
             pass
     (out / "planner_calls.json").write_text(json.dumps(comp.executor.plan_stats, indent=1))

@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from companion.executive import intentions as I
-from companion.executive.types import Beliefs, IntentionBase
+from companion.executive.types import ACTIVE, PENDING, Beliefs, IntentionBase
 
 FILENAME = "executive_checkpoint.json"
 FORMAT = 1
@@ -72,8 +72,10 @@ def resume(base: IntentionBase) -> IntentionBase:
             if f.waiting_action is not None:
                 cancelled.append(f.waiting_action)
             frames.append(replace(f, waiting_action=None))
-        its.append(replace(it, stack=tuple(frames)))
-    return replace(base, intentions=tuple(its), cancelled_actions=tuple(cancelled[-64:]))
+        # the goal that owned the vehicle is adopted again (reported as task_resumed), stack kept
+        status = PENDING if it.status == ACTIVE else it.status
+        its.append(replace(it, stack=tuple(frames), status=status))
+    return replace(base, intentions=tuple(its), active=None, cancelled_actions=tuple(cancelled[-64:]))
 
 
 __all__ = ["FILENAME", "load", "resume", "save"]

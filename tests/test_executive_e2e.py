@@ -1,0 +1,238 @@
+"""The executive end to end against ``asv sim`` (a real process, real UDP, real zenoh sessions):
+
+- a mission whose first viewpoint cannot be reached (a closed cage) completes through the next one;
+- pause and resume sent as zenoh commands hold the vehicle, then the mission finishes;
+- a companion killed mid-mission (SIGKILL: no goodbye) and started again on the same run folder
+  resumes from its checkpoint and finishes, without repeating the tasks already done;
+- a mission uploaded over zenoh while one runs is refused.
+
+The default mission with the camera and the mapper is flown by ``tests/test_demo.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIGS, ROOT, free_tcp_port
+from tests.simproc import start_sim
+
+pytestmark = pytest.mark.scenario
+
+SPEED = 4.0
+PLANT = (CONFIGS / "worlds" / "plant.yaml").read_text()
+CAGE = """
+  # a closed cage around (6, 0, -3): free inside, no way in
+  - {name: cage_n, type: box, center_ned_m: [7.5, 0, -3], size_m: [0.2, 3.2, 4.2]}
+  - {name: cage_s, type: box, center_ned_m: [4.5, 0, -3], size_m: [0.2, 3.2, 4.2]}
+  - {name: cage_e, type: box, center_ned_m: [6, 1.5, -3], size_m: [3.2, 0.2, 4.2]}
+  - {name: cage_w, type: box, center_ned_m: [6, -1.5, -3], size_m: [3.2, 0.2, 4.2]}
+  - {name: cage_top, type: box, center_ned_m: [6, 0, -5], size_m: [3.2, 3.2, 0.2]}
+  - {name: cage_bottom, type: box, center_ned_m: [6, 0, -0.95], size_m: [3.2, 3.2, 0.1]}
+  - {name: gauge, type: box, center_ned_m: [6, 3.5, -3], size_m: [0.3, 0.3, 0.3], object: true}
+"""
+
+
+def env() -> dict:
+    e = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    return e
+
+
+def read_events(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            pass
+    return out
+
+
+def wait_event(path: Path, pred, timeout_s: float, proc=None) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for e in read_events(path):
+            if pred(e):
+                return e
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"process ended (rc {proc.returncode}) before the event")
+        time.sleep(0.2)
+    raise AssertionError(f"event not seen within {timeout_s} s; last events: {read_events(path)[-5:]}")
+
+
+def test_unreachable_first_viewpoint_completes_through_the_alternative(tmp_path):
+    world = tmp_path / "cage_world.yaml"
+    world.write_text(PLANT + CAGE)
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"""name: cage_inspection
+world: {world}
+on_failure: land
+constraints: {{min_clearance_m: 0.6, planner_timeout_s: 1.5}}
+tasks:
+  - {{task: TakeOff, alt_m: 3}}
+  - {{task: Inspect, label: gauge, object: gauge, dwell_s: 1,
+     viewpoints: [[6, 0, -3], [6, 5.2, -3]]}}
+  - {{task: Land}}
+""")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "asv", "demo", "--speed", str(SPEED), "--no-camera", "--quiet",
+                        "--mission", str(mission), "--out", str(out)], cwd=ROOT, env=env(),
+                       capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    ev = read_events(out / "executive_events.jsonl")
+    failed = [e for e in ev if e["kind"] == "plan_failed" and e.get("task") == "Inspect"]
+    assert [e["plan"] for e in failed] == ["inspect_from_viewpoint#0"]
+    chosen = [e["plan"] for e in ev if e["kind"] == "plan_selected" and e.get("task") == "Inspect"]
+    assert chosen == ["inspect_from_viewpoint#0", "inspect_from_viewpoint#1"]
+    # the first viewpoint failed in the planner (nothing flew towards the cage's inside)
+    assert any(e["kind"] == "action_failed" and e["reason"] in ("no_path", "timeout") for e in ev)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["succeeded"] and summary["plan_failures_recovered_by_alternatives"] >= 1
+    assert summary["min_clearance_m"] > 0.3
+
+
+def _zenoh_session(endpoint: str):
+    from companion.zenoh_iface import zenoh_config
+    import zenoh
+    return zenoh.open(zenoh_config("peer", connect=(endpoint,)))
+
+
+def test_pause_and_resume_over_zenoh_hold_the_vehicle_then_the_mission_finishes(tmp_path):
+    from companion.zenoh_iface import query_json
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"""name: long_leg
+world: {CONFIGS / 'worlds' / 'plant.yaml'}
+tasks:
+  - {{task: TakeOff, alt_m: 3}}
+  - {{task: MoveTo, label: out, pos: [-6, 14, -4]}}
+  - {{task: MoveTo, label: back, pos: [0, 0, -3]}}
+  - {{task: Land}}
+""")
+    out = tmp_path / "run"
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "asv", "demo", "--speed", str(SPEED), "--no-camera", "--quiet",
+                             "--mission", str(mission), "--out", str(out), "--zenoh-listen", ep], cwd=ROOT,
+                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    session = None
+    try:
+        evf = out / "executive_events.jsonl"
+        wait_event(evf, lambda e: e["kind"] == "action_started" and e.get("primitive") == "FlyLinearTo",
+                   120, proc)
+        session = _zenoh_session(ep)
+        time.sleep(0.5)
+        telem = []
+
+        def on_pose(sample):
+            telem.append((time.monotonic(), json.loads(sample.payload.to_bytes())))
+        sub = session.declare_subscriber("asv/asv1/telemetry/pose", on_pose)
+        time.sleep(1.0)
+        rep = query_json(session, "asv/asv1/cmd/pause", {}, timeout_s=20)
+        assert rep["accepted"], rep
+        again = query_json(session, "asv/asv1/cmd/pause", {}, timeout_s=20)
+        assert not again["accepted"] and "already paused" in again["reason"]
+        # a second mission while this one runs is refused, never merged
+        up = query_json(session, "asv/asv1/cmd/mission", {"yaml": mission.read_text()}, timeout_s=20)
+        assert not up["accepted"] and "never merged" in up["reason"]
+        bad = query_json(session, "asv/asv1/cmd/mission", {"yaml": "name: x\ntasks: [{task: Fly}]\n"}, timeout_s=20)
+        assert not bad["accepted"] and "unknown task" in bad["reason"]
+        st = query_json(session, "asv/asv1/cmd/executive", {}, timeout_s=20)
+        assert st["accepted"] and st["paused"] is True
+        assert [g["status"] for g in st["goals"]][:2] == ["done", "active"]
+        # while paused the vehicle stays put (braked, then holding)
+        time.sleep(2.0)
+        t_mark = time.monotonic()
+        time.sleep(2.5)
+        held = [p for t, p in telem if t >= t_mark]
+        assert len(held) >= 3
+        ns = [p["north_m"] for p in held]
+        es = [p["east_m"] for p in held]
+        assert max(ns) - min(ns) < 0.5 and max(es) - min(es) < 0.5, held
+        assert not (out / "summary.json").exists()
+        rep = query_json(session, "asv/asv1/cmd/resume", {}, timeout_s=20)
+        assert rep["accepted"], rep
+        sub.undeclare()
+        rc = proc.wait(timeout=400)
+        text = proc.stdout.read()
+        assert rc == 0, text[-3000:]
+    finally:
+        if session is not None:
+            session.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    ev = read_events(out / "executive_events.jsonl")
+    kinds = [e["kind"] for e in ev]
+    assert kinds.index("paused") < kinds.index("resumed") < kinds.index("mission_succeeded")
+    # the interrupted MoveTo was flown again after the resume, and every task is done
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["succeeded"] and summary["tasks_done"] == 4
+
+
+def _companion(sim, run_dir: Path, mission: Path | None, ep: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "asv", "companion", "--autopilot", sim.api_url, "--speed", str(SPEED),
+           "--run-dir", str(run_dir), "--zenoh-listen", ep, "--zenoh-connect", sim.zenoh_endpoint]
+    if mission is not None:
+        cmd += ["--mission", str(mission)]
+    log = open(run_dir.parent / f"companion_{int(time.monotonic() * 1000)}.log", "wb")
+    try:
+        return subprocess.Popen(cmd, cwd=ROOT, env=env(), stdout=log, stderr=log)
+    finally:
+        log.close()
+
+
+def test_companion_killed_mid_mission_resumes_from_its_checkpoint(tmp_path):
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"""name: restartable
+world: {CONFIGS / 'worlds' / 'plant.yaml'}
+tasks:
+  - {{task: TakeOff, label: up, alt_m: 3}}
+  - {{task: MoveTo, label: first, pos: [6, 0, -3]}}
+  - {{task: MoveTo, label: second, pos: [6, 8, -4]}}
+  - {{task: MoveTo, label: third, pos: [0, 6, -3]}}
+  - {{task: Land, label: down}}
+""")
+    run_dir = tmp_path / "companion_run"
+    run_dir.mkdir()
+    evf = run_dir / "executive_events.jsonl"
+    with start_sim(tmp_path / "sim", speed=SPEED) as sim:
+        c1 = _companion(sim, run_dir, mission, f"tcp/127.0.0.1:{free_tcp_port()}")
+        try:
+            wait_event(evf, lambda e: e["kind"] == "task_started" and e.get("label") == "second", 180, c1)
+            time.sleep(1.0)
+            c1.send_signal(signal.SIGKILL)              # no safe ending, no goodbye
+            c1.wait(timeout=10)
+        finally:
+            if c1.poll() is None:
+                c1.kill()
+        ck = json.loads((run_dir / "executive_checkpoint.json").read_text())
+        assert ck["intentions"]["mission_status"] == "running"
+        done_before = {i["label"] for i in ck["intentions"]["intentions"] if i["status"] == "done"}
+        assert done_before == {"up", "first"}
+        time.sleep(2.0)        # the vehicle is on its own: PX4's offboard-loss failsafe holds it
+        n_before = len(read_events(evf))
+        c2 = _companion(sim, run_dir, None, f"tcp/127.0.0.1:{free_tcp_port()}")
+        try:
+            wait_event(evf, lambda e: e["kind"] in ("mission_succeeded", "mission_failed"), 300, c2)
+        finally:
+            c2.send_signal(signal.SIGTERM)
+            try:
+                c2.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                c2.kill()
+    after = read_events(evf)[n_before:]
+    kinds = [e["kind"] for e in after]
+    assert kinds[0] == "mission_resumed"
+    assert "mission_succeeded" in kinds, after[-5:]
+    started = [e["label"] for e in after if e["kind"] in ("task_started", "task_resumed")]
+    assert started[0] == "second" and "up" not in started and "first" not in started
+    assert [e["label"] for e in after if e["kind"] == "task_done"] == ["second", "third", "down"]
