@@ -257,25 +257,21 @@ class Commander:
         return LANDED_IN_AIR
 
     def _update_landed(self, state: VehicleState) -> None:
-        vz = state.vel_ned_m_s[2]
-        on = bool(state.on_ground) and abs(vz) < 0.5
-        if on and not self._landed:
+        """Land detector: on the ground and (nearly) still for 0.3 s → landed; off the ground → flying."""
+        on = bool(state.on_ground) and abs(state.vel_ned_m_s[2]) < 0.5
+        if on:
             if self._landed_since_s < 0:
                 self._landed_since_s = self.t_s
-            if self.t_s - self._landed_since_s >= 0.3:
+            if not self._landed and self.t_s - self._landed_since_s >= 0.3:
                 self._landed = True
                 if self.armed:
                     self._say("Landing detected")
-        elif on:
-            pass
         else:
             self._landed_since_s = -1.0
             if self._landed and not state.on_ground:
                 self._landed = False
                 if self.armed:
                     self._has_flown = True
-        if self._landed and not on:
-            self._landed_since_s = -1.0
 
     # ---- arming ---------------------------------------------------------------------------------------
     def arm(self, force: bool = False) -> Reply:
