@@ -78,6 +78,7 @@ def _run(coro, timeout_s: float):
     asyncio.run(asyncio.wait_for(coro, timeout_s))
 
 
+@pytest.mark.scenario
 def test_mavsdk_flies_it_like_px4(tmp_path):
     async def flight(sim):
         m, d = await _connect(sim.api_port)
@@ -161,6 +162,7 @@ def test_mavsdk_flies_it_like_px4(tmp_path):
         _run(flight(sim), 240)
 
 
+@pytest.mark.scenario
 def test_mavsdk_mission_upload_download_fly(tmp_path):
     async def flight(sim):
         m, d = await _connect(sim.api_port)

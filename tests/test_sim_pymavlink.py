@@ -331,6 +331,7 @@ def _upload(c, items, *, expect=0):
     return c.wait("MISSION_ACK", timeout_s=5).type
 
 
+@pytest.mark.scenario
 def test_mission_protocol_nacks_and_mission_flight(tmp_path):
     with start_sim(tmp_path, speed=6.0) as sim:
         c = MavClient(sim.api_port)
