@@ -72,6 +72,7 @@ class MappingComponent:
         self._last_latency_s = 0.0
         self._last_change: MapChange | None = None
         self.snapshots_served = 0
+        self._ready = False
 
     def add_listener(self, fn: Callable[[MapChange], None]) -> None:
         self.listeners.append(fn)
@@ -162,9 +163,20 @@ class MappingComponent:
             self.map.refresh_clearance()  # here, so that planner and monitor queries find it current
         return res, res.reason
 
-    async def _integrate_loop(self) -> None:
+    @property
+    def ready(self) -> bool:
+        """True once the compiled kernels are loaded and the prior's clearance is computed."""
+        return self._ready
+
+    def _prepare(self) -> None:
+        from mapper.occupancy import warm_up
+        warm_up()
         if self.refresh_clearance:
-            await asyncio.to_thread(self.map.refresh_clearance)  # the prior's clearance, off the loop
+            self.map.refresh_clearance()  # the prior's clearance
+
+    async def _integrate_loop(self) -> None:
+        await asyncio.to_thread(self._prepare)  # off the loop: compiling takes seconds the first time
+        self._ready = True
         while not self._stopping:
             await self._wake.wait()
             self._wake.clear()
@@ -264,5 +276,6 @@ class MappingComponent:
                 "occupied_min_ned_m": None if ch.occupied_min_ned_m is None else list(ch.occupied_min_ned_m),
                 "occupied_max_ned_m": None if ch.occupied_max_ned_m is None else list(ch.occupied_max_ned_m)},
             "snapshots_served": self.snapshots_served,
+            "ready": self._ready,
         })
         return s

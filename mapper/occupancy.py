@@ -494,3 +494,12 @@ class OccupancyMap:
         with self._lock:
             self._refresh_clearance()
 
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the map's kernels now, on a tiny map, so that the first
+    real frame is not delayed by it (a first compile takes seconds)."""
+    m = OccupancyMap(MapperConfig(), (0.0, 0.0, -1.0), (1.0, 1.0, 0.0))
+    m.insert_rays((0.25, 0.25, -0.5), np.array([[0.75, 0.75, -0.25], [5.0, 0.5, -0.5]]))
+    m.clearance_m(np.full((2, 3), 0.5))
+    m.state_at(np.full((2, 3), 0.5))

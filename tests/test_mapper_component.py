@@ -259,6 +259,7 @@ def test_flying_asv_sim_past_the_plant_maps_the_wall_and_the_unknown_pallets(tmp
                 comp = MappingComponent(s, VID, m, Clock(), summary_period_s=0.5)
                 async with asyncio.TaskGroup() as tg:
                     await comp.start(tg)
+                    await wait_for(lambda: comp.ready, timeout_s=120.0)  # kernels compiled before take-off
 
                     def fly():
                         assert c.set_param("MIS_TAKEOFF_ALT", 3.0) == pytest.approx(3.0)
