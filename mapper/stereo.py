@@ -11,8 +11,9 @@ the camera -> body -> NED step done by ``mapper.frames.camera_to_ned`` (the one 
 
 Method: OpenCV semi-global matching (Hirschmuller 2008, ``StereoSGBM``; ``MODE_SGBM_3WAY`` by default,
 the fastest mode) or block matching (``StereoBM``), with a uniqueness test, the left-right consistency
-check (``disp12MaxDiff``) and the speckle filter against stereo noise; optionally at a reduced
-resolution (``scale``) for speed, disparity reported in input pixels.  Unrectified pairs are rectified
+check (``disp12MaxDiff``), the speckle filter and a texture mask against stereo noise; on a resampled
+grid (by default full columns, half rows) for speed, disparity reported in input pixels.
+Unrectified pairs are rectified
 with ``cv2.stereoRectify`` / ``initUndistortRectifyMap`` (maps cached per calibration and size) and
 their points rotated back into the original left optical frame.  Depth = fx * B / (d + doffs)
 (Middlebury convention; doffs = 0 for rectified pairs with a shared principal point).  After range
@@ -39,42 +40,48 @@ OUTLIER_FILTERS = ("none", "statistical", "radius")
 
 @dataclass(frozen=True, slots=True)
 class StereoConfig:
-    """Stereo matching and point extraction.
+    """Stereo matching and point extraction.  Defaults chosen by measurement (docs/sensors.md).
 
     method: "sgbm3way" (default, fastest SGM), "sgbm" (5-path SGM) or "bm" (block matching).
-    scale: match at this fraction of the input resolution (0.25..1); 0.5 is 4x fewer pixels.
-    scale_rows: a different fraction for the rows (None = ``scale``): ``scale=1, scale_rows=0.5`` keeps
-    full horizontal (disparity) resolution at half the cost of full resolution.
+    scale: match at this fraction of the input columns (0.25..1).  scale_rows: the fraction for the
+    rows (None = ``scale``).  The default, full columns and half rows, keeps full disparity resolution
+    at half the cost of full resolution: in the sim's plant flight it raised map precision (occupied
+    cells within a voxel of the geometry) from 0.77 (half resolution) to 0.93.
     num_disparities_px: disparity search range in *input* pixels (rounded up to a multiple of 16 at
     the match scale); sets the nearest measurable depth, fx * B / num_disparities_px.
     min_disparity_px: first disparity searched (input px).  block_size_px: matching window (odd, at
     the match scale, 3..21).  p1_per_px, p2_per_px: SGM smoothness penalties for disparity changes of
-1 px and of more, per pixel of the window (P = value * block_size_px**2, P2 > P1; smaller P1
-follows slanted surfaces better).  uniqueness_pct: best cost must beat the second best by this (0..100).
+    1 px and of more, per pixel of the window (P = value * block_size_px**2, P2 > P1; smaller than
+    OpenCV's usual 8 / 32: follows slanted surfaces better, and is better on Middlebury too).
+    uniqueness_pct: best cost must beat the second best by this (0..100).
     speckle_window_px: blobs of disparity smaller than this (px at match scale) are removed; 0 = off.
     600 (not OpenCV's usual 100) removes most of the random matches of a surface nearer than the
-    search range allows (fx * B / num_disparities_px) at no cost on Middlebury or the sim views.
-    speckle_range_px: disparity variation allowed inside a blob.  lr_max_diff_px: left-right check
-    tolerance (px at match scale); negative = off.  min_texture: pixels whose 7x7 neighbourhood (match
-    scale) has a grey-level standard deviation below this get no disparity (SGM otherwise spreads
-    disparities into sky and blank walls: phantom obstacles); 0 = off.  pad_left: pad both images on
-    the left by the search range before matching, so the left ``num_disparities`` columns (which
-    OpenCV leaves without disparity) are matched too wherever their match lies inside the right image
-    (+5 % density on Middlebury at the same bad-pixel rate, but in the sim 1-15 % of those columns'
-    points are > 0.5 m off against 0.2-3 % elsewhere: off by default).  subpixel_refine: re-estimate
-    the sub-pixel part of every disparity by a parabola through the zero-mean SSD of a
-    ``refine_window_px`` window at d - 1, d, d + 1 (right image resampled linearly): SGM's own sub-pixel
-    step "pixel-locks" (biased towards integers).  Measured: on the sim's walls it halves the disparity
-    error and removes the +0.1 px bias (~3 ms at half resolution), but on Middlebury bad pixels rise
-    from 8.7 % to 9.6 % and the depth error from 0.44 % to 0.49 %: off by default.  min_depth_m, max_depth_m: points outside are
-    dropped (max also bounds stereo's depth noise, which grows with depth squared).
-    stride_px: keep every stride-th pixel in each direction.  outlier: "none", "statistical" or
-    "radius" (open3d); outlier_neighbours, outlier_std_ratio, outlier_radius_m: their parameters.
+    search range allows, at no cost on Middlebury or the sim views.  speckle_range_px: disparity
+    variation allowed inside a blob.  lr_max_diff_px: left-right check tolerance (px at match scale);
+    negative = off.
+    min_texture: pixels whose 7x7 neighbourhood (match scale) has a grey-level standard deviation
+    below this get no disparity (SGM otherwise spreads disparities into sky and blank walls: phantom
+    obstacles); 0 = off.
+    pad_left: pad both images on the left by the search range before matching, so the left
+    ``num_disparities`` columns (which OpenCV leaves without disparity) are matched too wherever their
+    match lies inside the right image (+5 % density on Middlebury at the same bad-pixel rate, but in
+    the sim 1-15 % of those columns' points are > 0.5 m off against 0.2-3 % elsewhere: off by default).
+    subpixel_refine: re-estimate the sub-pixel part of every disparity by a parabola through the
+    zero-mean SSD of a ``refine_window_px`` window at d - 1, d, d + 1 (right image resampled
+    linearly), against SGM's "pixel locking" (sub-pixel estimates biased towards integers).  At half
+    resolution on the sim's walls it halves the disparity error and removes a +0.1 px bias (~3 ms),
+    but on Middlebury bad pixels rise from 8.7 % to 9.6 % and the depth error from 0.44 % to 0.49 %:
+    off by default.
+    min_depth_m, max_depth_m: points outside are dropped (max also bounds stereo's depth noise, which
+    grows with depth squared).  stride_px: keep every stride-th match-grid pixel in each direction
+    (default 2: about 32 k points per 640x480 frame, plenty for 0.1 m voxels).  outlier: "none",
+    "statistical" or "radius" (open3d; tens to hundreds of ms: off by default); outlier_neighbours,
+    outlier_std_ratio, outlier_radius_m: their parameters.
     """
 
     method: str = "sgbm3way"
-    scale: float = 0.5
-    scale_rows: float | None = None
+    scale: float = 1.0
+    scale_rows: float | None = 0.5
     num_disparities_px: int = 64
     min_disparity_px: int = 0
     block_size_px: int = 5
@@ -90,7 +97,7 @@ follows slanted surfaces better).  uniqueness_pct: best cost must beat the secon
     refine_window_px: int = 7
     min_depth_m: float = 0.3
     max_depth_m: float = 12.0
-    stride_px: int = 1
+    stride_px: int = 2
     outlier: str = "none"
     outlier_neighbours: int = 12
     outlier_std_ratio: float = 2.0

@@ -448,7 +448,7 @@ def test_asv_sim_process_publishes_frames_the_mapper_can_use(tmp_path, world):
     assert abs(a.position_ned_m[0]) < 0.1 and abs(a.position_ned_m[1]) < 0.1, info
     assert -0.5 < a.position_ned_m[2] <= 0.05, info
     pts, origin = points_from_frame(a)
-    assert len(pts) > 5_000, info                 # the textured ground ahead (and the yard beyond)
+    assert len(pts) > 1_500, info                 # the textured ground ahead (and the yard beyond)
     med = float(np.median(np.abs(world.signed_distance_m(pts))))
     assert med < 0.1, (med, info)
 

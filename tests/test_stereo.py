@@ -66,21 +66,21 @@ def middlebury_scores(matcher: StereoMatcher, motorcycle) -> dict[str, float]:
 
 # --------------------------------------------------------------------------------------- Middlebury
 def test_middlebury_default_matcher_accuracy(motorcycle):
-    # measured: bad2 8.7 %, density 85 %, median |dz|/z 0.43 % (half-resolution SGBM 3-way)
+    # measured: bad2 7.1 %, density 83 %, median |dz|/z 0.28 % (SGBM 3-way, full columns, half rows)
     s = middlebury_scores(StereoMatcher(StereoConfig()), motorcycle)
-    assert s["bad2"] < 0.12, s
-    assert s["density"] > 0.75, s
-    assert s["depth_rel"] < 0.01, s
-
-
-@pytest.mark.parametrize("scale,rows", [(1.0, None), (1.0, 0.5)])
-def test_middlebury_full_horizontal_resolution_is_more_accurate(motorcycle, scale, rows):
-    # measured: full resolution bad2 5.5 %, density 82 %, median |dz|/z 0.22 %;
-    # full columns, half rows: bad2 7.1 %, density 83 %, 0.28 %
-    s = middlebury_scores(StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)), motorcycle)
     assert s["bad2"] < 0.09, s
-    assert s["density"] > 0.70, s
+    assert s["density"] > 0.75, s
     assert s["depth_rel"] < 0.005, s
+
+
+@pytest.mark.parametrize("scale,rows,bad2,rel", [(1.0, None, 0.08, 0.005), (0.5, None, 0.12, 0.01)])
+def test_middlebury_other_match_grids(motorcycle, scale, rows, bad2, rel):
+    # measured: full resolution bad2 5.5 %, density 82 %, median |dz|/z 0.22 %;
+    # half resolution bad2 8.7 %, density 85 %, 0.44 %
+    s = middlebury_scores(StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)), motorcycle)
+    assert s["bad2"] < bad2, s
+    assert s["density"] > 0.70, s
+    assert s["depth_rel"] < rel, s
 
 
 def test_left_padding_matches_the_left_columns(motorcycle):
@@ -88,7 +88,7 @@ def test_left_padding_matches_the_left_columns(motorcycle):
     padded = StereoMatcher(StereoConfig(pad_left=True)).disparity(motorcycle[0], motorcycle[1])
     assert np.isfinite(plain[:, :60]).mean() < 0.01 < 0.5 < np.isfinite(padded[:, 40:60]).mean()
     s = middlebury_scores(StereoMatcher(StereoConfig(pad_left=True)), motorcycle)
-    assert s["bad2"] < 0.12 and s["density"] > 0.85, s     # measured 8.7 %, 90.6 %
+    assert s["bad2"] < 0.09 and s["density"] > 0.85, s     # measured 6.7 %, 87 %
 
 
 def test_subpixel_refinement_removes_the_sim_bias(camera):
@@ -98,7 +98,7 @@ def test_subpixel_refinement_removes_the_sim_bias(camera):
     truth = f.calibration.fx * f.calibration.baseline_m / gt            # input pixels
     errs = {}
     for refine in (False, True):
-        d = StereoMatcher(StereoConfig(subpixel_refine=refine)).disparity(f.left, f.right)
+        d = StereoMatcher(StereoConfig(scale=0.5, scale_rows=None, subpixel_refine=refine)).disparity(f.left, f.right)
         ok = np.isfinite(d) & np.isfinite(truth)
         errs[refine] = d[ok] - truth[ok]
     assert abs(np.median(errs[True])) < 0.08 < abs(np.median(errs[False]))
@@ -114,12 +114,12 @@ def test_depth_from_disparity_formula():
 
 
 # --------------------------------------------------------------------------------------- simulated
-@pytest.mark.parametrize("scale,rows,bound", [(0.5, None, 0.05), (1.0, None, 0.01), (1.0, 0.5, 0.01)])
+@pytest.mark.parametrize("scale,rows,bound", [(0.5, None, 0.05), (1.0, None, 0.01), (1.0, 0.5, 0.01)])  # last: default
 def test_sim_depth_matches_ray_cast_ground_truth(camera, scale, rows, bound):
     # facing wall_a square-on from 5 m (near face at north 19.8, camera at 14.8): a constant disparity of
     # 9.0 px (4.5 px at half resolution), where SGM's sub-pixel "pixel locking" is worst.
-    # measured median |dz|/z: 3.1 % at half resolution (the default), 0.4 % at full resolution, 0.3 %
-    # with full columns and half rows
+    # measured median |dz|/z: 3.1 % at half resolution, 0.4 % at full resolution, 0.3 % with full
+    # columns and half rows (the default)
     f, gt = camera.render_with_depth(vstate((14.7, 0.0, -4.0)), 0)
     di = StereoMatcher(StereoConfig(scale=scale, scale_rows=rows)).depth_image(f)
     z = cv2.resize(di.depth_m, (f.width, f.height), interpolation=cv2.INTER_NEAREST)
@@ -165,10 +165,10 @@ def test_chain_holds_for_any_attitude_facing_the_wall(camera, world, yaw, pitch,
     pts, _ = points_from_frame(f)
     assert len(pts) > 5_000
     d = world.signed_distance_m(pts)
-    # stereo's depth resolution: dz = z^2 / (fx B) * dd; at half resolution (fx 191 px, B 0.12 m) the
-    # matcher's sub-pixel error is about 0.1 px (worst square-on, where SGM "pixel-locks"): allow 0.15 px
+    # stereo's depth resolution: dz = z^2 / (fx B) * dd; with full columns (fx 381 px, B 0.12 m) the
+    # matcher's sub-pixel error is up to ~0.15 px (worst square-on, where SGM "pixel-locks"): allow 0.2 px
     z = dist - 0.1
-    assert np.median(np.abs(d)) < 0.05 + z * z / (f.calibration.fx / 2 * 0.12) * 0.15
+    assert np.median(np.abs(d)) < 0.05 + z * z / (f.calibration.fx * 0.12) * 0.2
 
 
 def test_unrectified_pair_is_rectified(world):
@@ -248,13 +248,17 @@ def test_missing_calibration_raises_frame_error(camera):
 def test_wall_nearer_than_the_search_range_gives_few_points(camera, dist_m):
     # nearest measurable depth: fx * B / 64 px = 381 * 0.12 / 64 = 0.71 m. Nearer, the true disparity is
     # outside the search and matches are random: the speckle filter must remove nearly all of them
-    # (measured ~3 k of 77 k match pixels survive), or the map would carve free space through the wall.
+    # (measured: none survive with the default grid, ~3 k of 77 k at half resolution), or the map
+    # would carve free space through the wall.
     f = camera.render(vstate((19.7 - dist_m, 0.0, -4.0)), 0)
+    grid_points = (f.width // 2) * (f.height // 4)            # full columns, half rows, stride 2
     pts, _ = points_from_frame(f)
-    assert len(pts) < 0.08 * (f.width // 2) * (f.height // 2)
+    assert len(pts) < 0.02 * grid_points
+    half, _ = StereoMatcher(StereoConfig(scale=0.5, scale_rows=None, stride_px=1)).points_from_frame(f)
+    assert len(half) < 0.08 * (f.width // 2) * (f.height // 2)
     # with a search range that covers it, the wall is measured
     pts_wide, _ = StereoMatcher(StereoConfig(num_disparities_px=128)).points_from_frame(f)
-    assert len(pts_wide) > 40_000
+    assert len(pts_wide) > 0.6 * grid_points
 
 
 def test_textureless_pair_gives_no_points_not_garbage(camera):
