@@ -6,9 +6,11 @@ Produces:
 - ``ClearanceGrid``: a two-level lazy lookup grid.  A coarse pass (one map query per block of
   ``block_cells``³ cells) classifies each block as surely free, surely blocked, or mixed; mixed blocks are
   filled at the fine resolution on first touch.  Because clearance is 1-Lipschitz, a fine cell is marked
-  valid only if ``clearance(centre) - half_diagonal - check_step/2 >= min_clearance``: any point inside it,
-  and any point between two checked points of a motion, then truly has the required clearance.  The
-  checker is one ``bytearray`` index per state (the Python checker is most of OMPL's planning time).
+  valid if ``clearance(centre) - half_diagonal >= min_clearance + check_step/2``: any point inside it, and
+  any point between two checked points of a motion, then truly has the required clearance.  Cells just
+  short of that are "marginal": a point in one is valid if ``clearance(centre) - |point - centre|`` is
+  enough (one square root), so the grid costs almost no free space near surfaces.  The checker is one
+  ``bytearray`` index per state (the Python checker is most of OMPL's planning time).
 - ``path_cost``: c(path) = p_lng·length + p_ang·angular variation + p_way·waypoints + p_obs·obstacle
   proximity + p_unk·unknown length (AIRobots seed, "Path Planner").
 - ``verify_path``: the dense re-check of a finished path against the map itself (not the grid).
@@ -29,6 +31,7 @@ from planner.config import PlannerConfig
 from planner.types import ClearanceMap, CostBreakdown
 
 UNFILLED = 2
+MARGINAL = 3
 
 
 class ClearanceGrid:
@@ -61,7 +64,8 @@ class ClearanceGrid:
         self.inv = 1.0 / f
         self.half_diag = math.sqrt(3.0) / 2.0 * f
         r = config.min_clearance_m
-        self.r_eff = r + self.half_diag + config.check_step_m / 2.0
+        self.r_pt = r + config.check_step_m / 2.0          # what a checked point needs
+        self.r_eff = self.r_pt + self.half_diag             # what a cell centre needs for the whole cell
         self.forbid_unknown = config.unknown == "forbid"
         self.block_fills = 0
         self.hdc = math.sqrt(3.0) / 2.0 * f * B
@@ -72,9 +76,9 @@ class ClearanceGrid:
         self.filled = np.zeros(tuple(nb), dtype=bool)
         self.valid = bytearray(self.nx * self.ny * self.nz)
         self.valid_np = np.frombuffer(self.valid, dtype=np.uint8)
-        if with_clearance:
-            self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
-            self.clear_flat = self.clear.reshape(-1)
+        self.clear = np.empty((self.nx, self.ny, self.nz), dtype=np.float32)
+        self.clear_flat = self.clear.reshape(-1)
+        self.clear_mv = memoryview(self.clear_flat)   # indexing gives Python floats (fast in the checker)
         self._classify((0, 0, 0), tuple(int(v) for v in nb))
 
     def _classify(self, b0, b1) -> None:
@@ -91,7 +95,7 @@ class ClearanceGrid:
         cclear = np.asarray(self.map.clearance_m(cc), dtype=float).reshape(shape)
         cls = np.full(shape, UNFILLED, dtype=np.uint8)
         cls[cclear - hdc >= self.r_eff] = 1
-        cls[cclear + hdc - self.half_diag < self.r_eff] = 0
+        cls[cclear + hdc < self.r_pt] = 0
         if self.forbid_unknown and getattr(self.map, "has_unknown", True):
             # no sample of a block can prove it free of unknown pockets: free blocks get the fine check
             cls[cls == 1] = UNFILLED
@@ -106,10 +110,9 @@ class ClearanceGrid:
         nb = self.nb
         v6 = self.valid_np.reshape(nb[0], B, nb[1], B, nb[2], B)
         v6[sl[0], :, sl[1], :, sl[2], :] = cls[:, None, :, None, :, None]
-        if self.with_clearance:
-            c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
-            cval = np.where(filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
-            c6[sl[0], :, sl[1], :, sl[2], :] = cval[:, None, :, None, :, None]
+        c6 = self.clear.reshape(nb[0], B, nb[1], B, nb[2], B)
+        cval = np.where(filled, np.where(cls == 0, 0.0, cclear - hdc), np.nan).astype(np.float32)
+        c6[sl[0], :, sl[1], :, sl[2], :] = cval[:, None, :, None, :, None]
 
     def update_region(self, min_ned_m, max_ned_m, reach_m: float) -> int:
         """The map changed inside [min, max]: re-classify every block within ``reach_m`` of it (how far a
@@ -144,14 +147,15 @@ class ClearanceGrid:
         B = self.B
         pts = self._block_points(blocks)
         c = np.asarray(self.map.clearance_m(pts), dtype=float).reshape(len(blocks), B, B, B)
-        ok = c >= self.r_eff
+        # 1: every point of the cell is clear; 3: "marginal", a point is clear if clearance(centre) minus
+        # its distance to the centre is enough (checked per point); 0: no point of the cell is
+        ok = np.where(c >= self.r_eff, 1, np.where(c + self.half_diag >= self.r_pt, MARGINAL, 0)).astype(np.uint8)
         if self.forbid_unknown:
-            ok &= ~self._unknown_cells(blocks)
+            ok[self._unknown_cells(blocks)] = 0
         v3 = self.valid_np.reshape(self.nx, self.ny, self.nz)
         for n, (bi, bj, bk) in enumerate(blocks):
             i0, j0, k0 = bi * B, bj * B, bk * B
-            if self.with_clearance:
-                self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c[n]
+            self.clear[i0:i0 + B, j0:j0 + B, k0:k0 + B] = c[n]
             if self.coarse_class[bi, bj, bk] == UNFILLED:
                 v3[i0:i0 + B, j0:j0 + B, k0:k0 + B] = ok[n]
                 self.coarse_class[bi, bj, bk] = 3
@@ -223,7 +227,15 @@ class ClearanceGrid:
         if need.any():
             self.fill_blocks(self._blocks_of(idx[need]))
             v = self.valid_np[idx]
-        return (v == 1) & inside
+        ok = v == 1
+        m = v == MARGINAL
+        if m.any():
+            i, rem = np.divmod(idx[m], self.sx)
+            j, k = np.divmod(rem, self.sy)
+            centre = self.lo + (np.stack([i, j, k], axis=1) + 0.5) * self.res
+            d = np.sqrt(((pts[m] - centre) ** 2).sum(axis=1))
+            ok[m] = self.clear_flat[idx[m]] - d >= self.r_pt
+        return ok & inside
 
     def clearance_points(self, pts: np.ndarray) -> np.ndarray:
         """Grid clearance (cell-centre value; a lower bound in settled free blocks) of each point."""

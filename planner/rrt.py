@@ -81,13 +81,19 @@ class _Checker:
         lo = g.lo
         if not (lo[0] <= x <= g.hi[0] and lo[1] <= y <= g.hi[1] and lo[2] <= z <= g.hi[2]):
             return False
-        idx = int((x - lo[0]) * g.inv) * g.sx + int((y - lo[1]) * g.inv) * g.sy + int((z - lo[2]) * g.inv)
+        i, j, k = int((x - lo[0]) * g.inv), int((y - lo[1]) * g.inv), int((z - lo[2]) * g.inv)
+        idx = i * g.sx + j * g.sy + k
         v = g.valid[idx]
         if v == 2:
             g.fill_at_index(idx)
             v = g.valid[idx]
         if v == 1:
             return True
+        if v == 3:   # marginal cell: clearance at its centre minus the distance to it
+            f = g.res
+            dx, dy, dz = x - (lo[0] + (i + 0.5) * f), y - (lo[1] + (j + 0.5) * f), z - (lo[2] + (k + 0.5) * f)
+            if g.clear_mv[idx] - math.sqrt(dx * dx + dy * dy + dz * dz) >= g.r_pt:
+                return True
         if self.special and self.near_special(x, y, z):
             for (a, b, c) in self.special:
                 if a == x and b == y and c == z:
