@@ -21,7 +21,7 @@ from typing import Any
 from companion.bus import Bus, Event, ShutdownRequested
 from companion.clock import Clock
 from companion.operator import Operator, VehicleVerbs
-from companion.telemetry_pub import EventRecorder, TelemetryPublisher
+from companion.telemetry_pub import EventRecorder, SpeedCheck, TelemetryPublisher
 from mavlink_bridge.types import LandedState
 
 log = logging.getLogger("asv.companion")
@@ -55,6 +55,7 @@ class CompanionApp:
         system.on_event(self.events.on_bridge_event)
         self.operator = Operator(self.zenoh, clock=clock, bus=self.bus)
         self.add(self.events)
+        self.speed_check = self.add(SpeedCheck(system, self.bus, clock=clock, expected_speed=config.companion.speed))
         if config.operator.enabled:
             self.vehicle_verbs = VehicleVerbs(self.operator, system, config.operator, clock=clock, bus=self.bus)
             self.add(self.vehicle_verbs)

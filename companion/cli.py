@@ -91,6 +91,10 @@ def companion_main(argv: list[str]) -> int:
             cfg = cfg.replace("companion", speed=args.speed)
         if args.vehicle_id is not None:
             cfg = cfg.replace("companion", vehicle_id=args.vehicle_id)
+        vid = cfg.companion.vehicle_id
+        if any(c in vid for c in "/*$?# ") or not vid:
+            raise ConfigError(f"vehicle_id must be a plain name (no / * $ ? # or spaces), got {vid!r}",
+                              field="companion.vehicle_id")
         if args.autopilot is not None:
             cfg = cfg.replace("bridge", autopilot_url=args.autopilot)
         from companion.executive.component import check_cli_mission

@@ -111,6 +111,44 @@ class TelemetryPublisher:
             await self.clock.sleep(tick)
 
 
+class SpeedCheck:
+    """Warn once when the vehicle's clock runs at another rate than the companion's ``--speed``
+    (e.g. ``asv sim --speed 4`` with a companion at speed 1): timeouts and rates would all be off."""
+
+    def __init__(self, system, bus: Bus, *, clock: Clock, expected_speed: float, tolerance: float = 0.25):
+        self.system = system
+        self.bus = bus
+        self.clock = clock
+        self.expected = expected_speed
+        self.tolerance = tolerance
+        self.measured: float | None = None
+        self._task: asyncio.Task | None = None
+
+    async def start(self, tg: asyncio.TaskGroup) -> None:
+        self._task = tg.create_task(self._run(), name="speed-check")
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            try:
+                await self._task
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    async def _run(self) -> None:
+        while True:
+            await asyncio.sleep(1.0)
+            rate = self.system.telemetry.vehicle_time_rate
+            if rate is None:
+                continue
+            self.measured = rate
+            if abs(rate / self.expected - 1.0) > self.tolerance:
+                self.bus.publish(Event("speed_mismatch", self.clock.now_s(), "app", {
+                    "vehicle_time_rate": round(rate, 2), "companion_speed": self.expected,
+                    "hint": "run the companion with the same --speed as the vehicle"}))
+            return
+
+
 class EventRecorder:
     """events.jsonl + ``asv/<id>/events`` + the log, from bridge events and bus ``Event``s."""
 
@@ -140,7 +178,8 @@ class EventRecorder:
             except Exception:
                 pass
         self.count += 1
-        level = logging.WARNING if ev.kind in ("link_lost", "deadman", "signature_rejected") else logging.INFO
+        level = logging.WARNING if ev.kind in ("link_lost", "deadman", "signature_rejected", "speed_mismatch",
+                                               "component_failed") else logging.INFO
         log.log(level, "event", extra={"fields": ev.as_dict()})
 
     async def start(self, tg: asyncio.TaskGroup) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from dataclasses import replace
 from typing import Callable
 
@@ -36,6 +37,9 @@ class Telemetry:
             "SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE", "DISTANCE_SENSOR", "STATUSTEXT")]
         self._task: asyncio.Task | None = None
         self._last_link_ok = False
+        self._boot_ref: tuple[float, int] | None = None      # (wall monotonic, time_boot_ms) first seen
+        self._boot_last: tuple[float, int] | None = None
+        self._boot_first_wall: float | None = None
 
     def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._housekeeping(), name="telemetry-housekeeping")
@@ -87,6 +91,30 @@ class Telemetry:
             if not fut.done():
                 fut.cancel()
 
+    def _boot_time(self, time_boot_ms: int) -> None:
+        now = time.monotonic()
+        if self._boot_last is not None and time_boot_ms + 1000 < self._boot_last[1]:
+            self._boot_ref = None                     # the autopilot rebooted: start again
+        if self._boot_ref is None:
+            self._boot_ref = (now, time_boot_ms)
+            self._boot_first_wall = now
+        elif self._boot_first_wall is not None and now - self._boot_first_wall > 1.0:
+            # the first second may be a backlog queued in the socket before we listened: measure from here
+            self._boot_ref = (now, time_boot_ms)
+            self._boot_first_wall = None
+        self._boot_last = (now, time_boot_ms)
+
+    @property
+    def vehicle_time_rate(self) -> float | None:
+        """How fast the autopilot's clock (time_boot_ms) runs against wall time: 1.0 for a real vehicle,
+        X for ``asv sim --speed X``.  None until 3 s of wall time have been seen."""
+        if self._boot_ref is None or self._boot_last is None or self._boot_first_wall is not None:
+            return None
+        dw = self._boot_last[0] - self._boot_ref[0]
+        if dw < 3.0:
+            return None
+        return (self._boot_last[1] - self._boot_ref[1]) / 1000.0 / dw
+
     async def _housekeeping(self) -> None:
         """Link health into the state; ask for HOME_POSITION until it arrives (as MAVSDK does)."""
         n = 0
@@ -131,6 +159,7 @@ class Telemetry:
     def _on_attitude(self, m) -> None:
         if not self._from_autopilot(m):
             return
+        self._boot_time(m.time_boot_ms)
         self._set(attitude=Attitude(m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed, m.time_boot_ms),
                   attitude_time_s=self.conn.clock.now_s())
 

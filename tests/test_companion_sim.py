@@ -87,6 +87,26 @@ def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
         events = [json.loads(l) for l in (cp.run_dir / "events.jsonl").read_text().splitlines()]
         ending = [e for e in events if e["kind"] == "safe_ending"]
         assert ending and ending[0]["action"] == "land" and ending[0]["ok"] is True
+        assert not any(e["kind"] == "speed_mismatch" for e in events)      # same --speed on both sides
         verbs = [(e["verb"], e["accepted"]) for e in events if e["kind"] == "operator_command"]
         assert ("takeoff", True) in verbs and ("goto", True) in verbs and ("land", True) in verbs
         assert (cp.run_dir / "mavlink.tlog").stat().st_size > 10_000
+
+
+@pytest.mark.scenario
+def test_speed_mismatch_between_vehicle_and_companion_is_reported(tmp_path):
+    with start_sim(tmp_path, speed=3.0, extra_args=("--vehicle", "kinematic")) as sim:
+        with start_companion(tmp_path, sim.api_url, speed=1.0) as cp:
+            def mismatch():
+                p = cp.run_dir / "events.jsonl"
+                if not p.exists():
+                    return None
+                evs = [json.loads(l) for l in p.read_text().splitlines()]
+                return [e for e in evs if e["kind"] == "speed_mismatch"]
+
+            found = wait_until(mismatch, 30, "speed_mismatch event")
+            assert found[0]["vehicle_time_rate"] == pytest.approx(3.0, rel=0.3)
+            assert cp.stop() == 0
+    r = subprocess.run([sys.executable, "-m", "asv", "companion", "--vehicle-id", "a/b"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "companion.vehicle_id" in r.stderr
