@@ -72,7 +72,7 @@ class ReadStats:
     records: int = 0
     bad_packets: int = 0
     bad_bytes: int = 0
-    bad_timestamps: int = 0
+    bad_timestamps: int = 0      # record starts whose timestamp was implausible (before resync)
 
 
 def _plausible_ts(ts: int) -> bool:
@@ -124,7 +124,7 @@ def read_tlog(path: str | Path, stats: ReadStats | None = None) -> Iterator[Tlog
                 continue
             stats.bad_packets += 1
         elif not _plausible_ts(ts):
-            stats.bad_timestamps += 0
+            stats.bad_timestamps += 1
         # resync: find the next position with a plausible timestamp and a start byte
         j = i + 1
         while j + 8 < n:
