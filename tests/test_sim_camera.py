@@ -386,6 +386,27 @@ def test_slow_subscriber_loses_nothing_that_was_published(camera):
     assert got == sorted(got) and len(got) == st.published     # every published frame arrived, in order
 
 
+def test_publisher_carries_on_when_the_subscriber_goes_away(camera):
+    pub_s, sub_s = _zenoh_pair()
+    replay = _ReplayCamera(camera)
+    try:
+        sub = sub_s.declare_subscriber(stereo_key("v5"), lambda sample: None)
+        _wait_for_subscriber(pub_s, stereo_key("v5"))
+        with SensorPublisher(pub_s, "v5", replay, rate_hz=10.0) as sp:
+            for i in range(20):
+                if i == 5:
+                    sub.undeclare()
+                    sub_s.close()                                  # the consumer vanishes mid-stream
+                sp.offer(vstate((14.7, 0.0, -4.0)), i * 100_000)
+                assert sp.wait_idle(10.0)
+            st = sp.stats
+    finally:
+        pub_s.close()
+        if not sub_s.is_closed():
+            sub_s.close()
+    assert st.due == 20 and st.published + st.dropped_busy + st.errors == 20 and st.published >= 5
+
+
 def test_publisher_rejects_bad_states_and_survives_render_errors(camera):
     import dataclasses
     pub_s, sub_s = _zenoh_pair()
