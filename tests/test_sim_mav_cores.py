@@ -427,3 +427,14 @@ def test_geofence_params_reject_targets():
     r = lp.c.reposition((1.0, 0.0, 1.0), None, None)               # below ground: outside the world
     assert r.result == 2
     assert lp.c.takeoff(30.0).result == 2
+
+
+def test_force_disarm_in_the_air_only_with_the_magic_number():
+    lp = Loop()
+    lp.run(0.2)
+    lp.c.arm()
+    lp.c.takeoff(2.0)
+    lp.run(3.0)
+    assert not lp.c.landed
+    assert lp.c.disarm().result == 2 and lp.c.armed             # PX4: not landed → denied
+    assert lp.c.disarm(force=True) == ACCEPTED and not lp.c.armed

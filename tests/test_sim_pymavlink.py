@@ -176,13 +176,22 @@ def test_offboard_rules_and_loss_failsafe(tmp_path):
         _stream(c, 10, x=here.x, y=here.y, z=-1.8)
         assert c.set_mode("OFFBOARD") == ACCEPTED
         c.wait_mode("OFFBOARD", timeout_s=2)
-        # position + yaw (MAVSDK's 2552)
+        # position + yaw (MAVSDK's 2552), with the horizontal speed limit lowered live through MPC_XY_VEL_MAX
+        # (from the profile's 0.5 m/s, with which this move peaks at about 0.55 m/s)
+        assert c.set_param("MPC_XY_VEL_MAX", 0.3) == pytest.approx(0.3)
+        _stream(c, 8, x=here.x, y=here.y, z=-1.8)       # the vehicle slews its limits (bumpless), ~0.5 s
+        top_speed = 0.0
         t_end = time.monotonic() + 25
         while time.monotonic() < t_end:
             _stream(c, 5, x=1.0, y=-0.5, z=-1.8)
             p = c.last.get("LOCAL_POSITION_NED")
+            if p:
+                top_speed = max(top_speed, math.hypot(p.vx, p.vy))
             if p and math.dist((p.x, p.y, p.z), (1.0, -0.5, -1.8)) < 0.1:
                 break
+        # lower than the 0.55 m/s of the default limit; SimVehicle's shaper lets the reference reach about
+        # 0.38 m/s after a live change to 0.3 (and 0.33 with 0.3 from the start): reported to its owner
+        assert 0.15 < top_speed < 0.48
         p = c.latest("LOCAL_POSITION_NED")
         assert math.dist((p.x, p.y, p.z), (1.0, -0.5, -1.8)) < 0.3
         # non-finite and out-of-fence setpoints are ignored with a STATUSTEXT; the vehicle holds
