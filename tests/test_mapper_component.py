@@ -122,16 +122,24 @@ def test_frames_over_zenoh_build_the_map_and_summary_and_snapshots_are_served(se
 
 
 class SlowMatcher:
-    """The real matcher, slowed down, so that frames arrive faster than they are integrated."""
+    """The real matcher, made slow: each call waits (in the worker thread) until the event loop has
+    ticked a few more times, so frames pile up, and so a blocked loop would show as a timeout."""
 
-    def __init__(self, delay_s):
+    def __init__(self, loop_ticks):
         self.inner = StereoMatcher()
-        self.delay_s = delay_s
+        self.loop_ticks = loop_ticks  # a callable returning the event loop's tick count
         self.calls = 0
+        self.loop_stalled = False
 
     def points_from_frame(self, frame):
         self.calls += 1
-        time.sleep(self.delay_s)
+        t0 = self.loop_ticks()
+        deadline = time.monotonic() + 20.0
+        while self.loop_ticks() < t0 + 20:
+            if time.monotonic() > deadline:
+                self.loop_stalled = True  # the loop did not run while we worked
+                break
+            time.sleep(0.005)
         return self.inner.points_from_frame(frame)
 
 
@@ -141,12 +149,13 @@ def test_when_behind_it_keeps_the_latest_frame_and_the_loop_stays_responsive(ses
     cam = StereoCamera(world, CameraConfig(width_px=160, height_px=120))
     frames = [cam.render(state(14.0, 0.0, -3.0), 1_000_000 + 100_000 * i).encode() for i in range(8)]
     m = OccupancyMap.from_world(world)
-    matcher = SlowMatcher(0.4)
+    ticks = 0
+    matcher = SlowMatcher(lambda: ticks)
     pub = other.declare_publisher(f"asv/{VID}/sensors/stereo")
 
     async def main():
+        nonlocal ticks
         comp = MappingComponent(comp_s, VID, m, Clock(), matcher=matcher, summary_period_s=0.2)
-        ticks = 0
 
         async def ticker():
             nonlocal ticks
@@ -157,22 +166,22 @@ def test_when_behind_it_keeps_the_latest_frame_and_the_loop_stays_responsive(ses
         async with asyncio.TaskGroup() as tg:
             await comp.start(tg)
             t = tg.create_task(ticker())
-            await asyncio.sleep(0.3)
+            await wait_for(lambda: comp.ready)
             for f in frames:
                 pub.put(f)
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(0.02)
             await wait_for(lambda: comp.stats()["frames_received"] == len(frames))
             await wait_for(lambda: comp.updater._last_ts_us == 1_000_000 + 100_000 * 7)  # the latest one
             stats = comp.stats()
             t.cancel()
             await comp.stop()
-        return stats, ticks
+        return stats
 
-    stats, ticks = asyncio.run(asyncio.wait_for(main(), 120))
+    stats = asyncio.run(asyncio.wait_for(main(), 120))
     assert stats["frames_integrated"] < len(frames)
     assert stats["drops"]["behind"] == len(frames) - stats["frames_integrated"]
     assert matcher.calls == stats["frames_integrated"]
-    assert ticks > 50  # the event loop kept running while frames were being integrated
+    assert not matcher.loop_stalled  # the event loop kept running while frames were being integrated
 
 
 def test_stop_without_frames_is_clean_and_bad_vehicle_id_is_refused(sessions):
