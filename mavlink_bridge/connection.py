@@ -99,6 +99,9 @@ class MavConnection:
         self.losses = 0
         self._bad_burst = 0
         self._closed = False
+        self._ap_seq: int | None = None      # last sequence number from the autopilot
+        self.ap_received = 0                 # packets from the autopilot
+        self.ap_lost = 0                     # gaps in its sequence numbers (packets that never came)
         # the MAVLink object (sequence numbers, signing timestamp) and the tlog are shared with a
         # setpoint thread when the streamer runs threaded: one lock around packing, parsing and logging
         self._lock = threading.RLock()
@@ -247,6 +250,9 @@ class MavConnection:
             with self._lock:
                 self.tlog.write(packet)
         t = m.get_type()
+        if self.target_system and m.get_srcSystem() == self.target_system and \
+                m.get_srcComponent() == self.target_component:
+            self._count_seq(m.get_seq())
         if t == "HEARTBEAT":
             self._heartbeat_in(m)
         for h in self._raw_subs:
@@ -258,6 +264,22 @@ class MavConnection:
                 except Exception as exc:  # a subscriber bug must not stop the reader
                     self.emit(EventKind.BAD_PACKET, reason=f"handler error on {t}: {exc!r}"[:200],
                               count=self.bad_packets)
+
+    def _count_seq(self, seq: int) -> None:
+        self.ap_received += 1
+        if self._ap_seq is not None:
+            gap = (seq - self._ap_seq - 1) % 256
+            if gap < 128:            # a forward jump: that many packets lost (a big one is a duplicate/reorder)
+                self.ap_lost += gap
+            else:
+                return               # late or duplicated packet: keep the newest sequence number
+        self._ap_seq = seq
+
+    @property
+    def loss_fraction(self) -> float | None:
+        """Share of the autopilot's packets that never arrived (from sequence-number gaps)."""
+        total = self.ap_received + self.ap_lost
+        return None if total == 0 else self.ap_lost / total
 
     def _heartbeat_in(self, m) -> None:
         src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()

@@ -92,7 +92,8 @@ class System:
         c = self.conn
         return LinkHealth(ok=c.link_ok, last_heartbeat_time_s=c.last_heartbeat_s, received=c.received,
                           sent=c.sent, bad_packets=c.bad_packets,
-                          rejected_signature=c.signing.refused if c.signing else 0, losses=c.losses)
+                          rejected_signature=c.signing.refused if c.signing else 0, losses=c.losses,
+                          loss_fraction=c.loss_fraction)
 
     # ------------------------------------------------------------------ other links
 

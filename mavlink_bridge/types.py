@@ -157,6 +157,7 @@ class LinkHealth:
     bad_packets: int                 # CRC / framing errors
     rejected_signature: int          # refused by signing (unsigned, bad signature, replayed)
     losses: int                      # times the link was declared lost
+    loss_fraction: float | None = None   # share of the autopilot's packets missing (sequence gaps)
 
 
 @dataclass(frozen=True, slots=True)

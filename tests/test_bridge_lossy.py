@@ -104,6 +104,8 @@ def test_mission_params_and_commands_survive_a_lossy_link():
                 assert r.armed and r.custom_mode == (3 << 16)
                 await s.mission.clear()
                 assert r.mission == []
+                # link health sees the loss from the autopilot's sequence numbers (15 % dropped)
+                assert 0.05 < s.link_health.loss_fraction < 0.3
             finally:
                 await s.close()
             return proxy.dropped, proxy.duplicated, proxy.reordered

@@ -235,6 +235,7 @@ def test_garbage_on_the_link_is_counted_not_fatal():
                 ack = await sysm.action.arm()       # still works
                 assert ack.result == mavlink.MAV_RESULT_ACCEPTED
                 assert sysm.state.link_ok
+                assert sysm.link_health.loss_fraction == 0.0     # garbage is not counted as loss
             finally:
                 await sysm.close()
 
