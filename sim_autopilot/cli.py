@@ -151,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "drop unsigned packets")
     p.add_argument("--seed", type=int, default=0, help="seed of wind gusts and sensor noise")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    p.add_argument("--list-params", action="store_true",
+                   help="print the parameters (name, type, value, range, unit, meaning) and exit")
     return p
 
 
@@ -235,6 +237,14 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
         raise _StartError(str(exc)) from None
     for w in params.load_warnings:
         log.warning("%s", w)
+    if args.list_params:
+        for name in params.names():
+            d = params.definition(name)
+            v = params.get(name)
+            vs = str(int(v)) if d.type == "INT32" else f"{v:g}"
+            print(f"{name:<18} {d.type:<6} {vs:>10}  [{d.min:g}, {d.max:g}] {d.unit:<8} "
+                  f"{'(read-only) ' if d.readonly else ''}{d.description}")
+        return 0
 
     # the active profile: ASV_CTRL_PROF, with any persisted MPC_* limits on top
     try:

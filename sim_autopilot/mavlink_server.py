@@ -26,16 +26,16 @@ import math
 import os
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from mapper.world import World  # noqa: E402
-from sim_autopilot.mav_commander import (CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME, CMD_NAV_LOITER_UNLIM,  # noqa: E402
+from sim_autopilot.mav_commander import (CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME,  # noqa: E402
                                          CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT,
-                                         FRAME_LOCAL_NED, FRAME_MISSION, GLOBAL_FRAMES, NAV_ITEMS,
+                                         FRAME_LOCAL_NED, GLOBAL_FRAMES, NAV_ITEMS,
                                          SKIPPED_DO_ITEMS, Commander)
 from sim_autopilot.mav_commands import CommandHandler, CommandRequest  # noqa: E402
 from sim_autopilot.mav_mission import (MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_INVALID_PARAM1,  # noqa: E402

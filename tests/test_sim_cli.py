@@ -77,3 +77,15 @@ def test_duration_runs_the_requested_sim_time(tmp_path):
     r = _run(["--duration", "3", "--speed", "10"], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "3.0 s simulated" in r.stderr
+
+
+def test_list_params_shows_px4_names_and_profile_defaults(tmp_path):
+    r = _run(["--list-params"], tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = {line.split()[0]: line.split() for line in r.stdout.splitlines() if line.strip()}
+    for name in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MIS_TAKEOFF_ALT", "RTL_RETURN_ALT", "MPC_XY_VEL_MAX",
+                 "MPC_Z_VEL_MAX_UP", "MPC_ACC_HOR", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "ASV_CTRL_PROF",
+                 "ASV_COLLISIONS"):
+        assert name in rows, name
+    assert rows["MPC_XY_VEL_MAX"][2] == "0.5"          # the default profile (cont1) in configs/profiles.yaml
+    assert rows["ASV_CTRL_PROF"][1:3] == ["INT32", "1"]
