@@ -322,6 +322,11 @@ class VehicleVerbs:
         if self._flying():
             return rejected("already flying")
         alt = self.s.takeoff_alt_m if alt_m is None else alt_m
+        if self.system.state.mode == "OFFBOARD":
+            # PX4 keeps OFFBOARD after landing in it and refuses to arm until the mode changes
+            await self._stop_producer()
+            await self.system.offboard.stop()
+            await self.system.action.hold()
         if not self.system.state.armed:
             await self.system.action.arm()
         await self.system.action.takeoff(alt)
