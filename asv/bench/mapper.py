@@ -41,6 +41,7 @@ def add_arguments(p) -> None:
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--no-alternatives", action="store_true", help="skip OctoMap and VoxelBlockGrid")
     p.add_argument("--no-jit", action="store_true", help="skip the numba compile-time measurement")
+    p.add_argument("--no-component", action="store_true", help="skip the zenoh MappingComponent latency")
 
 
 def _poses(n: int):
@@ -128,9 +129,74 @@ def run(args) -> list[Figure]:
     if not args.no_alternatives:
         figs += _octomap(clouds, world, m)
         figs += _voxel_block_grid(clouds, matcher)
+    if not getattr(args, "no_component", False):
+        figs += _component(world, frames)
     if not args.no_jit:
         figs += _jit_time()
     return figs
+
+
+def _component(world, frames) -> list[Figure]:
+    """Frame published on zenoh → integrated (and clearance refreshed) by ``MappingComponent``."""
+    import asyncio
+    import json
+
+    import zenoh
+
+    from companion.mapping import MappingComponent
+    from mapper.occupancy import OccupancyMap
+
+    def session(**kw):
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
+        c.insert_json5("scouting/multicast/enabled", "false")
+        for k, v in kw.items():
+            c.insert_json5(f"{k}/endpoints", json.dumps(v))
+        return zenoh.open(c)
+
+    import socket
+    with socket.socket() as s_:
+        s_.bind(("127.0.0.1", 0))
+        port = s_.getsockname()[1]
+    ep = f"tcp/127.0.0.1:{port}"
+    a, b = session(listen=[ep]), session(connect=[ep])
+    payloads = [f.encode() for f in frames]
+
+    class _Clock:
+        def now_s(self):
+            return time.monotonic()
+
+        async def sleep(self, s):
+            await asyncio.sleep(s)
+
+    async def main():
+        m = OccupancyMap.from_world(world)
+        comp = MappingComponent(a, "bench", m, _Clock(), summary_period_s=1.0)
+        pub = b.declare_publisher("asv/bench/sensors/stereo")
+        lat = []
+        async with asyncio.TaskGroup() as tg:
+            await comp.start(tg)
+            while not comp.ready:
+                await asyncio.sleep(0.01)
+            await asyncio.sleep(0.5)
+            for data in payloads:
+                n = comp.stats()["frames_integrated"]
+                t0 = time.perf_counter()
+                pub.put(data)
+                while comp.stats()["frames_integrated"] == n and time.perf_counter() - t0 < 10.0:
+                    await asyncio.sleep(0.001)
+                lat.append(time.perf_counter() - t0)
+            await comp.stop()
+        return lat
+
+    try:
+        lat = asyncio.run(main())
+    finally:
+        b.close()
+        a.close()
+    ctx = dict(method="dense int8 grid (ours)", stage="zenoh -> decode -> stereo -> insert -> clearance")
+    return [Figure("MappingComponent frame latency p50", percentile(_ms(lat), 50), "ms", ctx),
+            Figure("MappingComponent frame latency p95", percentile(_ms(lat), 95), "ms", ctx)]
 
 
 def _queries(m, ctx) -> list[Figure]:
