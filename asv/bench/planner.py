@@ -127,6 +127,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--worlds", default="", help="comma list of world names (default all)")
     parser.add_argument("--unknown", default="penalise", choices=("forbid", "penalise"),
                         help="unknown-space mode for the worlds with unknown space")
+    parser.add_argument("--clock", default="wall", choices=("wall", "cpu"),
+                        help="clock for budgets and timings: wall (default) or this process's CPU time "
+                             "(steadier on a shared machine)")
 
 
 def run(args) -> list[Figure]:
@@ -136,12 +139,18 @@ def run(args) -> list[Figure]:
         keep = set(args.worlds.split(","))
         worlds = [w for w in worlds if w.name in keep]
     methods = [m for m in args.methods.split(",") if m in METHODS]
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
     budgets = (0.05, 0.2, 1.0)
     figs: list[Figure] = []
     agg: dict[str, dict[str, list]] = {m: {"first": [], "ok": [], "n": [], "c200": [], "c1000": []} for m in methods}
     for bw in worlds:
         cmap = bw.map()
         cfg0 = base.with_(unknown=args.unknown) if bw.unknown_box else base
+        # what a caller sees with a fresh planner: grid set-up and lazy fills inside the first plan
+        s0, g0 = bw.queries[0]
+        cold = RefineRRT(cmap, cfg0).plan(s0, g0, timeout_s=10.0, threshold=math.inf, seed=0, clock=clock)
+        figs.append(Figure("first_plan_cold", cold.elapsed_s * 1e3, "ms",
+                           {"world": bw.name, "method": "refine_rrt", "solved": cold.status.value}))
         cache: dict = {}
         t = time.perf_counter()
         warm = RefineRRT(cmap, cfg0, grid_cache=cache)
@@ -161,7 +170,7 @@ def run(args) -> list[Figure]:
                 for trial in range(args.trials):
                     seed = 1000 * qi + trial
                     for b in budgets:
-                        r = pl.plan(s, goal, timeout_s=b, seed=seed)
+                        r = pl.plan(s, goal, timeout_s=b, seed=seed, clock=clock)
                         costs[b].append(r.cost.total if r.status.has_path and r.status.name == "SOLVED" else math.inf)
                         if b == budgets[-1]:
                             n += 1
