@@ -110,3 +110,52 @@ def test_speed_mismatch_between_vehicle_and_companion_is_reported(tmp_path):
     r = subprocess.run([sys.executable, "-m", "asv", "companion", "--vehicle-id", "a/b"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "companion.vehicle_id" in r.stderr
+
+
+@pytest.mark.scenario
+def test_takeoff_after_landing_in_offboard(tmp_path):
+    """PX4 (and asv sim) stay in OFFBOARD after landing in it and refuse to arm; the operator's takeoff
+    verb leaves OFFBOARD first, so the operator is not stuck."""
+    import asyncio
+
+    from companion.clock import ScaledClock
+    from companion.config import load_config
+    from companion.operator import Operator, VehicleVerbs
+    from mavlink_bridge import CommandError, Setpoint, System
+    from mavlink_bridge.types import LandedState
+
+    async def main(sim):
+        clock = ScaledClock(SPEED)
+        s = await System.connect(sim.api_url, clock=clock, timeout_s=30)
+        op = Operator(None, clock=clock)
+        VehicleVerbs(op, s, load_config(None).operator, clock=clock)
+        try:
+            await s.wait_for(lambda st: st.health.all_ok and st.landed_state == LandedState.ON_GROUND, 30)
+            assert (await op.handle("takeoff", {"alt_m": 2})).accepted
+            await s.wait_for(lambda st: st.position_ned_m is not None and st.position_ned_m[2] < -1.7, 60)
+            down = Setpoint(vel_ned_m_s=(0, 0, 0.6))
+            s.offboard.feed(down)
+
+            async def producer():
+                while True:
+                    s.offboard.feed(down)
+                    await clock.sleep(0.05)
+
+            prod = asyncio.ensure_future(producer())
+            await s.offboard.start()
+            await s.wait_for(lambda st: not st.armed, 60)          # landed in OFFBOARD, auto-disarmed
+            prod.cancel()
+            await s.offboard.stop()
+            assert s.state.mode == "OFFBOARD"
+            with pytest.raises(CommandError, match="TEMPORARILY_REJECTED"):
+                await s.action.arm()
+            rep = await op.handle("takeoff", {"alt_m": 2})
+            assert rep.accepted, rep
+            await s.wait_for(lambda st: st.position_ned_m is not None and st.position_ned_m[2] < -1.7, 60)
+            assert (await op.handle("land", {})).accepted
+            await s.wait_for(lambda st: st.landed_state == LandedState.ON_GROUND, 60)
+        finally:
+            await s.close()
+
+    with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
+        asyncio.run(asyncio.wait_for(main(sim), 150))
