@@ -255,8 +255,6 @@ async def _fly(args, out: Path, mission, world, library, api_port: int, sim_ep: 
     runner = asyncio.ensure_future(app.run())
     status = "failed"
     try:
-        while comp.runtime._done is None:
-            await asyncio.sleep(0.05)
         done = asyncio.ensure_future(comp.runtime.wait_finished())
         finished, _ = await asyncio.wait({done, runner}, timeout=args.timeout, return_when=asyncio.FIRST_COMPLETED)
         if done in finished:

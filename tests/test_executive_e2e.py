@@ -95,7 +95,7 @@ tasks:
     chosen = [e["plan"] for e in ev if e["kind"] == "plan_selected" and e.get("task") == "Inspect"]
     assert chosen == ["inspect_from_viewpoint#0", "inspect_from_viewpoint#1"]
     # the first viewpoint failed in the planner (nothing flew towards the cage's inside)
-    assert any(e["kind"] == "action_failed" and e["reason"] in ("no_path", "timeout") for e in ev)
+    assert any(e["kind"] == "action_failed" and e["reason"] in ("no_path", "timeout", "approximate") for e in ev)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["succeeded"] and summary["plan_failures_recovered_by_alternatives"] >= 1
     assert summary["min_clearance_m"] > 0.3

@@ -129,6 +129,15 @@ class ExecutiveComponent:
     async def start(self, tg) -> None:
         if self.supervisor is not None:
             await self.supervisor.start(tg)
+        tg.create_task(self._start_when_ready(tg), name="executive-start")
+
+    async def _start_when_ready(self, tg) -> None:
+        """Start deliberating (and the first or resumed mission) once the vehicle reports a position."""
+        try:
+            await self.app.system.wait_for(lambda s: s.position_ned_m is not None and s.link_ok, 60.0)
+        except (TimeoutError, Exception) as exc:
+            log.error("executive: no vehicle position within 60 s: %s", exc)
+            return
         await self.runtime.start(tg)
         if self.initial_mission is not None and not self.runtime.resumed:
             ok, why = await self.runtime.submit_mission(self.initial_mission)

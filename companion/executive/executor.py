@@ -124,7 +124,10 @@ class MotionExecutor:
 
     def _pose(self) -> tuple[np.ndarray, float]:
         st = self.state_source()
-        p = np.asarray(getattr(st, "position_ned_m", (0.0, 0.0, 0.0)), dtype=float)[:3]
+        pos = getattr(st, "position_ned_m", None)
+        if pos is None:
+            raise ValueError("no vehicle position yet")
+        p = np.asarray(pos, dtype=float)[:3]
         yaw = float(getattr(st, "yaw_rad", 0.0) or 0.0)
         return p, yaw
 

@@ -144,11 +144,15 @@ class ExecutiveRuntime:
         return await self._submit(OperatorCommand(verb, goal_id))
 
     async def _submit(self, event, mission: Mission | None = None) -> tuple[bool, str]:
+        if self._queue is None:
+            return False, "the executive is not running yet (waiting for the vehicle)"
         fut = asyncio.get_running_loop().create_future()
         await self._queue.put((event, fut, mission))
         return await fut
 
     async def wait_finished(self) -> str:
+        while self._done is None:
+            await asyncio.sleep(0.05)
         await self._done.wait()
         return self.base.mission_status
 
