@@ -81,7 +81,8 @@ class ClearanceField:
             lo = np.array([sl.start for sl in inner], np.int64)
             hi = np.array([sl.stop for sl in inner], np.int64)
             d2 = edt_squared_cells(np.ascontiguousarray(occ), self._margin, lo, hi)
-            code = _encode(d2, self.res, self.cap_m, self.quantum_m)
+            code = np.empty(d2.shape, np.uint8)
+            _encode_into(d2, self.res, self.cap_m, self.quantum_m, code)
         else:
             code = np.full(tuple(int(b - a) + 1 for a, b in zip(w_lo, w_hi)), _CAP_CODE, dtype=np.uint8)
         self._grid.reshape(self.shape)[tuple(slice(int(a), int(b) + 1) for a, b in zip(w_lo, w_hi))] = code
@@ -129,6 +130,8 @@ def edt_squared_cells(occ, cap_cells, lo=None, hi=None):
     ``hi`` exclusive) only that window is returned, and each pass only computes what the later passes
     need of it (the z pass keeps the window's z, the y pass its y and z), so padding costs less.
     """
+    if not 0 <= int(cap_cells) <= 254:
+        raise ValueError(f"cap_cells {cap_cells} must be within [0, 254] (squared distances are stored as uint16)")
     shape = np.asarray(occ.shape)
     lo = np.zeros(3, np.int64) if lo is None else np.asarray(lo, np.int64)
     hi = shape.astype(np.int64) if hi is None else np.asarray(hi, np.int64)
@@ -137,12 +140,14 @@ def edt_squared_cells(occ, cap_cells, lo=None, hi=None):
 
 @njit(cache=True, nogil=True)
 def _edt_window(occ, cap_cells, lo, hi):
+    """Squared distances are integers up to (cap + 1)², stored exactly as uint16; passes run in place when
+    the window spans the box along their axis, so a whole-map refresh needs ~2 bytes per cell."""
     nx, ny, nz = occ.shape
     x0, y0, z0 = lo[0], lo[1], lo[2]
     wx, wy, wz = hi[0] - x0, hi[1] - y0, hi[2] - z0
     big = float((cap_cells + 1) * (cap_cells + 1))
     # pass 1 along z (every column of the box; z kept for the window only): distance along a binary line
-    d1 = np.empty((nx, ny, wz), np.float32)
+    d1 = np.empty((nx, ny, wz), np.uint16)
     col = np.empty(nz, np.float64)
     for i in range(nx):
         for j in range(ny):
@@ -165,34 +170,34 @@ def _edt_window(occ, cap_cells, lo, hi):
                     if dd * dd < col[k]:
                         col[k] = float(dd * dd)
             for k in range(wz):
-                d1[i, j, k] = col[z0 + k]
+                d1[i, j, k] = np.uint16(col[z0 + k])
     m = max(nx, ny, nz)
     f = np.empty(m, np.float64)
     out = np.empty(m, np.float64)
     v = np.empty(m, np.int64)
     z = np.empty(m + 1, np.float64)
     # pass 2 along y (all x; y kept for the window); lines with no obstacle within the cap stay at it
-    d2 = np.empty((nx, wy, wz), np.float32)
+    d2 = d1 if wy == ny else np.empty((nx, wy, wz), np.uint16)
     for i in range(nx):
         for k in range(wz):
             low = big
             for j in range(ny):
-                f[j] = d1[i, j, k]
+                f[j] = float(d1[i, j, k])
                 low = min(low, f[j])
             if low >= big:
                 for j in range(wy):
-                    d2[i, j, k] = big
+                    d2[i, j, k] = np.uint16(big)
                 continue
             _dt1d(f, ny, out, v, z)
             for j in range(wy):
-                d2[i, j, k] = out[y0 + j]
+                d2[i, j, k] = np.uint16(out[y0 + j])  # exact: sums of squares of integers
     # pass 3 along x over the window's (y, z), one slab per y through a small transposed buffer
-    d3 = np.empty((wx, wy, wz), np.float32)
+    d3 = d2 if wx == nx else np.empty((wx, wy, wz), np.uint16)
     buf = np.empty((wz, nx), np.float64)
     for j in range(wy):
         for i in range(nx):
             for k in range(wz):
-                buf[k, i] = d2[i, j, k]
+                buf[k, i] = float(d2[i, j, k])
         for k in range(wz):
             line = buf[k]
             low = big
@@ -204,14 +209,21 @@ def _edt_window(occ, cap_cells, lo, hi):
                     line[i] = out[i]
         for i in range(wx):
             for k in range(wz):
-                d3[i, j, k] = buf[k, x0 + i]
+                d3[i, j, k] = np.uint16(buf[k, x0 + i])
     return d3
 
 
-def _encode(d2_cells: np.ndarray, res: float, cap_m: float, quantum_m: float) -> np.ndarray:
+@njit(cache=True, nogil=True)
+def _encode_into(d2_cells, res, cap_m, quantum_m, out):
     """Squared centre distances (cells²) → uint8 clearance codes (distance to faces, floor-quantized)."""
-    clear = np.sqrt(d2_cells) * res - 0.5 * res
-    np.maximum(clear, 0.0, out=clear)
-    code = np.minimum(np.floor(clear / quantum_m), 254).astype(np.uint8)
-    code[clear >= cap_m] = _CAP_CODE
-    return code
+    nx, ny, nz = d2_cells.shape
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                c = math.sqrt(float(d2_cells[i, j, k])) * res - 0.5 * res
+                if c >= cap_m:
+                    out[i, j, k] = 255
+                elif c <= 0.0:
+                    out[i, j, k] = 0
+                else:
+                    out[i, j, k] = min(254, int(math.floor(c / quantum_m)))

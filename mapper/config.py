@@ -85,6 +85,8 @@ class MapperConfig:
                       "exceeds 250 cells (a scan's scratch box would be too large)")
         if not self.resolution_m <= self.max_clearance_m <= 20.0:
             raise bad("max_clearance_m", f"{self.max_clearance_m} must be within [resolution_m, 20] m")
+        if self.max_clearance_m / self.resolution_m > 250:
+            raise bad("max_clearance_m", "max_clearance_m / resolution_m must not exceed 250 cells")
         if self.max_frame_age_s <= 0:
             raise bad("max_frame_age_s", "must be positive")
         if self.recenter_distance_m < self.resolution_m:
