@@ -83,6 +83,7 @@ class PrimitiveResult:
     cycles: int = 0
     preemption: Preemption | None = None
     final_pos_ned_m: tuple[float, float, float] | None = None
+    p95_tracking_error_m: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -124,11 +125,18 @@ class _Stats:
     n: int = 0
     total: float = 0.0
     worst: float = 0.0
+    values: list = field(default_factory=list)
 
     def add(self, e: float) -> None:
         self.n += 1
         self.total += e
         self.worst = max(self.worst, e)
+        self.values.append(e)
+
+    def p95(self) -> float:
+        if not self.values:
+            return 0.0
+        return float(np.percentile(self.values, 95))
 
 
 class Execution:
@@ -157,7 +165,8 @@ class Execution:
     def _finish(self, status: PrimitiveStatus, now_s: float, msg: str = "", pos=None) -> PrimitiveResult:
         self.result = PrimitiveResult(status, self.name, msg, self.gen.limits.profile_name, now_s - self.start_s,
                                       self.stats.worst, self.stats.total / max(1, self.stats.n), self.e_max_m,
-                                      self.stats.n, self.preemption, None if pos is None else tuple(pos))
+                                      self.stats.n, self.preemption, None if pos is None else tuple(pos),
+                                      self.stats.p95())
         return self.result
 
     def preempt(self, kind: Preemption, now_s: float) -> PrimitiveResult | None:

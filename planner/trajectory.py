@@ -113,7 +113,8 @@ def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4:
     inp.target_acceleration = [0.0] * 4
     inp.synchronization = Synchronization.Phase
     vxy, axy = limits.horizontal_norm_caps()
-    at_rest = (max(map(abs, start.vel_ned_m_s + start.acc_ned_m_s2)) < 1e-12
+    # (a measured start state that is only jittering, mm/s, counts as at rest)
+    at_rest = (max(map(abs, start.vel_ned_m_s + start.acc_ned_m_s2)) < 1e-3
                and max(abs(x) for x in target_v4[:3]) < 1e-12)
     d = np.asarray(target_p4[:3]) - np.asarray(start.pos_ned_m)
     if at_rest and np.linalg.norm(d) > 1e-9:
@@ -132,7 +133,7 @@ def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4:
             cur = getattr(inp, name)
             setattr(inp, name, [k * ad[i] if mv[i] else lim[i] for i in range(3)] + [cur[3]])
     elif math.isfinite(vxy) or math.isfinite(axy):
-        f = 1.0 / math.sqrt(2.0) if xy_split else 1.0
+        f = 1.0 / math.sqrt(2.0) if xy_split else 0.99     # 1 % under the norm: room for peaks between samples
         v = list(inp.max_velocity)
         a = list(inp.max_acceleration)
         for i in (0, 1):
@@ -143,14 +144,14 @@ def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4:
 
 
 def horizontal_norm_ok(seg: Segment, limits: MotionLimits, dt_s: float = 0.02, max_n: int = 400) -> bool:
-    """Whether the segment's horizontal speed and acceleration stay within the norms: checked on the
-    control grid (at most ``max_n`` samples, with a 1 % margin for the peaks between samples)."""
+    """Whether the segment's horizontal speed and acceleration stay within the norms, checked on the
+    control grid (at most ``max_n`` samples)."""
     vxy, axy = limits.horizontal_norm_caps()
     if not (math.isfinite(vxy) or math.isfinite(axy)):
         return True
     T = seg.duration_s
     n = max(8, min(max_n, int(math.ceil(T / dt_s))))
-    vlim, alim = 0.99 * vxy + 1e-9, 0.99 * axy + 1e-9
+    vlim, alim = vxy * (1 + 1e-9) + 1e-12, axy * (1 + 1e-9) + 1e-12
     for i in range(n + 1):
         _p, v, a = seg.at(T * i / n)
         if math.hypot(v[0], v[1]) > vlim or math.hypot(a[0], a[1]) > alim:
