@@ -203,6 +203,13 @@ class Execution:
         u = (t_s - t0) / (t1 - t0) if t1 > t0 else 1.0
         return tuple(a + u * (b - a) for a, b in zip(p0, p1))
 
+    def append(self, items: Sequence) -> None:
+        """Add waypoints to the running multi-waypoint flight (the seed's incremental multi-fly): what
+        was already generated is kept.  MotionError leaves the plan unchanged."""
+        self.gen.append(items)
+        self.planned_s = self.gen.time_s + self.gen.remaining_s
+        self._done_since = None
+
     def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None) -> StepOutput:
         """Advance the reference to ``now_s`` (whole cycles, up to the catch-up cap) and judge.
 
@@ -538,6 +545,13 @@ class PrimitiveSupervisor:
         if r is None:
             raise MotionError("replan: no primitive is running")
         r.execution.replan(list(waypoints))
+
+    def append(self, waypoints: Sequence) -> None:
+        """Add waypoints beyond the running flight's last one (no change to what is already flying)."""
+        r = self._running
+        if r is None:
+            raise MotionError("append: no primitive is running")
+        r.execution.append(list(waypoints))
 
     @property
     def running(self) -> str | None:

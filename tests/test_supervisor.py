@@ -130,3 +130,16 @@ def test_config_rejects_nonsense():
     for k in ("dt_s", "error_fail_factor", "settle_timeout_s"):
         with pytest.raises(ValueError, match=k):
             SupervisorConfig(**{k: 0.0})
+
+
+def test_append_extends_the_running_flight_without_changing_it():
+    ex = make(wps=((2, 0, -2),))
+    ref = make(wps=((2, 0, -2),))
+    for k in range(60):
+        a = ex.step(0.02 * (k + 1), ex.gen.state.pos_ned_m)
+        b = ref.step(0.02 * (k + 1), ref.gen.state.pos_ned_m)
+        assert a.sample == b.sample
+    ex.append([(2, 2, -2)])
+    res, samples, _ = fly(ex)
+    assert res.status is PrimitiveStatus.SUCCEEDED
+    assert np.allclose(samples[-1].pos_ned_m, (2, 2, -2))
