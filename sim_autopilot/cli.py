@@ -151,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "drop unsigned packets")
     p.add_argument("--seed", type=int, default=0, help="seed of wind gusts and sensor noise")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    p.add_argument("--sim-time-streams", action="store_true",
+                   help="stream rates in simulation time (x speed, capped at 100 Hz wall per stream), as PX4 SITL "
+                        "under a speed factor; default: the rates in wall time, whatever the speed")
     p.add_argument("--list-params", action="store_true",
                    help="print the parameters (name, type, value, range, unit, meaning) and exit")
     return p
@@ -290,11 +293,12 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     key = _load_key(args.signing_key) if args.signing_key else None
     range_fn = _range_function(world, cfg.range_max_m)
     now = time.monotonic()
+    stream_speed = args.speed if args.sim_time_streams else 1.0
     try:
         links = [Link("api", args.api_port, ONBOARD_RATES_HZ, now, bind_port=args.api_local_port,
-                      remote_host=args.remote_host, signing_key=key, link_id=0),
+                      remote_host=args.remote_host, signing_key=key, link_id=0, speed=stream_speed),
                  Link("gcs", args.gcs_port, NORMAL_RATES_HZ, now, bind_port=args.gcs_local_port,
-                      remote_host=args.remote_host, signing_key=key, link_id=1)]
+                      remote_host=args.remote_host, signing_key=key, link_id=1, speed=stream_speed)]
     except OSError as exc:
         raise _StartError(f"cannot open MAVLink links: {exc.strerror}") from None
     commander = Commander(params, world, rate_hz=cfg.control_rate_hz)

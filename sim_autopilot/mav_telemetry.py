@@ -5,9 +5,11 @@ for a message when it is due.  Consumes a ``Snapshot`` (vehicle state, commander
 range reading, sim time).  Produces pymavlink message objects.
 
 Rates are PX4's per link mode (PX4 ``mavlink_main.cpp``: the API link is an "onboard" link, the GCS
-link a "normal" one), changeable by SET_MESSAGE_INTERVAL / REQUEST_MESSAGE.  Stream timing runs on
-the wall clock (so a client sees the same message rates at any ``--speed``); the time fields in the
-messages (``time_boot_ms``, ``time_usec``) carry simulation time.  SYS_STATUS sets the sensor
+link a "normal" one), changeable by SET_MESSAGE_INTERVAL / REQUEST_MESSAGE.  By default the rates hold
+in wall time at any ``--speed`` (clients see the same load); with ``--sim-time-streams`` they hold in
+simulation time, as PX4 SITL's under a speed factor, capped at 100 Hz of wall time per stream
+(``StreamSchedule``).  The time fields in the messages (``time_boot_ms``, ``time_usec``) always carry
+simulation time.  SYS_STATUS sets the sensor
 present/enabled/health bits MAVSDK needs for ``health_all_ok`` (gyro, accel, mag, baro, GPS and the
 pre-arm check bit, see ../shared/FACTS.md).
 """
@@ -96,14 +98,25 @@ class Snapshot:
 
 
 class StreamSchedule:
-    """Per-link stream intervals (wall seconds) and due times; counts what was sent."""
+    """Per-link stream intervals and due times (wall clock); counts what was sent.
 
-    def __init__(self, rates_hz: dict[str, float], now_s: float):
+    Intervals are PX4's, in the vehicle's (simulated) time; at ``speed`` > 1 a stream is sent ``speed``
+    times as often on the wall clock, as PX4 SITL does under a speed factor, but no faster than
+    ``cap_hz`` wall (or its own rate, if that is higher), so clients in Python keep up.
+    """
+
+    def __init__(self, rates_hz: dict[str, float], now_s: float, *, speed: float = 1.0, cap_hz: float = 100.0):
+        self.speed = max(float(speed), 1e-3)
+        self.cap_hz = cap_hz
         self.default_interval_s = {k: 1.0 / v for k, v in rates_hz.items() if v > 0}
         self.interval_s: dict[str, float] = dict(self.default_interval_s)
         self.next_due_s: dict[str, float] = {k: now_s for k in self.interval_s}
         self.sent: dict[str, int] = {}
         self.since_s = now_s
+
+    def wall_interval_s(self, name: str) -> float:
+        iv = self.interval_s[name]
+        return max(iv / self.speed, min(iv, 1.0 / self.cap_hz))
 
     def set_interval(self, name: str, interval_us: float, now_s: float) -> None:
         """MAVLink semantics: -1 disable, 0 default, >0 interval in microseconds."""
@@ -131,7 +144,7 @@ class StreamSchedule:
         for name, t in self.next_due_s.items():
             if now_s >= t:
                 out.append(name)
-                iv = self.interval_s[name]
+                iv = self.wall_interval_s(name)
                 nt = t + iv
                 self.next_due_s[name] = nt if nt > now_s - iv else now_s + iv   # no burst after a stall
         return out

@@ -74,7 +74,8 @@ class Link:
 
     def __init__(self, name: str, remote_port: int, rates_hz: dict[str, float], now_s: float, *,
                  bind_host: str = "0.0.0.0", bind_port: int = 0, remote_host: str = "127.0.0.1",
-                 signing_key: bytes | None = None, link_id: int = 0, wall_time_s: float | None = None):
+                 signing_key: bytes | None = None, link_id: int = 0, wall_time_s: float | None = None,
+                 speed: float = 1.0):
         """``signing_key``: MAVLink 2 signing (32 bytes): outgoing signed, incoming unsigned or badly
         signed packets dropped except RADIO_STATUS (PX4's rule); None: no signing."""
         self.name = name
@@ -95,7 +96,7 @@ class Link:
             sg.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_OK
             wall = time.time() if wall_time_s is None else wall_time_s
             sg.timestamp = int(max(wall - 1420070400, 0) * 100000)      # 10 us units since 2015-01-01
-        self.streams = StreamSchedule(rates_hz, now_s)
+        self.streams = StreamSchedule(rates_hz, now_s, speed=speed)
         self.stats = LinkStats()
         self.next_heartbeat_s = now_s
         self._text_id = 0

@@ -438,3 +438,21 @@ def test_force_disarm_in_the_air_only_with_the_magic_number():
     assert not lp.c.landed
     assert lp.c.disarm().result == 2 and lp.c.armed             # PX4: not landed → denied
     assert lp.c.disarm(force=True) == ACCEPTED and not lp.c.armed
+
+
+def test_stream_schedule_in_sim_time_is_capped():
+    from sim_autopilot.mav_telemetry import StreamSchedule
+    wall = StreamSchedule({"ATTITUDE": 100.0, "ALTITUDE": 10.0, "HOME_POSITION": 0.5}, 0.0, speed=1.0)
+    fast = StreamSchedule({"ATTITUDE": 100.0, "ALTITUDE": 10.0, "HOME_POSITION": 0.5}, 0.0, speed=4.0)
+    counts = {"wall": {}, "fast": {}}
+    t = 0.0
+    while t < 10.0:
+        for key, sch in (("wall", wall), ("fast", fast)):
+            for name in sch.due(t):
+                counts[key][name] = counts[key].get(name, 0) + 1
+        t += 0.001
+    assert counts["wall"]["ALTITUDE"] == pytest.approx(100, abs=2)
+    assert counts["fast"]["ALTITUDE"] == pytest.approx(400, abs=4)       # 10 Hz of sim time at 4x
+    assert counts["fast"]["ATTITUDE"] == pytest.approx(1000, abs=10)     # capped at 100 Hz wall
+    assert counts["fast"]["HOME_POSITION"] == pytest.approx(20, abs=1)
+    assert fast.interval_us("ALTITUDE") == 100000                        # what a client asked for, sim time
