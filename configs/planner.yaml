@@ -13,6 +13,7 @@ planner:
   obstacle_range_m: 1.5          # proximity cost grows inside this clearance
   weights: {length: 1.0, angular: 0.5, waypoints: 0.2, obstacle: 3.0, unknown: 10.0}
   range_m: 0.0                   # RRT extension length, 0 = OMPL default
+  ompl_objective: seed           # optimizing planners only: seed (c(path) in Python) | length (OMPL's, C++)
   simplify: true
   refine_passes: 40
   max_iterations: 0              # 0 = until threshold / timeout / preemption

@@ -67,6 +67,8 @@ class PlannerConfig:
     obstacle_range_m: float = 1.5          # proximity cost grows inside this clearance
     weights: CostWeights = field(default_factory=CostWeights)
     range_m: float = 0.0                   # RRT extension length; 0 = OMPL's default
+    ompl_objective: str = "seed"           # optimizing planners: seed (c(path) per motion, in Python) | length
+                                           # (OMPL's C++ path length; c(path) is still what is reported)
     simplify: bool = True                  # OMPL PathSimplifier (shortcutting) after each solve
     refine_passes: int = 40                # cost-aware shortcut/perturb attempts per solve (refine_rrt)
     max_iterations: int = 0                # RRT solves per plan() call; 0 = until threshold/timeout/stop
@@ -111,6 +113,8 @@ def _num(name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
 def validate(c: PlannerConfig) -> None:
     if c.algorithm not in ALGORITHMS:
         raise _bad("algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {c.algorithm!r}")
+    if c.ompl_objective not in ("seed", "length"):
+        raise _bad("ompl_objective", f"must be seed or length, got {c.ompl_objective!r}")
     if c.unknown not in UNKNOWN_MODES:
         raise _bad("unknown", f"must be one of {', '.join(UNKNOWN_MODES)}, got {c.unknown!r}")
     _num("min_clearance_m", c.min_clearance_m, lo=0.0)

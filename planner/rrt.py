@@ -363,7 +363,8 @@ class RefineRRT:
         if algo in ("refine_rrt", "rrtconnect"):
             planner = og.RRTConnect(si)
         else:
-            pdef.setOptimizationObjective(_SeedObjective(si, grid, self.map, cfg))
+            pdef.setOptimizationObjective(_SeedObjective(si, grid, self.map, cfg) if cfg.ompl_objective == "seed"
+                                          else ob.PathLengthOptimizationObjective(si))
             planner = {"rrtstar": og.RRTstar, "informed_rrtstar": og.InformedRRTstar,
                        "bitstar": og.BITstar}[algo](si)
         if cfg.range_m > 0 and hasattr(planner, "setRange"):

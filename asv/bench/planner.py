@@ -117,13 +117,16 @@ METHODS = {
     "refine_rrt": dict(algorithm="refine_rrt"),
     "rrtconnect+simplify": dict(algorithm="rrtconnect"),
     "bitstar": dict(algorithm="bitstar"),
+    "bitstar(length)": dict(algorithm="bitstar", ompl_objective="length"),
 }
+DEFAULT_METHODS = ("refine_rrt", "rrtconnect+simplify", "bitstar")
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--trials", type=int, default=3, help="seeds per query (default 3)")
     parser.add_argument("--queries", type=int, default=2, help="start/goal pairs per world (default 2)")
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma list of {', '.join(METHODS)}")
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                        help=f"comma list of {', '.join(METHODS)} (default: {', '.join(DEFAULT_METHODS)})")
     parser.add_argument("--worlds", default="", help="comma list of world names (default all)")
     parser.add_argument("--unknown", default="penalise", choices=("forbid", "penalise"),
                         help="unknown-space mode for the worlds with unknown space")
