@@ -304,3 +304,7 @@ def test_flying_asv_sim_past_the_plant_maps_the_wall_and_the_unknown_pallets(tmp
           f"pallet cells {np.count_nonzero(pallets)} path free {np.mean(m.state_at(path) == CellState.FREE):.2f}")
     assert np.all(m.state_at(ahead) == CellState.FREE)
     assert np.mean(m.state_at(path) == CellState.FREE) >= 0.5
+    # what it mapped is real: occupied cells lie on the plant's geometry (ground included)
+    precision = float(np.mean(np.abs(world.signed_distance_m(occ)) <= 0.2))
+    print(f"precision within 2 voxels {precision:.3f}")
+    assert precision >= 0.85
