@@ -6,7 +6,8 @@ It subscribes to ``asv/<vehicle_id>/sensors/stereo`` (the ``mapper.frames`` wire
 (``asyncio.to_thread``: stereo matching and ray insertion never block the event loop), keeps only the
 latest frame when it falls behind (the skipped ones are counted as ``behind``), publishes a JSON summary
 on ``asv/<vehicle_id>/map/summary`` and answers queries on ``asv/<vehicle_id>/map/snapshot`` with the
-map as bytes (``{"format": "npz"}``, lossless, default, or ``{"format": "ply"}``).
+map as bytes (``{"format": "npz"}``, lossless, default, or ``{"format": "ply"}``), and on
+``asv/<vehicle_id>/map/planes`` with the planes (walls) near a viewpoint (``mapper.planes``) as JSON.
 
 Consumes: a zenoh session, the vehicle id, an ``OccupancyMap`` (shared with the planner and monitor,
 which query it from other threads: the map locks itself), the companion clock (``now_s``/``sleep``), and
@@ -65,6 +66,7 @@ class MappingComponent:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sub = None
         self._queryable = None
+        self._planes_q = None
         self._pub = None
         self._tasks: list[asyncio.Task] = []
         self._stopping = False
@@ -87,6 +89,7 @@ class MappingComponent:
                                                    congestion_control=zenoh.CongestionControl.DROP)
         self._sub = self.session.declare_subscriber(f"{self.prefix}/sensors/stereo", self._on_sample)
         self._queryable = self.session.declare_queryable(f"{self.prefix}/map/snapshot", self._on_query)
+        self._planes_q = self.session.declare_queryable(f"{self.prefix}/map/planes", self._on_planes_query)
         self._tasks = [tg.create_task(self._integrate_loop(), name="mapping-integrate"),
                        tg.create_task(self._summary_loop(), name="mapping-summary")]
         log.info("mapping: subscribed to %s/sensors/stereo, map %s cells at %.2f m",
@@ -94,13 +97,13 @@ class MappingComponent:
 
     async def stop(self) -> None:
         self._stopping = True
-        for obj in (self._sub, self._queryable):
+        for obj in (self._sub, self._queryable, self._planes_q):
             if obj is not None:
                 try:
                     obj.undeclare()
                 except Exception:  # noqa: BLE001 - session may be closing
                     pass
-        self._sub = self._queryable = None
+        self._sub = self._queryable = self._planes_q = None
         if self._wake is not None:
             self._wake.set()
         for t in self._tasks:
@@ -141,6 +144,16 @@ class MappingComponent:
         try:
             asyncio.run_coroutine_threadsafe(self._serve_snapshot(query, raw), loop)
         except RuntimeError:  # the loop closed in between: the query gets no reply (it times out)
+            pass
+
+    def _on_planes_query(self, query) -> None:
+        loop = self._loop
+        if loop is None or loop.is_closed() or self._stopping:
+            return
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            asyncio.run_coroutine_threadsafe(self._serve_planes(query, raw), loop)
+        except RuntimeError:
             pass
 
     # ------------------------------------------------------------------ tasks
@@ -227,6 +240,44 @@ class MappingComponent:
                 query.reply_err(json.dumps({"accepted": False, "reason": str(exc)}).encode())
             except Exception:  # noqa: BLE001
                 pass
+        finally:
+            try:
+                query.drop()
+            except Exception:  # noqa: BLE001
+                pass
+
+    async def _serve_planes(self, query, raw: bytes) -> None:
+        """``{"viewpoint_ned_m": [n, e, d], "radius_m": 8}`` → JSON ``{"accepted": true, "planes": [...]}``."""
+        import math
+
+        from mapper.planes import planes_near
+        try:
+            try:
+                req = json.loads(raw) if raw else None
+            except ValueError:
+                req = None
+            if not isinstance(req, dict):
+                raise ValueError('payload must be JSON like {"viewpoint_ned_m": [n, e, d], "radius_m": 8}')
+            vp = req.get("viewpoint_ned_m")
+            radius = req.get("radius_m", 8.0)
+            if (not isinstance(vp, list) or len(vp) != 3
+                    or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vp)):
+                raise ValueError(f"viewpoint_ned_m must be 3 finite numbers, got {vp!r}")
+            if not isinstance(radius, (int, float)) or not 0.5 <= radius <= 50.0:
+                raise ValueError(f"radius_m must be within [0.5, 50], got {radius!r}")
+            planes = await asyncio.to_thread(planes_near, self.map, [float(v) for v in vp], float(radius))
+            reply = {"accepted": True, "reason": "", "version": self.map.version,
+                     "planes": [{"normal_ned": list(p.normal_ned), "offset_m": p.offset_m,
+                                 "centroid_ned_m": list(p.centroid_ned_m), "axis_u_ned": list(p.axis_u_ned),
+                                 "axis_v_ned": list(p.axis_v_ned), "extent_m": list(p.extent_m),
+                                 "distance_m": p.distance_m, "n_inliers": p.n_inliers, "rms_m": p.rms_m}
+                                for p in planes]}
+        except Exception as exc:  # noqa: BLE001 - a bad request is a rejection, never a crash
+            reply = {"accepted": False, "reason": str(exc)}
+        try:
+            query.reply(query.key_expr, json.dumps(reply).encode())
+        except Exception:  # noqa: BLE001
+            pass
         finally:
             try:
                 query.drop()

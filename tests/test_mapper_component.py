@@ -96,12 +96,16 @@ def test_frames_over_zenoh_build_the_map_and_summary_and_snapshots_are_served(se
                                                                 payload=b'{"format": "ply"}', timeout=20.0)))
             bad = await asyncio.to_thread(lambda: list(other.get(f"asv/{VID}/map/snapshot",
                                                                 payload=b'{"format": "jpeg"}', timeout=20.0)))
+            planes = await asyncio.to_thread(lambda: list(other.get(
+                f"asv/{VID}/map/planes", payload=b'{"viewpoint_ned_m": [14.1, 0, -3], "radius_m": 8}', timeout=20.0)))
+            bad_planes = await asyncio.to_thread(lambda: list(other.get(
+                f"asv/{VID}/map/planes", payload=b'{"viewpoint_ned_m": [1, "x"]}', timeout=20.0)))
             stats = comp.stats()
             await comp.stop()
-        return snap, ply, bad, stats
+        return snap, ply, bad, stats, planes, bad_planes
 
     try:
-        snap, ply, bad, stats = asyncio.run(asyncio.wait_for(main(), 120))
+        snap, ply, bad, stats, planes, bad_planes = asyncio.run(asyncio.wait_for(main(), 120))
     finally:
         pub.close()
     # the wall in front of the camera is in the map
@@ -119,6 +123,13 @@ def test_frames_over_zenoh_build_the_map_and_summary_and_snapshots_are_served(se
     assert ply[0].ok.payload.to_bytes().startswith(b"ply")
     assert bad[0].err is not None and b"format" in bad[0].err.payload.to_bytes()
     assert changes and all(not c.empty for c in changes)
+    # the wall ahead, as a plane, over zenoh
+    pl = json.loads(planes[0].ok.payload.to_bytes())
+    assert pl["accepted"] and pl["planes"], pl
+    wall = pl["planes"][0]
+    assert wall["normal_ned"][0] < -0.99 and wall["distance_m"] == pytest.approx(19.8 - 14.1, abs=0.25)
+    rej = json.loads(bad_planes[0].ok.payload.to_bytes())
+    assert not rej["accepted"] and "viewpoint_ned_m" in rej["reason"]
 
 
 class SlowMatcher:
