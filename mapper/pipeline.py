@@ -18,6 +18,7 @@ dropped, and never touch the map.  Pure and synchronous; time comes from the cal
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections import Counter
 
@@ -44,20 +45,23 @@ class MapUpdater:
         self._last_ts_us: int | None = None
         self._accepted = 0
         self._drops: Counter = Counter()
+        self._count_lock = threading.Lock()  # counts are read from other threads (status, summaries)
         self.last_stereo_s = 0.0
         self.last_insert_s = 0.0
 
     # ------------------------------------------------------------------ counts
     @property
     def counts(self) -> DropCounts:
-        return DropCounts(self._accepted, {r.value: int(n) for r, n in self._drops.items() if n})
+        with self._count_lock:
+            return DropCounts(self._accepted, {r.value: int(n) for r, n in self._drops.items() if n})
 
     def count_drop(self, reason: DropReason) -> None:
-        """Count a frame dropped before it reached here (e.g. the component kept only the latest)."""
-        self._drops[reason] += 1
+        """Count a frame dropped before it reached here (e.g. one that could not be decoded)."""
+        with self._count_lock:
+            self._drops[reason] += 1
 
     def _drop(self, reason: DropReason, why: str, n_points: int = 0) -> IntegrateResult:
-        self._drops[reason] += 1
+        self.count_drop(reason)
         return IntegrateResult(False, None, reason, why, n_points)
 
     # ------------------------------------------------------------------ checks
@@ -141,5 +145,6 @@ class MapUpdater:
             return self._drop(DropReason.INVALID, f"cannot insert: {exc}", len(p))
         self.last_insert_s = self._perf() - t0
         self._last_ts_us = ts_us
-        self._accepted += 1
+        with self._count_lock:
+            self._accepted += 1
         return IntegrateResult(True, change, None, "", int(len(p)))
