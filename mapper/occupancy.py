@@ -1,4 +1,4 @@
-"""The occupancy voxel map: a dense log-odds grid over a fixed box in local NED, with free and unknown space.
+"""The occupancy voxel map: a dense log-odds grid over a box in local NED, with free and unknown space.
 
 What it is for: the seed's "3D grid-map continuously updated from stereo" that the path planner plans on
 (it satisfies ``planner.types.ClearanceMap`` without importing the planner) and the path monitor watches.
@@ -17,8 +17,9 @@ OctoMap (``pyoctomap``) and open3d's VoxelBlockGrid by measurement: ``asv bench 
 side-by-side figures.
 
 Traversal: exact 3D DDA compiled with numba (``mapper.raycast``), rays deduplicated by end cell, one
-update per cell per scan (as OctoMap's key sets); queries are vectorized numpy.  Thread safety: every public method holds one
-lock, so a worker thread may integrate while another thread queries.
+update per cell per scan (as OctoMap's key sets); queries are vectorized (one compiled indexing pass),
+with a pure-Python fast path for one-point queries.  Thread safety: every public method holds one lock,
+so a worker thread may integrate while other threads query.
 
 Config: ``mapper.config.MapperConfig``.  Bounds are a fixed box, or a rolling window of the same size
 that ``recenter`` moves by whole cells (what stays inside keeps its values, what enters is unknown).
