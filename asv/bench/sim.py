@@ -7,7 +7,8 @@ Starts ``asv sim`` as a process on free ports (as tests do), flies it with a bar
   hovering, for the camera off and, when the camera module exists, on (it renders in a worker thread);
   the highest requested speed shows what the machine can do;
 - ``stream_rate``: messages per wall second of each stream on the API link against the PX4 onboard rate
-  requested, and one stream after SET_MESSAGE_INTERVAL asks for more.
+  requested, and one stream after SET_MESSAGE_INTERVAL asks for more;
+- ``command_ack_rtt_p50/p95``: COMMAND_LONG → COMMAND_ACK round trip seen by the client, while hovering.
 
 Context fields: ``speed_requested``, ``camera``, ``stream``, ``requested_hz``.
 """
@@ -92,11 +93,20 @@ def _command(c, cmd: int, *params: float) -> int:
     return -1
 
 
-def _hover(c, alt_m: float = 2.0) -> None:
+def _hover(c, alt_m: float = 2.0) -> bool:
+    """Arm and take off; True once the vehicle is above half the altitude (at high speed the preflight
+    auto-disarm would fire between the commands, so it is switched off first)."""
+    c.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", -1.0, 9)
     c.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", alt_m, 9)
     time.sleep(0.2)
     _command(c, 400, 1)
     _command(c, 22, *[math.nan] * 7)
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        m = c.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+        if m is not None and m.z < -alt_m / 2:
+            return True
+    return False
 
 
 def _count(c, seconds: float) -> tuple[dict[str, int], float, float]:
@@ -135,18 +145,29 @@ def run(args) -> list[Figure]:
                     figures.append(Figure("rtf", float("nan"), "x", {"speed_requested": speed, "camera": "unavailable"}))
                     continue
                 c = _client(sim.api_port)
-                _hover(c)
-                _count(c, min(3.0, 8.0 / speed + 0.5))       # climb
+                flying = _hover(c)
+                _count(c, min(3.0, 8.0 / speed + 0.5))       # finish the climb
                 counts, wall, sim_s = _count(c, args.seconds)
                 figures.append(Figure("rtf", sim_s / wall if wall > 0 else float("nan"), "x",
                                       {"speed_requested": speed, "camera": "on" if camera else "off",
-                                       "state": "hover"}))
+                                       "state": "hover" if flying else "on the ground (takeoff failed)"}))
                 if speed == speeds[0] and not camera:
                     for name, hz in ONBOARD_RATES_HZ.items():
                         figures.append(Figure("stream_rate", counts.get(name, 0) / wall, "Hz",
                                               {"stream": name, "requested_hz": hz, "link": "api"}))
                     figures.append(Figure("stream_rate", counts.get("HEARTBEAT", 0) / wall, "Hz",
                                           {"stream": "HEARTBEAT", "requested_hz": 1.0, "link": "api"}))
+                    rtts = []
+                    for _ in range(50):                    # command round trip: COMMAND_LONG → COMMAND_ACK
+                        t0 = time.perf_counter()
+                        if _command(c, 510, 30) == 0:      # GET_MESSAGE_INTERVAL: no side effect
+                            rtts.append((time.perf_counter() - t0) * 1000.0)
+                    if rtts:
+                        from asv.bench.report import percentile
+                        figures.append(Figure("command_ack_rtt_p50", percentile(rtts, 50), "ms",
+                                              {"link": "api", "n": len(rtts)}))
+                        figures.append(Figure("command_ack_rtt_p95", percentile(rtts, 95), "ms",
+                                              {"link": "api", "n": len(rtts)}))
                     _command(c, 511, 32, 1e6 / 100.0)     # LOCAL_POSITION_NED at 100 Hz
                     counts, wall, _ = _count(c, args.seconds)
                     figures.append(Figure("stream_rate", counts.get("LOCAL_POSITION_NED", 0) / wall, "Hz",
