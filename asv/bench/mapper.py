@@ -251,7 +251,11 @@ def _quality(m, world, clouds, ctx) -> list[Figure]:
     inb = np.all((ijk >= 0) & (ijk < np.array(m.shape)), axis=1)
     recall = float(np.mean(grid[tuple(ijk[inb].T)])) if inb.any() else float("nan")
     occ_n, free_n, unk_n = m.counts()
-    return [Figure("precision (occupied within 1 voxel of geometry)", float(np.mean(np.abs(sdf) <= m.resolution_m)),
+    box = np.stack(np.meshgrid(np.arange(12.0, 19.5, 0.25), np.arange(-5.0, 5.0, 0.25),
+                               np.arange(-4.5, -1.5, 0.25), indexing="ij"), -1).reshape(-1, 3)
+    known = float(np.mean(~m.unknown_mask(box)))
+    return [Figure("known fraction of the box flown past (12..19.5 N, +-5 E, 1.5..4.5 up)", known, "fraction", ctx),
+            Figure("precision (occupied within 1 voxel of geometry)", float(np.mean(np.abs(sdf) <= m.resolution_m)),
                    "fraction", ctx),
             Figure("precision (within 2 voxels)", float(np.mean(np.abs(sdf) <= 2 * m.resolution_m)), "fraction", ctx),
             Figure("recall (seen surfaces <= 5.5 m, within 1 voxel)", recall, "fraction", ctx),
