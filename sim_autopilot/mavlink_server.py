@@ -351,6 +351,11 @@ class MavlinkServer:
             return
         elif t == "MISSION_ACK":
             return
+        elif t in ("MISSION_WRITE_PARTIAL_LIST", "MISSION_REQUEST_PARTIAL_LIST"):
+            lk.send(lk.mav.mission_ack_encode(peer[0], peer[1], MAV_MISSION_UNSUPPORTED, mt))
+            return
+        else:               # MISSION_CURRENT, MISSION_ITEM_REACHED … from a peer: not requests
+            return
         for o in outs:
             link, (ps, pc) = o.peer
             enc = getattr(link.mav, o.name + "_encode")

@@ -379,6 +379,8 @@ def test_mission_protocol_nacks_and_mission_flight(tmp_path):
         c.wait("MISSION_REQUEST_INT", lambda m: m.seq == 0)
         c.wait("MISSION_REQUEST_INT", lambda m: m.seq == 0, timeout_s=3)   # the retry
         assert c.wait("MISSION_ACK", timeout_s=10).type == 15              # OPERATION_CANCELLED
+        c.mav.mission_write_partial_list_send(1, 1, 0, 1, 0)
+        assert c.wait("MISSION_ACK").type == 3                  # partial writes: UNSUPPORTED, not ignored
         # fences and rally points: empty, uploads unsupported
         c.mav.mission_request_list_send(1, 1, 1)
         assert c.wait("MISSION_COUNT", lambda m: m.mission_type == 1).count == 0
