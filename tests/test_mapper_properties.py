@@ -102,3 +102,50 @@ def test_one_point_queries_agree_with_batch_queries(points, seed):
         one = np.concatenate([f(p[None]) for p in q])
         assert np.array_equal(one, batch) and one.dtype == batch.dtype
         assert np.array_equal(np.concatenate([f(p) for p in q]), batch)  # (3,) input too
+
+
+_GOOD = {}
+
+
+def _good_frame():
+    if "f" not in _GOOD:
+        from types import SimpleNamespace
+
+        from mapper.frames import euler_to_quat
+        from mapper.world import load_world
+        from sim_autopilot.camera import CameraConfig, StereoCamera
+        from tests.conftest import CONFIGS
+        w = load_world(CONFIGS / "worlds" / "plant.yaml")
+        cam = StereoCamera(w, CameraConfig(width_px=160, height_px=120))
+        _GOOD["f"] = cam.render(SimpleNamespace(pos_ned_m=(15.0, 0.0, -3.0), q_wxyz=euler_to_quat(0, 0, 0)), 10)
+    return _GOOD["f"]
+
+
+bad_value = st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**9, 10**9),
+                      st.text(max_size=5), st.lists(st.floats(allow_nan=True), max_size=5))
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(field=st.sampled_from(["width", "height", "encoding", "calibration", "position_ned_m",
+                              "q_body_to_ned_wxyz", "left", "right", "timestamp_us", "seq"]),
+       value=bad_value, shape=st.tuples(st.integers(0, 70), st.integers(0, 70)))
+def test_mangled_frames_never_raise_and_never_touch_the_map(field, value, shape):
+    import dataclasses
+
+    from mapper.pipeline import MapUpdater
+    good = _good_frame()
+    if field in ("left", "right"):
+        value = np.zeros(shape, dtype=np.uint8) if value is None else np.full(shape, 7, dtype=np.float32)
+    try:
+        bad = dataclasses.replace(good, **{field: value})
+    except TypeError:
+        return
+    m = OccupancyMap(MapperConfig(), (10.0, -5.0, -6.0), (22.0, 5.0, 0.1))
+    up = MapUpdater(m)
+    grid = m.logodds_array()
+    r = up.integrate(bad, now_us=20)
+    if not r.accepted:
+        assert r.dropped is not None and r.reason
+        assert m.version == 0 and np.array_equal(m.logodds_array(), grid)
+    occ, free, unk = m.counts()
+    assert occ + free + unk == grid.size
