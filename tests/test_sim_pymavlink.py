@@ -384,6 +384,8 @@ def test_mission_protocol_nacks_and_mission_flight(tmp_path):
         # fences and rally points: empty, uploads unsupported
         c.mav.mission_request_list_send(1, 1, 1)
         assert c.wait("MISSION_COUNT", lambda m: m.mission_type == 1).count == 0
+        c.mav.mission_count_send(1, 1, 4, 1)
+        assert c.wait("MISSION_ACK", lambda m: m.mission_type == 1).type == 3
         # set current; then fly it from item 0
         c.mav.mission_set_current_send(1, 1, 1)
         assert c.wait("MISSION_CURRENT", lambda m: m.seq == 1).total == 3
