@@ -9,6 +9,10 @@ Dead-man: each cycle checks the age of the last ``feed()``.  When it is older th
 streamer STOPS sending (state ``DEADMAN``) and reports it, so the autopilot's own offboard-loss
 failsafe (PX4 ``COM_OF_LOSS_T`` -> ``COM_OBL_RC_ACT``) fires.  It never repeats a stale setpoint
 forever - the flaw users report in MAVSDK's offboard plugin.  Only ``start()`` re-arms it.
+``deadman_min_wall_s`` (0.25 s) is a floor in wall time: with a clock running X times faster than
+wall time (``asv sim --speed X``), 0.5 s of vehicle time is only 0.5/X s of wall time, and on a loaded
+machine a process can go unscheduled that long without its producer having failed.  At speed 1 the
+floor is below ``deadman_s`` and changes nothing.
 Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
 
 Two timing engines, same behaviour: an asyncio task with absolute deadlines (the default), or, with
@@ -45,15 +49,17 @@ class SetpointStreamer:
 
     def __init__(self, conn: MavConnection, *, clock: BridgeClock | None = None, rate_hz: float = 50.0,
                  deadman_s: float = 0.5, set_mode: Callable | None = None, min_wall_interval_s: float = 0.002,
-                 threaded: bool | None = None):
+                 threaded: bool | None = None, deadman_min_wall_s: float = 0.25):
         self.conn = conn
         self.clock = clock or MonotonicClock()
         self._threaded_opt = threaded
         self.configure(rate_hz=rate_hz, deadman_s=deadman_s)
         self._set_mode = set_mode            # async fn(name) -> ack; given by System (Action.set_mode)
         self.min_wall_interval_s = min_wall_interval_s
+        self.deadman_min_wall_s = float(deadman_min_wall_s)
         self._sp: Setpoint | None = None
         self._fed_s: float | None = None
+        self._fed_wall: float | None = None
         self.state = StreamState.IDLE
         self._task: asyncio.Task | None = None
         self.sent = 0
@@ -103,6 +109,7 @@ class SetpointStreamer:
                 raise ValueError(f"setpoint has a non-finite value: {sp}")
         self._sp = sp
         self._fed_s = self.clock.now_s()
+        self._fed_wall = time.monotonic()
 
     @property
     def last_setpoint(self) -> Setpoint | None:
@@ -110,7 +117,13 @@ class SetpointStreamer:
 
     @property
     def fresh(self) -> bool:
-        return self._fed_s is not None and self.clock.now_s() - self._fed_s <= self.deadman_s
+        return self._fed_s is not None and not self._stale(self.clock.now_s() - self._fed_s)
+
+    def _stale(self, age_s: float | None) -> bool:
+        """The dead-man condition: no feed for ``deadman_s`` (clock) and ``deadman_min_wall_s`` (wall)."""
+        if age_s is None or self._fed_wall is None:
+            return True
+        return age_s > self.deadman_s and time.monotonic() - self._fed_wall > self.deadman_min_wall_s
 
     @property
     def streaming(self) -> bool:
@@ -195,7 +208,7 @@ class SetpointStreamer:
         while not stop.is_set():
             now = self.clock.now_s()
             age = None if self._fed_s is None else now - self._fed_s
-            if age is None or age > self.deadman_s:
+            if self._stale(age):
                 self._trip(age)
                 return
             sp = self._sp
@@ -219,7 +232,7 @@ class SetpointStreamer:
         while True:
             now = self.clock.now_s()
             age = None if self._fed_s is None else now - self._fed_s
-            if age is None or age > self.deadman_s:
+            if self._stale(age):
                 self._trip(age)
                 self._task = None
                 return

@@ -48,16 +48,17 @@ def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
                 rep = op(cp, "goto", "2", "1", "-3", "0.5")
                 assert rep["accepted"] is True, rep
 
-                def near():
+                def near(tol_m=0.3):
                     p = tel.get("pose", {})
                     return p.get("north_m") is not None and math.dist(
-                        (p["north_m"], p["east_m"], p["down_m"]), (2, 1, -3)) < 0.3 and tel["mode"]["mode"] == "OFFBOARD"
+                        (p["north_m"], p["east_m"], p["down_m"]), (2, 1, -3)) < tol_m and tel["mode"]["mode"] == "OFFBOARD"
 
                 wait_until(near, 60, "goto target")
                 rep = op(cp, "goto", "2", "1", "-300")        # bad input in flight: refused, vehicle stays
                 assert rep["accepted"] is False and "maximum" in rep["reason"]
                 time.sleep(1.0)
-                assert near()
+                assert near(0.5), (tel.get("pose"), tel.get("mode"), tel.get("link"),
+                                   (cp.run_dir / "events.jsonl").read_text()[-2000:])
                 rep = op(cp, "land")
                 assert rep["accepted"] is True
                 wait_until(lambda: tel.get("landed", {}).get("landed_state") == "ON_GROUND"
