@@ -10,7 +10,8 @@ optionally, the caller's current time for the staleness check.  Produces: ``Inte
 ``MapChange`` or the drop reason) and running counts per ``DropReason``.
 
 Bad input (issue 4): frames that fail validation (wrong sizes, missing calibration, bad encoding),
-non-finite poses, timestamps not after the last accepted one (out of order or repeated), frames older
+non-finite poses, timestamps not after the last accepted one (out of order or repeated; a jump back by
+more than ``clock_reset_s`` is taken as the sender's clock restarting, as after a reboot), frames older
 than ``max_frame_age_s`` against the caller's clock, and frames with no valid disparity are counted and
 dropped, and never touch the map.  Pure and synchronous; time comes from the caller.
 """
@@ -34,7 +35,7 @@ class MapUpdater:
     returning ``(points_ned_m, origin_ned_m)``; a default ``StereoMatcher`` when None."""
 
     def __init__(self, occupancy: OccupancyMap, matcher=None, *, max_frame_age_s: float | None = None,
-                 perf_clock=time.perf_counter):
+                 clock_reset_s: float = 10.0, perf_clock=time.perf_counter):
         if matcher is None:
             from mapper.stereo import StereoMatcher
             matcher = StereoMatcher()
@@ -42,6 +43,8 @@ class MapUpdater:
         self.matcher = matcher
         self.max_frame_age_s = occupancy.config.max_frame_age_s if max_frame_age_s is None else max_frame_age_s
         self._perf = perf_clock
+        self.clock_reset_s = float(clock_reset_s)
+        self.clock_resets = 0
         self._last_ts_us: int | None = None
         self._accepted = 0
         self._drops: Counter = Counter()
@@ -89,6 +92,8 @@ class MapUpdater:
         if ts_us < 0:
             return DropReason.INVALID, f"negative timestamp {ts_us}"
         if self._last_ts_us is not None and ts_us <= self._last_ts_us:
+            if (self._last_ts_us - ts_us) * 1e-6 > self.clock_reset_s:
+                return None  # far back: the sender's clock restarted (a reboot), not a late frame
             return DropReason.OUT_OF_ORDER, f"timestamp {ts_us} us is not after the last one {self._last_ts_us} us"
         if now_us is not None:
             age_s = (int(now_us) - ts_us) * 1e-6
@@ -144,6 +149,8 @@ class MapUpdater:
         except ValueError as exc:
             return self._drop(DropReason.INVALID, f"cannot insert: {exc}", len(p))
         self.last_insert_s = self._perf() - t0
+        if self._last_ts_us is not None and ts_us <= self._last_ts_us:
+            self.clock_resets += 1
         self._last_ts_us = ts_us
         with self._count_lock:
             self._accepted += 1

@@ -132,6 +132,11 @@ def test_bad_frames_are_counted_by_reason_and_never_touch_the_map(plant):
     assert counts.by_reason == {"invalid": 5, "nan_pose": 2, "out_of_order": 2, "stale": 1, "empty": 1}
     # the stream recovers: the next good frame is integrated
     assert up.integrate(dataclasses.replace(good, timestamp_us=7_000_000), now_us=7_050_000).accepted
+    # the camera's clock restarting (a reboot: time far back) is not "out of order" forever
+    assert up.integrate(dataclasses.replace(good, timestamp_us=40_000_000), now_us=40_050_000).accepted
+    assert up.integrate(dataclasses.replace(good, timestamp_us=100_000), now_us=150_000).accepted
+    assert up.clock_resets == 1
+    assert up.integrate(dataclasses.replace(good, timestamp_us=90_000)).dropped == DropReason.OUT_OF_ORDER
 
 
 def test_matcher_failure_is_a_drop_not_a_crash(plant):
