@@ -573,7 +573,9 @@ class Commander:
             else:
                 run.leg = self._leg_to(target)
                 run.phase = "go"
-            self._mission_yaw = it.param4 if math.isfinite(it.param4) and it.command != CMD_NAV_LAND else None
+            # param4: yaw in degrees (MAVLink NAV_WAYPOINT), NaN = keep the heading
+            self._mission_yaw = (_wrap_pi(math.radians(it.param4)) if math.isfinite(it.param4)
+                                 and it.command != CMD_NAV_LAND else None)
         if run.phase == "climb":
             pos, vel = run.leg.step(self.dt_s)
             if run.leg.done and abs(self._pos()[2] - run.leg.target[2]) < self.params["NAV_MC_ALT_RAD"]:

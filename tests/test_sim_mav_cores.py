@@ -456,3 +456,15 @@ def test_stream_schedule_in_sim_time_is_capped():
     assert counts["fast"]["ATTITUDE"] == pytest.approx(1000, abs=10)     # capped at 100 Hz wall
     assert counts["fast"]["HOME_POSITION"] == pytest.approx(20, abs=1)
     assert fast.interval_us("ALTITUDE") == 100000                        # what a client asked for, sim time
+
+
+def test_mission_waypoint_yaw_is_in_degrees():
+    lp = Loop(MPC_XY_VEL_MAX=2.0, MPC_YAWRAUTO_MAX=90.0)
+    lp.run(0.2)
+    wp = _local_item(1, 16, n=1.0, alt=2.0)
+    from dataclasses import replace
+    lp.c.set_mission([_local_item(0, 22, alt=2.0), replace(wp, param4=90.0), _local_item(2, 17, n=1.0, alt=2.0)])
+    lp.c.request_mode("AUTO.MISSION")
+    lp.c.arm()
+    lp.run(20.0)
+    assert lp.vehicle.state.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
