@@ -174,7 +174,7 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
         b.autopilot_url, sysid=b.sysid, compid=b.compid, signing=signing, tlog=tlog, clock=clock,
         timeout_s=b.connect_timeout_s, link_timeout_s=b.link_timeout_s, setpoint_rate_hz=b.setpoint_rate_hz,
         deadman_s=b.deadman_s, command_timeout_s=b.command_timeout_s, command_retries=b.command_retries,
-        setpoint_threaded=b.setpoint_thread, on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
+        setpoint_threaded=b.setpoint_thread, deadman_min_wall_s=b.deadman_min_wall_s, on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
     waiter = asyncio.ensure_future(stop.wait())
     await asyncio.wait({connect, waiter}, return_when=asyncio.FIRST_COMPLETED)
     if not connect.done():

@@ -62,6 +62,8 @@ class BridgeSettings:
                                       doc="offboard setpoint rate, in vehicle time")
     deadman_s: float = setting(0.5, unit="s", min=0.02, max=10.0,
                                doc="stop streaming when the producer has not fed a setpoint for this long")
+    deadman_min_wall_s: float = setting(0.25, unit="s", min=0.0, max=10.0,
+                                        doc="the dead-man also waits this much wall time (matters at --speed > 1)")
     setpoint_thread: bool = setting(False, doc="stream setpoints from a dedicated thread instead of an asyncio "
                                     "task (see asv bench bridge)")
     command_timeout_s: float = setting(0.5, unit="s", min=0.05, max=10.0, doc="wait per command attempt (wall)")

@@ -30,7 +30,8 @@ from mavlink_bridge.types import BridgeEvent, LinkHealth, VehicleStateView
 
 class System:
     def __init__(self, conn: MavConnection, *, setpoint_rate_hz: float = 50.0, deadman_s: float = 0.5,
-                 command_timeout_s: float = 0.5, command_retries: int = 3, setpoint_threaded: bool = False):
+                 command_timeout_s: float = 0.5, command_retries: int = 3, setpoint_threaded: bool = False,
+                 deadman_min_wall_s: float = 0.25):
         self.conn = conn
         self.clock = conn.clock
         self.telemetry = Telemetry(conn)
@@ -39,7 +40,8 @@ class System:
         self.action = Action(self.commands, self.params)
         self.command_server = CommandServer(conn)
         self.offboard = SetpointStreamer(conn, clock=conn.clock, rate_hz=setpoint_rate_hz, deadman_s=deadman_s,
-                                         set_mode=self.action.set_mode, threaded=setpoint_threaded)
+                                         set_mode=self.action.set_mode, threaded=setpoint_threaded,
+                                         deadman_min_wall_s=deadman_min_wall_s)
         self.mission = MissionClient(conn)
         self.timesync = TimeSync(conn)
         self._forwards: list[tuple[MavConnection, list[Callable[[], None]]]] = []
@@ -50,7 +52,7 @@ class System:
                       tlog: TlogWriter | str | None = None, clock: BridgeClock | None = None,
                       timeout_s: float = 10.0, link_timeout_s: float = 3.0, setpoint_rate_hz: float = 50.0,
                       deadman_s: float = 0.5, command_timeout_s: float = 0.5, command_retries: int = 3,
-                      setpoint_threaded: bool = False,
+                      setpoint_threaded: bool = False, deadman_min_wall_s: float = 0.25,
                       on_event: Callable[[BridgeEvent], None] | None = None) -> "System":
         """Open ``url``, wait up to ``timeout_s`` for an autopilot; ``ConnectTimeout`` if none appears.
 
@@ -63,7 +65,7 @@ class System:
                              clock=clock or MonotonicClock(), link_timeout_s=link_timeout_s, on_event=on_event)
         system = cls(conn, setpoint_rate_hz=setpoint_rate_hz, deadman_s=deadman_s,
                      command_timeout_s=command_timeout_s, command_retries=command_retries,
-                     setpoint_threaded=setpoint_threaded)
+                     setpoint_threaded=setpoint_threaded, deadman_min_wall_s=deadman_min_wall_s)
         await conn.open()
         try:
             await conn.wait_autopilot(timeout_s)
