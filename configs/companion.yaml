@@ -11,7 +11,9 @@ bridge:
   connect_timeout_s: 30.0
   link_timeout_s: 3.0
   setpoint_rate_hz: 50.0
-  deadman_s: 0.5
+  deadman_s: 0.5              # vehicle time without a fresh setpoint before streaming stops
+  deadman_min_wall_s: 0.25    # ... and at least this much wall time (matters at --speed > 1)
+  setpoint_thread: false      # stream from a thread instead of an asyncio task (asv bench bridge)
   command_timeout_s: 0.5
   command_retries: 3
   signing:
