@@ -4,7 +4,7 @@
             [--config configs/sim.yaml] [--state-dir DIR | --params-file FILE]
             [--zenoh-listen tcp/127.0.0.1:7447] [--zenoh-connect ENDPOINT] [--vehicle-id asv1]
             [--camera | --no-camera] [--vehicle jsbsim|kinematic] [--duration SIM_S] [--seed N]
-            [--signing-key FILE]
+            [--signing-key FILE] [--sim-time-streams] [--list-params]
 
 Consumes: the sim config (configs/sim.yaml), the world, controller profiles and vehicle config it
 names, and the persisted parameter file.  Produces: MAVLink 2 on UDP (API link → 127.0.0.1:api_port,

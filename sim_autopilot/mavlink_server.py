@@ -16,7 +16,9 @@ dropped, unknown messages ignored, messages for another system ignored, handler 
 per kind) and never fatal, and nothing invalid reaches the vehicle.
 
 Collisions: the vehicle's collision counter is announced by STATUSTEXT CRITICAL ("Collision with
-<object>") and exposed as the read-only parameter ``ASV_COLLISIONS``.
+<object>") and exposed as the read-only parameter ``ASV_COLLISIONS``.  Signing (``--signing-key``):
+MAVLink 2 signing on both links, everything sent is signed, unsigned or badly signed packets are
+dropped except RADIO_STATUS, as PX4 does with a key set.
 """
 
 from __future__ import annotations
