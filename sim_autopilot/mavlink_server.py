@@ -191,7 +191,6 @@ class MavlinkServer:
                     break
                 n += 1
                 lk.stats.rx_packets += 1
-                lk.remote = addr
                 try:
                     msgs = lk.mav.parse_buffer(data) or []
                 except Exception:   # noqa: BLE001 - a packet that breaks the parser is garbage; drop it
@@ -204,6 +203,7 @@ class MavlinkServer:
                         lk.stats.rx_bad += 1
                         continue
                     lk.stats.rx_messages += 1
+                    lk.remote = addr          # answer whoever last sent a valid (and, if signing, signed) message
                     self._handle_safely(lk, m, now_wall_s)
         return n
 

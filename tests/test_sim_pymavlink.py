@@ -447,8 +447,13 @@ def test_garbage_never_crashes_nor_moves(tmp_path):
         c.mav.mission_item_int_send(1, 1, 0, 6, 16, 0, 1, math.inf, NAN, NAN, NAN, 2**31 - 1, -(2**31), NAN, 0)
         c.mav.command_int_send(1, 1, 77, CMD_REPOSITION, 0, 0, NAN, NAN, NAN, NAN, 2**31 - 1, 2**31 - 1, math.inf)
         c.mav.timesync_send(0, -1)
+        # garbage from another socket does not steal the link: telemetry keeps coming to the client
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:
+            for _ in range(50):
+                other.sendto(os.urandom(rng.randint(1, 280)), addr)
         c.pump(2.0)
         assert sim.alive()
+        c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout_s=3, fresh=True)
         assert c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1).base_mode & 128 == 0   # never armed
         p1 = c.latest("LOCAL_POSITION_NED")
         assert math.dist((p0.x, p0.y, p0.z), (p1.x, p1.y, p1.z)) < 0.05
