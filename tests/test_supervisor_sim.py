@@ -102,61 +102,51 @@ def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
 
 
 @pytest.mark.scenario
-def test_profile_change_in_flight_gives_no_setpoint_jump(tmp_path):
+def test_profile_change_in_flight_gives_no_setpoint_jump_and_brake_preempts(tmp_path):
     async def main(sim):
         s, cm, sup = await connect(sim)
         try:
             assert (await sup.execute(TakeOff(ALT), profile="cont1")).ok
+            # 1. cruising with cont1, switch to cont3 mid-flight
             fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(3, 0, -ALT), (3, 1, -ALT)]), profile="cont1"))
-            await sup.clock.sleep(3.0)                 # cruising at cont1's speed
+            await sup.clock.sleep(3.0)
             n_before = len(sup.setpoints)
             switch = sup.switch_profile("cont3")
-            res = await fly
+            switched = await fly
             await switch
             prof = await s.params.get("ASV_CTRL_PROF")
             vmax = await s.params.get("MPC_XY_VEL_MAX")
+            sps = list(sup.setpoints)
+            # 2. back with cont1, braked after 3 s
+            fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(-1, 1, -ALT)]), profile="cont1"))
+            await sup.clock.sleep(3.0)
+            ref = sup._running.execution.gen.state
+            brake = await sup.brake()
+            braked = await fly
+            await sup.clock.sleep(2.0)
+            pos = s.state.position_ned_m
             await sup.stop()
-            return res, list(sup.setpoints), n_before, prof, vmax
+            return switched, sps, n_before, prof, vmax, ref, brake, braked, pos
         finally:
             await s.close()
 
     with start_sim(tmp_path, speed=SPEED) as sim:
-        res, sps, n_before, prof, vmax = run(main(sim))
-    assert res.status is PrimitiveStatus.SUCCEEDED, res
+        switched, sps, n_before, prof, vmax, ref, brake, braked, pos = run(main(sim))
+    # the switch: the flight completes, the autopilot runs cont3, the setpoints never jump
+    assert switched.status is PrimitiveStatus.SUCCEEDED, switched
     assert prof == 3 and vmax == pytest.approx(0.1)
     c1 = TABLE.by_name("cont1")
     assert_continuous(sps, max(c1.max_vel_m_s), max(c1.max_acc_m_s2), 0.02)
     speeds = [math.hypot(*s.vel_ned_m_s[:2]) for s in sps]
-    assert max(speeds[:n_before]) > 0.4                     # it was cruising at cont1's speed
-    assert max(speeds[-len(speeds) // 4:]) <= 0.1 * 0.97 + 1e-6   # and ends at cont3's
-
-
-@pytest.mark.scenario
-def test_brake_preempts_a_flight_and_stops_within_the_bound(tmp_path):
-    async def main(sim):
-        s, cm, sup = await connect(sim)
-        try:
-            assert (await sup.execute(TakeOff(ALT), profile="cont1")).ok
-            fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(4, 0, -ALT)]), profile="cont1"))
-            await sup.clock.sleep(3.0)
-            ref = sup._running.execution.gen.state
-            brake = await sup.brake()
-            flown = await fly
-            await sup.clock.sleep(2.0)
-            pos = s.state.position_ned_m
-            await sup.stop()
-            return ref, brake, flown, pos
-        finally:
-            await s.close()
-
-    with start_sim(tmp_path, speed=SPEED) as sim:
-        ref, brake, flown, pos = run(main(sim))
-    assert flown.status is PrimitiveStatus.PREEMPTED and brake.status is PrimitiveStatus.SUCCEEDED
+    assert max(speeds[:n_before]) > 0.4                          # it was cruising at cont1's speed
+    assert max(speeds[-len(speeds) // 4:]) <= 0.1 * 0.97 + 1e-6  # and ends at cont3's
+    # the brake: the flight ends PREEMPTED, the vehicle stops short of the target within the bound
+    assert braked.status is PrimitiveStatus.PREEMPTED and brake.status is PrimitiveStatus.SUCCEEDED
     lim = ControlManager(TABLE).select(None, profile="cont1").limits
     from planner.trajectory import brake_bound
     bound = brake_bound(ref, lim)
-    assert pos[0] < 4.0 - 1.0                                        # it did not fly on to the target
-    assert abs(pos[0] - ref.pos_ned_m[0]) <= bound.distance_ned_m[0] + 0.5 + lim.e_max_m  # + reference lag
+    assert pos[0] > -1.0 + 0.5                                  # it did not fly on to the target
+    assert abs(pos[0] - ref.pos_ned_m[0]) <= bound.distance_ned_m[0] + 0.5 + lim.e_max_m   # + vehicle lag
 
 
 @pytest.mark.scenario
