@@ -149,7 +149,8 @@ class Execution:
         self.choice = choice
         self.cfg = cfg
         self.start_s = start_s
-        self.planned_s = gen.remaining_s
+        self.gen_t0_s = gen.time_s
+        self.planned_end_s = gen.time_s + gen.remaining_s      # in the generator's time
         self.stats = _Stats()
         self._bad_since: float | None = None
         self._done_since: float | None = None
@@ -182,7 +183,7 @@ class Execution:
         """Fly ``items`` from the current reference instead (MotionError leaves the plan unchanged)."""
         self.gen.set_waypoints(items)
         self.preemption = Preemption.REPLAN
-        self.planned_s = (self.gen.time_s - 0.0) + self.gen.remaining_s
+        self.replanned()
         self._done_since = None
 
     def _ref_at(self, t_s: float):
@@ -207,7 +208,7 @@ class Execution:
         """Add waypoints to the running multi-waypoint flight (the seed's incremental multi-fly): what
         was already generated is kept.  MotionError leaves the plan unchanged."""
         self.gen.append(items)
-        self.planned_s = self.gen.time_s + self.gen.remaining_s
+        self.replanned()
         self._done_since = None
 
     def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None) -> StepOutput:
@@ -263,9 +264,19 @@ class Execution:
                                                         f"not done after {limit:.1f} s", measured_pos_ned_m))
         return StepOutput(sample, err)
 
+    @property
+    def planned_s(self) -> float:
+        """Planned duration of the flight (from its start to the end of the current plan)."""
+        return self.planned_end_s - self.gen_t0_s
+
+    def replanned(self) -> None:
+        self.planned_end_s = self.gen.time_s + self.gen.remaining_s
+
     def progress(self, now_s: float, err: float) -> Progress:
-        total = max(self.planned_s, 1e-9)
-        frac = min(1.0, max(0.0, (now_s - self.start_s) / total))
+        if self.gen.done:
+            frac = 1.0
+        else:
+            frac = min(1.0, max(0.0, (self.gen.time_s - self.gen_t0_s) / max(self.planned_s, 1e-9)))
         return Progress(self.name, now_s, frac, err, self.gen.limits.profile_name)
 
 
@@ -503,7 +514,7 @@ class PrimitiveSupervisor:
         if r is not None:
             r.execution.gen.set_limits(choice.limits)
             r.execution.choice = choice
-            r.execution.planned_s = r.execution.gen.time_s + r.execution.gen.remaining_s
+            r.execution.replanned()
         return asyncio.get_running_loop().create_task(self._apply_when_within(choice))
 
     async def _apply_when_within(self, choice: ProfileChoice) -> None:

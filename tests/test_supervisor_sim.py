@@ -76,8 +76,12 @@ def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
             r = await sup.execute(TakeOff(ALT), profile=profile)
             assert r.ok, r
             results = []
+            progress = []
             results.append(await sup.execute(FlyLinearTo([(k, 0, -ALT), (k, k, -ALT), (0, k, -ALT - 0.3 * k),
-                                                          (0, 0, -ALT)]), profile=profile))
+                                                          (0, 0, -ALT)]), profile=profile,
+                                             on_progress=progress.append))
+            fr = [p.fraction for p in progress]
+            assert fr and fr == sorted(fr) and fr[-1] == pytest.approx(1.0) and progress[-1].profile == profile
             results.append(await sup.execute(FlyCircular((0, 0, -ALT), (k, k, -ALT), (0, 2 * k, -ALT)),
                                              profile=profile))
             s2 = math.sqrt(0.5)

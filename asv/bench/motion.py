@@ -21,7 +21,8 @@ import numpy as np
 
 from asv.bench.report import Figure, percentile
 
-PROFILES = ("cont1", "cont2", "cont3")
+PROFILES = ("cont1", "cont2", "cont3")           # flown against asv sim with --sim
+OFFLINE_PROFILES = ("transit",) + PROFILES       # transit: the asv addition for free-space transit
 SCALE = {"transit": 3.0, "cont1": 1.2, "cont2": 0.6, "cont3": 0.3}
 DT = 0.02
 ALT = 2.0
@@ -176,7 +177,7 @@ def run(args) -> list[Figure]:
     figs: list[Figure] = []
     for engine in ("ruckig", "quintic"):
         figs += _timing(engine, args.cycles if engine == "ruckig" else max(2000, args.cycles // 5))
-    for profile in PROFILES:
+    for profile in OFFLINE_PROFILES:
         for engine in ("ruckig", "quintic"):
             samples, t, jrms, jmax, dev = _reference(engine, profile)
             ctx = {"engine": engine, "profile": profile}
