@@ -79,7 +79,12 @@ class DirectFlight:
         vmax = cons.get("max_speed_m_s")
         if vmax is not None:
             lim = replace(lim, max_vel_ned_m_s=tuple(min(v, float(vmax)) for v in lim.max_vel_ned_m_s))
-        return lim
+        # the autopilot bounds the horizontal speed norm (PX4 MPC_XY_VEL_MAX): per-axis limits of
+        # 1/sqrt(2) of it keep a diagonal leg within it, so the vehicle never falls behind the reference
+        v = lim.max_vel_ned_m_s
+        a = lim.max_acc_ned_m_s2
+        k = 1.0 / math.sqrt(2.0)
+        return replace(lim, max_vel_ned_m_s=(v[0] * k, v[1] * k, v[2]), max_acc_ned_m_s2=(a[0] * k, a[1] * k, a[2]))
 
     def _measured(self):
         from planner.motion_types import TrajectoryState
