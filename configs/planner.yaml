@@ -12,7 +12,7 @@ planner:
   unknown: penalise              # penalise (the seed's c_unk term, weight below) | forbid
   obstacle_range_m: 1.5          # proximity cost grows inside this clearance
   weights: {length: 1.0, angular: 0.5, waypoints: 0.2, obstacle: 3.0, unknown: 10.0}
-  range_m: 0.0                   # RRT extension length, 0 = OMPL default
+  range_m: 2.0                   # RRT extension length; 0 = OMPL default (0.2 x extent); 2 m measured best
   ompl_objective: seed           # optimizing planners only: seed (c(path) in Python) | length (OMPL's, C++)
   simplify: true
   refine_passes: 40

@@ -66,7 +66,7 @@ class PlannerConfig:
     unknown: str = "penalise"              # penalise (the seed's c_unk term) | forbid: never-observed space
     obstacle_range_m: float = 1.5          # proximity cost grows inside this clearance
     weights: CostWeights = field(default_factory=CostWeights)
-    range_m: float = 0.0                   # RRT extension length; 0 = OMPL's default
+    range_m: float = 2.0                   # RRT extension length (m); 0 = OMPL's default (0.2 x the extent)
     ompl_objective: str = "seed"           # optimizing planners: seed (c(path) per motion, in Python) | length
                                            # (OMPL's C++ path length; c(path) is still what is reported)
     simplify: bool = True                  # OMPL PathSimplifier (shortcutting) after each solve

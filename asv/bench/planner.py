@@ -115,7 +115,7 @@ def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
 
 METHODS = {
     "refine_rrt": dict(algorithm="refine_rrt"),
-    "rrtconnect+simplify": dict(algorithm="rrtconnect"),
+    "rrtconnect+simplify": dict(algorithm="rrtconnect", range_m=0.0),   # plain: OMPL's own defaults
     "bitstar": dict(algorithm="bitstar"),
     "bitstar(length)": dict(algorithm="bitstar", ompl_objective="length"),
 }
