@@ -116,6 +116,13 @@ class Link:
         except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, __import__("struct").error):
             self.stats.tx_errors += 1
 
+    def reset_parser(self) -> None:
+        m = self.mav
+        m.buf = bytearray()
+        m.buf_index = 0
+        m.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        m.have_prefix_error = False
+
     def send_text(self, severity: int, text: str) -> None:
         """STATUSTEXT; longer than 50 bytes: chunks sharing an id, as MAVLink 2 defines (PX4 does so)."""
         data = text.encode("utf-8", errors="replace")[:50 * 8]
@@ -191,15 +198,19 @@ class MavlinkServer:
                     break
                 n += 1
                 lk.stats.rx_packets += 1
+                # a UDP datagram holds whole messages: parse each on its own, so a fragment left by one
+                # sender can never join another's bytes (nor a message be credited to the wrong address)
+                lk.reset_parser()
                 try:
                     msgs = lk.mav.parse_buffer(data) or []
                 except Exception:   # noqa: BLE001 - a packet that breaks the parser is garbage; drop it
                     lk.stats.rx_bad += 1
-                    lk.mav.buf = bytearray()
-                    lk.mav.buf_index = 0
                     continue
                 for m in msgs:
-                    if m.get_type() == "BAD_DATA":
+                    mt = m.get_type()
+                    # BAD_DATA: failed parsing; UNKNOWN_<id>: an id outside the dialect, whose checksum
+                    # pymavlink cannot check (random bytes produce these): neither is a message
+                    if mt == "BAD_DATA" or mt.startswith("UNKNOWN"):
                         lk.stats.rx_bad += 1
                         continue
                     lk.stats.rx_messages += 1
