@@ -78,7 +78,8 @@ class ControlProfile:
         lim = MotionLimits(vel, self.max_acc_m_s2, jerk, self.yaw_max_rate_rad_s * speed_margin,
                            self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, e_max_m=self.e_max_m,
                            profile_name=self.name, max_speed_xy_m_s=min(vel[0], vel[1]),
-                           max_acc_xy_m_s2=min(self.max_acc_m_s2[0], self.max_acc_m_s2[1]))
+                           max_acc_xy_m_s2=min(self.max_acc_m_s2[0], self.max_acc_m_s2[1]),
+                           yaw_e_max_rad=self.yaw_max_step_rad)
         return lim.capped(max_speed_m_s)
 
     def stopping_distance_m(self) -> float:

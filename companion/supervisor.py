@@ -84,6 +84,7 @@ class PrimitiveResult:
     preemption: Preemption | None = None
     final_pos_ned_m: tuple[float, float, float] | None = None
     p95_tracking_error_m: float = 0.0
+    max_yaw_error_rad: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -158,6 +159,9 @@ class Execution:
         self.preemption: Preemption | None = None
         self.result: PrimitiveResult | None = None
         self._history: list[tuple[float, tuple]] = []
+        self._yaw_history: list[tuple[float, float]] = []
+        self.yaw_worst = 0.0
+        self._yaw_bad_since: float | None = None
 
     @property
     def e_max_m(self) -> float:
@@ -167,7 +171,7 @@ class Execution:
         self.result = PrimitiveResult(status, self.name, msg, self.gen.limits.profile_name, now_s - self.start_s,
                                       self.stats.worst, self.stats.total / max(1, self.stats.n), self.e_max_m,
                                       self.stats.n, self.preemption, None if pos is None else tuple(pos),
-                                      self.stats.p95())
+                                      self.stats.p95(), self.yaw_worst)
         return self.result
 
     def preempt(self, kind: Preemption, now_s: float) -> PrimitiveResult | None:
@@ -211,7 +215,19 @@ class Execution:
         self.replanned()
         self._done_since = None
 
-    def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None) -> StepOutput:
+    def _yaw_ref_at(self, t_s: float) -> float | None:
+        h = self._yaw_history
+        if not h:
+            return None
+        best = h[-1][1]
+        for t, y in reversed(h):
+            if t <= t_s:
+                return y
+            best = y
+        return best
+
+    def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None,
+             measured_yaw_rad: float | None = None) -> StepOutput:
         """Advance the reference to ``now_s`` (whole cycles, up to the catch-up cap) and judge.
 
         The tracking error compares the measured position with the reference of the instant it was
@@ -225,8 +241,17 @@ class Execution:
         for _ in range(n):
             sample = self.gen.update()
         self._history.append((now_s, sample.pos_ned_m))
+        self._yaw_history.append((now_s, sample.yaw_rad))
         while len(self._history) > 2 and self._history[0][0] < now_s - 2.0:
             self._history.pop(0)
+            self._yaw_history.pop(0)
+        yaw_err = 0.0
+        if measured_yaw_rad is not None and math.isfinite(measured_yaw_rad):
+            t_m = now_s if measured_time_s is None else min(now_s, measured_time_s)
+            yref = self._yaw_ref_at(t_m)
+            if yref is not None:
+                yaw_err = abs(math.remainder(measured_yaw_rad - yref, 2 * math.pi))
+                self.yaw_worst = max(self.yaw_worst, yaw_err)
         err = math.inf
         if measured_pos_ned_m is not None:
             t_m = now_s if measured_time_s is None else min(now_s, measured_time_s)
@@ -236,6 +261,16 @@ class Execution:
         if self.result is not None:
             return StepOutput(sample, err, self.result)
         e_max = self.e_max_m
+        y_max = self.gen.limits.yaw_e_max_rad
+        if y_max is not None and yaw_err > self.cfg.error_fail_factor * y_max:
+            self._yaw_bad_since = now_s if self._yaw_bad_since is None else self._yaw_bad_since
+            if now_s - self._yaw_bad_since > self.cfg.error_grace_s:
+                return StepOutput(sample, err, self._finish(
+                    PrimitiveStatus.TRACKING_ERROR, now_s,
+                    f"yaw error {yaw_err:.3f} rad > {self.cfg.error_fail_factor:g} x {y_max:g} rad "
+                    f"for {now_s - self._yaw_bad_since:.2f} s", measured_pos_ned_m))
+        else:
+            self._yaw_bad_since = None
         if err > self.cfg.error_fail_factor * e_max:
             self._bad_since = now_s if self._bad_since is None else self._bad_since
             if now_s - self._bad_since > self.cfg.error_grace_s:
@@ -393,7 +428,7 @@ class PrimitiveSupervisor:
                     self._hold = None
                     await self.system.offboard.stop()
                 else:
-                    out = ex.step(now, st.position_ned_m, st.position_time_s)
+                    out = ex.step(now, st.position_ned_m, st.position_time_s, st.yaw_rad)
                     self.last_error_m = out.tracking_error_m
                     if self.trace is not None:
                         self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
@@ -464,6 +499,7 @@ class PrimitiveSupervisor:
             ex = Execution(name, old.execution.gen, choice, self.cfg, now)
             ex._last_step_s = old.execution._last_step_s
             ex._history = old.execution._history
+            ex._yaw_history = old.execution._yaw_history
             old.execution.preemption = Preemption.REPLAN
             self._resolve(old.execution._finish(PrimitiveStatus.PREEMPTED, now, f"replaced by {name}"))
             return await self._run(ex, on_progress, switch=False)

@@ -73,6 +73,7 @@ class MotionLimits:
     profile_name: str = ""
     max_speed_xy_m_s: float | None = None     # horizontal speed as a norm (PX4 MPC_XY_VEL_MAX), or None
     max_acc_xy_m_s2: float | None = None      # horizontal acceleration as a norm (PX4 MPC_ACC_HOR), or None
+    yaw_e_max_rad: float | None = None        # the yaw error the controller guarantees (the table's Δθ_max)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "max_vel_ned_m_s", _positive_vec("max_vel_ned_m_s", self.max_vel_ned_m_s))
@@ -85,7 +86,7 @@ class MotionLimits:
         tol = self.e_max_m * 0.5 if self.path_tolerance_m is None else _positive("path_tolerance_m",
                                                                                    self.path_tolerance_m)
         object.__setattr__(self, "path_tolerance_m", tol)
-        for k in ("max_speed_xy_m_s", "max_acc_xy_m_s2"):
+        for k in ("max_speed_xy_m_s", "max_acc_xy_m_s2", "yaw_e_max_rad"):
             if getattr(self, k) is not None:
                 object.__setattr__(self, k, _positive(k, getattr(self, k)))
 
@@ -111,7 +112,7 @@ class MotionLimits:
         vxy = s if self.max_speed_xy_m_s is None else min(s, self.max_speed_xy_m_s)
         return MotionLimits(v, self.max_acc_ned_m_s2, self.max_jerk_ned_m_s3, self.yaw_max_rate_rad_s,
                             self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, self.e_max_m,
-                            self.path_tolerance_m, self.profile_name, vxy, self.max_acc_xy_m_s2)
+                            self.path_tolerance_m, self.profile_name, vxy, self.max_acc_xy_m_s2, self.yaw_e_max_rad)
 
     def horizontal_norm_caps(self) -> tuple[float, float]:
         """(speed, acceleration) bounds on the horizontal norm (inf where none is set)."""

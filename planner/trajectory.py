@@ -175,7 +175,7 @@ def brake_limits(state: TrajectoryState, limits: MotionLimits) -> MotionLimits:
         acc[0], acc[1] = min(acc[0], axy / math.sqrt(2)), min(acc[1], axy / math.sqrt(2))
     return MotionLimits(limits.max_vel_ned_m_s, tuple(acc), limits.max_jerk_ned_m_s3, limits.yaw_max_rate_rad_s,
                         limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3, limits.e_max_m,
-                        limits.path_tolerance_m, limits.profile_name)
+                        limits.path_tolerance_m, limits.profile_name, yaw_e_max_rad=limits.yaw_e_max_rad)
 
 
 def ruckig_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> RuckigSegment:

@@ -143,3 +143,14 @@ def test_append_extends_the_running_flight_without_changing_it():
     res, samples, _ = fly(ex)
     assert res.status is PrimitiveStatus.SUCCEEDED
     assert np.allclose(samples[-1].pos_ned_m, (2, 2, -2))
+
+
+def test_yaw_error_beyond_the_tables_yaw_bound_fails():
+    ex = make()
+    assert ex.gen.limits.yaw_e_max_rad == 0.1          # the table's Δθ_max
+    t, out = 0.0, None
+    while out is None or out.result is None:
+        t += CFG.dt_s
+        out = ex.step(t, ex.gen.state.pos_ned_m, measured_yaw_rad=0.5)   # vehicle turned away
+    assert out.result.status is PrimitiveStatus.TRACKING_ERROR and "yaw error" in out.result.message
+    assert out.result.max_yaw_error_rad == pytest.approx(0.5)
