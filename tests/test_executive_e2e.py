@@ -148,6 +148,12 @@ tasks:
         st = query_json(session, "asv/asv1/cmd/executive", {}, timeout_s=20)
         assert st["accepted"] and st["paused"] is True
         assert [g["status"] for g in st["goals"]][:2] == ["done", "active"]
+        # what an operator sees: asv op status shows the executive's goals and stacks
+        op = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", ep, "--vehicle-id", "asv1", "status",
+                             "--once", "--text"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=60)
+        assert op.returncode == 0, op.stdout + op.stderr
+        assert "executive: mission 'long_leg' running  PAUSED" in op.stdout, op.stdout
+        assert "out" in op.stdout and "MoveTo(pos=[-6, 14, -4])" in op.stdout, op.stdout
         # while paused the vehicle stays put (braked, then holding)
         time.sleep(2.0)
         t_mark = time.monotonic()

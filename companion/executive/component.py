@@ -203,3 +203,38 @@ def install_from_cli(app, args) -> ExecutiveComponent | None:
         world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")
     return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "supervisor",
                              mission=mission, mission_base_dir=Path(m).parent if m else None)
+
+
+# ---------------------------------------------------------------------------------------------- asv op status
+# companion/cli.py's ``asv op status`` adds the executive's section through these two functions.
+
+
+def executive_status(session, prefix: str, rep: dict, timeout_s: float = 3.0) -> dict:
+    """``rep`` with an ``executive`` entry (goals, intention stacks, beliefs) when an executive answers."""
+    from companion.zenoh_iface import query_json
+    try:
+        ex = query_json(session, f"{prefix}/cmd/executive", {}, timeout_s=timeout_s)
+    except Exception:
+        return rep
+    if isinstance(ex, dict) and ex.get("accepted"):
+        rep = dict(rep)
+        rep["executive"] = {k: v for k, v in ex.items() if k not in ("accepted", "reason")}
+    return rep
+
+
+def executive_text(ex: dict | None) -> str:
+    """The executive's part of the status text: mission, mode, then one line per goal with its stack."""
+    if not ex:
+        return ""
+    lines = [f"\n  executive: mission {ex.get('mission')!r} {ex.get('mission_status')}"
+             + ("  PAUSED" if ex.get("paused") else "") + f"  control={ex.get('control')}"
+             + (f"  ({ex.get('reason')})" if ex.get("reason") else "")]
+    for g in ex.get("goals", []):
+        stack = " > ".join(g.get("stack", []))
+        lines.append(f"    [{g.get('id')}] {g.get('label'):<22} {g.get('status'):<9} {stack}"
+                     + (f"  ({g.get('reason')})" if g.get("reason") else ""))
+    b = ex.get("beliefs") or {}
+    if b:
+        lines.append(f"    beliefs: airborne={b.get('airborne')} mode={b.get('mode')} "
+                     f"battery={b.get('battery_remaining')} last_failure={b.get('last_failure') or '-'}")
+    return "\n".join(lines)
