@@ -289,6 +289,8 @@ def op_main(argv: list[str]) -> int:
             if args.once:
                 time.sleep(0.3)       # let the session reach its peer
                 rep = query_json(session, f"{prefix}/status", timeout_s=args.timeout)
+                from companion.executive.component import executive_status
+                rep = executive_status(session, prefix, rep)
                 if args.text:
                     print(_status_text(rep))
                 else:
@@ -332,7 +334,13 @@ def _status_text(rep: dict) -> str:
             f"landed={ln.get('landed_state')}\n"
             f"  NED m: {f(p.get('north_m'))} {f(p.get('east_m'))} {f(p.get('down_m'))}  yaw {f(p.get('yaw_rad'))} rad\n"
             f"  battery: {f(b.get('voltage_v'))} V {f(b.get('remaining'))}   link: ok={lk.get('ok')} "
-            f"hb_age={f(lk.get('heartbeat_age_s'))} s bad={lk.get('bad_packets')} offboard={lk.get('offboard')}")
+            f"hb_age={f(lk.get('heartbeat_age_s'))} s bad={lk.get('bad_packets')} offboard={lk.get('offboard')}"
+            + _executive_text(rep.get("executive") or rep.get("intentions")))
+
+
+def _executive_text(ex) -> str:
+    from companion.executive.component import executive_text
+    return executive_text(ex)
 
 
 def _live_status(session, prefix: str) -> int:
@@ -355,7 +363,8 @@ def _live_status(session, prefix: str) -> int:
         except ValueError:
             pass
 
-    subs = [session.declare_subscriber(f"{prefix}/telemetry/*", on_tel), session.declare_subscriber(f"{prefix}/events", on_ev)]
+    subs = [session.declare_subscriber(f"{prefix}/telemetry/*", on_tel), session.declare_subscriber(f"{prefix}/events", on_ev),
+            session.declare_subscriber(f"{prefix}/executive/intentions", on_tel)]
     try:
         while True:
             rep = {"accepted": bool(latest), "reason": "no telemetry yet", "vehicle_id": prefix.split("/")[1], **latest}
