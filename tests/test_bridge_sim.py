@@ -158,7 +158,7 @@ def test_link_loss_reported_then_reconnected_and_flight_carries_on(tmp_path):
         s = await System.connect(f"udpin://127.0.0.1:{bridge_port}", clock=ScaledClock(SPEED), timeout_s=30,
                                  link_timeout_s=1.0, on_event=events.append)
         try:
-            await _hover(s)
+            await _hover(s, 1.5)
             await s.action.hold()
             await s.wait_for(lambda st: st.mode == "AUTO.LOITER", 10)
             proxy.cut = True
@@ -184,30 +184,18 @@ def test_link_loss_reported_then_reconnected_and_flight_carries_on(tmp_path):
 
 
 @pytest.mark.scenario
-def test_vehicle_refusals_are_typed(tmp_path):
-    async def main(sim):
-        s = await System.connect(sim.api_url, clock=ScaledClock(SPEED), timeout_s=30)
-        try:
-            await s.wait_for(lambda st: st.position_ned_m is not None, 30)
-            # OFFBOARD without a setpoint stream: PX4 refuses the mode change
-            with pytest.raises(CommandError) as ei:
-                await s.action.set_mode("OFFBOARD")
-            assert ei.value.result_name in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
-            assert s.state.mode != "OFFBOARD" and not s.state.armed
-        finally:
-            await s.close()
-
-    with start_sim(tmp_path, speed=SPEED, extra_args=("--vehicle", "kinematic")) as sim:
-        run(main(sim))
-
-
-@pytest.mark.scenario
-def test_params_and_mission_against_sim(tmp_path):
+def test_refusals_params_and_mission_against_sim(tmp_path):
     from mavlink_bridge import MissionItem, ParamError
 
     async def main(sim):
         s = await System.connect(sim.api_url, clock=ScaledClock(SPEED), timeout_s=30)
         try:
+            await s.wait_for(lambda st: st.position_ned_m is not None, 30)
+            # OFFBOARD without a setpoint stream: PX4 refuses the mode change, typed
+            with pytest.raises(CommandError) as ei:
+                await s.action.set_mode("OFFBOARD")
+            assert ei.value.result_name in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
+            assert s.state.mode != "OFFBOARD" and not s.state.armed
             assert await s.params.get("SYS_AUTOSTART") == 4001                  # INT32, PX4 bytewise
             assert await s.params.set("COM_OBL_RC_ACT", 1) == 1
             assert await s.params.get("COM_OBL_RC_ACT") == 1

@@ -66,8 +66,8 @@ def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
                 assert tel["link"]["ok"] is True and tel["link"]["offboard"] != "streaming"
 
                 # take off again and stop the daemon in flight: the configured safe ending (land) happens
-                assert op(cp, "takeoff", "3")["accepted"] is True
-                wait_until(lambda: (tel.get("pose", {}).get("down_m") or 0) < -2.6, 60, "second takeoff")
+                assert op(cp, "takeoff", "1.5")["accepted"] is True
+                wait_until(lambda: (tel.get("pose", {}).get("down_m") or 0) < -1.2, 60, "second takeoff")
             gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{sim.gcs_port}", source_system=250)
             try:
                 assert cp.stop() == 0
