@@ -184,6 +184,17 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
             out = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", cp.zenoh_endpoint, "--vehicle-id",
                                   cp.vehicle_id, "goto", "1", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
             assert out.returncode == 2          # usage error: DOWN missing
+            screen_path = tmp_path / "live.txt"
+            with open(screen_path, "w") as screen_f:
+                live = subprocess.Popen([sys.executable, "-m", "asv", "op", "--connect", cp.zenoh_endpoint,
+                                         "--vehicle-id", cp.vehicle_id, "status"], cwd=ROOT, stdout=screen_f,
+                                        stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                try:
+                    wait_until(lambda: "armed=True" in screen_path.read_text(), 30, "live status view")
+                finally:
+                    live.send_signal(signal.SIGINT)
+                    live.wait(30)
+            assert live.returncode == 0 and "mode=AUTO.LOITER" in screen_path.read_text()
             assert cp.stop() == 0
         log = cp.stderr_text()
         assert '"msg": "exit"' in log
