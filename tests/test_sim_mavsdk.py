@@ -104,6 +104,10 @@ def test_mavsdk_flies_it_like_px4(tmp_path):
             await d.action.arm()
             assert await _until(d.tel.armed, 5, "armed")
             await d.action.takeoff()
+            await d.wait_mode(FlightMode.TAKEOFF, 5)
+            async def taking_off():
+                return await d.tel.landed_state() in (LandedState.TAKING_OFF, LandedState.IN_AIR)
+            await _until(taking_off, 10, "taking off")
             async def in_air():
                 return await d.tel.in_air()
             await _until(in_air, 20, "in air")
@@ -200,6 +204,7 @@ def test_mavsdk_mission_upload_download_fly(tmp_path):
             q = await d.pos()
             assert math.dist((q.north_m, q.east_m, q.down_m), (0.0, 1.5, -1.5 - 0.15)) < 0.6
             await d.action.land()
+            await d.wait_mode(FlightMode.LAND, 5)
             async def disarmed():
                 return not await d.tel.armed()
             await _until(disarmed, 60, "landed and disarmed")
