@@ -216,16 +216,19 @@ class MacroExpander:
         return self._finish(wps, dropped, shifted, ok=bool(wps))
 
     # ---- Inspect -----------------------------------------------------------------------------------------
-    def inspect(self, target_ned_m, *, distance_m: float, normal_ned=None, offsets_deg=(0, 30, -30, 60, -60, 90, -90),
-                elevations_deg=(0, 20, -20)) -> Expansion:
-        """Viewpoints at ``distance_m`` from the target facing it, ranked: along the normal first (or from
-        the current side if none), then turned in azimuth and elevation; the first feasible is the
-        waypoint, the other feasible ones are the alternatives."""
+    def inspect(self, target_ned_m, *, distance_m: float, normal_ned=None, from_ned_m=None,
+                offsets_deg=(0, 30, -30, 60, -60, 90, -90), elevations_deg=(0, 20, -20)) -> Expansion:
+        """Viewpoints at ``distance_m`` from the target facing it, ranked: along the normal first (else
+        from the side of ``from_ned_m``, e.g. the vehicle, else from the north), then turned in azimuth and
+        elevation; the first feasible is the waypoint, the other feasible ones are the alternatives."""
         t = np.asarray(target_ned_m, dtype=float).reshape(3)
         if not np.all(np.isfinite(t)) or not (isinstance(distance_m, (int, float)) and math.isfinite(distance_m)
                                                and distance_m > 0):
             return Expansion(ok=False, waypoints=(), message="Inspect: need a finite target and distance > 0")
-        if normal_ned is None:
+        if normal_ned is None and from_ned_m is not None and np.all(np.isfinite(np.asarray(from_ned_m, float))):
+            fr = np.asarray(from_ned_m, dtype=float).reshape(3)
+            base = math.atan2(fr[1] - t[1], fr[0] - t[0])
+        elif normal_ned is None:
             base = 0.0
         else:
             nn = np.asarray(normal_ned, dtype=float)

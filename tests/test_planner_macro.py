@@ -99,6 +99,9 @@ def test_inspect_valve_panel_and_alternative_when_first_viewpoint_blocked():
     v = e.waypoints[0]
     assert v.pos_ned_m == pytest.approx((panel.center_ned_m[0] - 1.5, 4.0, -2.0))
     assert abs(wrap_pi(v.yaw_rad)) < 1e-9 and e.alternatives
+    # without a normal, from the vehicle's side
+    e_side = ex.inspect(panel.center_ned_m, distance_m=1.5, from_ned_m=(10.0, 4.0, -2.0))
+    assert e_side.ok and e_side.waypoints[0].north_m == pytest.approx(panel.center_ned_m[0] - 1.5)
     blocker = WorldObject("scaffold", "box", (18.2, 4.0, -2.0), (0.6, 0.6, 4.0))
     w2 = replace(PLANT, objects=PLANT.objects + (blocker,))
     ex2, m2 = expander(w2)
