@@ -435,6 +435,17 @@ class Commander:
         self._hold_yaw = self._leg_yaw
         return ACCEPTED
 
+    def set_home(self, home_ned_m: tuple | None) -> Reply:
+        """DO_SET_HOME: the current position (None) or a point inside the world."""
+        h = self._pos() if home_ned_m is None else tuple(float(c) for c in home_ned_m)
+        lo, hi = self.world.bounds_min_ned_m, self.world.bounds_max_ned_m
+        if not all(lo[i] <= h[i] <= hi[i] + 0.5 for i in range(3)):
+            return Reply(RESULT_DENIED, "home outside the world")
+        self.home_ned_m = h
+        self.home_set = True
+        self._say("Home position set")
+        return ACCEPTED
+
     def change_speed(self, speed_type: int, speed_m_s: float) -> Reply:
         if not math.isfinite(speed_m_s):
             return Reply(RESULT_DENIED, "speed is not finite")

@@ -30,10 +30,12 @@ MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_HOME = 179
 MAV_CMD_DO_REPOSITION = 192
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_GET_HOME_POSITION = 410
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -204,6 +206,17 @@ class CommandHandler:
             if not _is_num(p[0]) or not _is_num(p[1]):
                 return Reply(RESULT_DENIED, "speed params are not numbers")
             return c.change_speed(int(p[0]), float(p[1]))
+        if cmd == MAV_CMD_DO_SET_HOME:
+            if _is_num(p[0]) and p[0] == 1:
+                return c.set_home(None)
+            t = self._target_ned(req)
+            if isinstance(t, Reply):
+                return t
+            if any(math.isnan(v) for v in t):
+                return Reply(RESULT_DENIED, "home needs latitude, longitude and altitude")
+            return c.set_home(t)
+        if cmd == MAV_CMD_GET_HOME_POSITION:
+            return self.request_message(242, req)
         if cmd == MAV_CMD_MISSION_START:
             if _is_num(p[0]) and p[0] > 0:
                 if not c.set_mission_current(int(p[0])):

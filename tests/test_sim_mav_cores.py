@@ -468,3 +468,17 @@ def test_mission_waypoint_yaw_is_in_degrees():
     lp.c.arm()
     lp.run(20.0)
     assert lp.vehicle.state.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
+
+
+def test_set_home_and_rtl_goes_there():
+    lp = Loop(RTL_RETURN_ALT=3.0, MPC_XY_VEL_MAX=2.0)
+    lp.run(0.2)
+    lp.c.arm()
+    lp.c.takeoff(2.0)
+    lp.run(6.0)
+    assert lp.c.set_home((2.0, 1.0, 0.0)) == ACCEPTED
+    assert lp.c.set_home((500.0, 0.0, 0.0)).result == 2
+    assert lp.c.rtl() == ACCEPTED
+    lp.run(40.0)
+    p = lp.vehicle.state.pos_ned_m
+    assert math.hypot(p[0] - 2.0, p[1] - 1.0) < 0.6 and not lp.c.armed

@@ -49,6 +49,9 @@ def test_looks_like_px4_on_the_wire(tmp_path):
         assert c.command(CMD_REQUEST_MESSAGE, 242) == ACCEPTED          # MAVSDK keeps asking for home
         home = c.wait("HOME_POSITION", timeout_s=5)
         assert home.latitude == pytest.approx(PLANT.origin.lat_deg * 1e7, abs=20)
+        assert c.command(179, 1) == ACCEPTED                       # DO_SET_HOME here
+        assert c.command(410) == ACCEPTED                          # GET_HOME_POSITION (older clients)
+        c.wait("HOME_POSITION", timeout_s=5)
         ds = c.wait("DISTANCE_SENSOR")
         assert ds.orientation == 0 and ds.max_distance > ds.min_distance
         c.wait("GPS_RAW_INT", lambda m: m.fix_type >= 3)
