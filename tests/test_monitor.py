@@ -183,3 +183,23 @@ def test_path_monitor_component_reports_a_new_obstacle_under_a_manual_clock():
 
     seen = asyncio.run(main())
     assert seen and seen[0].action is MonitorAction.REPLAN
+
+
+URGENCY = {MonitorAction.CONTINUE: 0, MonitorAction.REPLAN: 1, MonitorAction.ESCAPE: 2, MonitorAction.BRAKE: 3}
+
+
+def test_faster_or_closer_is_never_less_urgent():
+    """Property over a grid of positions and speeds: speeding up, or being nearer the obstacle, never
+    turns a more urgent decision into a less urgent one."""
+    m = sdf(WITH_CRATE)
+    speeds = [0.05, 0.2, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0]
+    norths = [0.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 9.5, 10.0, 10.5]
+    table = {(x, v): URGENCY[assess(PATH, State((x, 0.0, -3.0), (v, 0.0, 0.0)), m, LIMITS, CFG).action]
+             for x in norths for v in speeds}
+    for x in norths:
+        row = [table[(x, v)] for v in speeds]
+        assert row == sorted(row), (x, row)
+    for v in speeds:
+        col = [table[(x, v)] for x in norths]
+        assert col == sorted(col), (v, col)
+    assert set(table.values()) >= {1, 2, 3}
