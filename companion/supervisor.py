@@ -13,7 +13,9 @@ Produces: offboard setpoints (position, velocity and acceleration feed-forward, 
 the clock; ``Progress`` reports; one ``PrimitiveResult`` (``PrimitiveStatus`` enum) per primitive.
 
 Structure: a pure, synchronous core (``Execution.step(now_s, measured) -> StepOutput``: reference
-sample, tracking error against the profile's e_max, success / failure) and a thin asyncio shell
+sample, tracking error against the profile's e_max — and yaw error against the table's Δθ_max —
+compared with the reference of the instant the measurement was taken, success / failure) and a thin
+asyncio shell
 (``PrimitiveSupervisor``) whose one loop is the only setpoint producer: it steps the running execution,
 or holds the last reference between primitives, so the bridge's dead-man never trips while the
 companion is healthy and the reference never jumps from one primitive to the next.  Any cycle may be

@@ -24,6 +24,11 @@ How (the seed's "Motion Planning": smooth to acceleration, bounded, online and i
 - Brake: ruckig velocity control to zero velocity and acceleration (the fastest stop within the limits),
   with an analytic bound (``brake_bound``).
 - Durations are multiples of ``dt_s`` (ruckig's discrete durations), so segment ends fall on samples.
+- Horizontal norms (PX4 limits horizontal speed and acceleration as norms: ``MotionLimits.max_speed_xy_m_s``
+  / ``max_acc_xy_m_s2``): exact on straight legs from rest (limits proportional to the displacement),
+  on arcs and brakes; corners are checked on the control grid.  A replan, append or limit change from a
+  moving, accelerating state keeps the per-axis limits exactly and the norms within sqrt(2) during the
+  jerk-limited transient.
 
 The quintic-polynomial alternative of the seed lives in ``planner.polynomial`` with the same generator
 (``TrajectoryGenerator(..., engine="quintic")``); ``asv bench motion`` compares the two.

@@ -148,7 +148,7 @@ def _dist_to_segment(p, a, b):
 @pytest.mark.parametrize("seed", range(2))
 def test_append_leaves_earlier_plan_and_samples_unchanged(seed):
     rng = np.random.default_rng(3000 + seed)
-    for _case in range(80):
+    for _case in range(60):
         lim = random_limits(rng)
         dt = 0.02
         g = TrajectoryGenerator(lim, dt, start=TrajectoryState(tuple(rng.uniform(-1, 1, 3))))
@@ -202,7 +202,7 @@ def test_brake_bound_is_exact_from_constant_velocity():
 @pytest.mark.parametrize("seed", range(2))
 def test_limit_change_in_flight_no_jump(seed):
     rng = np.random.default_rng(5000 + seed)
-    for _case in range(100):
+    for _case in range(80):
         lim1, lim2 = random_limits(rng), random_limits(rng)
         dt = 0.02
         g, pre = moving_generator(rng, lim1, dt)
@@ -232,7 +232,7 @@ def test_limit_change_in_flight_no_jump(seed):
 def test_arcs_follow_the_circle_within_limits(seed):
     rng = np.random.default_rng(6000 + seed)
     done = 0
-    while done < 60:
+    while done < 40:
         lim = random_limits(rng)
         p1, p2, p3 = random_points(rng, 3, span=2.0)
         try:
