@@ -63,7 +63,8 @@ class ExecutiveComponent:
         from companion.executive.executor import ObservedWorldMap
         self.plan_map = ObservedWorldMap(world, occupancy) if occupancy is not None else None
         self.executor = MotionExecutor(self.flight, world, state_source=lambda: app.system.state,
-                                       map_source=self.plan_map.current if self.plan_map is not None else None)
+                                       map_source=self.plan_map.current if self.plan_map is not None else None,
+                                       on_event=self._executor_event, clock=app.clock)
         extra = None
         if occupancy is not None:
             def extra() -> dict:
@@ -119,6 +120,11 @@ class ExecutiveComponent:
                      ("resume_goal", "resume a suspended goal")):
             op.register(v, goal(v), (Arg("goal_id", int, min=1, doc="goal id (asv op call executive)"),), doc=d)
         op.register("executive", status, (), doc="beliefs, goals and intention stacks")
+
+    def _executor_event(self, kind: str, **detail) -> None:
+        """The executor's own events (replans) on the companion's bus: events.jsonl and zenoh."""
+        from companion.bus import Event
+        self.app.bus.publish(Event(kind, self.app.clock.now_s(), "executive", detail))
 
     def _on_notify(self, n) -> None:
         if self._user_notify is not None:

@@ -69,20 +69,24 @@ class ObservedWorldMap:
     file).  ``current()`` gives a ``planner.worldmap.SdfMap`` (cached per map version): exact and fast for
     the planner's clearance grid, where planning on the dense voxel map itself took tens of seconds."""
 
-    def __init__(self, world: World, occupancy, *, explained_m: float = 0.6):
+    def __init__(self, world: World, occupancy, *, explained_m: float = 0.6, min_rebuild_s: float = 1.0):
         self.world = world.known_only()
         self.occupancy = occupancy
         self.explained_m = explained_m
+        self.min_rebuild_s = min_rebuild_s      # wall seconds between rebuilds (the mapper updates often)
         self._cache = None
         self._key = None
+        self._built_at = -1e9
         self.extra_cells = 0
 
     def current(self):
         from planner.worldmap import SdfMap
         from scipy.spatial import cKDTree
+        import time
         ver = getattr(self.occupancy, "version", None)
-        if self._cache is not None and ver == self._key:
+        if self._cache is not None and (ver == self._key or time.monotonic() - self._built_at < self.min_rebuild_s):
             return self._cache
+        self._built_at = time.monotonic()
         w = self.world
         pts = np.asarray(self.occupancy.occupied_centers_ned_m(), dtype=float).reshape(-1, 3)
         if len(pts):
@@ -106,7 +110,8 @@ class ObservedWorldMap:
 class MotionExecutor:
     def __init__(self, flight: Flight, world: World, *, state_source: Callable[[], Any],
                  map_source: Callable[[], Any] | None = None, planner_config=None, seed: int = 1,
-                 planner_timeout_s: float = 3.0, approach_lead_m: float = 1.5):
+                 planner_timeout_s: float = 3.0, approach_lead_m: float = 1.5, monitor_period_s: float = 0.5,
+                 max_replans: int = 3, on_event: Callable[..., None] | None = None, clock=None):
         from planner.config import PlannerConfig
         self.flight = flight
         self.world = world.known_only()
@@ -119,6 +124,12 @@ class MotionExecutor:
         self.planned_paths: list[tuple[str, list]] = []
         self.plan_stats: list[dict] = []
         self._prior = None
+        self.monitor_period_s = monitor_period_s
+        self.clock = clock
+        self.max_replans = max_replans
+        self.on_event = on_event or (lambda kind, **detail: None)
+        self.replans = 0
+        self.monitor_decisions: list[dict] = []
 
     # ---------------------------------------------------------------- helpers
 
@@ -156,13 +167,17 @@ class MotionExecutor:
         goal = np.asarray(goal_xyz, dtype=float)
         if np.linalg.norm(goal - p) < 0.15:
             return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], "", ()
-        planner = RefineRRT(self._map(), self._config(constraints))
         stop = threading.Event()
         budget = float(constraints.get("planner_timeout_s", self.planner_timeout_s))
         self.seed += 1
+        seed, cfg = self.seed, self._config(constraints)
+
+        def work():           # the map snapshot and the search both run off the event loop
+            planner = RefineRRT(self._map(), cfg)
+            return planner.plan(Pose4D(*p, yaw), Pose4D(*goal, goal_yaw), threshold=0.0, timeout_s=budget,
+                                stop=stop.is_set, seed=seed)
         try:
-            res = await asyncio.to_thread(planner.plan, Pose4D(*p, yaw), Pose4D(*goal, goal_yaw), threshold=0.0,
-                                          timeout_s=budget, stop=stop.is_set, seed=self.seed)
+            res = await asyncio.to_thread(work)
         except asyncio.CancelledError:
             stop.set()
             raise
@@ -175,10 +190,112 @@ class MotionExecutor:
         return (path[1:] if len(path) > 1 else path), "", tuple(res.segments)
 
     async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> Outcome:
-        path, why, segments = await self._plan(goal_xyz, goal_yaw, constraints, label)
-        if path is None:
-            return Outcome(False, why)
-        return await self.flight.fly_path(path, constraints, segments)
+        """Plan, fly under the path monitor; when the monitor stops the flight for a new obstacle, plan
+        again from where the vehicle stopped (at most ``max_replans`` times)."""
+        out = Outcome(False, "no_path")
+        for attempt in range(self.max_replans + 1):
+            path, why, segments = await self._plan(goal_xyz, goal_yaw, constraints,
+                                                   label if attempt == 0 else f"{label} (replan {attempt})")
+            if path is None:
+                return Outcome(False, why)
+            out = await self._fly_monitored(path, constraints, segments, (goal_xyz, goal_yaw))
+            if out.ok or not out.reason.startswith("obstacle"):
+                return out
+            self.replans += 1
+            self.on_event("replan", label=label, reason=out.reason, attempt=attempt + 1, strategy="brake_replan")
+        return out
+
+    async def _fly_monitored(self, path: list, cons: dict, segments, goal) -> Outcome:
+        """``fly_path`` with the seed's path monitor alongside (companion.monitor.assess, time to
+        collision): Replan → Algorithm 3 from a deviation waypoint, flown on without stopping when the
+        flight supports it; Escape → brake, retreat, report; Brake → brake, report."""
+        try:
+            from companion.monitor import MonitorAction, MonitorLimits, assess
+        except ImportError:
+            return await self.flight.fly_path(path, cons, segments)
+        from planner.types import Pose4D
+        p0, yaw0 = self._pose()
+        poses = [Pose4D(*p0, yaw0)] + [Pose4D(*q[:4]) for q in path]
+        need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
+        limits = MonitorLimits(max_decel_m_s2=1.5, min_clearance_m=max(0.2, 0.5 * need), max_deviation_m=2.0,
+                               check_step_m=0.1)
+        fly = asyncio.ensure_future(self.flight.fly_path(path, cons, segments))
+        stop_reason = ""
+        try:
+            while not fly.done():
+                if self.clock is not None:
+                    tick = asyncio.ensure_future(self.clock.sleep(self.monitor_period_s))
+                    await asyncio.wait({fly, tick}, return_when=asyncio.FIRST_COMPLETED)
+                    tick.cancel()
+                else:
+                    await asyncio.wait({fly}, timeout=self.monitor_period_s)
+                if fly.done():
+                    break
+                st = self.state_source()
+                if getattr(st, "position_ned_m", None) is None or getattr(st, "velocity_ned_m_s", None) is None:
+                    continue
+                cfg = self._config(cons)
+                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
+                if d.action is MonitorAction.CONTINUE:
+                    continue
+                self.monitor_decisions.append({"action": d.action.value, "reason": d.reason})
+                if d.action is MonitorAction.REPLAN and d.collision_ned_m is None:
+                    continue          # off the path but nothing in the way: the supervisor copes with tracking
+                if d.action is MonitorAction.REPLAN and hasattr(self.flight, "replan_path"):
+                    new = await self._replan(poses, st, d, cons, goal)
+                    if new is not None:
+                        poses = new
+                        self.replans += 1
+                        self.on_event("replan", reason=d.reason, strategy="algorithm3_in_flight",
+                                      waypoints=len(new))
+                        continue
+                stop_reason = f"obstacle: {d.action.value}: {d.reason}"
+                await self.flight.hold("monitor")
+                if d.action is MonitorAction.ESCAPE and d.escape_waypoints:
+                    await asyncio.wait({fly}, timeout=5.0)
+                    await self.flight.fly_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad)
+                                                for q in d.escape_waypoints], cons, None)
+                break
+        finally:
+            if not fly.done() and stop_reason:
+                await asyncio.wait({fly}, timeout=10.0)
+            if not fly.done():
+                if stop_reason:
+                    fly.cancel()
+        if stop_reason:
+            if fly.done() and not fly.cancelled():
+                fly.exception()       # consume it
+            return Outcome(False, stop_reason)
+        return fly.result()
+
+    async def _replan(self, poses, st, d, cons, goal):
+        """Algorithm 3 (planner.replan.replan) from the vehicle's position; the new path or None."""
+        from planner.replan import replan
+        from planner.rrt import RefineRRT
+        from planner.types import PlanStatus, Pose4D
+        p = np.asarray(st.position_ned_m, dtype=float)
+        v = np.asarray(st.velocity_ned_m_s, dtype=float)
+        here = Pose4D(*p, float(getattr(st, "yaw_rad", 0.0) or 0.0))
+        q_goal = Pose4D(*np.asarray(goal[0], dtype=float), float(goal[1]))
+        self.seed += 1
+        seed, cfg = self.seed, self._config(cons)
+
+        def work():
+            planner = RefineRRT(self._map(), cfg)
+            return replan(planner, q_goal, poses, d.collision_ned_m, d.t_c_s, q_c=here,
+                          speed_m_s=float(np.linalg.norm(v)), brake_distance_m=d.brake_distance_m, seed=seed)
+        try:
+            res = await asyncio.to_thread(work)
+        except Exception:
+            return None
+        if res.status is not PlanStatus.SOLVED or not res.path:
+            return None
+        try:
+            await self.flight.replan_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path])
+        except Exception:
+            return None
+        self.planned_paths.append(("replan", [q.pos_ned_m for q in res.path]))
+        return [here] + list(res.path)
 
     # ---------------------------------------------------------------- primitives
 
@@ -239,7 +356,8 @@ class MotionExecutor:
                            float(args.get("spacing_m") or 1.5), margin_m=float(args.get("margin_m") or 1.0),
                            rows=int(args["rows"]) if args.get("rows") else None,
                            max_alt_m=-float(self.world.bounds_min_ned_m[2]) - 0.5)
-        clear = self._map().clearance_m(np.asarray([r[:3] for r in rows]))
+        pts = np.asarray([r[:3] for r in rows])
+        clear = await asyncio.to_thread(lambda: self._map().clearance_m(pts))
         need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
         if float(np.min(clear)) < need:
             return Outcome(False, f"scan_blocked: a scan row point has clearance {float(np.min(clear)):.2f} m")
@@ -262,7 +380,7 @@ class MotionExecutor:
         ang = np.linspace(0, 2 * math.pi, 90, endpoint=False)
         ring = np.stack([c[0] + r * np.cos(ang), c[1] + r * np.sin(ang), np.full_like(ang, down)], axis=1)
         need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
-        clear = self._map().clearance_m(ring)
+        clear = await asyncio.to_thread(lambda: self._map().clearance_m(ring))
         if float(np.min(clear)) < need:
             return Outcome(False, f"circle_blocked: radius {r:g} m comes within {float(np.min(clear)):.2f} m "
                                   f"of an obstacle")

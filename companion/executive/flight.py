@@ -399,6 +399,11 @@ class SupervisorFlight:
     async def brake(self) -> Outcome:
         return self._outcome(await self.sup.brake())
 
+    async def replan_path(self, poses) -> None:
+        """Fly ``poses`` instead of the running path, from the current reference (no stop, no jump)."""
+        from planner.motion_types import Waypoint
+        self.sup.replan([Waypoint(tuple(q[:3]), (q[3] if len(q) > 3 else None)) for q in poses])
+
     async def hold(self, reason: str) -> None:
         if self.sup.running is not None:
             self.sup.preempt_operator()
