@@ -280,3 +280,32 @@ def test_random_failures_always_settle(seed):
             running.pop(a.data["action"], None)
         elif isinstance(a, Cancel):
             running.pop(a.action_id, None)
+
+
+def test_beliefs_from_the_bridge_state_know_when_the_vehicle_flies():
+    from companion.executive.beliefs import from_vehicle_state
+    from mavlink_bridge.types import LandedState
+
+    class S:
+        def __init__(self, landed, armed, down):
+            self.landed_state, self.armed, self.position_ned_m = landed, armed, (1.23, 4.56, down)
+            self.mode, self.yaw_rad, self.link_ok, self.battery = "OFFBOARD", 0.5, True, None
+
+    for ls in (LandedState.TAKING_OFF, LandedState.IN_AIR, LandedState.LANDING):
+        b = from_vehicle_state(S(ls, True, -2.7))
+        assert b["airborne"] is True and b["landed"] is False, ls
+    b = from_vehicle_state(S(LandedState.ON_GROUND, False, 0.0))
+    assert b["airborne"] is False and b["landed"] is True
+    b = from_vehicle_state(S(LandedState.UNKNOWN, True, -3.0))      # no landed state: height decides
+    assert b["airborne"] is True and b["position_ned_m"] == [1.2, 4.6, -3.0] and b["altitude_m"] == 3.0
+
+
+def test_operator_status_text_shows_goals_and_stacks():
+    from companion.executive.component import executive_text
+    from companion.executive.intentions import summary
+    d = Driver(beliefs=initial_beliefs().updated({"airborne": True, "landed": False}))
+    d.send(PostGoal("Inspect", {"object": "valve_panel", "viewpoints": [[17.5, 4.0, -2.0]]}, label="panel"))
+    d.send(OperatorCommand("pause"))
+    text = executive_text(summary(d.base))
+    assert "PAUSED" in text and "panel" in text and "active" in text
+    assert "Inspect(object=valve_panel" in text and "MoveTo(pos=[17.5, 4, -2]" in text
