@@ -13,8 +13,9 @@ Behaviour follows PX4 v1.14 (commander, navigator, offboard failsafe) as measure
 ../shared/FACTS.md: NAV_TAKEOFF with NaN altitude uses MIS_TAKEOFF_ALT and ends in AUTO.LOITER;
 OFFBOARD needs the setpoint stream to be present first (a setpoint younger than COM_OF_LOSS_T);
 losing it for COM_OF_LOSS_T triggers COM_OBL_RC_ACT; after landing in OFFBOARD the vehicle stays in
-OFFBOARD and refuses to arm until the mode changes.  This vehicle has no RC: MANUAL and ALTCTL hold
-altitude with zero horizontal velocity (centred sticks), POSCTL holds position.  After an automatic
+OFFBOARD and refuses to arm until the mode changes.  Manual modes take MANUAL_CONTROL (a GCS joystick) as
+sticks: velocity and yaw-rate demands in the heading frame; without fresh sticks (no RC), MANUAL and
+ALTCTL hold altitude with zero horizontal velocity (centred sticks) and POSCTL holds position.  After an automatic
 disarm on landing in AUTO.LAND / AUTO.RTL the mode becomes AUTO.LOITER so the vehicle can be armed again.
 """
 
@@ -59,6 +60,7 @@ GLOBAL_FRAMES = (FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAM
 RELATIVE_FRAMES = (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 FAILSAFE_MODES = {0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}
+MANUAL_TIMEOUT_S = 0.5     # sticks older than this count as released (centred)
 ARMABLE_MODES = ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION")
 
 
@@ -160,6 +162,10 @@ class Commander:
         self._last_cmd = FlightCommand(CommandKind.IDLE)
         self._battery_warned = 0
         self._mission_yaw: float | None = None
+        self._sticks: tuple[float, float, float, float] | None = None
+        self._sticks_t_s = -1e9
+        self._manual_hold_xy: tuple | None = None
+        self._manual_hold_z: float | None = None
 
     # ---- helpers --------------------------------------------------------------------------------------
     def _say(self, text: str, severity: int = SEV_INFO) -> None:
@@ -695,6 +701,8 @@ class Commander:
                 return FlightCommand(CommandKind.IDLE)
             return self._mission_update()
         # AUTO.LOITER, POSCTL, ALTCTL, MANUAL
+        if m in ("POSCTL", "ALTCTL", "MANUAL") and self._sticks_fresh():
+            return self._manual_update()
         if self._landed:
             return FlightCommand(CommandKind.IDLE)
         if self._leg is not None:
@@ -705,6 +713,55 @@ class Commander:
             return FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(NAN, NAN, hp[2]), vel_ned_m_s=(0.0, 0.0, NAN),
                                  yaw_rad=self._hold_yaw)
         return self._hold_cmd()
+
+    # ---- manual control (MANUAL_CONTROL: a joystick in QGC or MAVProxy) -------------------------------------
+    def manual_input(self, pitch: float, roll: float, throttle: float, yaw: float) -> None:
+        """Sticks, normalised: pitch/roll/yaw -1..1 (forward, right, clockwise), throttle 0..1 (0.5 centre)."""
+        self._sticks = (max(-1.0, min(1.0, pitch)), max(-1.0, min(1.0, roll)), max(0.0, min(1.0, throttle)),
+                        max(-1.0, min(1.0, yaw)))
+        self._sticks_t_s = self.t_s
+
+    def _sticks_fresh(self) -> bool:
+        return self._sticks is not None and self.t_s - self._sticks_t_s <= MANUAL_TIMEOUT_S
+
+    def _manual_update(self) -> FlightCommand:
+        """POSCTL (ALTCTL, MANUAL alike): sticks are velocity and yaw-rate demands in the heading frame;
+        centred sticks hold the position (POSCTL) or the altitude (ALTCTL, MANUAL)."""
+        pitch, roll, thr, yaw = self._sticks
+        db = 0.1
+
+        def shape(v):
+            return 0.0 if abs(v) < db else math.copysign((abs(v) - db) / (1 - db), v)
+
+        fwd, right, up, yr = shape(pitch), shape(roll), shape(2.0 * thr - 1.0), shape(yaw)
+        if self._landed and up <= 0.3:
+            return FlightCommand(CommandKind.IDLE)
+        vxy = self.params["MPC_XY_VEL_MAX"]
+        c, sn = math.cos(self._yaw()), math.sin(self._yaw())
+        vn, ve = (c * fwd - sn * right) * vxy, (sn * fwd + c * right) * vxy
+        vd = -up * (self.v_up() if up > 0 else self.v_down())
+        p = self._pos()
+        hold_xy = fwd == 0.0 and right == 0.0 and self.mode == "POSCTL"
+        hold_z = up == 0.0
+        if hold_xy and self._manual_hold_xy is None:
+            self._manual_hold_xy = self._stop_point()[:2]
+        if not hold_xy:
+            self._manual_hold_xy = None
+        if hold_z and self._manual_hold_z is None:
+            self._manual_hold_z = p[2]
+        if not hold_z:
+            self._manual_hold_z = None
+        if yr != 0.0:
+            self._hold_yaw = None
+        elif self._hold_yaw is None:
+            self._hold_yaw = self._yaw()
+        pos = (self._manual_hold_xy[0] if hold_xy else NAN, self._manual_hold_xy[1] if hold_xy else NAN,
+               self._manual_hold_z if hold_z else NAN)
+        vel = (0.0 if hold_xy else vn, 0.0 if hold_xy else ve, 0.0 if hold_z else vd)
+        self._hold_pos = (p[0], p[1], p[2])
+        return FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=pos, vel_ned_m_s=vel,
+                             yaw_rad=self._hold_yaw if yr == 0.0 else None,
+                             yaw_rate_rad_s=yr * math.radians(self.params["MPC_YAWRAUTO_MAX"]) if yr else None)
 
     def _wants_climb(self) -> bool:
         if self.mode in ("AUTO.TAKEOFF", "AUTO.MISSION"):

@@ -301,6 +301,12 @@ class MavlinkServer:
             reply = self.commander.request_mode(name) if name else Reply(RESULT_UNSUPPORTED)
             lk.send(lk.mav.command_ack_encode(176, reply.result, 0, 0, peer[0], peer[1]))   # as PX4: DO_SET_MODE
             return
+        if t == "MANUAL_CONTROL":
+            if m.target in (0, SYSID) and self.params.get_int("COM_RC_IN_MODE") != 4:
+                vals = (m.x, m.y, m.z, m.r)
+                if all(-1000 <= v <= 1000 for v in vals):
+                    self.commander.manual_input(m.x / 1000.0, m.y / 1000.0, m.z / 1000.0, m.r / 1000.0)
+            return
         if t == "PARAM_REQUEST_LIST":
             if self._for_us(m):
                 self.params_proto.on_request_list(lk)

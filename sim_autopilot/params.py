@@ -73,7 +73,8 @@ BASE_PARAMS: tuple[ParamDef, ...] = (
        "offboard loss action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold"),
     _p("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "s", "auto-disarm this long after landing (<0: never)"),
     _p("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 60.0, "s", "auto-disarm if no takeoff within this time (<0: never)"),
-    _p("COM_RC_IN_MODE", INT32, 4, 0, 4, "", "RC input (4: none; this vehicle flies without RC)"),
+    _p("COM_RC_IN_MODE", INT32, 1, 0, 4, "", "manual input: 1 MANUAL_CONTROL from a GCS joystick, 4 none "
+       "(ignored); the sim has no RC receiver"),
     _p("COM_ARM_WO_GPS", INT32, 0, 0, 1, "", "allow arming without GPS"),
     _p("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.5, 50.0, "m", "takeoff altitude above home"),
     _p("NAV_ACC_RAD", REAL32, 0.5, 0.05, 200.0, "m", "default waypoint acceptance radius"),

@@ -482,3 +482,28 @@ def test_set_home_and_rtl_goes_there():
     lp.run(40.0)
     p = lp.vehicle.state.pos_ned_m
     assert math.hypot(p[0] - 2.0, p[1] - 1.0) < 0.6 and not lp.c.armed
+
+
+def test_joystick_flies_posctl_and_centred_sticks_hold():
+    lp = Loop(MPC_XY_VEL_MAX=1.0)
+    lp.run(0.2)
+    assert lp.c.request_mode("POSCTL") == ACCEPTED
+    assert lp.c.arm() == ACCEPTED
+
+    def sticks(pitch=0.0, roll=0.0, thr=0.5, yaw=0.0):
+        return lambda loop: loop.c.manual_input(pitch, roll, thr, yaw)
+    lp.run(1.0, sticks())                                       # throttle centred: stays on the ground
+    assert lp.c.landed
+    lp.run(4.0, sticks(thr=1.0))                                # full up: takes off and climbs
+    assert lp.vehicle.state.pos_ned_m[2] < -1.0
+    lp.run(3.0, sticks(pitch=1.0))                              # full forward (heading north): ~MPC_XY_VEL_MAX
+    assert lp.vehicle.state.vel_ned_m_s[0] == pytest.approx(1.0, abs=0.1)
+    lp.run(3.0, sticks())                                       # centred: brakes and holds
+    p0 = lp.vehicle.state.pos_ned_m
+    lp.run(3.0, sticks())
+    assert math.dist(p0, lp.vehicle.state.pos_ned_m) < 0.05
+    lp.run(2.0)                                                 # sticks lost: holds too
+    assert math.dist(p0, lp.vehicle.state.pos_ned_m) < 0.1
+    lp.c.manual_input(5.0, -9.0, 3.0, 2.0)                      # out of range: clamped, never more
+    lp.run(2.0)
+    assert math.hypot(*lp.vehicle.state.vel_ned_m_s[:2]) <= 1.0 * math.sqrt(2) + 0.05
