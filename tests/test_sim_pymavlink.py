@@ -569,7 +569,7 @@ def test_signing_refuses_unsigned_commands(tmp_path):
 
 def test_gcs_joystick_manual_control_in_posctl(tmp_path):
     """QGroundControl's virtual joystick sends MANUAL_CONTROL on the GCS link; PX4 flies POSCTL with it."""
-    with start_sim(tmp_path, speed=3.0) as sim:
+    with start_sim(tmp_path, speed=5.0) as sim:
         g = MavClient(sim.gcs_port)
         assert g.set_mode("POSCTL") == ACCEPTED
         assert g.command(CMD_ARM, 1) == ACCEPTED
@@ -580,15 +580,15 @@ def test_gcs_joystick_manual_control_in_posctl(tmp_path):
                 g.mav.manual_control_send(1, x, y, z, r, 0)
                 g.pump()
                 time.sleep(0.05)
-        sticks(3.0, z=1000)                                   # throttle up: take off
+        sticks(2.0, z=1000)                                   # throttle up: take off
         assert g.latest("LOCAL_POSITION_NED").z < -0.5
         assert g.mode() == "POSCTL" and g.armed()
-        sticks(2.5, x=1000)                                   # forward (the vehicle faces north)
+        sticks(1.5, x=1000)                                   # forward (the vehicle faces north)
         p = g.latest("LOCAL_POSITION_NED")
         assert p.vx > 0.2 and p.x > 0.3
-        sticks(2.0)                                           # centred: brakes, holds
+        sticks(1.2)                                           # centred: brakes, holds
         p0 = g.latest("LOCAL_POSITION_NED")
-        sticks(1.5)
+        sticks(1.0)
         p1 = g.latest("LOCAL_POSITION_NED")
         assert math.dist((p0.x, p0.y, p0.z), (p1.x, p1.y, p1.z)) < 0.15
         g.close()
