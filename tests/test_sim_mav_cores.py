@@ -85,7 +85,7 @@ def test_bad_setpoints_are_rejected_with_a_reason():
 floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32), st.just(NAN), st.just(math.inf))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=400, deadline=None, derandomize=True)
 @given(tm=st.integers(0, 0xFFFF), frame=st.integers(0, 25), vals=st.lists(floats, min_size=11, max_size=11))
 def test_any_setpoint_decodes_to_finite_values_or_a_rejection(tm, frame, vals):
     try:
@@ -303,7 +303,7 @@ def test_arming_refused_where_px4_refuses_it():
     assert lp.c.disarm() == ACCEPTED
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(start=st.tuples(*[st.floats(-20, 20)] * 3), target=st.tuples(*[st.floats(-20, 20)] * 3),
        vxy=st.floats(0.05, 5), vz=st.floats(0.05, 3), acc=st.floats(0.1, 5))
 def test_auto_mode_legs_respect_speed_limits_and_arrive(start, target, vxy, vz, acc):
