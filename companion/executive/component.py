@@ -36,7 +36,7 @@ log = logging.getLogger("asv.executive")
 
 
 class ExecutiveComponent:
-    def __init__(self, app, world: World, *, library: PlanLibrary | None = None, flight: str = "supervisor",
+    def __init__(self, app, world: World, *, library: PlanLibrary | None = None, flight: str = "direct",
                  occupancy=None, mission: Mission | None = None, mission_base_dir: Path | None = None,
                  settings: RuntimeSettings = RuntimeSettings(), on_notify=None, resume: bool = True):
         self.app = app
@@ -207,7 +207,7 @@ def install_from_cli(app, args) -> ExecutiveComponent | None:
         got = C.load(Path(app.run_dir) / C.FILENAME)
         wpath = (got[2] or {}).get("world") if got else None
         world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")
-    return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "supervisor",
+    return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "direct",
                              mission=mission, mission_base_dir=Path(m).parent if m else None)
 
 
