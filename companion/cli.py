@@ -70,8 +70,8 @@ def _companion_parser() -> argparse.ArgumentParser:
     # the executive (companion/executive/component.py): a mission to fly; a run folder with a checkpoint resumes
     p.add_argument("--mission", help="mission file to fly (validated before anything connects)")
     p.add_argument("--world", help="world file of the executive (default: the mission's)")
-    p.add_argument("--flight", choices=("supervisor", "direct"), default="supervisor",
-                   help="the executive's low level: the Primitive Supervisor (default) or direct streaming")
+    p.add_argument("--flight", choices=("supervisor", "direct"), default="direct",
+                   help="the executive's low level: direct streaming (default) or the Primitive Supervisor")
     return p
 
 
