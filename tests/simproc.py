@@ -12,6 +12,10 @@ stderr to a file under ``tmp_path`` (``stderr_text()``), and is "up" when it wri
 (``asv sim: ready``) to stderr, which it does once both MAVLink links are bound and the loop runs.
 Parameters persist in the state dir, so two ``start_sim`` calls with the same ``tmp_path`` (and
 ``state_name``) see each other's parameter changes, like restarts of a real autopilot.
+
+``MavClient(sim.api_port)`` (or ``sim.gcs_port``) is a bare pymavlink client for tests: ``wait`` for a
+message, ``latest`` (after reading the backlog), ``command`` → MAV_RESULT, ``set_mode``/``wait_mode``
+by PX4 mode name, ``set_param``/``get_param`` with PX4's bytewise INT32, optional ``signing_key``.
 """
 
 from __future__ import annotations
