@@ -54,6 +54,7 @@ class PrimitiveStatus(enum.Enum):
     OFFBOARD_LOST = "offboard_lost"      # the autopilot left OFFBOARD (failsafe, operator, RC)
     PREEMPTED = "preempted"              # brake, replan, a newer primitive, or the operator
     TIMEOUT = "timeout"
+    INTERNAL_ERROR = "internal_error"    # a fault in the companion: the reference is held where it was
 
 
 class Preemption(enum.Enum):
@@ -414,45 +415,62 @@ class PrimitiveSupervisor:
         next_s = self.clock.now_s()
         while True:
             now = self.clock.now_s()
-            r = self._running
-            lost = False
-            if self.system.offboard.streaming:
-                mode = self.system.state.mode
-                if mode == "OFFBOARD":
-                    self._seen_offboard = True
-                lost = self._seen_offboard and mode != "OFFBOARD"
-            if r is not None:
-                st = self.system.state
-                ex = r.execution
-                if lost:
-                    self._resolve(ex._finish(PrimitiveStatus.OFFBOARD_LOST, now, f"vehicle in {st.mode}",
-                                             st.position_ned_m))
-                    self._hold = None
-                    await self.system.offboard.stop()
-                else:
-                    out = ex.step(now, st.position_ned_m, st.position_time_s, st.yaw_rad)
-                    self.last_error_m = out.tracking_error_m
-                    if self.trace is not None:
-                        self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
-                    self._feed(out.sample)
-                    if r.on_progress is not None:
-                        try:
-                            r.on_progress(ex.progress(now, out.tracking_error_m))
-                        except Exception:       # a subscriber's bug never stops the vehicle's stream
-                            log.exception("progress callback failed")
-                    if out.result is not None:
-                        self._hold = out.sample
-                        self._resolve(out.result)
-            elif self._hold is not None:
-                if lost:
-                    self._hold = None
-                    await self.system.offboard.stop()
-                else:
-                    self._feed(self._hold)
+            try:
+                await self._cycle(now)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:        # never let a fault end the stream: fail the primitive, hold
+                log.exception("supervisor cycle failed")
+                r = self._running
+                if r is not None:
+                    if self._ref is not None:
+                        st = self._ref
+                        self._hold = TrajectorySample(now, st.pos_ned_m, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                                      st.yaw_rad, 0.0)
+                    self._resolve(r.execution._finish(PrimitiveStatus.INTERNAL_ERROR, now,
+                                                      f"{type(exc).__name__}: {exc}"))
             next_s += self.cfg.dt_s
             if next_s < now - self.cfg.dt_s * self.cfg.max_catch_up_cycles:
                 next_s = now
             await self.clock.sleep(max(0.0, next_s - self.clock.now_s()))
+
+    async def _cycle(self, now: float) -> None:
+        """One control cycle: step the running primitive (or hold) and feed the setpoint."""
+        r = self._running
+        lost = False
+        if self.system.offboard.streaming:
+            mode = self.system.state.mode
+            if mode == "OFFBOARD":
+                self._seen_offboard = True
+            lost = self._seen_offboard and mode != "OFFBOARD"
+        if r is not None:
+            st = self.system.state
+            ex = r.execution
+            if lost:
+                self._resolve(ex._finish(PrimitiveStatus.OFFBOARD_LOST, now, f"vehicle in {st.mode}",
+                                         st.position_ned_m))
+                self._hold = None
+                await self.system.offboard.stop()
+            else:
+                out = ex.step(now, st.position_ned_m, st.position_time_s, st.yaw_rad)
+                self.last_error_m = out.tracking_error_m
+                if self.trace is not None:
+                    self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
+                self._feed(out.sample)
+                if r.on_progress is not None:
+                    try:
+                        r.on_progress(ex.progress(now, out.tracking_error_m))
+                    except Exception:       # a subscriber's bug never stops the vehicle's stream
+                        log.exception("progress callback failed")
+                if out.result is not None:
+                    self._hold = out.sample
+                    self._resolve(out.result)
+        elif self._hold is not None:
+            if lost:
+                self._hold = None
+                await self.system.offboard.stop()
+            else:
+                self._feed(self._hold)
 
     # ------------------------------------------------------------------ primitives
     async def execute(self, prim: MotionPrimitive, demand: Any = None,

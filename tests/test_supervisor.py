@@ -154,3 +154,81 @@ def test_yaw_error_beyond_the_tables_yaw_bound_fails():
         out = ex.step(t, ex.gen.state.pos_ned_m, measured_yaw_rad=0.5)   # vehicle turned away
     assert out.result.status is PrimitiveStatus.TRACKING_ERROR and "yaw error" in out.result.message
     assert out.result.max_yaw_error_rad == pytest.approx(0.5)
+
+
+# --------------------------------------------------------------------------- the asyncio shell, faults
+# A fault inside the companion cannot be provoked in the real bridge, so this one test uses a small
+# stand-in for mavlink_bridge.System (state, offboard.feed/start/stop, params) and the ManualClock.
+
+class _Offboard:
+    def __init__(self):
+        self.fed = []
+        self.streaming = False
+
+    def feed(self, sp):
+        self.fed.append(sp)
+
+    async def start(self):
+        self.streaming = True
+
+    async def stop(self, mode=None):
+        self.streaming = False
+
+
+class _State:
+    def __init__(self):
+        from mavlink_bridge.types import LandedState
+        self.position_ned_m = (0.0, 0.0, -2.0)
+        self.velocity_ned_m_s = (0.0, 0.0, 0.0)
+        self.position_time_s = None
+        self.yaw_rad = 0.0
+        self.armed = True
+        self.mode = "OFFBOARD"
+        self.landed_state = LandedState.IN_AIR
+
+    @property
+    def in_air(self):
+        return True
+
+
+class _System:
+    def __init__(self):
+        self.state = _State()
+        self.offboard = _Offboard()
+        self.params = None
+
+
+def test_a_fault_inside_a_cycle_fails_the_primitive_and_the_stream_goes_on():
+    import asyncio
+
+    from companion.clock import ManualClock
+    from companion.supervisor import PrimitiveSupervisor
+    from planner.primitives import FlyLinearTo
+
+    async def main():
+        clock = ManualClock()
+        sys_ = _System()
+        sup = PrimitiveSupervisor(sys_, clock, ControlManager(CM.table), SupervisorConfig())
+        task = asyncio.ensure_future(sup.execute(FlyLinearTo([(2, 0, -2)]), profile="cont2"))
+        for _ in range(20):
+            await asyncio.sleep(0)
+            clock.advance(0.02)
+        assert sup.running == "FlyLinearTo"
+
+        def broken(*a, **k):
+            raise RuntimeError("injected fault")
+        sup._running.execution.gen.update = broken
+        for _ in range(5):
+            await asyncio.sleep(0)
+            clock.advance(0.02)
+        res = await asyncio.wait_for(task, 1.0)
+        n = len(sys_.offboard.fed)
+        for _ in range(10):
+            await asyncio.sleep(0)
+            clock.advance(0.02)
+        await sup.stop()
+        return res, n, len(sys_.offboard.fed)
+
+    res, n_at_fault, n_later = asyncio.run(main())
+    assert res.status is PrimitiveStatus.INTERNAL_ERROR and "injected fault" in res.message
+    assert n_later > n_at_fault          # still feeding (holding), so the dead-man does not trip
