@@ -60,6 +60,7 @@ GLOBAL_FRAMES = (FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAM
 RELATIVE_FRAMES = (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 FAILSAFE_MODES = {0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}
+BREACH_MARGIN_M = 0.3      # a breach is this far beyond the fence (tracking overshoot at the fence is not)
 MANUAL_TIMEOUT_S = 0.5     # sticks older than this count as released (centred)
 ARMABLE_MODES = ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION")
 
@@ -162,6 +163,7 @@ class Commander:
         self._last_cmd = FlightCommand(CommandKind.IDLE)
         self._battery_warned = 0
         self._mission_yaw: float | None = None
+        self._fence_breached = False
         self._sticks: tuple[float, float, float, float] | None = None
         self._sticks_t_s = -1e9
         self._manual_hold_xy: tuple | None = None
@@ -220,21 +222,21 @@ class Commander:
         k = math.sqrt(sum(c * c for c in v)) / (2 * a)
         return (p[0] + v[0] * k, p[1] + v[1] * k, p[2] + v[2] * k)
 
-    def fence_violation(self, p) -> str | None:
-        """Why a position (local NED) is outside the geofence, or None."""
+    def fence_violation(self, p, margin_m: float = 0.0) -> str | None:
+        """Why a position (local NED) is outside the geofence (by more than ``margin_m``), or None."""
         if any(math.isinf(c) for c in p):
             return "non-finite position"
         lo, hi = self.world.bounds_min_ned_m, self.world.bounds_max_ned_m
         for i, axis in enumerate("NED"):
             if math.isnan(p[i]):
                 continue
-            if p[i] < lo[i] - 1e-6 or p[i] > hi[i] + 1e-6:
+            if p[i] < lo[i] - 1e-6 - margin_m or p[i] > hi[i] + 1e-6 + margin_m:
                 return f"{axis} {p[i]:.1f} m outside world bounds [{lo[i]:g}, {hi[i]:g}]"
         h = self.home_ned_m
         gh, gv = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
-        if gh > 0 and not math.isnan(p[0] + p[1]) and math.hypot(p[0] - h[0], p[1] - h[1]) > gh:
+        if gh > 0 and not math.isnan(p[0] + p[1]) and math.hypot(p[0] - h[0], p[1] - h[1]) > gh + margin_m:
             return f"beyond GF_MAX_HOR_DIST {gh:g} m from home"
-        if gv > 0 and not math.isnan(p[2]) and (h[2] - p[2]) > gv:
+        if gv > 0 and not math.isnan(p[2]) and (h[2] - p[2]) > gv + margin_m:
             return f"above GF_MAX_VER_DIST {gv:g} m"
         return None
 
@@ -679,6 +681,8 @@ class Commander:
                     self.disarm(reason="auto preflight disarming")
                     return FlightCommand(CommandKind.IDLE)
         self._battery_check(st)
+        if not self._landed:
+            self._geofence_check()
         m = self.mode
         if m == "OFFBOARD":
             return self._offboard_update()
@@ -757,7 +761,7 @@ class Commander:
             self._hold_yaw = self._yaw()
         pos = (self._manual_hold_xy[0] if hold_xy else NAN, self._manual_hold_xy[1] if hold_xy else NAN,
                self._manual_hold_z if hold_z else NAN)
-        vel = (0.0 if hold_xy else vn, 0.0 if hold_xy else ve, 0.0 if hold_z else vd)
+        vel = self._fence_clamp_velocity((0.0 if hold_xy else vn, 0.0 if hold_xy else ve, 0.0 if hold_z else vd))
         self._hold_pos = (p[0], p[1], p[2])
         return FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=pos, vel_ned_m_s=vel,
                              yaw_rad=self._hold_yaw if yr == 0.0 else None,
@@ -784,6 +788,27 @@ class Commander:
             self._set_mode("AUTO.LOITER")
             self._offboard_block_arm = False
         self._has_flown = False
+
+    def _geofence_check(self) -> None:
+        """PX4 GF_ACTION on a breach (wind, a client's velocity): 1 warn, 2 Hold, 3 Return, 4/5 Land."""
+        why = self.fence_violation(self._pos(), margin_m=BREACH_MARGIN_M)
+        if why is None:
+            self._fence_breached = False
+            return
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        action = self.params.get_int("GF_ACTION")
+        mode = {2: "AUTO.LOITER", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LAND"}.get(action)
+        self._say(f"Geofence breached: {why}" + (f", switching to {mode}" if mode else ""), SEV_CRITICAL)
+        if mode is not None and mode != self.mode:
+            self.failsafe_active = True
+            self._enter_mode(mode)
+            if mode == "AUTO.LOITER":       # hold where it is, back inside if it can
+                p = self._pos()
+                lo, hi = self.world.bounds_min_ned_m, self.world.bounds_max_ned_m
+                self._hold_pos = tuple(min(max(p[i], lo[i] + 0.3), hi[i] - (0.3 if i < 2 else 0.0))
+                                       for i in range(3))
 
     def _battery_check(self, st: VehicleState) -> None:
         if st.battery_remaining < self.params["BAT_CRIT_THR"] and self._battery_warned < 2:

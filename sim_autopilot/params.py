@@ -97,7 +97,8 @@ BASE_PARAMS: tuple[ParamDef, ...] = (
     _p("MPC_YAWRAUTO_MAX", REAL32, 11.459, 0.1, 360.0, "deg/s", "max yaw rate in auto modes"),
     _p("MPC_YAWRAUTO_ACC", REAL32, 112.4, 0.1, 1000.0, "deg/s^2", "max yaw acceleration in auto modes"),
     _p("MPC_XY_ERR_MAX", REAL32, 0.25, 0.01, 10.0, "m", "max horizontal tracking error (the profile's e_max)"),
-    _p("GF_ACTION", INT32, 1, 0, 5, "", "geofence action (setpoints beyond the fence are rejected)"),
+    _p("GF_ACTION", INT32, 2, 0, 5, "", "geofence breach action: 0/1 warn, 2 Hold, 3 Return, 4/5 Land "
+       "(setpoints and targets beyond the fence are always rejected)"),
     _p("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max horizontal distance from home (0: off)"),
     _p("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max height above home (0: off)"),
     _p("BAT_LOW_THR", REAL32, 0.15, 0.05, 0.5, "", "battery low threshold (fraction)"),

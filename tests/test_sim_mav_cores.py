@@ -507,3 +507,18 @@ def test_joystick_flies_posctl_and_centred_sticks_hold():
     lp.c.manual_input(5.0, -9.0, 3.0, 2.0)                      # out of range: clamped, never more
     lp.run(2.0)
     assert math.hypot(*lp.vehicle.state.vel_ned_m_s[:2]) <= 1.0 * math.sqrt(2) + 0.05
+
+
+@pytest.mark.parametrize("action, mode", [(1, "POSCTL"), (2, "AUTO.LOITER"), (3, "AUTO.RTL"), (5, "AUTO.LAND")])
+def test_geofence_breach_action(action, mode):
+    lp = Loop(GF_ACTION=action, GF_MAX_HOR_DIST=3.0, MPC_XY_VEL_MAX=1.0)
+    lp.run(0.2)
+    lp.c.request_mode("POSCTL")
+    lp.c.arm()
+    lp.c.takeoff(2.0)
+    lp.run(6.0)
+    lp.c.request_mode("POSCTL")
+    lp.vehicle.reset((3.5, 0.0, -2.0), 0.0)          # a gust carried it out (the stand-in teleports)
+    lp.run(0.5)
+    assert lp.c.mode == mode
+    assert any("Geofence breached" in tx.text for tx in lp.c.texts)
