@@ -374,7 +374,14 @@ class RefineRRT:
         simplifier = og.PathSimplifier(si)
         preempted = [False]
 
+        yield_every = [0]
+
         def terminate() -> bool:
+            # called by OMPL once per planner step: also let other Python threads (the companion's event
+            # loop, when planning runs in a worker thread) take the GIL now and then
+            yield_every[0] += 1
+            if yield_every[0] % 16 == 0:
+                time.sleep(0)
             if stop():
                 preempted[0] = True
                 return True

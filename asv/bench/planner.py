@@ -201,6 +201,8 @@ def run(args) -> list[Figure]:
         ctx = {"world": "ALL", "method": m}
         figs.append(Figure("success_rate", 100.0 * sum(a["ok"]) / max(sum(a["n"]), 1), "%", ctx))
         figs.append(Figure("first_solution_p95", percentile(a["first"], 95) * 1e3, "ms", ctx))
+    if "refine_rrt" in methods and worlds:
+        figs += _loop_lateness(worlds[min(2, len(worlds) - 1)], base)
     # our cost at 200 ms vs each baseline at 1000 ms, query by query (median ratio; < 1 = we are cheaper)
     if "refine_rrt" in agg:
         ours = np.array(agg["refine_rrt"]["c200"])
@@ -214,3 +216,38 @@ def run(args) -> list[Figure]:
             figs.append(Figure("cost_ratio_ours200_vs_1000", ratio, "x",
                                {"world": "ALL", "method": f"refine_rrt vs {m}", "worse_runs": f"{worse}/{int(both.sum())}"}))
     return figs
+
+
+def _loop_lateness(bw: BenchWorld, cfg: PlannerConfig) -> list[Figure]:
+    """How late a 20 ms asyncio tick runs while Refine_RRT plans in a worker thread (the companion's
+    set-up: planning shares the GIL with the event loop that streams setpoints), against idle."""
+    import asyncio
+
+    pl = RefineRRT(bw.map(), cfg)
+    pl.prepare()
+    s, g = bw.queries[0]
+
+    async def ticker(lat, stop):
+        while not stop.is_set():
+            t = time.perf_counter()
+            await asyncio.sleep(0.02)
+            lat.append(time.perf_counter() - t - 0.02)
+
+    async def main():
+        out = {}
+        for mode in ("idle", "planning"):
+            lat, stop = [], asyncio.Event()
+            task = asyncio.create_task(ticker(lat, stop))
+            if mode == "planning":
+                for i in range(3):
+                    await asyncio.to_thread(pl.plan, s, g, timeout_s=0.7, seed=i, threshold=0.0)
+            else:
+                await asyncio.sleep(2.0)
+            stop.set()
+            await task
+            out[mode] = lat
+        return out
+
+    res = asyncio.run(main())
+    return [Figure("loop_tick_late_p99", percentile(v, 99) * 1e3, "ms", {"world": bw.name, "method": f"refine_rrt ({k})"})
+            for k, v in res.items()]
