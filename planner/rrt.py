@@ -25,6 +25,7 @@ Every returned path is re-checked densely against the map itself (``planner.cost
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Callable
 
@@ -196,6 +197,7 @@ class RefineRRT:
         self.map = cmap
         self.config = config if config is not None else PlannerConfig()
         self._grids: dict = grid_cache if grid_cache is not None else {}
+        self._lock = threading.RLock()
 
     # ---- map preparation -------------------------------------------------------------------------
     def grid(self, config: PlannerConfig | None = None) -> ClearanceGrid:
@@ -284,6 +286,15 @@ class RefineRRT:
     def plan(self, start: Pose4D, goal: Pose4D, *, threshold: float = 0.0, timeout_s: float = 1.0,
              stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] = time.monotonic,
              seed: int | None = None, max_iterations: int | None = None) -> PlanResult:
+        """Refine_RRT(start, goal, threshold, timeout).  Calls on one planner from several threads run one
+        after the other (the lookup grids are shared state); OMPL's seed is process-wide, so seeded
+        determinism needs one planning thread at a time."""
+        with self._lock:
+            return self._plan(start, goal, threshold=threshold, timeout_s=timeout_s, stop=stop, clock=clock,
+                              seed=seed, max_iterations=max_iterations)
+
+    def _plan(self, start: Pose4D, goal: Pose4D, *, threshold: float, timeout_s: float, stop, clock,
+              seed: int | None, max_iterations: int | None) -> PlanResult:
         t0 = clock()
         cfg = self.config
 
