@@ -265,6 +265,8 @@ class ControlManager:
             raise ControlError(f"speed_margin: must be in [0.5, 1], got {speed_margin!r}")
         self.airframe_max_jerk_m_s3 = airframe_max_jerk_m_s3
         self.speed_margin = float(speed_margin)
+        self.speed_scale: dict[str, float] = {}     # learnt per profile by observe() (1 = the table's speed)
+        self.min_speed_scale = 0.4
         self.table = table
         self.params = params
         mp = dict(DEFAULT_MODE_PROFILES if mode_profiles is None else mode_profiles)
@@ -314,7 +316,27 @@ class ControlManager:
         """The trajectory limits handed to trajectory generation for ``p`` under ``demand``."""
         d = SegmentDemand.of(demand)
         return p.motion_limits(d.max_speed_m_s, max_jerk_cap_m_s3=self.airframe_max_jerk_m_s3,
-                               speed_margin=self.speed_margin)
+                               speed_margin=self.speed_margin * self.speed_scale.get(p.name, 1.0))
+
+    def observe(self, profile: str, p95_error_m: float, cycles: int) -> float:
+        """Learn from a flown primitive how fast this vehicle can follow ``profile`` within its e_max.
+
+        A controller that trails the reference by a lag makes an error of about speed x lag, so when the
+        95th percentile of the tracking error exceeds 0.9 e_max the profile's speed is scaled by
+        0.9 e_max / p95 (never below ``min_speed_scale``); when it stays under half of e_max the scale
+        relaxes back towards 1.  Short primitives (< 100 cycles) teach nothing.  Returns the scale.
+        """
+        p = self.table.by_name(profile)
+        scale = self.speed_scale.get(p.name, 1.0)
+        if cycles < 100 or not math.isfinite(p95_error_m) or p95_error_m <= 0:
+            return scale
+        target = 0.9 * p.e_max_m
+        if p95_error_m > target:
+            scale = max(self.min_speed_scale, scale * target / p95_error_m)
+        elif p95_error_m < 0.5 * p.e_max_m:
+            scale = min(1.0, scale * 1.1)
+        self.speed_scale[p.name] = scale
+        return scale
 
     @staticmethod
     def _misfit(p: ControlProfile, d: SegmentDemand) -> str:

@@ -108,6 +108,8 @@ class SupervisorConfig:
     max_catch_up_cycles: int = 5        # a late loop steps the reference up to this many cycles at once
     geofence_ned_m: tuple | None = None  # ((min n, e, d), (max n, e, d)) or None
     feed_acceleration: bool = True      # send the reference's acceleration as feed-forward
+    learn_speed: bool = True            # tell the Control Manager each primitive's tracking (it slows a
+                                        # profile whose controller does not keep e_max at the table's speed)
 
     def __post_init__(self) -> None:
         for k in ("dt_s", "error_fail_factor", "error_grace_s", "settle_timeout_s", "timeout_factor",
@@ -399,6 +401,12 @@ class PrimitiveSupervisor:
         if r is None:
             return
         self._running = None
+        if self.cfg.learn_speed and result.profile and result.status in (PrimitiveStatus.SUCCEEDED,
+                                                                         PrimitiveStatus.TRACKING_ERROR):
+            try:
+                self.control.observe(result.profile, result.p95_tracking_error_m, result.cycles)
+            except Exception:
+                log.exception("control manager could not learn from %s", result.primitive)
         if not r.future.done():
             r.future.set_result(result)
         log.info("primitive %s: %s %s", result.primitive, result.status.value, result.message)

@@ -115,3 +115,19 @@ def test_apply_sets_px4_parameters_with_or_without_the_profile_parameter(has_pro
     assert p.values["MPC_XY_ERR_MAX"] == 0.1 and cm.active.name == "cont3"
     if has_prof:
         assert p.values["ASV_CTRL_PROF"] == 3
+
+
+def test_observed_tracking_slows_a_profile_that_misses_e_max_and_relaxes_back():
+    cm = ControlManager(TABLE)
+    v0 = cm.select(None, profile="cont1").limits.max_vel_ned_m_s[0]
+    assert cm.observe("cont1", 0.30, cycles=500) == pytest.approx(0.9 * 0.25 / 0.30)
+    v1 = cm.select(None, profile="cont1").limits.max_vel_ned_m_s[0]
+    assert v1 == pytest.approx(v0 * 0.9 * 0.25 / 0.30)
+    assert cm.select(None, profile="cont2").limits.max_vel_ned_m_s[0] == pytest.approx(0.25 * 0.97)  # others untouched
+    assert cm.observe("cont1", 0.30, cycles=20) == pytest.approx(0.75)      # too short to learn from
+    for _ in range(50):
+        cm.observe("cont1", 5.0, cycles=500)
+    assert cm.speed_scale["cont1"] == cm.min_speed_scale                  # never below the floor
+    for _ in range(50):
+        cm.observe("cont1", 0.05, cycles=500)
+    assert cm.speed_scale["cont1"] == 1.0

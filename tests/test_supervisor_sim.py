@@ -36,7 +36,8 @@ def run(coro, timeout_s=240):
 
 async def connect(sim):
     clock = ScaledClock(SPEED)
-    s = await System.connect(sim.api_url, clock=clock, timeout_s=30)
+    # dead-man in the clock's seconds: at --speed 4, 0.5 s would be 125 ms of wall time on a loaded machine
+    s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=2.0)
     await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
     cm = ControlManager(TABLE, s.params)
     # Acceleration feed-forward off: asv sim's setpoint shaper (sim_autopilot/control.py) stalls for ~1 s
@@ -57,15 +58,11 @@ def assert_continuous(samples, vmax, amax, dt):
             assert abs(b.vel_ned_m_s[k] - a.vel_ned_m_s[k]) <= amax * n * dt * 1.001 + 1e-6, (a, b)
 
 
-SIM_LAG = ("asv sim's controllers trail the reference by ~0.3-0.6 s (in-process; ~0.2-0.3 s offline on "
-           "SimVehicle, asv bench motion), so at the table's full speed the error is about v x lag: cont1 "
-           "0.3-0.35 m p95 vs e_max 0.25, cont2 0.15-0.17 m vs 0.15; the simulator's controllers to tune")
-
-
+# asv sim's controllers trail the reference by ~0.3-0.6 s, so at the table's full speed cont1 misses its
+# e_max (p95 ~0.35 m vs 0.25 m; cont2 is marginal).  The Control Manager learns that from the first
+# flight (observe(): speed scaled by 0.9 e_max / p95) and the flights after it keep e_max.
 @pytest.mark.scenario
-@pytest.mark.parametrize("profile", [pytest.param("cont1", marks=pytest.mark.xfail(reason=SIM_LAG, strict=False)),
-                                     pytest.param("cont2", marks=pytest.mark.xfail(reason=SIM_LAG, strict=False)),
-                                     "cont3"])
+@pytest.mark.parametrize("profile", ["cont1", "cont2", "cont3"])
 def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
     k = {"cont1": 1.2, "cont2": 0.6, "cont3": 0.3}[profile]
     e_max = TABLE.by_name(profile).e_max_m
@@ -77,9 +74,11 @@ def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
             assert r.ok, r
             results = []
             progress = []
-            results.append(await sup.execute(FlyLinearTo([(k, 0, -ALT), (k, k, -ALT), (0, k, -ALT - 0.3 * k),
-                                                          (0, 0, -ALT)]), profile=profile,
-                                             on_progress=progress.append))
+            square = FlyLinearTo([(k, 0, -ALT), (k, k, -ALT), (0, k, -ALT - 0.3 * k), (0, 0, -ALT)])
+            # the first flight teaches the Control Manager how fast this vehicle keeps the profile's e_max
+            calibration = await sup.execute(square, profile=profile)
+            assert calibration.status is PrimitiveStatus.SUCCEEDED, calibration
+            results.append(await sup.execute(square, profile=profile, on_progress=progress.append))
             fr = [p.fraction for p in progress]
             assert fr and fr == sorted(fr) and fr[-1] == pytest.approx(1.0) and progress[-1].profile == profile
             results.append(await sup.execute(FlyCircular((0, 0, -ALT), (k, k, -ALT), (0, 2 * k, -ALT)),
@@ -89,6 +88,10 @@ def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
                                              profile=profile))
             assert await s.params.get("ASV_CTRL_PROF") == TABLE.by_name(profile).index
             await sup.stop()
+            print(f"{profile}: calibration p95 {calibration.p95_tracking_error_m:.3f} m, speed scale "
+                  f"{cm.speed_scale.get(profile, 1.0):.2f}; "
+                  + ", ".join(f"{r.primitive} p95 {r.p95_tracking_error_m:.3f} max {r.max_tracking_error_m:.3f}"
+                              for r in results))
             return results, list(sup.setpoints)
         finally:
             await s.close()

@@ -144,7 +144,7 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
 
     async def main(sim):
         clock = ScaledClock(speed)
-        s = await System.connect(sim.api_url, clock=clock, timeout_s=30)
+        s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=2.0)
         try:
             await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
             cm = ControlManager(load_control_profiles(default_profiles_path()), s.params)
