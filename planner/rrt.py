@@ -400,8 +400,8 @@ class RefineRRT:
 
         steps = [0, cfg.solve_steps]  # steps taken in this solve, the cap (0 = none)
         variants = self.variants()
-        vgrids = [grid] + [self.grid(v) for v in variants[1:]]
-        vspecial = [checker.special] + [special_for(g) for g in vgrids[1:]]
+        vgrids: list = [grid] + [None] * (len(variants) - 1)   # the others are built when first used
+        vspecial: list = [checker.special] + [None] * (len(variants) - 1)
         vcaps = [cfg.solve_steps] * len(variants)
         vfails = [0] * len(variants)
         active = list(range(len(variants)))
@@ -476,6 +476,9 @@ class RefineRRT:
             else:
                 # the configured search alone until there is a path; then alternate with the others
                 vi = 0 if best is None else active[iterations % len(active)]
+                if vgrids[vi] is None:
+                    vgrids[vi] = self.grid(variants[vi])
+                    vspecial[vi] = special_for(vgrids[vi])
                 checker.grid, checker.special = vgrids[vi], vspecial[vi]
                 steps[0], steps[1] = 0, vcaps[vi]
                 status = planner.solve(ptc_solve)
