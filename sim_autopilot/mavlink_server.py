@@ -27,6 +27,7 @@ import logging
 import math
 import os
 import socket
+import struct
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -113,7 +114,7 @@ class Link:
             self.mav.seq = (self.mav.seq + 1) % 256
             self.sock.sendto(buf, self.remote)
             self.stats.tx_messages += 1
-        except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, __import__("struct").error):
+        except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, struct.error):
             self.stats.tx_errors += 1
 
     def reset_parser(self) -> None:
