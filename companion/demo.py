@@ -225,14 +225,14 @@ async def _fly(args, out: Path, mission, world, library, api_port: int, sim_ep: 
         # vehicle-time dead-man scaled with the speed: a wall-time hiccup of the companion (the GIL under a
         # busy mapper) is --speed times longer in vehicle time
         system = await System.connect(f"udpin://0.0.0.0:{api_port}", clock=clock, tlog=tlog, timeout_s=30.0,
-                                      deadman_s=max(0.5, 0.25 * args.speed))
+                                      deadman_s=max(0.5, 1.0 * args.speed))
     except Exception as exc:
         tlog.close()
         raise RuntimeError(f"no autopilot: {exc}") from None
     await system.wait_for(lambda s: s.position_ned_m is not None and s.link_ok, 30.0)
     # the same reasoning for the autopilot's offboard-loss failsafe (PX4 default 1.0 s at 1x)
     try:
-        await system.params.set("COM_OF_LOSS_T", float(max(1.0, 0.5 * args.speed)))
+        await system.params.set("COM_OF_LOSS_T", float(max(1.0, 1.25 * args.speed)))
     except Exception as exc:
         print(f"asv demo: could not set COM_OF_LOSS_T: {exc}", file=sys.stderr)
     session = zenoh.open(zenoh_config("peer", listen=(op_ep,), connect=(sim_ep,)))

@@ -69,7 +69,7 @@ class ObservedWorldMap:
     file).  ``current()`` gives a ``planner.worldmap.SdfMap`` (cached per map version): exact and fast for
     the planner's clearance grid, where planning on the dense voxel map itself took tens of seconds."""
 
-    def __init__(self, world: World, occupancy, *, explained_m: float = 0.6, min_rebuild_s: float = 1.0):
+    def __init__(self, world: World, occupancy, *, explained_m: float = 0.6, min_rebuild_s: float = 2.0):
         self.world = world.known_only()
         self.occupancy = occupancy
         self.explained_m = explained_m
@@ -78,6 +78,11 @@ class ObservedWorldMap:
         self._key = None
         self._built_at = -1e9
         self.extra_cells = 0
+        # the cells occupied when the map was seeded from the prior: never "new" (a flat index set)
+        self._prior_flat = None
+        grid = getattr(occupancy, "occupied_grid", None)
+        if grid is not None and hasattr(occupancy, "cell_centers_ned_m"):
+            self._prior_flat = np.flatnonzero(grid().reshape(-1))
 
     def current(self):
         from planner.worldmap import SdfMap
@@ -88,7 +93,12 @@ class ObservedWorldMap:
             return self._cache
         self._built_at = time.monotonic()
         w = self.world
-        pts = np.asarray(self.occupancy.occupied_centers_ned_m(), dtype=float).reshape(-1, 3)
+        if self._prior_flat is not None:
+            flat = np.flatnonzero(self.occupancy.occupied_grid().reshape(-1))
+            flat = flat[~np.isin(flat, self._prior_flat, assume_unique=True)]
+            pts = np.asarray(self.occupancy.cell_centers_ned_m(flat), dtype=float).reshape(-1, 3)
+        else:
+            pts = np.asarray(self.occupancy.occupied_centers_ned_m(), dtype=float).reshape(-1, 3)
         if len(pts):
             pts = pts[(w.signed_distance_m(pts, include_ground=False) > self.explained_m) & (pts[:, 2] < -0.15)]
         self.extra_cells = int(len(pts))
