@@ -18,6 +18,7 @@ AREAS = {
     "mapper": "asv.bench.mapper",
     "planner": "asv.bench.planner",
     "motion": "asv.bench.motion",
+    "executive": "asv.bench.executive",
 }
 
 
