@@ -242,3 +242,62 @@ tasks:
     started = [e["label"] for e in after if e["kind"] in ("task_started", "task_resumed")]
     assert started[0] == "second" and "up" not in started and "first" not in started
     assert [e["label"] for e in after if e["kind"] == "task_done"] == ["second", "third", "down"]
+
+
+def test_takeover_then_handback_sliding_autonomy_over_zenoh(tmp_path):
+    """The operator takes control (the executive holds and steps back: AUTO.LOITER), flies the vehicle
+    with the companion's own goto verb, hands back; the executive flies its interrupted task again from
+    wherever the operator left the vehicle and finishes the mission."""
+    from companion.zenoh_iface import query_json
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"""name: shared_control
+world: {CONFIGS / 'worlds' / 'plant.yaml'}
+tasks:
+  - {{task: TakeOff, alt_m: 3}}
+  - {{task: MoveTo, label: out, pos: [-6, 14, -4]}}
+  - {{task: Land}}
+""")
+    out = tmp_path / "run"
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "asv", "demo", "--speed", str(SPEED), "--no-camera", "--quiet",
+                             "--mission", str(mission), "--out", str(out), "--zenoh-listen", ep], cwd=ROOT,
+                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    session = None
+    try:
+        evf = out / "executive_events.jsonl"
+        wait_event(evf, lambda e: e["kind"] == "action_started" and e.get("primitive") == "FlyLinearTo", 120, proc)
+        session = _zenoh_session(ep)
+        time.sleep(0.5)
+        rep = query_json(session, "asv/asv1/cmd/takeover", {}, timeout_s=20)
+        assert rep["accepted"], rep
+        st = query_json(session, "asv/asv1/cmd/executive", {}, timeout_s=20)
+        assert st["control"] == "operator" and st["paused"] is True
+        assert not query_json(session, "asv/asv1/cmd/resume", {}, timeout_s=20)["accepted"]   # hand back first
+        go = query_json(session, "asv/asv1/cmd/goto", {"north_m": 3.0, "east_m": -3.0, "down_m": -5.0}, timeout_s=20)
+        assert go["accepted"], go
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            s = query_json(session, "asv/asv1/status", {}, timeout_s=10)
+            p = s.get("pose", {})
+            if p and abs(p["north_m"] - 3.0) < 0.5 and abs(p["east_m"] + 3.0) < 0.5 and abs(p["down_m"] + 5.0) < 0.5:
+                break
+            time.sleep(0.5)
+        else:
+            raise AssertionError(f"the operator's goto did not arrive: {s.get('pose')}")
+        rep = query_json(session, "asv/asv1/cmd/handback", {}, timeout_s=20)
+        assert rep["accepted"], rep
+        rc = proc.wait(timeout=400)
+        assert rc == 0, proc.stdout.read()[-3000:]
+    finally:
+        if session is not None:
+            session.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    kinds = [e["kind"] for e in read_events(out / "executive_events.jsonl")]
+    assert kinds.index("takeover") < kinds.index("handback") < kinds.index("mission_succeeded")
+    import numpy as np
+    track = np.loadtxt(out / "track.csv", delimiter=",", skiprows=1)
+    d = np.linalg.norm(track[:, 1:] - np.array([3.0, -3.0, -5.0]), axis=1)
+    assert d.min() < 0.5                                   # the operator's detour is in the flown track
+    assert np.linalg.norm(track[:, 1:3] - np.array([-6.0, 14.0]), axis=1).min() < 0.5   # then the task's goal

@@ -94,6 +94,9 @@ class ExecutiveComponent:
 
         def simple(verb: str):
             async def handler() -> object:
+                if verb == "handback" and self.runtime.base.control == "operator" and \
+                        getattr(self.app, "vehicle_verbs", None) is not None:
+                    await self.app.vehicle_verbs._stop_producer()     # the operator's goto stops feeding
                 ok, why = await self.runtime.operator(verb)
                 if ok and verb == "takeover" and hasattr(self.flight, "release"):
                     await self.flight.release()
