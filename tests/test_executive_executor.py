@@ -174,3 +174,84 @@ objects:
     (call,) = [c for c in fl.calls if c[0] == "circle"]
     r = np.hypot(call[1][0] - 10.0, call[1][1])
     assert abs(r - 4.5) < 1e-6          # 6 m blocked by the post, 4.5 m (the next candidate) flown
+
+
+class Crawler:
+    """Stands in for the low level of a vehicle that takes time to fly: 2 m/s along the path, stoppable."""
+
+    def __init__(self, st: State):
+        self.st = st
+        self.st.velocity_ned_m_s = (0.0, 0.0, 0.0)
+        self.flown: list = []
+        self.holds = 0
+        self._stop = False
+
+    async def fly_path(self, poses, cons, segments=None):
+        self._stop = False
+        for q in poses:
+            a = np.asarray(self.st.position_ned_m)
+            b = np.asarray(q[:3], dtype=float)
+            n = max(1, int(np.linalg.norm(b - a) / 0.1))
+            for k in range(1, n + 1):
+                if self._stop:
+                    self.st.velocity_ned_m_s = (0.0, 0.0, 0.0)
+                    return Outcome(False, "preempted")
+                p = a + (b - a) * k / n
+                self.st.velocity_ned_m_s = tuple((b - a) / max(np.linalg.norm(b - a), 1e-9) * 2.0)
+                self.st.position_ned_m = tuple(float(x) for x in p)
+                self.flown.append(p)
+                await asyncio.sleep(0.01)
+        self.st.velocity_ned_m_s = (0.0, 0.0, 0.0)
+        return Outcome(True)
+
+    async def hold(self, reason):
+        self.holds += 1
+        self._stop = True
+
+
+def test_an_obstacle_seen_in_flight_stops_the_transit_and_it_is_planned_again_around_it():
+    from planner.worldmap import SdfMap
+    world = load_world_text("""
+name: yard
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400.0}
+bounds_ned_m: {min: [-5, -10, -8], max: [25, 10, 0]}
+objects: []
+""")
+    st = State()
+    st.position_ned_m, st.armed, st.landed_state = (0.0, 0.0, -2.0), True, "IN_AIR"
+    fl = Crawler(st)
+    seen = {"box": False}
+    box_c = np.array([10.0, 0.0, -2.0])
+
+    def sdf(p):
+        d = world.signed_distance_m(p)
+        if seen["box"]:                                    # a 1 m box appears on the straight line
+            q = np.abs(np.asarray(p) - box_c) - 0.5
+            d = np.minimum(d, np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0))
+        return d
+    maps = {}
+
+    def current():
+        key = seen["box"]
+        if key not in maps:
+            maps[key] = SdfMap(sdf, world.bounds_min_ned_m, world.bounds_max_ned_m, 0.1, version=int(key))
+        return maps[key]
+    events = []
+    ex = MotionExecutor(fl, world, state_source=lambda: st, map_source=current, planner_timeout_s=0.5,
+                        monitor_period_s=0.02, on_event=lambda kind, **d: events.append((kind, d)))
+
+    async def go():
+        task = asyncio.ensure_future(ex._transit((20.0, 0.0, -2.0), 0.0, {"min_clearance_m": 0.5}, "yard"))
+        while st.position_ned_m[0] < 4.0:
+            await asyncio.sleep(0.01)
+        seen["box"] = True                                   # the mapper has just seen it
+        return await task
+    out = asyncio.run(go())
+    assert out.ok, out
+    assert [k for k, _ in events] == ["replan"] and fl.holds == 1
+    assert "obstacle" in events[0][1]["reason"]
+    flown = np.asarray(fl.flown)
+    assert np.allclose(flown[-1], [20.0, 0.0, -2.0], atol=1e-6)
+    q = np.abs(flown - box_c) - 0.5
+    d_box = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    assert d_box.min() > 0.3                                 # it never went through where the box is
