@@ -7,7 +7,8 @@
 - tracking error per profile and engine on ``sim_autopilot.SimVehicle`` (the JSBSim vehicle and its
   cascaded controllers, stepped offline with the reference at 50 Hz: no MAVLink, deterministic);
 - with ``--sim``: the same course flown by the Primitive Supervisor against ``asv sim`` as a process over
-  MAVLink (ruckig engine; with and without acceleration feed-forward), tracking error per profile.
+  MAVLink (ruckig engine; with and without acceleration feed-forward), tracking error per profile, after
+  a first square at the table's speed from which the Control Manager learns the speed that keeps e_max.
 """
 
 from __future__ import annotations
@@ -152,19 +153,24 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
             r = await sup.execute(TakeOff(ALT), profile=profile)
             if not r.ok:
                 return [], 0.0, f"takeoff {r.status.value}: {r.message}"
+            # the first square teaches the Control Manager the speed at which e_max holds (observe())
+            calib = await sup.execute(prims[0], profile=profile)
+            scale = cm.speed_scale.get(profile, 1.0)
             worst, total, n, t = 0.0, 0.0, 0, 0.0
             status = "succeeded"
             errs = []
+            p95s = []
             for p in prims:
                 r = await sup.execute(p, profile=profile)
                 errs.append(r.max_tracking_error_m)
+                p95s.append(r.p95_tracking_error_m)
                 total += r.mean_tracking_error_m * r.cycles
                 n += r.cycles
                 t += r.duration_s
                 if not r.ok:
                     status = f"{r.primitive} {r.status.value}"
             await sup.stop()
-            return [total / max(1, n), max(errs)], t, status
+            return [total / max(1, n), max(errs), max(p95s), calib.p95_tracking_error_m, scale], t, status
         finally:
             await s.close()
 
@@ -194,7 +200,10 @@ def run(args) -> list[Figure]:
                 ctx = {"engine": "ruckig", "profile": profile, "vehicle": f"asv sim x{args.speed:g}",
                        "acc_ff": acc, "result": status, "e_max_m": _limits(profile).e_max_m}
                 if mean_max:
-                    figs += [Figure("sim tracking error mean", mean_max[0], "m", ctx),
+                    figs += [Figure("sim first square p95 (table speed)", mean_max[3], "m", ctx),
+                             Figure("sim learnt speed scale", mean_max[4], "", ctx),
+                             Figure("sim tracking error mean", mean_max[0], "m", ctx),
+                             Figure("sim tracking error p95 (worst primitive)", mean_max[2], "m", ctx),
                              Figure("sim tracking error max", mean_max[1], "m", ctx),
                              Figure("sim course time", t, "s", ctx)]
                 else:
