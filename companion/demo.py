@@ -9,6 +9,7 @@ flies the mission while printing its progress, and writes the report folder:
 
     mavlink.tlog             every MAVLink packet, both ways
     events.jsonl             companion events; executive_events.jsonl: the executive's progress
+    companion.log            the companion's structured log (JSON lines)
     executive_intentions.jsonl, executive_checkpoint.json
     map.ply                  the final occupancy map (occupied cells), when the mapper ran
     track.csv                the flown track (vehicle time, local NED)
@@ -216,7 +217,14 @@ async def _fly(args, out: Path, mission, world, library, api_port: int, sim_ep: 
     from mavlink_bridge.tlog import TlogWriter
     import zenoh
 
-    logging.getLogger("asv").setLevel(logging.WARNING)
+    # the companion's structured log goes to the run folder (the terminal shows the mission's progress)
+    from companion.cli import _JsonFormatter
+    handler = logging.FileHandler(out / "companion.log")
+    handler.setFormatter(_JsonFormatter())
+    root = logging.getLogger("asv")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.INFO)
+    root.propagate = False
     clock = ScaledClock(args.speed)
     cfg = load_config(None)
     cfg = cfg.replace("companion", speed=args.speed, vehicle_id=args.vehicle_id)
