@@ -301,3 +301,37 @@ tasks:
     d = np.linalg.norm(track[:, 1:] - np.array([3.0, -3.0, -5.0]), axis=1)
     assert d.min() < 0.5                                   # the operator's detour is in the flown track
     assert np.linalg.norm(track[:, 1:3] - np.array([-6.0, 14.0]), axis=1).min() < 0.5   # then the task's goal
+
+
+def test_a_pallet_stack_missing_from_the_prior_map_is_seen_and_flown_around(tmp_path):
+    """The plant's pallet stack is not in the prior map (known: false).  A leg straight through it is
+    planned on what is known; the stereo camera and the mapper reveal it, and the path monitor stops the
+    leg and the executor plans around it (or, when the mapper saw it before the leg, the first plan
+    already avoids it).  Either way the vehicle never touches it and the mission finishes."""
+    import numpy as np
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"""name: through_the_yard
+world: {CONFIGS / 'worlds' / 'plant.yaml'}
+constraints: {{min_clearance_m: 0.6}}
+tasks:
+  - {{task: TakeOff, alt_m: 1.5}}
+  - {{task: MoveTo, label: start line, pos: [5, -2, -1.2, 0.0]}}
+  - {{task: MoveTo, label: across the yard, pos: [17, -2, -1.2, 0.0]}}
+  - {{task: Land}}
+""")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "asv", "demo", "--speed", str(SPEED), "--quiet",
+                        "--mission", str(mission), "--out", str(out)], cwd=ROOT, env=env(),
+                       capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    track = np.loadtxt(out / "track.csv", delimiter=",", skiprows=1)
+    assert track[:, 1].max() > 16.0                        # it got across
+    from mapper.world import load_world
+    pallet = load_world(CONFIGS / "worlds" / "plant.yaml").object("pallet_stack")
+    assert pallet.signed_distance_m(track[:, 1:]).min() > 0.3
+    assert "collisions 0" in (out / "sim.stderr").read_text()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["map_frames_integrated"] > 5
+    replans = [e for e in read_events(out / "events.jsonl") if e["kind"] == "replan"]
+    assert all("obstacle" in e["reason"] for e in replans)
+    assert s["replans"] == len(replans)
