@@ -66,7 +66,9 @@ def summarize(rec: RunRecord) -> dict:
         "airborne_time_s": round(float(np.sum(np.diff(t)[airborne[1:]])), 1) if len(t) > 1 else 0.0,
         "max_height_m": round(float(-tr[:, 2].min()), 2) if len(tr) else 0.0,
         "replans": replans,
-        "plan_failures_recovered_by_alternatives": alternatives,
+        "plan_failures": alternatives,
+        # in a mission that succeeded every failed plan was made good by an alternative
+        "plan_failures_recovered_by_alternatives": alternatives if rec.status == "succeeded" else None,
         "min_clearance_m": None if min_clear is None else round(min_clear, 2),
         "track_samples": int(len(tr)),
         **rec.extra,
@@ -155,7 +157,8 @@ def write_report(out_dir: str | Path, rec: RunRecord) -> dict:
     lines = [f"# Run report: {rec.mission}", "", f"**Result: {rec.status}**", "",
              "| figure | value |", "|---|---|"]
     for k in ("tasks_done", "tasks_total", "distance_flown_m", "mission_time_s", "airborne_time_s",
-              "max_height_m", "replans", "plan_failures_recovered_by_alternatives", "min_clearance_m"):
+              "max_height_m", "replans", "plan_failures", "plan_failures_recovered_by_alternatives",
+              "min_clearance_m"):
         lines.append(f"| {k} | {s.get(k)} |")
     for k, v in rec.extra.items():
         lines.append(f"| {k} | {v} |")
