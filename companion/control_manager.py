@@ -252,11 +252,15 @@ class ControlManager:
     def __init__(self, table: ProfileTable, params: ParamClientLike | None = None, *,
                  mode_profiles: Mapping[OperativeMode, Iterable[str]] | None = None,
                  profile_param: str = "ASV_CTRL_PROF", airframe_max_jerk_m_s3: float | None = 10.0,
-                 speed_margin: float = 0.97):
+                 speed_margin: float = 0.7):
         """``airframe_max_jerk_m_s3``: the jerk the vehicle's attitude loop can follow (the seed's table
         allows 500-2000 m/s^3; an F450-class airframe follows about 10 — the simulator's airframe cap).
-        The trajectory's jerk is capped there; None = the table's jerk.  ``speed_margin`` (0.5..1]
-        scales the trajectory's velocity limits below the autopilot's, so its limiter never clips."""
+        The trajectory's jerk is capped there; None = the table's jerk.  ``speed_margin`` [0.5, 1]
+        scales the trajectory's velocity limits below the autopilot's, so its own limiter/shaper can
+        follow a moving reference.  Default 0.7, measured on asv sim (SimVehicle, transit circle of 4.5 m
+        with acceleration feed-forward): at 0.9 / 0.8 of the limit its shaper failed 555 / 15 times and
+        the vehicle drifted 2.8 / 2.3 m (p95); at 0.7, no failure and 0.13 m; the default mission
+        through the supervisor succeeds at 0.7 and fails at 0.97 (tracking error on the tank circle)."""
         if airframe_max_jerk_m_s3 is not None and not (isinstance(airframe_max_jerk_m_s3, (int, float))
                                                        and math.isfinite(airframe_max_jerk_m_s3)
                                                        and airframe_max_jerk_m_s3 > 0):

@@ -123,7 +123,7 @@ def test_observed_tracking_slows_a_profile_that_misses_e_max_and_relaxes_back():
     assert cm.observe("cont1", 0.30, cycles=500) == pytest.approx(0.9 * 0.25 / 0.30)
     v1 = cm.select(None, profile="cont1").limits.max_vel_ned_m_s[0]
     assert v1 == pytest.approx(v0 * 0.9 * 0.25 / 0.30)
-    assert cm.select(None, profile="cont2").limits.max_vel_ned_m_s[0] == pytest.approx(0.25 * 0.97)  # others untouched
+    assert cm.select(None, profile="cont2").limits.max_vel_ned_m_s[0] == pytest.approx(0.25 * cm.speed_margin)  # others untouched
     assert cm.observe("cont1", 0.30, cycles=20) == pytest.approx(0.75)      # too short to learn from
     for _ in range(50):
         cm.observe("cont1", 5.0, cycles=500)

@@ -58,9 +58,10 @@ def assert_continuous(samples, vmax, amax, dt):
             assert abs(b.vel_ned_m_s[k] - a.vel_ned_m_s[k]) <= amax * n * dt * 1.001 + 1e-6, (a, b)
 
 
-# asv sim's controllers trail the reference by ~0.3-0.6 s, so at the table's full speed cont1 misses its
-# e_max (p95 ~0.35 m vs 0.25 m; cont2 is marginal).  The Control Manager learns that from the first
-# flight (observe(): speed scaled by 0.9 e_max / p95) and the flights after it keep e_max.
+# asv sim's controllers trail the reference by ~0.3-0.6 s: at the table's full speed cont1 misses its e_max
+# (p95 ~0.35 m vs 0.25 m).  The Control Manager flies at 0.7 of the table's speed by default (headroom the
+# autopilot's shaper needs) and learns from each flight (observe(): speed scaled by 0.9 e_max / p95 when a
+# vehicle lags more), so the flights after the first square keep e_max.
 @pytest.mark.scenario
 @pytest.mark.parametrize("profile", ["cont1", "cont2", "cont3"])
 def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
@@ -145,8 +146,9 @@ def test_profile_change_in_flight_gives_no_setpoint_jump_and_brake_preempts(tmp_
     c1 = TABLE.by_name("cont1")
     assert_continuous(sps, max(c1.max_vel_m_s), max(c1.max_acc_m_s2), 0.02)
     speeds = [math.hypot(*s.vel_ned_m_s[:2]) for s in sps]
-    assert max(speeds[:n_before]) > 0.4                          # it was cruising at cont1's speed
-    assert max(speeds[-len(speeds) // 4:]) <= 0.1 * 0.97 + 1e-6  # and ends at cont3's
+    margin = ControlManager(TABLE).speed_margin
+    assert max(speeds[:n_before]) > 0.9 * 0.5 * margin            # it was cruising at cont1's speed
+    assert max(speeds[-len(speeds) // 4:]) <= 0.1 * margin + 1e-6  # and ends at cont3's
     # the brake: the flight ends PREEMPTED, the vehicle stops short of the target within the bound
     assert braked.status is PrimitiveStatus.PREEMPTED and brake.status is PrimitiveStatus.SUCCEEDED
     lim = ControlManager(TABLE).select(None, profile="cont1").limits
