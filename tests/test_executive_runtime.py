@@ -91,6 +91,7 @@ def test_mission_completes_and_the_run_folder_holds_events_intentions_and_checkp
     assert kinds.count("task_done") == 7
     last = json.loads((tmp_path / "executive_intentions.jsonl").read_text().splitlines()[-1])
     assert [g["status"] for g in last["goals"]] == ["done"] * 7
+    assert last["beliefs"]["airborne"] is False and last["mission_status"] == "succeeded"
     keys = {k for k, _ in published}
     assert {"events", "executive/intentions", "executive/beliefs"} <= keys
 

@@ -284,7 +284,8 @@ class ExecutiveRuntime:
 
     def _changed(self) -> None:
         summ = I.summary(self.base)
-        self._append("executive_intentions.jsonl", {"t_s": round(self.clock.now_s(), 3), **summ})
+        self._append("executive_intentions.jsonl", {"t_s": round(self.clock.now_s(), 3), **summ,
+                                                     "beliefs": B.summary(self.beliefs)})
         self._pub("executive/intentions", summ)
         self._pub("executive/beliefs", B.summary(self.beliefs))
         if self.run_dir is not None:
