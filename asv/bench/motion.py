@@ -8,7 +8,7 @@
   cascaded controllers, stepped offline with the reference at 50 Hz: no MAVLink, deterministic);
 - with ``--sim``: the same course flown by the Primitive Supervisor against ``asv sim`` as a process over
   MAVLink (ruckig engine; with and without acceleration feed-forward), tracking error per profile, after
-  a first square at the table's speed from which the Control Manager learns the speed that keeps e_max.
+  a first square from which the Control Manager learns the speed that keeps e_max.
 """
 
 from __future__ import annotations
@@ -200,7 +200,7 @@ def run(args) -> list[Figure]:
                 ctx = {"engine": "ruckig", "profile": profile, "vehicle": f"asv sim x{args.speed:g}",
                        "acc_ff": acc, "result": status, "e_max_m": _limits(profile).e_max_m}
                 if mean_max:
-                    figs += [Figure("sim first square p95 (table speed)", mean_max[3], "m", ctx),
+                    figs += [Figure("sim first square p95 (before learning)", mean_max[3], "m", ctx),
                              Figure("sim learnt speed scale", mean_max[4], "", ctx),
                              Figure("sim tracking error mean", mean_max[0], "m", ctx),
                              Figure("sim tracking error p95 (worst primitive)", mean_max[2], "m", ctx),
