@@ -318,6 +318,20 @@ class SetpointShaper:
     def deactivate(self) -> None:
         self._active = False
 
+    def follow(self, pos_ned_m: Vec3, vel_ned_m_s: Vec3, acc_ned_m_s2: Vec3) -> None:
+        """Make the shaper's north/east/down state the given reference (yaw untouched).
+
+        Used when a client streams complete trajectory points (position and velocity on every axis):
+        like PX4 in offboard, those go to the position loop unshaped, and the shaper only keeps up so
+        that the next shaped set-point starts from where the reference is (no jump)."""
+        inp = self._inp
+        lim = self.limits
+        p, v, a = list(inp.current_position), list(inp.current_velocity), list(inp.current_acceleration)
+        for i in range(3):
+            p[i], v[i] = float(pos_ned_m[i]), float(vel_ned_m_s[i])
+            a[i] = _clip(float(acc_ned_m_s2[i]), -0.95 * lim.max_acc_m_s2[i], 0.95 * lim.max_acc_m_s2[i])
+        inp.current_position, inp.current_velocity, inp.current_acceleration = p, v, a
+
     def _slew_limits(self) -> None:
         if self._settled:
             return

@@ -390,6 +390,13 @@ class SimVehicle:
                               body.rates_frd_rad_s[2])
         # LAND: the land speed overrides the profile's vertical speed limit
         ref = self.shaper.update(pos_sp, vel_sp, acc_sp, yaw_sp, yaw_rate_sp, min_vel_limit_z_m_s=extra_vz)
+        if (kind is CommandKind.TRAJECTORY and pos_sp is not None and vel_sp is not None
+                and all(math.isfinite(pos_sp[i]) and math.isfinite(vel_sp[i]) for i in range(3))
+                and not (self._landed or body.weight_on_wheels)):
+            # a complete trajectory point (PX4 offboard with position + velocity): the client already
+            # made it smooth, so it is tracked as given, as PX4 does; re-shaping it would only add lag.
+            # Velocity and acceleration are bounded by the active limits; yaw stays shaped.
+            ref = self._direct_reference(pos_sp, vel_sp, acc_sp, ref)
         self.last_reference = ref
         pos_c = tuple(pos_sp is not None and math.isfinite(pos_sp[i]) for i in range(3))
         vel_c = tuple(pos_c[i] or (vel_sp is not None and math.isfinite(vel_sp[i])) for i in range(3))
@@ -399,6 +406,21 @@ class SimVehicle:
                                   pos_controlled=pos_c, vel_controlled=vel_c, extra_vel_limit_z_m_s=extra_vz)
         rates_sp = self.att_ctl.update(body.q_wxyz, att.q_wxyz, att.yaw_rate_ff_rad_s)
         return self._rates_to_motors(dt, rates_sp, body, att.thrust_n)
+
+    def _direct_reference(self, pos_sp, vel_sp, acc_sp, shaped: Reference) -> Reference:
+        lim = self.shaper.limits
+        vel = [min(max(vel_sp[i], -lim.max_vel_m_s[i]), lim.max_vel_m_s[i]) for i in range(3)]
+        vxy = math.hypot(vel[0], vel[1])
+        if vxy > lim.max_vel_m_s[0] > 0.0:   # horizontal speed is a norm limit (MPC_XY_VEL_MAX)
+            vel[0] *= lim.max_vel_m_s[0] / vxy
+            vel[1] *= lim.max_vel_m_s[0] / vxy
+        acc = [0.0, 0.0, 0.0]
+        if acc_sp is not None:
+            acc = [min(max(acc_sp[i], -lim.max_acc_m_s2[i]), lim.max_acc_m_s2[i])
+                   if math.isfinite(acc_sp[i]) else 0.0 for i in range(3)]
+        pos = tuple(float(v) for v in pos_sp)
+        self.shaper.follow(pos, vel, acc)
+        return Reference(pos, tuple(vel), tuple(acc), shaped.yaw_rad, shaped.yaw_rate_rad_s)
 
     def _wants_climb(self, pos_sp, vel_sp, acc_sp, body: BodyState) -> bool:
         z = body.pos_ned_m[2]
