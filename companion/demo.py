@@ -33,6 +33,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from mavlink_bridge.aio import cancel_and_wait
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -136,12 +137,7 @@ class _Track:
         self._task = tg.create_task(self._run(), name="track")
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)
 
     async def _run(self) -> None:
         while True:

@@ -26,6 +26,7 @@ from companion.bus import Bus, Event, OperatorCommand
 from companion.clock import Clock
 from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError, Setpoint
 from mavlink_bridge.types import LandedState
+from mavlink_bridge.aio import cancel_and_wait
 
 
 @dataclass(frozen=True, slots=True)
@@ -286,12 +287,7 @@ class VehicleVerbs:
     async def _stop_producer(self) -> None:
         task, self._producer = self._producer, None
         self.target = None
-        if task is not None:
-            task.cancel()
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(task)
 
     async def _produce(self) -> None:
         streamer = self.system.offboard

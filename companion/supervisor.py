@@ -42,6 +42,7 @@ from planner.motion_types import MotionError, MotionLimits, TrajectorySample, Tr
 from planner.primitives import (Brake, Escape, FlyLinearTo, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff,
                                 plan_items)
 from planner.trajectory import TrajectoryGenerator
+from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.supervisor")
 
@@ -371,12 +372,7 @@ class PrimitiveSupervisor:
                                                           "supervisor stopped"))
         self._hold = None
         task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(task)
 
     # ------------------------------------------------------------------ helpers
     def _measured_state(self) -> TrajectoryState:

@@ -21,6 +21,7 @@ from typing import Any
 from companion.bus import Bus, Event
 from companion.clock import Clock
 from mavlink_bridge.types import BridgeEvent
+from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.companion")
 
@@ -78,12 +79,7 @@ class TelemetryPublisher:
         self._task = tg.create_task(self._run(), name="telemetry-publisher")
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)
 
     async def _status(self, _payload, _raw) -> dict:
         snap = snapshot(self.system, self.clock, self.vehicle_id)
@@ -129,12 +125,7 @@ class SpeedCheck:
         self._task = tg.create_task(self._run(), name="speed-check")
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)
 
     async def _run(self) -> None:
         while True:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from mavlink_bridge.errors import LinkError, LinkUrlError
+from mavlink_bridge.aio import cancel_and_wait
 
 OnBytes = Callable[[bytes], None]
 
@@ -253,12 +254,7 @@ class TcpLink(Link):
 
     async def close(self) -> None:
         self._closing = True
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)
         if self._writer is not None:
             self._writer.close()
             self._writer = None

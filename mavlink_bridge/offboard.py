@@ -36,6 +36,7 @@ from typing import Callable
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock
 from mavlink_bridge.errors import OffboardError
 from mavlink_bridge.types import EventKind, Setpoint, mavlink
+from mavlink_bridge.aio import cancel_and_wait
 
 
 class StreamState(enum.Enum):
@@ -168,12 +169,7 @@ class SetpointStreamer:
         if mode is not None and self._set_mode is not None:
             await self._set_mode(mode)
         task, self._task = self._task, None
-        if task is not None:
-            task.cancel()
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(task)
         thread, self._thread = self._thread, None
         if thread is not None:
             self._thread_stop.set()

@@ -18,6 +18,7 @@ from typing import Callable
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.types import (Attitude, Battery, EventKind, GlobalPosition, Health, Home, LandedState,
                                   StatusText, VehicleStateView, mavlink, px4_mode_name)
+from mavlink_bridge.aio import cancel_and_wait
 
 _S = mavlink  # sensor bit names
 _MAX_TEXTS = 20
@@ -47,12 +48,7 @@ class Telemetry:
     async def stop(self) -> None:
         for u in self._unsubs:
             u()
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)
 
     # ------------------------------------------------------------------ helpers
 

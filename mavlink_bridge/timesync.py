@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 
 from mavlink_bridge.connection import MavConnection
+from mavlink_bridge.aio import cancel_and_wait
 
 
 class TimeSync:
@@ -66,9 +67,4 @@ class TimeSync:
             await asyncio.sleep(self.period_s)
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            try:
-                await self._task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(self._task)

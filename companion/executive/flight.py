@@ -27,6 +27,7 @@ import numpy as np
 
 from companion.executive.runtime import Outcome
 from mapper.yamlio import Fields, load_yaml
+from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.executive.flight")
 
@@ -133,13 +134,8 @@ class DirectFlight:
             self._active = False
 
     async def close(self) -> None:
-        if self._idle is not None:
-            self._idle.cancel()
-            try:
-                await self._idle
-            except (asyncio.CancelledError, Exception):
-                pass
-            self._idle = None
+        await cancel_and_wait(self._idle)
+        self._idle = None
 
     async def _run_inner(self, items, cons: dict, *, hold_s: float = 0.0) -> Outcome:
         from planner.motion_types import MotionError

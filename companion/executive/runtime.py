@@ -38,6 +38,7 @@ from companion.executive.missions import mission_from_dict, mission_to_dict
 from companion.executive.types import (
     BeliefUpdate, Beliefs, Cancel, Execute, IntentionBase, LoadMission, Mission, Notify, OperatorCommand,
     PrimitiveResult, Tick)
+from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.executive")
 
@@ -244,12 +245,7 @@ class ExecutiveRuntime:
 
     async def _cancel(self, c: Cancel) -> None:
         t = self._tasks.pop(c.action_id, None)
-        if t is not None:
-            t.cancel()
-            try:
-                await t
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(t)
         try:
             await self.executor.hold(c.reason)
         except Exception as exc:
