@@ -3,8 +3,8 @@
 What it is for: the project's main job in one command.  It validates the mission (before anything
 starts), starts ``asv sim`` as a child process (free ports, ``--speed``, camera on), opens an in-process
 zenoh peer (connected to the sim's sensor publisher, listening for operators), connects the companion
-(``CompanionApp`` with the mapping component and the BDI executive; the low level is the executive's
-own jerk-limited streaming, or with ``--flight supervisor`` the Primitive Supervisor and Control Manager),
+(``CompanionApp`` with the mapping component and the BDI executive; the low level is the seed's Primitive
+Supervisor with the Control Manager, or with ``--flight direct`` the executive's own jerk-limited streaming),
 flies the mission while printing its progress, and writes the report folder:
 
     mavlink.tlog             every MAVLink packet, both ways
@@ -50,9 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="report folder (default: runs/demo-<time>)")
     p.add_argument("--mission", help="mission file (default: configs/missions/inspection.yaml)")
     p.add_argument("--world", help="world file (default: the mission's world)")
-    p.add_argument("--flight", choices=("supervisor", "direct"), default="direct",
-                   help="low level: the executive's own jerk-limited streaming (direct, default) or the Primitive "
-                        "Supervisor with the Control Manager (supervisor)")
+    p.add_argument("--flight", choices=("supervisor", "direct"), default="supervisor",
+                   help="low level: the Primitive Supervisor with the Control Manager (supervisor, default) or "
+                        "the executive's own jerk-limited streaming (direct)")
     p.add_argument("--no-camera", action="store_true", help="no stereo camera and no mapping (faster)")
     p.add_argument("--camera-rate", type=float, default=None,
                    help="camera rate, Hz of vehicle time (default: 10/speed, at least 1: the mapper keeps up)")
