@@ -8,6 +8,7 @@ Retries: ``retries`` re-sends after ``timeout_s`` each.  Spec: https://mavlink.i
 
 from __future__ import annotations
 
+import asyncio
 import math
 import struct
 
@@ -96,16 +97,25 @@ class ParamClient:
         raw = encode_param(value, param_type)
         c = self.conn
         want = decode_param(raw, param_type)
+        loop = asyncio.get_running_loop()
+        reported = None
         for _ in range(self.retries + 1):
             c.send(c.mav.param_set_encode(c.target_system, c.target_component, name.encode("ascii"), raw, param_type))
-            m = await c.wait_message("PARAM_VALUE", lambda m: _name(m) == name
-                                     and m.get_srcSystem() == c.target_system, self.timeout_s)
-            if m is None:
-                continue
-            got = decode_param(m.param_value, m.param_type)
-            if got == want or (isinstance(got, float) and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)):
-                return got
-            raise ParamError(f"parameter {name}: set to {value!r} but the autopilot reports {got!r}")
+            deadline = loop.time() + self.timeout_s
+            while (remaining := deadline - loop.time()) > 0:
+                m = await c.wait_message("PARAM_VALUE", lambda m: _name(m) == name
+                                         and m.get_srcSystem() == c.target_system, remaining)
+                if m is None:
+                    break
+                got = decode_param(m.param_value, m.param_type)
+                if got == want or (isinstance(got, float) and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)):
+                    return got
+                # another value may be a late or duplicated answer to an earlier read (lossy links
+                # reorder and repeat packets): keep waiting and retrying; only an autopilot that keeps
+                # reporting another value has refused (or clamped) the write
+                reported = got
+        if reported is not None:
+            raise ParamError(f"parameter {name}: set to {value!r} but the autopilot reports {reported!r}")
         raise ParamError(f"parameter {name}: no answer to PARAM_SET after {self.retries + 1} attempts")
 
     async def get_all(self, *, timeout_s: float = 10.0) -> dict[str, int | float]:

@@ -147,6 +147,39 @@ def test_params_px4_bytewise_int_and_float():
     run(main())
 
 
+class _StaleFirstResponder(Responder):
+    """Answers a PARAM_SET first with the old value (what a late duplicate of an earlier read looks like on
+    a lossy link), then with the new one; or, with ``refuse``, never takes the new value at all."""
+
+    refuse = False
+
+    def _on_param_set(self, m) -> None:
+        name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode().rstrip("\x00")
+        if name in self.params:
+            self._param_value(name, list(self.params).index(name))      # the stale answer
+        if not self.refuse:
+            super()._on_param_set(m)
+
+
+def test_param_set_is_not_fooled_by_a_stale_answer_and_a_refusal_is_an_error():
+    port = free_udp_port()
+
+    async def main():
+        with _StaleFirstResponder(port) as r:
+            sysm = await _connect(port)
+            sysm.params.timeout_s, sysm.params.retries = 0.3, 2
+            try:
+                assert await sysm.params.set("NAV_DLL_ACT", 3) == 3
+                assert r.params["NAV_DLL_ACT"][0] == 3
+                r.refuse = True
+                with pytest.raises(ParamError, match="set to 1 but the autopilot reports 3"):
+                    await sysm.params.set("NAV_DLL_ACT", 1)
+            finally:
+                await sysm.close()
+
+    run(main())
+
+
 def test_mission_upload_download_clear():
     port = free_udp_port()
 
