@@ -24,7 +24,8 @@ pytest.importorskip("MAVProxy", reason="MAVProxy (GPL-3) is optional: pip instal
 def _mavproxy_cmd():
     exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which("mavproxy.py")
     if exe is None:
-        pytest.skip("mavproxy.py script not found")
+        pytest.skip("the MAVProxy package is importable but its mavproxy.py script is neither beside this "
+                    "Python nor on PATH (a partial install): reinstall with pip install mavproxy")
     return [sys.executable, exe]
 
 
