@@ -5,7 +5,8 @@ never loads the companion and vice versa:
 
     asv sim        the simulated PX4 vehicle            (sim_autopilot.cli)
     asv companion  the companion service daemon         (companion.cli)
-    asv demo       the default inspection mission       (companion.cli)
+    asv demo       the default inspection mission       (asv.demo: a launcher of asv sim + asv companion)
+    asv report     the report of a companion run folder (companion.cli)
     asv op         operator commands over zenoh         (companion.cli)
     asv log        .tlog tools                          (mavlink_bridge.tlog_cli)
     asv bench      benchmarks: asv bench <area> [--json] (asv.bench.<area>)
@@ -19,7 +20,8 @@ import sys
 COMMANDS = {
     "sim": ("sim_autopilot.cli", "main", "run the simulated PX4 vehicle"),
     "companion": ("companion.cli", "companion_main", "run the companion service"),
-    "demo": ("companion.cli", "demo_main", "fly the default inspection mission in simulation"),
+    "demo": ("asv.demo", "main", "fly the default inspection mission in simulation"),
+    "report": ("companion.cli", "report_main", "write the report of a companion run folder"),
     "op": ("companion.cli", "op_main", "operator commands and status over zenoh"),
     "log": ("mavlink_bridge.tlog_cli", "main", "inspect MAVLink .tlog files"),
     "bench": ("asv.bench", "main", "benchmarks: asv bench <area> [--json]"),

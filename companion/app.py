@@ -129,13 +129,14 @@ class CompanionApp:
                                                                       "error": repr(exc)}})
 
     async def safe_ending(self) -> None:
-        """Land or hold (``shutdown.action``) when the vehicle is flying; never raises."""
+        """Land or hold (``shutdown.action``) when the vehicle is flying; never raises.  The mode is commanded
+        first and only then does the setpoint stream stop (whoever holds it), so PX4 never sees offboard
+        loss in between."""
         action = self.config.shutdown.action
         st = self.system.state
         flying = st.armed and st.landed_state != LandedState.ON_GROUND
         if not flying or action == "none" or not st.link_ok:
-            if self.system.offboard.streaming:
-                await self.system.offboard.stop()
+            await self.system.offboard.shutdown()
             self.event("safe_ending", action="none", flying=flying, link_ok=st.link_ok)
             return
         try:
@@ -144,10 +145,8 @@ class CompanionApp:
                     await self.system.action.land()
                 else:
                     await self.system.action.hold()
-                if self.vehicle_verbs is not None:
-                    await self.vehicle_verbs._stop_producer()
-                await self.system.offboard.stop()
+                await self.system.offboard.shutdown()
             self.event("safe_ending", action=action, flying=True, ok=True)
         except Exception as exc:   # the vehicle's own failsafes still act: streaming stops anyway
-            await self.system.offboard.stop()
+            await self.system.offboard.shutdown()
             self.event("safe_ending", action=action, flying=True, ok=False, error=str(exc))

@@ -10,7 +10,8 @@ the safe ending and exits 0.
 ``asv op [--connect EP] [--vehicle-id ID] VERB ...``: ``status [--once]`` (a live view; ``--once``
 prints one JSON snapshot), ``arm``, ``disarm``, ``takeoff [ALT]``, ``goto N E D [YAW]``, ``hold``,
 ``land``, ``rtl``, ``help``, and ``call VERB [JSON]`` for any verb another component registered.
-Exit code 0 when accepted, 1 when rejected, 2 on usage errors.  ``asv demo`` is ``companion.demo.main``.
+Exit code 0 when accepted, 1 when rejected, 2 on usage errors.  ``asv report RUN_DIR`` writes the report of
+a run folder.
 """
 
 from __future__ import annotations
@@ -56,23 +57,50 @@ def setup_logging(fmt: str, level: int = logging.INFO) -> None:
 
 
 def _companion_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="asv companion", description="the companion service daemon")
+    p = argparse.ArgumentParser(prog="asv companion", description="the companion service daemon: the whole "
+                                "system (mapper, planner, path monitor, Control Manager, Primitive Supervisor, "
+                                "BDI executive, operator interface, telemetry) from one config")
     p.add_argument("--autopilot", help="autopilot link URL (default from config: udpin://:14540)")
-    p.add_argument("--config", help="companion config YAML (default: built-in defaults)")
+    p.add_argument("--config", help="companion config YAML (default: the shipped configs/companion.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override one setting of the config (repeatable; the value is read as YAML)")
     p.add_argument("--speed", type=float, help="vehicle time runs X times wall time (match asv sim --speed)")
     p.add_argument("--run-dir", help="folder for this run's tlog and events (default: <companion.run_dir>/<time>)")
     p.add_argument("--vehicle-id", help="zenoh name asv/<vehicle_id>/...")
     p.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT")
     p.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT")
-    p.add_argument("--no-zenoh", action="store_true", help="run without zenoh (no telemetry, no operator)")
+    p.add_argument("--no-zenoh", action="store_true", help="run without zenoh (no telemetry, operator or camera)")
     p.add_argument("--gcs", help="forward autopilot traffic to this link URL (e.g. udpout://127.0.0.1:14551)")
     p.add_argument("--describe-config", action="store_true", help="print every setting and exit")
-    # the executive (companion/executive/component.py): a mission to fly; a run folder with a checkpoint resumes
     p.add_argument("--mission", help="mission file to fly (validated before anything connects)")
-    p.add_argument("--world", help="world file of the executive (default: the mission's)")
-    p.add_argument("--flight", choices=("supervisor", "direct"), default="direct",
-                   help="the executive's low level: direct streaming (default) or the Primitive Supervisor")
+    p.add_argument("--world", help="world file (default: the mission's, else the config's world.file)")
+    p.add_argument("--on-mission-end", choices=("stay", "exit"),
+                   help="after the mission: keep serving (stay) or stop (exit: exit code 0 only on success)")
     return p
+
+
+def _load_site(cfg, args, run_dir: Path | None):
+    """The plan library, the world and the mission the companion starts with (``ConfigError`` if bad)."""
+    from companion.config import resolve_file
+    from companion.executive import checkpoint as C
+    from companion.executive.missions import load_mission
+    from companion.executive.plan_library import load_plan_library
+    from mapper.world import load_world
+    library = load_plan_library(resolve_file(cfg, cfg.executive.plan_library))
+    world = load_world(args.world) if args.world else None
+    mission = None
+    if args.mission:
+        mission = load_mission(Path(args.mission), library, world)
+        if world is None and mission.world_path:
+            world = load_world(mission.world_path)
+    if world is None and run_dir is not None and (run_dir / C.FILENAME).is_file():
+        got = C.load(run_dir / C.FILENAME)         # a run folder that resumes: the mission's own world
+        wpath = (got[2] or {}).get("world") if got else None
+        if wpath:
+            world = load_world(wpath)
+    if world is None:
+        world = load_world(resolve_file(cfg, cfg.world.file))
+    return library, world, mission
 
 
 def companion_main(argv: list[str]) -> int:
@@ -84,57 +112,63 @@ def companion_main(argv: list[str]) -> int:
         print(describe())
         return 0
     try:
-        cfg = load_config(args.config)
+        cfg = load_config(args.config, tuple(args.set))
         if args.speed is not None:
-            if not (args.speed > 0 and args.speed <= 100):
-                raise ConfigError(f"--speed must be in (0, 100], got {args.speed}")
+            if not (args.speed > 0.01 and args.speed <= 100):
+                raise ConfigError(f"--speed must be in (0.01, 100], got {args.speed}")
             cfg = cfg.replace("companion", speed=args.speed)
         if args.vehicle_id is not None:
             cfg = cfg.replace("companion", vehicle_id=args.vehicle_id)
+        if args.on_mission_end is not None:
+            cfg = cfg.replace("executive", on_mission_end=args.on_mission_end)
         vid = cfg.companion.vehicle_id
         if any(c in vid for c in "/*$?# ") or not vid:
             raise ConfigError(f"vehicle_id must be a plain name (no / * $ ? # or spaces), got {vid!r}",
                               field="companion.vehicle_id")
         if args.autopilot is not None:
             cfg = cfg.replace("bridge", autopilot_url=args.autopilot)
-        from companion.executive.component import check_cli_mission
-        check_cli_mission(args)
         if args.gcs is not None:
             cfg = cfg.replace("bridge", gcs_forward_url=args.gcs)
         from mavlink_bridge.links import parse_link_url
         from mavlink_bridge.errors import LinkUrlError
-        try:
-            parse_link_url(cfg.bridge.autopilot_url)
-            if cfg.bridge.gcs_forward_url:
-                parse_link_url(cfg.bridge.gcs_forward_url)
-        except LinkUrlError as exc:
-            raise ConfigError(str(exc), field="bridge.autopilot_url") from None
+        for fld in ("autopilot_url", "gcs_forward_url"):
+            url = getattr(cfg.bridge, fld)
+            if url:
+                try:
+                    parse_link_url(url)
+                except LinkUrlError as exc:
+                    raise ConfigError(str(exc), field=f"bridge.{fld}") from None
+        run_dir = Path(args.run_dir) if args.run_dir else \
+            Path(cfg.companion.run_dir) / (time.strftime("%Y%m%d-%H%M%S") + f"-{vid}")
+        site = _load_site(cfg, args, run_dir)
     except ConfigError as exc:
         print(f"asv companion: config error: {exc}", file=sys.stderr)
         return 2
     setup_logging(cfg.companion.log_format)
-    if args.run_dir:
-        run_dir = Path(args.run_dir)
-    else:
-        run_dir = Path(cfg.companion.run_dir) / (time.strftime("%Y%m%d-%H%M%S") + f"-{cfg.companion.vehicle_id}")
     try:
-        return asyncio.run(_run_companion(cfg, run_dir, args))
+        return asyncio.run(_run_companion(cfg, run_dir, args, site))
     except KeyboardInterrupt:
         return 0
 
 
-async def _run_companion(cfg, run_dir: Path, args) -> int:
+async def _run_companion(cfg, run_dir: Path, args, site) -> int:
     from companion.app import CompanionApp
-    from companion.clock import ScaledClock
+    from companion.clock import VehicleClock
+    from companion.compose import compose
     from mavlink_bridge import BridgeError, System
     from mavlink_bridge.signing import Signing, load_key_file
     from mavlink_bridge.tlog import TlogWriter
     from mavlink_bridge.types import mavlink
 
+    library, world, mission = site
     log = logging.getLogger("asv.companion")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(cfg.as_dict(), indent=1, default=str))
-    clock = ScaledClock(cfg.companion.speed)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.json").write_text(json.dumps(cfg.as_dict(), indent=1, default=str))
+    except OSError as exc:
+        print(f"asv companion: run folder {run_dir}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    clock = VehicleClock(cfg.companion.speed)      # follows the autopilot's clock once TIMESYNC answers
     b = cfg.bridge
     signing = None
     if b.signing.enabled:
@@ -156,6 +190,18 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
         except (BridgeError, ValueError) as exc:
             print(f"asv companion: signing: {exc}", file=sys.stderr)
             return 2
+    # zenoh first: a bad endpoint is reported before anything talks to the autopilot
+    session = None
+    if not args.no_zenoh:
+        from companion.zenoh_iface import open_session
+        try:
+            session = open_session(cfg.zenoh, listen=tuple(args.zenoh_listen) if args.zenoh_listen else None,
+                                   connect=tuple(args.zenoh_connect) if args.zenoh_connect else None)
+        except Exception as exc:   # zenoh raises its own ZError with Rust-side text: say which setting
+            eps = args.zenoh_listen or list(cfg.zenoh.listen)
+            print(f"asv companion: zenoh could not open with listen={eps} connect="
+                  f"{args.zenoh_connect or list(cfg.zenoh.connect)}: {str(exc)[:300]}", file=sys.stderr)
+            return 2
     tlog = TlogWriter(run_dir / "mavlink.tlog")
     stop = asyncio.Event()
     reason = {"why": ""}
@@ -174,13 +220,16 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
         b.autopilot_url, sysid=b.sysid, compid=b.compid, signing=signing, tlog=tlog, clock=clock,
         timeout_s=b.connect_timeout_s, link_timeout_s=b.link_timeout_s, setpoint_rate_hz=b.setpoint_rate_hz,
         deadman_s=b.deadman_s, command_timeout_s=b.command_timeout_s, command_retries=b.command_retries,
-        setpoint_threaded=b.setpoint_thread, deadman_min_wall_s=b.deadman_min_wall_s, on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
+        setpoint_threaded=b.setpoint_thread, deadman_min_wall_s=b.deadman_min_wall_s,
+        on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
     waiter = asyncio.ensure_future(stop.wait())
     await asyncio.wait({connect, waiter}, return_when=asyncio.FIRST_COMPLETED)
     if not connect.done():
         connect.cancel()
         waiter.cancel()
         tlog.close()
+        if session is not None:
+            session.close()
         log.info("stopped before the autopilot appeared", extra={"fields": {"reason": reason["why"]}})
         return 0
     waiter.cancel()
@@ -188,26 +237,18 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
         system = connect.result()
     except BridgeError as exc:
         tlog.close()
+        if session is not None:
+            session.close()
         print(f"asv companion: {exc}", file=sys.stderr)
         return 1
+    system.timesync.listeners.append(clock.observe)
     if b.gcs_forward_url:
         await system.add_forward(b.gcs_forward_url)
-    session = None
-    if not args.no_zenoh:
-        from companion.zenoh_iface import open_session
-        try:
-            session = open_session(cfg.zenoh, listen=tuple(args.zenoh_listen) if args.zenoh_listen else None,
-                                   connect=tuple(args.zenoh_connect) if args.zenoh_connect else None)
-        except Exception as exc:
-            await system.close()
-            print(f"asv companion: zenoh: {exc}", file=sys.stderr)
-            return 1
     app = CompanionApp(cfg, clock, system, session, run_dir=run_dir)
     pending, early_events = early_events or [], None
     app.replay_bridge_events(pending)
-    _extend(app)
-    from companion.executive.component import install_from_cli
-    install_from_cli(app, args)
+    compose(app, cfg, world=world, library=library, mission=mission,
+            mission_base_dir=Path(args.mission).parent if args.mission else None)
 
     async def watch_stop() -> None:
         await stop.wait()
@@ -222,22 +263,10 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
         if session is not None:
             try:
                 session.close()
-            except Exception:
-                pass
+            except Exception as exc:      # closing at exit: nothing left to protect, but say it
+                log.warning("zenoh session close failed: %s", exc)
     log.info("exit", extra={"fields": {"reason": app.stop_reason, "failed": app.failed}})
     return 1 if app.failed else 0
-
-
-def _extend(app) -> None:
-    """Let other packages add their components: ``companion.components.install(app)`` if it exists."""
-    try:
-        import importlib
-        mod = importlib.import_module("companion.components")
-    except ModuleNotFoundError as exc:
-        if exc.name == "companion.components":
-            return
-        raise
-    mod.install(app)
 
 
 # ---------------------------------------------------------------------------------------------- op
@@ -378,7 +407,24 @@ def _live_status(session, prefix: str) -> int:
             s.undeclare()
 
 
-def demo_main(argv: list[str]) -> int:
-    from companion import demo
+# ---------------------------------------------------------------------------------------------- report
 
-    return demo.main(argv)
+
+def report_main(argv: list[str]) -> int:
+    """``asv report RUN_DIR``: summary.json / summary.md and the plots of any companion run folder."""
+    p = argparse.ArgumentParser(prog="asv report", description="write the report of a companion run folder")
+    p.add_argument("run_dir", help="the companion's run folder (asv companion --run-dir, or runs/<time>-<id>)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    args = p.parse_args(argv)
+    from companion.report import RunFolderError, report_run_dir
+    try:
+        s = report_run_dir(args.run_dir)
+    except RunFolderError as exc:
+        print(f"asv report: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(s, indent=1, default=str))
+    else:
+        print(f"{s['mission']}: {s['status']}, {s['tasks_done']}/{s['tasks_total']} tasks, "
+              f"{s['distance_flown_m']} m in {s['mission_time_s']} s; report: {Path(args.run_dir) / 'summary.md'}")
+    return 0

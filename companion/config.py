@@ -74,7 +74,8 @@ class BridgeSettings:
 @dataclass(frozen=True, slots=True)
 class ZenohSettings:
     mode: str = setting("peer", choices=("peer", "client", "router"), doc="zenoh session mode")
-    listen: tuple[str, ...] = setting((), doc="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
+    listen: tuple[str, ...] = setting(("tcp/127.0.0.1:7447",),
+                                      doc="endpoints to listen on (loopback by default: operators on this machine)")
     connect: tuple[str, ...] = setting((), doc="endpoints to connect to (routers or peers)")
     multicast_scouting: bool = setting(False, doc="multicast scouting (off: explicit endpoints only)")
 
@@ -116,6 +117,86 @@ class CompanionSettings:
     log_format: str = setting("json", choices=("json", "kv"), doc="structured log lines on stderr")
 
 
+@dataclass(frozen=True, slots=True)
+class WorldSettings:
+    """The site: the prior map and the named surfaces and objects missions refer to."""
+
+    file: str = setting("worlds/plant.yaml", doc="world file (relative: to the config file's folder, then to "
+                        "the packaged configs); a mission's own world wins when --world is not given")
+
+
+@dataclass(frozen=True, slots=True)
+class ExecutiveSettings:
+    """The BDI executive (companion/executive): plan library, deliberation timing, the motion executor."""
+
+    plan_library: str = setting("plan_library.yaml", doc="plan library file (relative as world.file)")
+    tick_s: float = setting(1.0, unit="s", min=0.05, max=60, doc="vehicle seconds between Tick events")
+    belief_poll_s: float = setting(0.25, unit="s", min=0.01, max=10, doc="vehicle-state poll period")
+    publish_period_s: float = setting(1.0, unit="s", min=0.05, max=60, doc="beliefs publication period")
+    planner_timeout_s: float = setting(3.0, unit="s", min=0.05, max=60,
+                                       doc="planning budget of one transit (a mission's constraints may change it)")
+    max_replans: int = setting(3, min=0, max=50, doc="replans of one transit before it fails")
+    approach_lead_m: float = setting(1.5, unit="m", min=0.0, max=20,
+                                     doc="Approach: fly to this far behind the standoff point first")
+    on_mission_end: str = setting("stay", choices=("stay", "exit"),
+                                  doc="after a mission ends: keep serving (stay) or stop the companion (exit; "
+                                      "exit code 0 only if the mission succeeded)")
+
+
+@dataclass(frozen=True, slots=True)
+class ControlSettings:
+    """The Control Manager: the controller table and how profiles map to operative modes."""
+
+    profiles_file: str = setting("profiles.yaml", doc="controller profiles (the seed's Cont.1/2/3 table)")
+    speed_margin: float = setting(0.7, min=0.5, max=1.0, doc="trajectory speed as a fraction of the "
+                                  "profile's (headroom for the autopilot's own limiter)")
+    airframe_max_jerk_m_s3: float = setting(10.0, unit="m/s^3", min=0.1, max=5000,
+                                            doc="jerk the airframe's attitude loop can follow (caps the table's)")
+    free_flight_profiles: tuple[str, ...] = setting(("transit", "cont1", "cont2", "cont3"),
+                                                    doc="profiles allowed in free flight")
+    approach_profiles: tuple[str, ...] = setting(("cont2", "cont3"), doc="profiles allowed in proximity")
+    contact_profiles: tuple[str, ...] = setting(("cont3",), doc="profiles allowed in contact")
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorSettings:
+    """The Primitive Supervisor (companion/supervisor): e_max monitoring and timeouts (vehicle seconds)."""
+
+    error_fail_factor: float = setting(2.0, min=1.0, max=20, doc="a primitive fails when the tracking error "
+                                       "exceeds this times the profile's e_max ...")
+    error_grace_s: float = setting(1.0, unit="s", min=0.02, max=30, doc="... for longer than this")
+    settle_timeout_s: float = setting(10.0, unit="s", min=0.1, max=120,
+                                      doc="after the reference stops: time to come within e_max")
+    timeout_factor: float = setting(2.0, min=1.0, max=20, doc="timeout = factor x planned duration + settle")
+    continue_radius_m: float = setting(1.0, unit="m", min=0.01, max=10,
+                                       doc="continue from the last reference when the vehicle is this close")
+    takeoff_timeout_s: float = setting(60.0, unit="s", min=1, max=600)
+    land_timeout_s: float = setting(120.0, unit="s", min=1, max=1200)
+    max_catch_up_cycles: int = setting(5, min=1, max=50, doc="a late cycle steps the reference this many at most")
+    feed_acceleration: bool = setting(True, doc="send the reference's acceleration as feed-forward")
+    learn_speed: bool = setting(True, doc="the Control Manager slows a profile whose controller misses e_max")
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorSettings:
+    """The path monitor (companion/monitor): Brake / Escape / Replan by time to collision."""
+
+    period_s: float = setting(0.25, unit="s", min=0.01, max=5, doc="re-assessment period (also on map changes)")
+    decision_latency_s: float = setting(0.1, unit="s", min=0.0, max=5,
+                                        doc="detection-to-command latency added to the measured link latency")
+    max_deviation_m: float = setting(2.0, unit="m", min=0.1, max=50, doc="off the path by more than this: replan")
+    check_step_m: float = setting(0.1, unit="m", min=0.01, max=1, doc="sampling of the remaining path")
+
+
+@dataclass(frozen=True, slots=True)
+class MapperSettings:
+    """The stereo voxel mapper in the loop (companion/mapping): frames from ``asv/<id>/<sensor_key>``."""
+
+    enabled: bool = setting(True, doc="map from the stereo camera (off: fly on the prior map only)")
+    sensor_key: str = setting("sensors/stereo", doc="zenoh key (under asv/<id>/) of the stereo frames")
+    summary_period_s: float = setting(1.0, unit="s", min=0.05, max=60, doc="map summary publication period")
+
+
 # name -> class or "module:Class".  Add a section: one line here.
 SECTIONS: dict[str, Any] = {
     "companion": CompanionSettings,
@@ -124,7 +205,65 @@ SECTIONS: dict[str, Any] = {
     "telemetry": TelemetrySettings,
     "operator": OperatorSettings,
     "shutdown": ShutdownSettings,
+    "world": WorldSettings,
+    "executive": ExecutiveSettings,
+    "control": ControlSettings,
+    "supervisor": SupervisorSettings,
+    "monitor": MonitorSettings,
+    "mapping": MapperSettings,
+    "mapper": "companion.config:MapperSection",
+    "planner": "companion.config:PlannerSection",
 }
+
+
+class MapperSection:
+    """The ``mapper:`` section: ``mapper.config.MapperConfig`` with the mapper's own validation."""
+
+    schema = "mapper.config:MapperConfig"
+
+    @staticmethod
+    def load(f: Fields) -> Any:
+        from mapper.config import parse_mapper_config
+        return parse_mapper_config(f.data, f.source)
+
+    @staticmethod
+    def default() -> Any:
+        from mapper.config import MapperConfig
+        return MapperConfig()
+
+
+class PlannerSection:
+    """The ``planner:`` section: ``planner.config.PlannerConfig`` (the seed's cost weights, constraints,
+    search and replanning settings), validated by the planner; errors name the line of the field."""
+
+    schema = "planner.config:PlannerConfig"
+
+    @staticmethod
+    def load(f: Fields) -> Any:
+        from planner.config import PlannerConfigError, config_from_dict
+        try:
+            return config_from_dict(_plain(f.data), f.source)
+        except PlannerConfigError as exc:
+            msg = str(exc)
+            if f.source and msg.startswith(f.source + ": "):
+                msg = msg[len(f.source) + 2:]
+            key, _, problem = msg.partition(": ")
+            top = key.split(".")[0].split("[")[0]
+            line = f.data.line_of(top) if hasattr(f.data, "line_of") and top in f.data else f.line
+            raise ConfigError(problem or msg, source=f.source, line=line, field=f"planner.{key}") from None
+
+    @staticmethod
+    def default() -> Any:
+        from planner.config import PlannerConfig
+        return PlannerConfig()
+
+
+def _plain(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _plain(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_plain(v) for v in o]
+    return o
 
 
 # ---------------------------------------------------------------------------------------------- loader
@@ -139,6 +278,8 @@ def _resolve(spec: Any) -> type:
 
 def load_section(cls: type, f: Fields) -> Any:
     """Build a section dataclass from a ``Fields`` mapping, with the bounds of its ``setting()`` fields."""
+    if hasattr(cls, "load") and hasattr(cls, "schema"):
+        return cls.load(f)
     if hasattr(cls, "from_fields"):
         return cls.from_fields(f)
     hints = typing.get_type_hints(cls)
@@ -224,16 +365,74 @@ def _from_data(data: Any, source: str) -> CompanionConfig:
     sections = {}
     for name, spec in SECTIONS.items():
         cls = _resolve(spec)
-        sections[name] = load_section(cls, top.sub(name)) if top.has(name) else cls()
+        if top.has(name):
+            sections[name] = load_section(cls, top.sub(name))
+        else:
+            sections[name] = cls.default() if hasattr(cls, "schema") else cls()
     top.done()
     return CompanionConfig(sections, source)
 
 
-def load_config(path: str | Path | None) -> CompanionConfig:
-    """Load and validate; ``None`` gives all defaults.  Raises ``ConfigError`` naming file:line:field."""
+def default_config_path() -> Path:
+    """The shipped ``configs/companion.yaml``: the built-in defaults."""
+    from asv_common.resources import config_path
+    return config_path("companion.yaml")
+
+
+def load_config(path: str | Path | None, overrides: tuple[str, ...] = ()) -> CompanionConfig:
+    """Load and validate; ``None`` = the shipped ``configs/companion.yaml``.  ``overrides`` are
+    ``section.field=value`` settings (``asv companion --set``; the value is read as YAML) applied on top.
+    Raises ``ConfigError`` naming file:line:field (``--set`` for an override)."""
     if path is None:
-        return _from_data({}, "<defaults>")
-    return _from_data(load_yaml(path), str(path))
+        path = default_config_path()
+    data = load_yaml(path)
+    if data is None:
+        data = {}
+    for item in overrides:
+        _apply_override(data, item)
+    return _from_data(data, str(path))
+
+
+def _apply_override(data: Any, item: str) -> None:
+    import yaml
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"expected section.field=value, got {item[:80]!r}", source="--set")
+    if len(text) > 4096:
+        raise ConfigError("value longer than 4096 characters", source="--set", field=key)
+    try:
+        value = yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"value is not valid YAML: {getattr(exc, 'problem', exc)}", source="--set",
+                          field=key) from None
+    if not isinstance(data, dict):
+        raise ConfigError("the config file is not a mapping", source="--set", field=key)
+    parts = key.split(".")
+    node = data
+    for part in parts[:-1]:
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = {}
+            node[part] = nxt
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"{part!r} is not a section", source="--set", field=key)
+        node = nxt
+    node[parts[-1]] = value
+
+
+def resolve_file(cfg: CompanionConfig, name: str) -> Path:
+    """A file named in the config: absolute as given; relative to the config file's folder when it is there;
+    else one of the packaged configs (``configs/<name>``)."""
+    p = Path(name).expanduser()
+    if p.is_absolute():
+        return p
+    if cfg.source and not cfg.source.startswith("<"):
+        near = Path(cfg.source).resolve().parent / p
+        if near.exists():
+            return near
+    from asv_common.resources import config_path
+    return config_path(str(p))
 
 
 def load_config_text(text: str, source: str = "<text>") -> CompanionConfig:
@@ -261,5 +460,6 @@ def describe() -> str:
             lines.append(f"{prefix}{fd.name} = {default!r}{unit}{bounds}  {md.get('doc', '')}".rstrip())
 
     for name, spec in SECTIONS.items():
-        walk(_resolve(spec), f"{name}.")
+        cls = _resolve(spec)
+        walk(_resolve(cls.schema) if hasattr(cls, "schema") else cls, f"{name}.")
     return "\n".join(lines)

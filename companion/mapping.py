@@ -43,7 +43,8 @@ class MappingComponent:
     def __init__(self, zenoh_session, vehicle_id: str, occupancy: OccupancyMap, clock, *,
                  updater: MapUpdater | None = None, matcher=None, summary_period_s: float = 1.0,
                  vehicle_time_us: Callable[[], int] | None = None,
-                 listeners: tuple[Callable[[MapChange], None], ...] = (), refresh_clearance: bool = True):
+                 listeners: tuple[Callable[[MapChange], None], ...] = (), refresh_clearance: bool = True,
+                 sensor_key: str = "sensors/stereo"):
         if not vehicle_id or any(c in vehicle_id for c in "/*$?#@ "):
             raise ValueError(f"vehicle_id must be a plain non-empty name, got {vehicle_id!r}")
         if not summary_period_s > 0:
@@ -58,6 +59,7 @@ class MappingComponent:
         self.listeners = list(listeners)
         self.refresh_clearance = bool(refresh_clearance)
         self.prefix = f"asv/{vehicle_id}"
+        self.sensor_key = sensor_key.strip("/")
         self._slot: bytes | None = None          # the latest frame not yet integrated
         self._slot_lock = threading.Lock()
         self._received = 0
@@ -87,13 +89,13 @@ class MappingComponent:
         self._wake = asyncio.Event()
         self._pub = self.session.declare_publisher(f"{self.prefix}/map/summary",
                                                    congestion_control=zenoh.CongestionControl.DROP)
-        self._sub = self.session.declare_subscriber(f"{self.prefix}/sensors/stereo", self._on_sample)
+        self._sub = self.session.declare_subscriber(f"{self.prefix}/{self.sensor_key}", self._on_sample)
         self._queryable = self.session.declare_queryable(f"{self.prefix}/map/snapshot", self._on_query)
         self._planes_q = self.session.declare_queryable(f"{self.prefix}/map/planes", self._on_planes_query)
         self._tasks = [tg.create_task(self._integrate_loop(), name="mapping-integrate"),
                        tg.create_task(self._summary_loop(), name="mapping-summary")]
-        log.info("mapping: subscribed to %s/sensors/stereo, map %s cells at %.2f m",
-                 self.prefix, self.map.shape, self.map.resolution_m)
+        log.info("mapping: subscribed to %s/%s, map %s cells at %.2f m",
+                 self.prefix, self.sensor_key, self.map.shape, self.map.resolution_m)
 
     async def stop(self) -> None:
         self._stopping = True

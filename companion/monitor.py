@@ -45,6 +45,7 @@ class MonitorLimits:
 
     max_decel_m_s2: float            # braking deceleration of the active controller profile (its max acc)
     latency_s: float = 0.2           # detection + command latency
+    max_jerk_m_s3: float = math.inf  # jerk of the active profile: the deceleration builds up at this rate
     min_clearance_m: float = 0.5     # a path point closer than this to an obstacle is a collision
     escape_distance_m: float = 1.5   # how far an escape retreats
     escape_speed_m_s: float = 0.5    # speed of the retreat
@@ -58,6 +59,8 @@ class MonitorLimits:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"MonitorLimits.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.max_jerk_m_s3, (int, float)) and self.max_jerk_m_s3 > 0):
+            raise ValueError(f"MonitorLimits.max_jerk_m_s3 must be > 0, got {self.max_jerk_m_s3!r}")
         for name in ("latency_s", "min_clearance_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -107,8 +110,7 @@ def assess(path: Sequence[Pose4D], vehicle_state, cmap: ClearanceMap, limits: Mo
         return MonitorDecision(MonitorAction.BRAKE, "no valid path to monitor")
     goal = goal if goal is not None else path[-1]
     speed = float(np.linalg.norm(v))
-    a = limits.max_decel_m_s2
-    d_b = speed * speed / (2 * a) + speed * limits.latency_s
+    d_b = braking_distance_m(speed, limits)
     v_eff = max(speed, limits.min_speed_m_s)
     t_b = d_b / v_eff
     yaw = getattr(vehicle_state, "yaw_rad", None)
@@ -151,6 +153,14 @@ def assess(path: Sequence[Pose4D], vehicle_state, cmap: ClearanceMap, limits: Mo
                            deviation=dev, replan_time_s=t_rp, **common)
 
 
+def braking_distance_m(speed_m_s: float, limits: MonitorLimits) -> float:
+    """Distance to stop from ``speed_m_s``: the latency at speed, the deceleration's jerk-limited ramp-up
+    (v·a/2j) and the constant-deceleration part v²/2a."""
+    a, j = limits.max_decel_m_s2, limits.max_jerk_m_s3
+    ramp = speed_m_s * a / (2 * j) if math.isfinite(j) else 0.0
+    return speed_m_s * speed_m_s / (2 * a) + ramp + speed_m_s * limits.latency_s
+
+
 def escape_waypoints(here: Pose4D, vel_ned_m_s: np.ndarray, q_obs: np.ndarray, cmap: ClearanceMap,
                      limits: MonitorLimits, n_points: int = 3) -> tuple[Pose4D, ...]:
     """A short retreat away from the obstacle through free space: the first candidate direction (away
@@ -160,7 +170,7 @@ def escape_waypoints(here: Pose4D, vel_ned_m_s: np.ndarray, q_obs: np.ndarray, c
     speed = float(np.linalg.norm(vel_ned_m_s))
     stop = p.copy()
     if speed > 1e-6:
-        d_b = speed * speed / (2 * limits.max_decel_m_s2) + speed * limits.latency_s
+        d_b = braking_distance_m(speed, limits)
         stop = p + vel_ned_m_s / speed * d_b
         # keep the stop point only if the braking run there is clear, else retreat from here
         run = p + (stop - p) * np.linspace(0.0, 1.0, max(2, int(d_b / limits.check_step_m) + 2))[:, None]

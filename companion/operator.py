@@ -8,10 +8,9 @@ to the vehicle.
 
 ``Operator.register(verb, handler, args=(Arg(...), ...), doc=...)`` is the one call that adds a verb
 (the executive adds pause, resume, mission upload, takeover/teleop/handback the same way);
-``replace=True`` swaps an existing verb's handler (e.g. the executive routing ``goto`` through the
-planner).  ``VehicleVerbs`` registers the basic verbs on a ``mavlink_bridge.System``: arm, disarm,
-takeoff, goto (a direct offboard position hold at the target: the baseline until the Primitive
-Supervisor flies planned trajectories), hold, land, rtl.  ``cmd/help`` lists the verbs and their arguments.
+``replace=True`` swaps an existing verb's handler.  ``VehicleVerbs`` registers the basic verbs on a
+``mavlink_bridge.System``: arm, disarm, takeoff, goto (planned, through the Primitive Supervisor), hold,
+land, rtl.  ``cmd/help`` lists the verbs and their arguments.
 Mixed initiative / sliding autonomy in the seed: the operator's verbs are one input to the executive.
 """
 
@@ -24,9 +23,8 @@ from typing import Any, Awaitable, Callable
 
 from companion.bus import Bus, Event, OperatorCommand
 from companion.clock import Clock
-from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError, Setpoint
+from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError
 from mavlink_bridge.types import LandedState
-from mavlink_bridge.aio import cancel_and_wait
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,8 +231,10 @@ class Operator:
 class VehicleVerbs:
     """arm, disarm, takeoff, goto, hold, land, rtl on a ``mavlink_bridge.System``.  A component.
 
-    ``goto`` holds an offboard position setpoint at the target (fed at the streamer's rate by this
-    component: if this task stalls, the streamer's dead-man stops the stream and PX4's failsafe acts).
+    Motion goes through ``motion`` (``companion.compose.OperatorMotion``: the same path planner, path monitor
+    and Primitive Supervisor as a mission, and the arbitration with the executive): goto is planned around
+    what the map holds and refused when unreachable.  Without a motion layer (a bare ``CompanionApp``) goto is
+    refused and hold / land / return are the autopilot's own modes.
     """
 
     def __init__(self, operator: Operator, system, settings, *, clock: Clock, bus: Bus | None = None):
@@ -243,8 +243,7 @@ class VehicleVerbs:
         self.s = settings
         self.clock = clock
         self.bus = bus or operator.bus
-        self.target: Setpoint | None = None
-        self._producer: asyncio.Task | None = None
+        self.motion = None          # set by the composition root (companion/compose.py)
         self._tg: asyncio.TaskGroup | None = None
         r = operator.register
         r("arm", self.arm, (), doc="arm the motors")
@@ -257,7 +256,7 @@ class VehicleVerbs:
                               Arg("down_m", aliases=("z", "d"), doc="local NED down, m (negative = up)"),
                               Arg("yaw_rad", required=False, default=None, min=-2 * math.pi, max=2 * math.pi,
                                   aliases=("yaw",), doc="heading, rad (default: keep the current one)")),
-          doc="fly to a local NED position and hold there (offboard)")
+          doc="fly to a local NED position along a planned path and hold there")
         r("hold", self.hold, (), doc="stop and hold position (AUTO.LOITER)")
         r("land", self.land, (), doc="land where it is")
         r("rtl", self.rtl, (), doc="return to launch and land")
@@ -266,7 +265,8 @@ class VehicleVerbs:
         self._tg = tg
 
     async def stop(self) -> None:
-        await self._stop_producer()
+        if self.motion is not None:
+            await self.motion.cancel()
 
     # ------------------------------------------------------------------ helpers
 
@@ -284,22 +284,17 @@ class VehicleVerbs:
             return True
         return st.landed_state == LandedState.UNKNOWN and st.position_ned_m is not None and st.position_ned_m[2] < -0.3
 
-    async def _stop_producer(self) -> None:
-        task, self._producer = self._producer, None
-        self.target = None
-        await cancel_and_wait(task)
-
-    async def _produce(self) -> None:
-        streamer = self.system.offboard
-        while True:
-            if self.target is not None:
-                streamer.feed(self.target)
-            await self.clock.sleep(1.0 / streamer.rate_hz)
+    async def _refusal(self, verb: str) -> str | None:
+        if (why := self._link_reason()) is not None:
+            return why
+        if self.motion is not None:
+            return await self.motion.authority(verb)
+        return None
 
     # ------------------------------------------------------------------ verbs
 
     async def arm(self) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("arm")) is not None:
             return rejected(why)
         await self.system.action.arm()
         return accepted("armed")
@@ -313,29 +308,37 @@ class VehicleVerbs:
         return accepted("disarmed")
 
     async def takeoff(self, alt_m: float | None) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("takeoff")) is not None:
             return rejected(why)
         if self._flying():
             return rejected("already flying")
         alt = self.s.takeoff_alt_m if alt_m is None else alt_m
+        if alt < self.s.min_goto_altitude_m or alt > self.s.max_goto_altitude_m:
+            return rejected(f"take-off height {alt:g} m is outside [{self.s.min_goto_altitude_m:g}, "
+                            f"{self.s.max_goto_altitude_m:g}] m")
         if self.system.state.mode == "OFFBOARD":
             # PX4 keeps OFFBOARD after landing in it and refuses to arm until the mode changes
-            await self._stop_producer()
-            await self.system.offboard.stop()
             await self.system.action.hold()
+        if self.motion is not None:
+            out = await self.motion.takeoff(alt)
+            if not out.ok:
+                return rejected(f"take-off failed: {out.reason}")
+            return accepted(f"took off to {alt:g} m", alt_m=alt)
         if not self.system.state.armed:
             await self.system.action.arm()
         await self.system.action.takeoff(alt)
         return accepted(f"taking off to {alt:g} m", alt_m=alt)
 
     async def goto(self, north_m: float, east_m: float, down_m: float, yaw_rad: float | None) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("goto")) is not None:
             return rejected(why)
         st = self.system.state
         if not self._flying():
             return rejected("not flying: take off first")
         if st.position_ned_m is None:
             return rejected("no position estimate")
+        if self.motion is None:
+            return rejected("no planner in this companion: goto needs the composed service")
         height = -down_m
         if height < self.s.min_goto_altitude_m:
             return rejected(f"target height {height:g} m is below the minimum {self.s.min_goto_altitude_m:g} m")
@@ -344,42 +347,27 @@ class VehicleVerbs:
         dist = math.dist(st.position_ned_m, (north_m, east_m, down_m))
         if dist > self.s.max_goto_distance_m:
             return rejected(f"target is {dist:.1f} m away, more than max_goto_distance_m {self.s.max_goto_distance_m:g}")
-        yaw = st.yaw_rad if yaw_rad is None else yaw_rad
-        sp = Setpoint(pos_ned_m=(north_m, east_m, down_m), yaw_rad=yaw)
-        self.target = sp
-        streamer = self.system.offboard
-        streamer.feed(sp)
-        if self._producer is None or self._producer.done():
-            creator = self._tg.create_task if self._tg is not None else asyncio.get_running_loop().create_task
-            self._producer = creator(self._produce(), name="operator-goto-producer")
-        if not streamer.streaming or st.mode != "OFFBOARD":
-            try:
-                await streamer.start(set_mode=True)
-            except Exception:
-                await self._stop_producer()
-                raise
-        return accepted(f"going to ({north_m:g}, {east_m:g}, {down_m:g})", distance_m=round(dist, 3))
+        yaw = (st.yaw_rad or 0.0) if yaw_rad is None else yaw_rad
+        out = await self.motion.goto((north_m, east_m, down_m), yaw, tg=self._tg)
+        if not out.ok:
+            return rejected(f"goto refused: {out.reason}")
+        return accepted(f"going to ({north_m:g}, {east_m:g}, {down_m:g}) along a planned path",
+                        distance_m=round(dist, 3), **(out.data or {}))
 
-    async def _leave_offboard(self, action: Callable[[], Awaitable[Any]]) -> None:
-        """Command the new mode first, then stop streaming (no window where PX4 sees offboard loss)."""
-        await action()
-        await self._stop_producer()
-        await self.system.offboard.stop()
+    async def _mode(self, verb: str, what: str) -> Reply:
+        if (why := await self._refusal(verb)) is not None:
+            return rejected(why)
+        if self.motion is not None:
+            await getattr(self.motion, verb)()
+        else:
+            await getattr(self.system.action, {"hold": "hold", "land": "land", "rtl": "rtl"}[verb])()
+        return accepted(what)
 
     async def hold(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.hold)
-        return accepted("holding")
+        return await self._mode("hold", "holding")
 
     async def land(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.land)
-        return accepted("landing")
+        return await self._mode("land", "landing")
 
     async def rtl(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.rtl)
-        return accepted("returning to launch")
+        return await self._mode("rtl", "returning to launch")

@@ -1,14 +1,14 @@
 """The run report: a summary (JSON + markdown) and plots of a mission run.
 
-What it is for: ``asv demo`` (and anyone with a run folder) gets, next to the .tlog, the events and the
-final map, a report a person reads: what was done, how far and how long it flew, how many replans, the
+What it is for: any companion run folder (the daemon's, the demo's) gets, next to the .tlog, the events and
+the final map, a report a person reads: what was done, how far and how long it flew, how many replans, the
 minimum clearance to the plant geometry, and top and side views of the map with the planned and the
-flown paths.
+flown paths.  ``asv report RUN_DIR`` is ``report_run_dir``.
 
-Consumes: a ``RunRecord`` (the flown track sampled from telemetry, the planned paths the executor
-flew, the executive's task list and events, the world, the map's occupied cells).  Produces in the
-output folder: ``summary.json``, ``summary.md``, ``top_view.png``, ``side_view.png`` (matplotlib, Agg
-backend: no display needed).  Local NED metres inside; the plots show north/east and height (up).
+Consumes: a run folder (``companion/run_record.py`` lists what the companion writes there) or a
+``RunRecord``.  Produces in the folder: ``summary.json``, ``summary.md``, ``top_view.png``,
+``side_view.png`` (matplotlib, Agg backend: no display needed).  Local NED metres inside; the plots show
+north/east and height (up).
 """
 
 from __future__ import annotations
@@ -176,4 +176,66 @@ def _jsonable(o):
     return str(o)
 
 
-__all__ = ["RunRecord", "summarize", "write_report"]
+class RunFolderError(ValueError):
+    """The folder is not a companion run folder (or a file in it is unreadable)."""
+
+
+def _json_lines(path: Path) -> list[dict]:
+    out: list[dict] = []
+    if not path.is_file():
+        return out
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            v = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(v, dict):
+            out.append(v)
+    return out
+
+
+def load_run(run_dir: str | Path) -> RunRecord:
+    """A ``RunRecord`` from a companion run folder (``RunFolderError`` if it is not one)."""
+    from mapper.world import load_world
+    from mapper.yamlio import ConfigError
+    d = Path(run_dir)
+    if not (d / "run.json").is_file():
+        raise RunFolderError(f"{d}: no run.json (not a companion run folder, or the companion is still running)")
+    try:
+        run = json.loads((d / "run.json").read_text())
+    except ValueError as exc:
+        raise RunFolderError(f"{d / 'run.json'}: not JSON: {exc}") from None
+    world = None
+    if (d / "world.yaml").is_file():
+        try:
+            world = load_world(d / "world.yaml")
+        except ConfigError as exc:
+            raise RunFolderError(str(exc)) from None
+    track = np.zeros((0, 4))
+    if (d / "track.csv").is_file():
+        try:
+            track = np.loadtxt(d / "track.csv", delimiter=",", skiprows=1, ndmin=2).reshape(-1, 4)
+        except ValueError as exc:
+            raise RunFolderError(f"{d / 'track.csv'}: {exc}") from None
+    paths: tuple = ()
+    if (d / "planned_paths.json").is_file():
+        paths = tuple((label, np.asarray(p, dtype=float).reshape(-1, 3))
+                      for label, p in json.loads((d / "planned_paths.json").read_text()))
+    events = tuple(_json_lines(d / "executive_events.jsonl") + _json_lines(d / "events.jsonl"))
+    map_pts = None
+    if (d / "map.npz").is_file():
+        from mapper.snapshot import load_npz
+        map_pts = load_npz(d / "map.npz").occupied_centers_ned_m()
+    status = run.get("mission_status") or ("failed" if run.get("failed") else "no mission")
+    extra = dict(run.get("figures") or {})
+    extra["speed_factor"] = run.get("speed")
+    return RunRecord(run.get("mission") or "(no mission)", status, track[:, 0], track[:, 1:], paths,
+                     tuple(run.get("tasks") or ()), events, world, map_pts, extra)
+
+
+def report_run_dir(run_dir: str | Path) -> dict:
+    """Write the report of a companion run folder into it; the summary."""
+    return write_report(run_dir, load_run(run_dir))
+
+
+__all__ = ["RunFolderError", "RunRecord", "load_run", "report_run_dir", "summarize", "write_report"]

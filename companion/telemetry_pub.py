@@ -109,8 +109,9 @@ class TelemetryPublisher:
 
 
 class SpeedCheck:
-    """Warn once when the vehicle's clock runs at another rate than the companion's ``--speed``
-    (e.g. ``asv sim --speed 4`` with a companion at speed 1): timeouts and rates would all be off."""
+    """Report once when the vehicle's clock runs at another rate than the companion's ``--speed`` (e.g.
+    ``asv sim --speed 4`` with a companion at speed 1).  A companion on a ``VehicleClock`` follows the
+    vehicle anyway (its rate comes from TIMESYNC); then the event says so, and only ``--speed`` was off."""
 
     def __init__(self, system, bus: Bus, *, clock: Clock, expected_speed: float, tolerance: float = 0.25):
         self.system = system
@@ -127,17 +128,31 @@ class SpeedCheck:
     async def stop(self) -> None:
         await cancel_and_wait(self._task)
 
+    def _rate(self) -> float | None:
+        fitted = getattr(self.clock, "fitted_rate", None)     # VehicleClock: the TIMESYNC fit
+        if fitted is not None:
+            return fitted
+        return self.system.telemetry.vehicle_time_rate
+
     async def _run(self) -> None:
+        seen = 0
         while True:
             await asyncio.sleep(1.0)
-            rate = self.system.telemetry.vehicle_time_rate
+            rate = self._rate()
             if rate is None:
                 continue
+            seen += 1
+            if seen < 3:              # a few seconds of readings first (start-up is noisy)
+                continue
             self.measured = rate
+            follows = getattr(self.clock, "synced", False)
             if abs(rate / self.expected - 1.0) > self.tolerance:
                 self.bus.publish(Event("speed_mismatch", self.clock.now_s(), "app", {
                     "vehicle_time_rate": round(rate, 2), "companion_speed": self.expected,
-                    "hint": "run the companion with the same --speed as the vehicle"}))
+                    "following_vehicle_clock": bool(follows),
+                    "hint": "the companion follows the vehicle's clock; give it the vehicle's --speed so it "
+                            "starts at the right pace" if follows else
+                            "run the companion with the same --speed as the vehicle"}))
             return
 
 

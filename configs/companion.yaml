@@ -1,4 +1,5 @@
-# Companion service configuration (asv companion --config configs/companion.yaml).
+# Companion service configuration: the whole system, from one file (asv companion --config FILE).
+# Without --config the companion uses this file as shipped: these are the built-in defaults.
 # Every field, its unit, bounds and meaning: asv companion --describe-config
 companion:
   vehicle_id: asv1
@@ -8,6 +9,8 @@ companion:
 bridge:
   autopilot_url: "udpin://:14540"   # PX4 SITL / asv sim API link
   gcs_forward_url: ""               # e.g. "udpout://127.0.0.1:14551" to share the link with a GCS
+  sysid: 245
+  compid: 191
   connect_timeout_s: 30.0
   link_timeout_s: 3.0
   setpoint_rate_hz: 50.0
@@ -20,11 +23,13 @@ bridge:
     enabled: false
     key_file: ""
     timestamp_file: signing_timestamp
+    link_id: 0
     unsigned_whitelist: [RADIO_STATUS]
 zenoh:
   mode: peer
-  listen: ["tcp/127.0.0.1:7447"]
+  listen: ["tcp/127.0.0.1:7447"]    # loopback: operators on this machine
   connect: []
+  multicast_scouting: false
 telemetry:
   pose_hz: 10.0
   velocity_hz: 10.0
@@ -41,3 +46,86 @@ operator:
 shutdown:
   action: land                # land | hold | none, when the companion stops while flying
   timeout_s: 5.0
+world:
+  file: worlds/plant.yaml     # the site's prior map (a mission's own world wins without --world)
+executive:
+  plan_library: plan_library.yaml
+  tick_s: 1.0
+  belief_poll_s: 0.25
+  publish_period_s: 1.0
+  planner_timeout_s: 3.0
+  max_replans: 3
+  approach_lead_m: 1.5
+  on_mission_end: stay        # stay | exit
+control:
+  profiles_file: profiles.yaml
+  speed_margin: 0.7
+  airframe_max_jerk_m_s3: 10.0
+  free_flight_profiles: [transit, cont1, cont2, cont3]
+  approach_profiles: [cont2, cont3]
+  contact_profiles: [cont3]
+supervisor:
+  error_fail_factor: 2.0
+  error_grace_s: 1.0
+  settle_timeout_s: 10.0
+  timeout_factor: 2.0
+  continue_radius_m: 1.0
+  takeoff_timeout_s: 60.0
+  land_timeout_s: 120.0
+  max_catch_up_cycles: 5
+  feed_acceleration: true
+  learn_speed: true
+monitor:
+  period_s: 0.25
+  decision_latency_s: 0.1
+  max_deviation_m: 2.0
+  check_step_m: 0.1
+mapping:
+  enabled: true
+  sensor_key: sensors/stereo
+  summary_period_s: 1.0
+mapper:                        # the occupancy map (OctoMap's probabilities), local NED metres, z down
+  resolution_m: 0.1
+  prob_hit: 0.7
+  prob_miss: 0.4
+  clamp_min: 0.12
+  clamp_max: 0.97
+  occupied_threshold: 0.5
+  min_range_m: 0.2
+  max_range_m: 6.0
+  max_clearance_m: 2.0
+  prior_free_space: unknown
+  prior_include_ground: true
+  max_frame_age_s: 2.0
+  rolling_window: false
+  recenter_distance_m: 4.0
+planner:                       # the seed's cost c(path) and the search (planner/config.py documents each field)
+  algorithm: refine_rrt
+  min_clearance_m: 0.5
+  grid_resolution_m: 0.2
+  block_cells: 8
+  check_step_m: 0.05
+  max_yaw_change_rad: 1.5707963267948966   # 90 deg per segment
+  max_climb_angle_rad: 1.0471975511965976  # 60 deg climb / dive
+  yaw_weight_m_per_rad: 0.5
+  unknown: penalise
+  obstacle_range_m: 1.5
+  weights: {length: 1.0, angular: 0.5, waypoints: 0.2, obstacle: 3.0, unknown: 10.0}
+  range_m: 2.0
+  ompl_objective: seed
+  simplify: true
+  refine_passes: 40
+  max_iterations: 0
+  stall_iterations: 12
+  solve_steps: 1000
+  goal_tolerance_m: 0.05
+  speed_bands:
+    - {below_clearance_m: 1.0, max_speed_m_s: 0.1, e_max_m: 0.1}
+    - {below_clearance_m: 2.0, max_speed_m_s: 0.25, e_max_m: 0.15}
+    - {below_clearance_m: .inf, max_speed_m_s: 0.5, e_max_m: 0.25}
+  monitor_latency_s: 0.2
+  escape_distance_m: 1.5
+  escape_speed_m_s: 0.5
+  replan_time_min_s: 0.05
+  replan_time_max_s: 1.0
+  replan_time_per_m_s: 0.01

@@ -15,6 +15,11 @@ machine a process can go unscheduled that long without its producer having faile
 floor is below ``deadman_s`` and changes nothing.
 Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
 
+One producer at a time: ``lease(owner)`` gives a component the stream (``StreamLease.feed``, ``start``,
+``stop``); while a lease is held nobody else may feed, start or stop it (``OffboardError`` names the
+holder), and ``release()`` hands it back.  A client with a single producer (a script, a test) may feed
+without a lease while nobody holds one.
+
 Two timing engines, same behaviour: an asyncio task with absolute deadlines (the default), or, with
 ``threaded=True`` (UDP/serial links and a clock that can convert to wall time, e.g. ``ScaledClock``),
 a small dedicated thread.  ``asv bench bridge`` measures both: on this 2-core shared machine, with the
@@ -45,6 +50,36 @@ class StreamState(enum.Enum):
     DEADMAN = "deadman"      # stopped because the producer went silent
 
 
+class StreamLease:
+    """The right to produce the setpoint stream: ``feed``, ``start`` and ``stop`` go through it."""
+
+    def __init__(self, streamer: "SetpointStreamer", owner: str):
+        self._streamer = streamer
+        self.owner = owner
+
+    @property
+    def held(self) -> bool:
+        return self._streamer._lease is self
+
+    def _check(self) -> "SetpointStreamer":
+        if not self.held:
+            raise OffboardError(f"the setpoint stream lease of {self.owner!r} was released")
+        return self._streamer
+
+    def feed(self, sp: Setpoint) -> None:
+        self._check()._feed(sp)
+
+    async def start(self, **kw) -> None:
+        await self._check()._start(**kw)
+
+    async def stop(self, **kw) -> None:
+        await self._check()._stop(**kw)
+
+    def release(self) -> None:
+        if self.held:
+            self._streamer._lease = None
+
+
 class SetpointStreamer:
     """``feed(sp)`` from the producer; ``await start()`` streams (and switches to OFFBOARD); ``await stop()``."""
 
@@ -69,6 +104,27 @@ class SetpointStreamer:
         self._t0_s = self.clock.now_s()
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
+        self._lease: StreamLease | None = None
+
+    # ------------------------------------------------------------------ ownership
+
+    def lease(self, owner: str) -> StreamLease:
+        """The stream for ``owner`` alone; ``OffboardError`` while another holds it."""
+        if not owner:
+            raise ValueError("a lease needs an owner name")
+        if self._lease is not None:
+            raise OffboardError(f"the setpoint stream is held by {self._lease.owner!r}")
+        self._lease = StreamLease(self, owner)
+        return self._lease
+
+    @property
+    def holder(self) -> str | None:
+        """Who holds the stream's lease (None: nobody)."""
+        return None if self._lease is None else self._lease.owner
+
+    def _unleased(self, what: str) -> None:
+        if self._lease is not None:
+            raise OffboardError(f"cannot {what}: the setpoint stream is held by {self._lease.owner!r}")
 
     @property
     def threaded(self) -> bool:
@@ -98,7 +154,12 @@ class SetpointStreamer:
     # ------------------------------------------------------------------ producer side
 
     def feed(self, sp: Setpoint) -> None:
-        """Give the next setpoint.  ValueError if it is not a valid ``Setpoint`` (nothing changes)."""
+        """Give the next setpoint (only while nobody holds a lease).  ValueError if it is not a valid
+        ``Setpoint`` (nothing changes)."""
+        self._unleased("feed")
+        self._feed(sp)
+
+    def _feed(self, sp: Setpoint) -> None:
         if not isinstance(sp, Setpoint):
             raise ValueError(f"feed() takes a Setpoint, got {type(sp).__name__}")
         # Setpoint validates at construction; re-check in case someone bypassed it with object.__setattr__
@@ -133,6 +194,21 @@ class SetpointStreamer:
     # ------------------------------------------------------------------ control
 
     async def start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
+        """``_start`` for a client without a lease (refused while a lease is held)."""
+        self._unleased("start the stream")
+        await self._start(set_mode=set_mode, warmup_s=warmup_s)
+
+    async def stop(self, *, mode: str | None = None) -> None:
+        """``_stop`` for a client without a lease (refused while a lease is held)."""
+        self._unleased("stop the stream")
+        await self._stop(mode=mode)
+
+    async def shutdown(self) -> None:
+        """Stop streaming whoever holds it (the service is closing); the lease is released."""
+        self._lease = None
+        await self._stop()
+
+    async def _start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
         """Start streaming the fed setpoint; with ``set_mode`` switch to OFFBOARD after ``warmup_s``
         of streaming (PX4 refuses OFFBOARD without a stream).  Raises ``OffboardError`` without a
         fresh setpoint, and ``CommandError``/``CommandTimeout`` if the mode change is refused (streaming
@@ -161,10 +237,10 @@ class SetpointStreamer:
             try:
                 await self._set_mode("OFFBOARD")
             except Exception:
-                await self.stop(mode=None)
+                await self._stop(mode=None)
                 raise
 
-    async def stop(self, *, mode: str | None = None) -> None:
+    async def _stop(self, *, mode: str | None = None) -> None:
         """Stop streaming; optionally switch mode first (e.g. ``"AUTO.LOITER"`` to hold)."""
         if mode is not None and self._set_mode is not None:
             await self._set_mode(mode)

@@ -44,6 +44,7 @@ class System:
                                          deadman_min_wall_s=deadman_min_wall_s)
         self.mission = MissionClient(conn)
         self.timesync = TimeSync(conn)
+        self.telemetry.autopilot_offset_s = self.autopilot_offset_s
         self._forwards: list[tuple[MavConnection, list[Callable[[], None]]]] = []
         self._closed = False
 
@@ -89,6 +90,16 @@ class System:
     def on_event(self, handler: Callable[[BridgeEvent], None]) -> None:
         self.conn.on_event(handler)
 
+    def autopilot_offset_s(self) -> float | None:
+        """The autopilot's clock minus ours, seconds (TIMESYNC); None before the first exchange."""
+        off = self.timesync.offset_ns
+        return None if off is None else off * 1e-9
+
+    def autopilot_time_s(self) -> float | None:
+        """The autopilot's clock now (its time since boot, as TIMESYNC and ``time_boot_ms`` count it)."""
+        off = self.autopilot_offset_s()
+        return None if off is None else self.clock.now_s() + off
+
     @property
     def link_health(self) -> LinkHealth:
         c = self.conn
@@ -113,7 +124,7 @@ class System:
         if self._closed:
             return
         self._closed = True
-        await self.offboard.stop()
+        await self.offboard.shutdown()
         await self.telemetry.stop()
         await self.timesync.stop()
         for gcs, undo in self._forwards:

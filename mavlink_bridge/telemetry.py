@@ -41,6 +41,8 @@ class Telemetry:
         self._boot_ref: tuple[float, int] | None = None      # (wall monotonic, time_boot_ms) first seen
         self._boot_last: tuple[float, int] | None = None
         self._boot_first_wall: float | None = None
+        #: autopilot time - our clock, seconds (``System`` wires it to TIMESYNC); None until known
+        self.autopilot_offset_s: Callable[[], float | None] = lambda: None
 
     def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._housekeeping(), name="telemetry-housekeeping")
@@ -149,8 +151,11 @@ class Telemetry:
     def _on_local_position_ned(self, m) -> None:
         if not self._from_autopilot(m):
             return
+        now = self.conn.clock.now_s()
+        off = self.autopilot_offset_s()
+        sample = now if off is None else min(now, m.time_boot_ms * 1e-3 - off)
         self._set(position_ned_m=(m.x, m.y, m.z), velocity_ned_m_s=(m.vx, m.vy, m.vz),
-                  position_time_s=self.conn.clock.now_s())
+                  position_time_s=now, position_sample_time_s=sample)
 
     def _on_attitude(self, m) -> None:
         if not self._from_autopilot(m):

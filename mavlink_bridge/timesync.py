@@ -10,21 +10,28 @@ Our time base: the injected clock.  Spec: https://mavlink.io/en/services/timesyn
 from __future__ import annotations
 
 import asyncio
+import time
+from typing import Callable
 
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.aio import cancel_and_wait
 
+#: ``listener(wall_mid_s, autopilot_s, rtt_wall_s)``: at monotonic wall time ``wall_mid_s`` (the middle of the
+#: exchange) the autopilot's clock read ``autopilot_s``; the exchange took ``rtt_wall_s`` of wall time
+SampleListener = Callable[[float, float, float], None]
+
 
 class TimeSync:
-    def __init__(self, conn: MavConnection, *, period_s: float = 1.0, alpha: float = 0.3):
+    def __init__(self, conn: MavConnection, *, period_s: float = 0.5, alpha: float = 0.3):
         self.conn = conn
         self.period_s = period_s
         self.alpha = alpha
         self.offset_ns: float | None = None
         self.rtt_s: float | None = None
         self.exchanges = 0
-        self._sent: set[int] = set()
+        self._sent: dict[int, float] = {}          # our ts1 -> monotonic wall time it was sent
         self._task: asyncio.Task | None = None
+        self.listeners: list[SampleListener] = []
         conn.subscribe("TIMESYNC", self._on_timesync)
 
     def _now_ns(self) -> int:
@@ -37,24 +44,31 @@ class TimeSync:
             if c.link.can_send:
                 c.send(c.mav.timesync_encode(self._now_ns(), m.ts1))
             return
-        if m.ts1 not in self._sent:
+        sent_wall = self._sent.pop(m.ts1, None)
+        if sent_wall is None:
             return
-        self._sent.discard(m.ts1)
+        wall = time.monotonic()
+        for fn in list(self.listeners):
+            fn(0.5 * (sent_wall + wall), m.tc1 * 1e-9, wall - sent_wall)
         now = self._now_ns()
         rtt_ns = now - m.ts1
         if rtt_ns < 0:
             return
         offset = m.tc1 + rtt_ns / 2 - now
         a = self.alpha
-        self.offset_ns = offset if self.offset_ns is None else (1 - a) * self.offset_ns + a * offset
+        if self.offset_ns is None or abs(offset - self.offset_ns) > 1e9:
+            self.offset_ns = offset           # first exchange, or a clock that jumped (reboot, re-sync): restart
+        else:
+            self.offset_ns = (1 - a) * self.offset_ns + a * offset
         self.rtt_s = rtt_ns / 1e9 if self.rtt_s is None else (1 - a) * self.rtt_s + a * rtt_ns / 1e9
         self.exchanges += 1
 
     def request(self) -> None:
         c = self.conn
         ts = self._now_ns()
-        self._sent = {t for t in self._sent if ts - t < 10e9}
-        self._sent.add(ts)
+        wall = time.monotonic()
+        self._sent = {t: w for t, w in self._sent.items() if wall - w < 10.0}
+        self._sent[ts] = wall
         c.send(c.mav.timesync_encode(0, ts))
 
     def start(self) -> None:

@@ -166,7 +166,9 @@ class VehicleStateView:
 
     position_ned_m: Vec3 | None = None
     velocity_ned_m_s: Vec3 | None = None
-    position_time_s: float | None = None
+    position_time_s: float | None = None            # when it arrived (bridge clock)
+    position_sample_time_s: float | None = None     # when the autopilot estimated it: its time_boot_ms on the
+                                                    # bridge clock through TIMESYNC (arrival time until synced)
     attitude: Attitude | None = None
     attitude_time_s: float | None = None
     global_position: GlobalPosition | None = None

@@ -154,6 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-time-streams", action="store_true",
                    help="stream rates in simulation time (x speed, capped at 100 Hz wall per stream), as PX4 SITL "
                         "under a speed factor; default: the rates in wall time, whatever the speed")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a parameter at start, as PX4 SITL's start-up script does (repeatable)")
     p.add_argument("--list-params", action="store_true",
                    help="print the parameters (name, type, value, range, unit, meaning) and exit")
     return p
@@ -240,6 +242,19 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
         raise _StartError(str(exc)) from None
     for w in params.load_warnings:
         log.warning("%s", w)
+    for item in args.param:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        try:
+            value = float(text)
+        except ValueError:
+            raise _StartError(f"--param {item[:60]!r}: expected NAME=NUMBER") from None
+        if not sep or name not in params:
+            raise _StartError(f"--param {item[:60]!r}: no parameter named {name[:20]!r}")
+        try:
+            params.set(name, value)
+        except ParamError as exc:
+            raise _StartError(f"--param {name}: {exc}") from None
     if args.list_params:
         for name in params.names():
             d = params.definition(name)

@@ -14,7 +14,7 @@ import pytest
 
 from mapper.world import load_world
 from tests.conftest import CONFIGS
-from tests.simproc import MavClient, decode_param, start_sim
+from tests.simproc import LaunchError, MavClient, decode_param, start_sim
 
 CMD_TAKEOFF, CMD_LAND, CMD_RTL = 22, 21, 20
 CMD_SET_MODE, CMD_REPOSITION = 176, 192
@@ -561,7 +561,7 @@ def test_signing_refuses_unsigned_commands(tmp_path):
         assert signed.command(CMD_ARM, 0) == ACCEPTED
         for c in (signed, plain, wrong):
             c.close()
-    with pytest.raises(AssertionError, match="signing key"):
+    with pytest.raises(LaunchError, match="signing key"):
         bad = tmp_path / "bad.key"
         bad.write_text("abc")
         start_sim(tmp_path / "b", extra_args=["--signing-key", str(bad)])

@@ -161,9 +161,19 @@ def test_yaw_error_beyond_the_tables_yaw_bound_fails():
 # stand-in for mavlink_bridge.System (state, offboard.feed/start/stop, params) and the ManualClock.
 
 class _Offboard:
+    """A stand-in for the bridge's setpoint streamer (and the lease it hands out: itself)."""
+
+    held = True
+
     def __init__(self):
         self.fed = []
         self.streaming = False
+
+    def lease(self, owner):
+        return self
+
+    def release(self):
+        pass
 
     def feed(self, sp):
         self.fed.append(sp)

@@ -135,7 +135,7 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
     from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
     from mavlink_bridge import System
     from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, TakeOff
-    from tests.simproc import start_sim
+    from asv.launchers.sim import start_sim
 
     k = SCALE[profile]
     s2 = math.sqrt(0.5)

@@ -1,21 +1,21 @@
-"""The executive inside ``CompanionApp``: runtime + executor + flight, and its operator verbs.
+"""The executive inside ``CompanionApp``: the runtime over the motion executor, and its operator verbs.
 
-What it is for: one call, ``install_executive(app, world=..., ...)``, wires the BDI executive into a
-running companion: the Primitive Supervisor (or the executive's own ``DirectFlight``), the motion
-executor over the known world and the mapper's map (when a ``MappingComponent`` is given), the runtime
-publishing on the app's zenoh interface, and these verbs on the app's operator (``asv/<id>/cmd/<verb>``):
+What it is for: the BDI executive as one component of the service (the composition root,
+``companion/compose.py``, builds it with the Primitive Supervisor, the flight adapter and the motion executor
+it runs on), with these verbs on the app's operator (``asv/<id>/cmd/<verb>``):
 
     mission       {"yaml": "<mission file text>"}   upload and start a mission (validated first;
                                                      refused while another runs: never merged)
     pause / resume                                   stop where it is (hold) / continue the mission
-    takeover / handback                              sliding autonomy: the operator flies (AUTO.LOITER,
-                                                     the companion's goto/land verbs), then hands back
+    takeover / handback                              sliding autonomy: the operator flies (goto, hold, land
+                                                     through the same supervisor), then hands back
     abort                                            end the mission (safe ending: land or hold)
     drop / suspend / resume_goal  {"goal_id": N}    one goal of the mission
     executive                                        beliefs summary, goals and intention stacks
 
 Consumes: the app (``operator``, ``zenoh``, ``system``, ``clock``, ``run_dir``), the plan library, the
-world.  Produces: a component (``start(tg)`` / ``stop()``) added to the app; ``.runtime`` for callers.
+world.  Produces: a component (``start(tg)`` / ``stop()``); ``.runtime`` for callers.  With
+``on_mission_end="exit"`` the companion stops once the mission has ended (``app.failed`` unless it succeeded).
 """
 
 from __future__ import annotations
@@ -24,9 +24,7 @@ import logging
 from pathlib import Path
 
 from companion.executive.engine import Engine
-from companion.executive.executor import MotionExecutor
 from companion.executive.missions import load_mission_text
-from companion.executive.plan_library import default_plan_library_path, load_plan_library
 from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
 from mapper.world import World
@@ -36,35 +34,23 @@ log = logging.getLogger("asv.executive")
 
 
 class ExecutiveComponent:
-    def __init__(self, app, world: World, *, library: PlanLibrary | None = None, flight: str = "direct",
+    def __init__(self, app, world: World, *, library: PlanLibrary, supervisor, flight, executor,
                  occupancy=None, mission: Mission | None = None, mission_base_dir: Path | None = None,
-                 settings: RuntimeSettings = RuntimeSettings(), on_notify=None, resume: bool = True):
+                 settings: RuntimeSettings = RuntimeSettings(), on_notify=None, resume: bool = True,
+                 on_mission_end: str = "stay"):
+        if on_mission_end not in ("stay", "exit"):
+            raise ValueError(f"on_mission_end must be 'stay' or 'exit', got {on_mission_end!r}")
         self.app = app
         self.world = world
-        self.library = library or load_plan_library(default_plan_library_path())
+        self.library = library
         self.occupancy = occupancy
         self.initial_mission = mission
         self.mission_base_dir = mission_base_dir
-        self.supervisor = None
-        if flight == "supervisor":
-            from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
-            from companion.executive.flight import SupervisorFlight
-            from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
-            cm = ControlManager(load_control_profiles(default_profiles_path()), app.system.params)
-            fence = (tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m))
-            self.supervisor = PrimitiveSupervisor(app.system, app.clock, cm, SupervisorConfig(geofence_ned_m=fence))
-            self.flight = SupervisorFlight(self.supervisor, app.system, app.clock)
-        elif flight == "direct":
-            from companion.executive.flight import DirectFlight, default_profiles_path, load_motion_limits
-            self.flight = DirectFlight(app.system, app.clock, load_motion_limits(default_profiles_path()),
-                                       geofence_ned_m=(tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m)))
-        else:
-            raise ValueError(f"flight must be 'supervisor' or 'direct', got {flight!r}")
-        from companion.executive.executor import ObservedWorldMap
-        self.plan_map = ObservedWorldMap(world, occupancy) if occupancy is not None else None
-        self.executor = MotionExecutor(self.flight, world, state_source=lambda: app.system.state,
-                                       map_source=self.plan_map.current if self.plan_map is not None else None,
-                                       on_event=self._executor_event, clock=app.clock)
+        self.supervisor = supervisor
+        self.flight = flight
+        self.executor = executor
+        self.on_mission_end = on_mission_end
+        self.final_status: str | None = None
         extra = None
         if occupancy is not None:
             def extra() -> dict:
@@ -94,12 +80,11 @@ class ExecutiveComponent:
 
         def simple(verb: str):
             async def handler() -> object:
-                if verb == "handback" and self.runtime.base.control == "operator" and \
-                        getattr(self.app, "vehicle_verbs", None) is not None:
-                    await self.app.vehicle_verbs._stop_producer()     # the operator's goto stops feeding
+                verbs = getattr(self.app, "vehicle_verbs", None)
+                if verb == "handback" and self.runtime.base.control == "operator" and verbs is not None \
+                        and verbs.motion is not None:
+                    await verbs.motion.cancel()          # the operator's goto ends; the executive flies on
                 ok, why = await self.runtime.operator(verb)
-                if ok and verb == "takeover" and hasattr(self.flight, "release"):
-                    await self.flight.release()
                 return accepted(verb) if ok else rejected(why)
             return handler
 
@@ -136,82 +121,44 @@ class ExecutiveComponent:
     # ---------------------------------------------------------------- lifecycle
 
     async def start(self, tg) -> None:
-        if self.supervisor is not None:
-            await self.supervisor.start(tg)
+        await self.supervisor.start(tg)
         tg.create_task(self._start_when_ready(tg), name="executive-start")
 
     async def _start_when_ready(self, tg) -> None:
         """Start deliberating (and the first or resumed mission) once the vehicle reports a position."""
         try:
             await self.app.system.wait_for(lambda s: s.position_ned_m is not None and s.link_ok, 60.0)
-        except (TimeoutError, Exception) as exc:
+        except TimeoutError as exc:
             log.error("executive: no vehicle position within 60 s: %s", exc)
+            self.app.event("executive_not_started", reason="no vehicle position within 60 s")
             return
         await self.runtime.start(tg)
         if self.initial_mission is not None and not self.runtime.resumed:
             ok, why = await self.runtime.submit_mission(self.initial_mission)
             if not ok:
                 log.error("executive: mission refused: %s", why)
+                self.app.event("mission_refused", reason=why)
+                if self.on_mission_end == "exit":
+                    self.final_status = "refused"
+                    self.app.failed = True
+                    self.app.request_stop(f"mission refused: {why}")
+                return
+        if self.on_mission_end == "exit" and (self.initial_mission is not None or self.runtime.resumed):
+            tg.create_task(self._exit_when_finished(), name="executive-exit-on-end")
+
+    async def _exit_when_finished(self) -> None:
+        status = await self.runtime.wait_finished()
+        self.final_status = status
+        if status != "succeeded":
+            self.app.failed = True
+        self.app.request_stop(f"mission {status}")
 
     async def stop(self) -> None:
         await self.runtime.stop()
-        if self.supervisor is not None:
-            await self.supervisor.stop()
-        close = getattr(self.flight, "close", None)
-        if close is not None:
-            await close()
+        await self.supervisor.stop()
 
 
-def install_executive(app, world: World, **kw) -> ExecutiveComponent:
-    comp = ExecutiveComponent(app, world, **kw)
-    app.add(comp)
-    return comp
-
-
-__all__ = ["ExecutiveComponent", "install_executive"]
-
-
-# ---------------------------------------------------------------------------------------------- CLI hook
-# ``asv companion --mission FILE [--world FILE] [--flight supervisor|direct]``: companion/cli.py calls
-# ``check_cli_mission(args)`` while it validates its config (errors exit 2 before anything connects)
-# and ``install_from_cli(app, args)`` once the app exists.  A run folder holding a checkpoint of a
-# running mission resumes it (the executive is installed even without --mission then).
-
-
-def _cli_world(args, mission_path: Path | None):
-    from companion.executive.missions import load_mission
-    from mapper.world import load_world
-    library = load_plan_library(default_plan_library_path())
-    world = load_world(args.world) if getattr(args, "world", None) else None
-    mission = None
-    if mission_path is not None:
-        mission = load_mission(mission_path, library, world)
-        if world is None:
-            world = load_world(mission.world_path)
-    return library, world, mission
-
-
-def check_cli_mission(args) -> None:
-    """Validate ``--mission`` / ``--world`` (raises ``ConfigError`` naming file:line: field)."""
-    m = getattr(args, "mission", None)
-    if m or getattr(args, "world", None):
-        _cli_world(args, Path(m) if m else None)
-
-
-def install_from_cli(app, args) -> ExecutiveComponent | None:
-    from companion.executive import checkpoint as C
-    m = getattr(args, "mission", None)
-    has_ckpt = app.run_dir is not None and (Path(app.run_dir) / C.FILENAME).is_file()
-    if not (m or getattr(args, "world", None) or has_ckpt):
-        return None
-    library, world, mission = _cli_world(args, Path(m) if m else None)
-    if world is None:
-        from mapper.world import load_world
-        got = C.load(Path(app.run_dir) / C.FILENAME)
-        wpath = (got[2] or {}).get("world") if got else None
-        world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")
-    return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "direct",
-                             mission=mission, mission_base_dir=Path(m).parent if m else None)
+__all__ = ["ExecutiveComponent"]
 
 
 # ---------------------------------------------------------------------------------------------- asv op status

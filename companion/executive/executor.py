@@ -21,6 +21,7 @@ source.  Produces: ``Outcome`` values.
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import threading
 from dataclasses import dataclass
@@ -32,6 +33,8 @@ from companion.executive import geometry as G
 from companion.executive.runtime import Outcome
 from companion.executive.types import Beliefs, Execute
 from mapper.world import World
+
+log = logging.getLogger("asv.executive.executor")
 
 
 class Flight(Protocol):
@@ -121,7 +124,8 @@ class MotionExecutor:
     def __init__(self, flight: Flight, world: World, *, state_source: Callable[[], Any],
                  map_source: Callable[[], Any] | None = None, planner_config=None, seed: int = 1,
                  planner_timeout_s: float = 3.0, approach_lead_m: float = 1.5, monitor_period_s: float = 0.5,
-                 max_replans: int = 3, on_event: Callable[..., None] | None = None, clock=None):
+                 max_replans: int = 3, on_event: Callable[..., None] | None = None, clock=None,
+                 monitor_limits: Callable[[dict], Any] | None = None):
         from planner.config import PlannerConfig
         self.flight = flight
         self.world = world.known_only()
@@ -140,6 +144,9 @@ class MotionExecutor:
         self.on_event = on_event or (lambda kind, **detail: None)
         self.replans = 0
         self.monitor_decisions: list[dict] = []
+        # the path monitor's figures (braking deceleration and jerk of the active profile, measured latency):
+        # ``monitor_limits(constraints) -> companion.monitor.MonitorLimits``; the composition root supplies it
+        self.monitor_limits = monitor_limits or self._default_monitor_limits
 
     # ---------------------------------------------------------------- helpers
 
@@ -199,7 +206,8 @@ class MotionExecutor:
         self.planned_paths.append((label, [q[:3] for q in path]))
         return (path[1:] if len(path) > 1 else path), "", tuple(res.segments)
 
-    async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> Outcome:
+    async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str, *,
+                       on_planned: Callable[[list], None] | None = None) -> Outcome:
         """Plan, fly under the path monitor; when the monitor stops the flight for a new obstacle, plan
         again from where the vehicle stopped (at most ``max_replans`` times)."""
         out = Outcome(False, "no_path")
@@ -208,6 +216,9 @@ class MotionExecutor:
                                                    label if attempt == 0 else f"{label} (replan {attempt})")
             if path is None:
                 return Outcome(False, why)
+            if on_planned is not None:
+                on_planned(path)
+                on_planned = None
             out = await self._fly_monitored(path, constraints, segments, (goal_xyz, goal_yaw))
             if out.ok or not out.reason.startswith("obstacle"):
                 return out
@@ -215,20 +226,27 @@ class MotionExecutor:
             self.on_event("replan", label=label, reason=out.reason, attempt=attempt + 1, strategy="brake_replan")
         return out
 
+    def _default_monitor_limits(self, cons: dict):
+        """Without a composition root (unit tests): the slowest profile's braking (0.05 g) and 0.3 s latency."""
+        from companion.monitor import MonitorLimits
+        need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
+        return MonitorLimits(max_decel_m_s2=0.49, latency_s=0.3, min_clearance_m=max(0.2, 0.5 * need),
+                             max_deviation_m=2.0, check_step_m=0.1)
+
+    async def goto(self, goal_xyz, goal_yaw: float, constraints: dict, label: str, *,
+                   on_planned: Callable[[list], None] | None = None) -> Outcome:
+        """A planned, monitored transit to ``goal_xyz`` (the operator's goto flies this way too);
+        ``on_planned(path)`` once the first path is planned, before it is flown."""
+        return await self._transit(goal_xyz, goal_yaw, constraints, label, on_planned=on_planned)
+
     async def _fly_monitored(self, path: list, cons: dict, segments, goal) -> Outcome:
         """``fly_path`` with the seed's path monitor alongside (companion.monitor.assess, time to
         collision): Replan → Algorithm 3 from a deviation waypoint, flown on without stopping when the
         flight supports it; Escape → brake, retreat, report; Brake → brake, report."""
-        try:
-            from companion.monitor import MonitorAction, MonitorLimits, assess
-        except ImportError:
-            return await self.flight.fly_path(path, cons, segments)
+        from companion.monitor import MonitorAction, assess
         from planner.types import Pose4D
         p0, yaw0 = self._pose()
         poses = [Pose4D(*p0, yaw0)] + [Pose4D(*q[:4]) for q in path]
-        need = float(cons.get("min_clearance_m", self.base_config.min_clearance_m))
-        limits = MonitorLimits(max_decel_m_s2=1.5, min_clearance_m=max(0.2, 0.5 * need), max_deviation_m=2.0,
-                               check_step_m=0.1)
         fly = asyncio.ensure_future(self.flight.fly_path(path, cons, segments))
         stop_reason = ""
         try:
@@ -245,6 +263,7 @@ class MotionExecutor:
                 if getattr(st, "position_ned_m", None) is None or getattr(st, "velocity_ned_m_s", None) is None:
                     continue
                 cfg = self._config(cons)
+                limits = self.monitor_limits(cons)
                 d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
                 if d.action is MonitorAction.CONTINUE:
                     continue
@@ -296,13 +315,17 @@ class MotionExecutor:
                           speed_m_s=float(np.linalg.norm(v)), brake_distance_m=d.brake_distance_m, seed=seed)
         try:
             res = await asyncio.to_thread(work)
-        except Exception:
+        except Exception as exc:            # a planner fault: fall back to brake-and-plan, said out loud
+            log.exception("replan failed")
+            self.on_event("replan_failed", reason=f"{type(exc).__name__}: {exc}")
             return None
         if res.status is not PlanStatus.SOLVED or not res.path:
+            self.on_event("replan_failed", reason=res.status.value)
             return None
         try:
             await self.flight.replan_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path])
-        except Exception:
+        except Exception as exc:            # MotionError (bad join) or no running primitive: brake and plan
+            self.on_event("replan_failed", reason=f"{type(exc).__name__}: {exc}")
             return None
         self.planned_paths.append(("replan", [q.pos_ned_m for q in res.path]))
         return [here] + list(res.path)

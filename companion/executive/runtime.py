@@ -223,7 +223,7 @@ class ExecutiveRuntime:
                 fut.set_result((not refusal, refusal))
             if self.base is not before:
                 self._changed()
-            if self.base.mission_status in ("succeeded", "failed") and self._done is not None:
+            if self.base.mission_status in ("succeeded", "failed", "aborted") and self._done is not None:
                 self._done.set()
 
     async def _execute(self, a: Execute) -> None:

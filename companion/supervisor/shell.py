@@ -29,306 +29,21 @@ demand) ends the primitive with ``BAD_INPUT`` before any setpoint is sent.
 from __future__ import annotations
 
 import asyncio
-import enum
 import logging
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from companion.control_manager import ControlError, ControlManager, OperativeMode, ProfileChoice
-from planner.motion_types import MotionError, MotionLimits, TrajectorySample, TrajectoryState, Waypoint
-from planner.primitives import (Brake, Escape, FlyLinearTo, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff,
-                                plan_items)
+from companion.supervisor.core import Execution, setpoint_of
+from companion.supervisor.types import PrimitiveResult, PrimitiveStatus, Preemption, Progress, SupervisorConfig
+from planner.motion_types import MotionError, TrajectorySample, TrajectoryState
+from planner.primitives import Brake, Escape, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff, plan_items
 from planner.trajectory import TrajectoryGenerator
 from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.supervisor")
-
-
-class PrimitiveStatus(enum.Enum):
-    SUCCEEDED = "succeeded"
-    BAD_INPUT = "bad_input"              # refused before anything moved
-    DENIED = "denied"                    # the autopilot refused (arming, mode, parameters)
-    TRACKING_ERROR = "tracking_error"    # the vehicle left the e_max tube for too long / did not settle
-    OFFBOARD_LOST = "offboard_lost"      # the autopilot left OFFBOARD (failsafe, operator, RC)
-    PREEMPTED = "preempted"              # brake, replan, a newer primitive, or the operator
-    TIMEOUT = "timeout"
-    INTERNAL_ERROR = "internal_error"    # a fault in the companion: the reference is held where it was
-
-
-class Preemption(enum.Enum):
-    BRAKE = "brake"
-    REPLAN = "replan"
-    SUPERSEDED = "superseded"
-    OPERATOR = "operator"
-
-
-@dataclass(frozen=True, slots=True)
-class Progress:
-    primitive: str
-    time_s: float                 # clock time
-    fraction: float               # 0..1 of the planned duration
-    tracking_error_m: float
-    profile: str
-
-
-@dataclass(frozen=True, slots=True)
-class PrimitiveResult:
-    status: PrimitiveStatus
-    primitive: str
-    message: str = ""
-    profile: str = ""
-    duration_s: float = 0.0
-    max_tracking_error_m: float = 0.0
-    mean_tracking_error_m: float = 0.0
-    e_max_m: float = 0.0
-    cycles: int = 0
-    preemption: Preemption | None = None
-    final_pos_ned_m: tuple[float, float, float] | None = None
-    p95_tracking_error_m: float = 0.0
-    max_yaw_error_rad: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        return self.status is PrimitiveStatus.SUCCEEDED
-
-
-@dataclass(frozen=True, slots=True)
-class SupervisorConfig:
-    """Supervisor settings (all times in the clock's seconds = the vehicle's seconds)."""
-    dt_s: float = 0.02                  # control cycle = setpoint rate (50 Hz)
-    error_fail_factor: float = 2.0      # failure when the error exceeds factor * e_max ...
-    error_grace_s: float = 1.0          # ... for longer than this
-    settle_timeout_s: float = 10.0      # after the reference stops: time to come within e_max
-    timeout_factor: float = 2.0         # primitive timeout = factor * planned duration + settle timeout
-    continue_radius_m: float = 1.0      # continue from the last reference when the vehicle is this close
-    takeoff_timeout_s: float = 60.0
-    land_timeout_s: float = 120.0
-    max_catch_up_cycles: int = 5        # a late loop steps the reference up to this many cycles at once
-    geofence_ned_m: tuple | None = None  # ((min n, e, d), (max n, e, d)) or None
-    feed_acceleration: bool = True      # send the reference's acceleration as feed-forward
-    learn_speed: bool = True            # tell the Control Manager each primitive's tracking (it slows a
-                                        # profile whose controller does not keep e_max at the table's speed)
-
-    def __post_init__(self) -> None:
-        for k in ("dt_s", "error_fail_factor", "error_grace_s", "settle_timeout_s", "timeout_factor",
-                  "continue_radius_m", "takeoff_timeout_s", "land_timeout_s"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"supervisor.{k}: must be a finite number > 0, got {v!r}")
-
-
-@dataclass(frozen=True, slots=True)
-class StepOutput:
-    sample: TrajectorySample
-    tracking_error_m: float
-    result: PrimitiveResult | None = None
-
-
-@dataclass(slots=True)
-class _Stats:
-    n: int = 0
-    total: float = 0.0
-    worst: float = 0.0
-    values: list = field(default_factory=list)
-
-    def add(self, e: float) -> None:
-        self.n += 1
-        self.total += e
-        self.worst = max(self.worst, e)
-        self.values.append(e)
-
-    def p95(self) -> float:
-        if not self.values:
-            return 0.0
-        return float(np.percentile(self.values, 95))
-
-
-class Execution:
-    """Pure core: one primitive being flown along ``gen`` — steps, monitors, decides the result."""
-
-    def __init__(self, name: str, gen: TrajectoryGenerator, choice: ProfileChoice, cfg: SupervisorConfig,
-                 start_s: float):
-        self.name = name
-        self.gen = gen
-        self.choice = choice
-        self.cfg = cfg
-        self.start_s = start_s
-        self.gen_t0_s = gen.time_s
-        self.planned_end_s = gen.time_s + gen.remaining_s      # in the generator's time
-        self.stats = _Stats()
-        self._bad_since: float | None = None
-        self._done_since: float | None = None
-        self._last_step_s: float | None = None
-        self.preemption: Preemption | None = None
-        self.result: PrimitiveResult | None = None
-        self._history: list[tuple[float, tuple]] = []
-        self._yaw_history: list[tuple[float, float]] = []
-        self.yaw_worst = 0.0
-        self._yaw_bad_since: float | None = None
-
-    @property
-    def e_max_m(self) -> float:
-        return self.gen.limits.e_max_m
-
-    def _finish(self, status: PrimitiveStatus, now_s: float, msg: str = "", pos=None) -> PrimitiveResult:
-        self.result = PrimitiveResult(status, self.name, msg, self.gen.limits.profile_name, now_s - self.start_s,
-                                      self.stats.worst, self.stats.total / max(1, self.stats.n), self.e_max_m,
-                                      self.stats.n, self.preemption, None if pos is None else tuple(pos),
-                                      self.stats.p95(), self.yaw_worst)
-        return self.result
-
-    def preempt(self, kind: Preemption, now_s: float) -> PrimitiveResult | None:
-        """BRAKE / OPERATOR: brake now, finish PREEMPTED when stopped.  SUPERSEDED: finish now."""
-        self.preemption = kind
-        if kind is Preemption.SUPERSEDED:
-            return self._finish(PrimitiveStatus.PREEMPTED, now_s, "superseded by a newer primitive")
-        if kind in (Preemption.BRAKE, Preemption.OPERATOR):
-            self.gen.brake()
-        return None
-
-    def replan(self, items: Sequence) -> None:
-        """Fly ``items`` from the current reference instead (MotionError leaves the plan unchanged)."""
-        self.gen.set_waypoints(items)
-        self.preemption = Preemption.REPLAN
-        self.replanned()
-        self._done_since = None
-
-    def _ref_at(self, t_s: float):
-        """The reference position handed out at clock time ``t_s`` (interpolated over recent cycles)."""
-        h = self._history
-        if not h or t_s >= h[-1][0]:
-            return h[-1][1] if h else None
-        if t_s <= h[0][0]:
-            return h[0][1]
-        lo, hi = 0, len(h) - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if h[mid][0] <= t_s:
-                lo = mid
-            else:
-                hi = mid
-        (t0, p0), (t1, p1) = h[lo], h[hi]
-        u = (t_s - t0) / (t1 - t0) if t1 > t0 else 1.0
-        return tuple(a + u * (b - a) for a, b in zip(p0, p1))
-
-    def append(self, items: Sequence) -> None:
-        """Add waypoints to the running multi-waypoint flight (the seed's incremental multi-fly): what
-        was already generated is kept.  MotionError leaves the plan unchanged."""
-        self.gen.append(items)
-        self.replanned()
-        self._done_since = None
-
-    def _yaw_ref_at(self, t_s: float) -> float | None:
-        h = self._yaw_history
-        if not h:
-            return None
-        best = h[-1][1]
-        for t, y in reversed(h):
-            if t <= t_s:
-                return y
-            best = y
-        return best
-
-    def step(self, now_s: float, measured_pos_ned_m, measured_time_s: float | None = None,
-             measured_yaw_rad: float | None = None) -> StepOutput:
-        """Advance the reference to ``now_s`` (whole cycles, up to the catch-up cap) and judge.
-
-        The tracking error compares the measured position with the reference of the instant it was
-        measured (``measured_time_s``, clock time; None = now), so telemetry latency is not counted
-        as tracking error."""
-        n = 1
-        if self._last_step_s is not None:
-            n = int(round((now_s - self._last_step_s) / self.cfg.dt_s))
-            n = max(1, min(n, self.cfg.max_catch_up_cycles))
-        self._last_step_s = now_s if self._last_step_s is None else self._last_step_s + n * self.cfg.dt_s
-        for _ in range(n):
-            sample = self.gen.update()
-        self._history.append((now_s, sample.pos_ned_m))
-        self._yaw_history.append((now_s, sample.yaw_rad))
-        while len(self._history) > 2 and self._history[0][0] < now_s - 2.0:
-            self._history.pop(0)
-            self._yaw_history.pop(0)
-        yaw_err = 0.0
-        if measured_yaw_rad is not None and math.isfinite(measured_yaw_rad):
-            t_m = now_s if measured_time_s is None else min(now_s, measured_time_s)
-            yref = self._yaw_ref_at(t_m)
-            if yref is not None:
-                yaw_err = abs(math.remainder(measured_yaw_rad - yref, 2 * math.pi))
-                self.yaw_worst = max(self.yaw_worst, yaw_err)
-        err = math.inf
-        if measured_pos_ned_m is not None:
-            t_m = now_s if measured_time_s is None else min(now_s, measured_time_s)
-            ref = self._ref_at(t_m)
-            err = float(np.linalg.norm(np.asarray(measured_pos_ned_m) - np.asarray(ref)))
-            self.stats.add(err)
-        if self.result is not None:
-            return StepOutput(sample, err, self.result)
-        e_max = self.e_max_m
-        y_max = self.gen.limits.yaw_e_max_rad
-        if y_max is not None and yaw_err > self.cfg.error_fail_factor * y_max:
-            self._yaw_bad_since = now_s if self._yaw_bad_since is None else self._yaw_bad_since
-            if now_s - self._yaw_bad_since > self.cfg.error_grace_s:
-                return StepOutput(sample, err, self._finish(
-                    PrimitiveStatus.TRACKING_ERROR, now_s,
-                    f"yaw error {yaw_err:.3f} rad > {self.cfg.error_fail_factor:g} x {y_max:g} rad "
-                    f"for {now_s - self._yaw_bad_since:.2f} s", measured_pos_ned_m))
-        else:
-            self._yaw_bad_since = None
-        if err > self.cfg.error_fail_factor * e_max:
-            self._bad_since = now_s if self._bad_since is None else self._bad_since
-            if now_s - self._bad_since > self.cfg.error_grace_s:
-                return StepOutput(sample, err, self._finish(
-                    PrimitiveStatus.TRACKING_ERROR, now_s,
-                    f"tracking error {err:.3f} m > {self.cfg.error_fail_factor:g} x e_max {e_max:g} m "
-                    f"for {now_s - self._bad_since:.2f} s", measured_pos_ned_m))
-        else:
-            self._bad_since = None
-        if self.gen.done:
-            self._done_since = now_s if self._done_since is None else self._done_since
-            if err <= e_max:
-                if self.preemption in (Preemption.BRAKE, Preemption.OPERATOR):
-                    return StepOutput(sample, err, self._finish(PrimitiveStatus.PREEMPTED, now_s,
-                                                                f"stopped by {self.preemption.value}",
-                                                                measured_pos_ned_m))
-                return StepOutput(sample, err, self._finish(PrimitiveStatus.SUCCEEDED, now_s, "",
-                                                            measured_pos_ned_m))
-            if now_s - self._done_since > self.cfg.settle_timeout_s:
-                return StepOutput(sample, err, self._finish(
-                    PrimitiveStatus.TRACKING_ERROR, now_s, f"did not settle within e_max {e_max:g} m "
-                    f"({err:.3f} m after {self.cfg.settle_timeout_s:g} s)", measured_pos_ned_m))
-        limit = self.cfg.timeout_factor * self.planned_s + self.cfg.settle_timeout_s + 1.0
-        if now_s - self.start_s > limit:
-            return StepOutput(sample, err, self._finish(PrimitiveStatus.TIMEOUT, now_s,
-                                                        f"not done after {limit:.1f} s", measured_pos_ned_m))
-        return StepOutput(sample, err)
-
-    @property
-    def planned_s(self) -> float:
-        """Planned duration of the flight (from its start to the end of the current plan)."""
-        return self.planned_end_s - self.gen_t0_s
-
-    def replanned(self) -> None:
-        self.planned_end_s = self.gen.time_s + self.gen.remaining_s
-
-    def progress(self, now_s: float, err: float) -> Progress:
-        if self.gen.done:
-            frac = 1.0
-        else:
-            frac = min(1.0, max(0.0, (self.gen.time_s - self.gen_t0_s) / max(self.planned_s, 1e-9)))
-        return Progress(self.name, now_s, frac, err, self.gen.limits.profile_name)
-
-
-def setpoint_of(s: TrajectorySample, *, acceleration: bool = True):
-    """A bridge ``Setpoint`` from a sample: position with velocity and acceleration feed-forward, yaw.
-
-    (The bridge's Setpoint takes yaw or yaw rate, not both; the reference's yaw is sent.)
-    """
-    from mavlink_bridge.types import Setpoint
-    return Setpoint(pos_ned_m=tuple(s.pos_ned_m), vel_ned_m_s=tuple(s.vel_ned_m_s),
-                    acc_ned_m_s2=tuple(s.acc_ned_m_s2) if acceleration else None, yaw_rad=float(s.yaw_rad))
 
 
 @dataclass(slots=True)
@@ -356,9 +71,28 @@ class PrimitiveSupervisor:
         self.fed = 0
         self.last_error_m = 0.0
         self._seen_offboard = False     # telemetry has shown OFFBOARD since the stream started
+        self._lease = None              # the setpoint stream's lease (mavlink_bridge.offboard.StreamLease)
 
     # ------------------------------------------------------------------ lifecycle
+    @property
+    def lease(self):
+        """The setpoint stream's lease: the supervisor is the one producer of offboard setpoints.  Taken at
+        ``start`` (or first use); a lease revoked by the service's safe ending is not taken again until a
+        new primitive starts streaming."""
+        if self._lease is None:
+            self._lease = self.system.offboard.lease("primitive-supervisor")
+        return self._lease
+
+    async def _stop_stream(self) -> None:
+        if self._lease is not None and self._lease.held:
+            await self._lease.stop()
+
+    def _retake_lease(self) -> None:
+        if self._lease is not None and not self._lease.held:
+            self._lease = None
+
     async def start(self, tg: asyncio.TaskGroup | None = None) -> None:
+        self.lease
         if self._task is not None and not self._task.done():
             return
         coro = self._loop()
@@ -373,6 +107,11 @@ class PrimitiveSupervisor:
         self._hold = None
         task, self._task = self._task, None
         await cancel_and_wait(task)
+        if self._lease is not None:
+            if self._lease.held and self.system.offboard.streaming:
+                await self._lease.stop()
+            self._lease.release()
+            self._lease = None
 
     # ------------------------------------------------------------------ helpers
     def _measured_state(self) -> TrajectoryState:
@@ -408,7 +147,9 @@ class PrimitiveSupervisor:
         log.info("primitive %s: %s %s", result.primitive, result.status.value, result.message)
 
     def _feed(self, s: TrajectorySample) -> None:
-        self.system.offboard.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration))
+        if self._lease is None or not self._lease.held:
+            return                      # the stream was taken back (safe ending): produce nothing
+        self._lease.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration))
         self._ref = s.state() if self._running is None else self._running.execution.gen.state
         self.fed += 1
         if self.setpoints is not None:
@@ -454,9 +195,11 @@ class PrimitiveSupervisor:
                 self._resolve(ex._finish(PrimitiveStatus.OFFBOARD_LOST, now, f"vehicle in {st.mode}",
                                          st.position_ned_m))
                 self._hold = None
-                await self.system.offboard.stop()
+                await self._stop_stream()
             else:
-                out = ex.step(now, st.position_ned_m, st.position_time_s, st.yaw_rad)
+                t_meas = getattr(st, "position_sample_time_s", None)
+                t_meas = st.position_time_s if t_meas is None else t_meas
+                out = ex.step(now, st.position_ned_m, t_meas, st.yaw_rad)
                 self.last_error_m = out.tracking_error_m
                 if self.trace is not None:
                     self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
@@ -472,7 +215,7 @@ class PrimitiveSupervisor:
         elif self._hold is not None:
             if lost:
                 self._hold = None
-                await self.system.offboard.stop()
+                await self._stop_stream()
             else:
                 self._feed(self._hold)
 
@@ -549,14 +292,15 @@ class PrimitiveSupervisor:
         fut = asyncio.get_running_loop().create_future()
         first_needed = not self.system.offboard.streaming or self.system.state.mode != "OFFBOARD"
         if first_needed:
+            self._retake_lease()
             # the stream starts on the reference's current state; OFFBOARD needs a fresh stream first
             s0 = ex.gen.sample_at(ex.gen.time_s)
             self._hold = s0
-            self.system.offboard.feed(setpoint_of(s0, acceleration=self.cfg.feed_acceleration))
+            self.lease.feed(setpoint_of(s0, acceleration=self.cfg.feed_acceleration))
             await self.start()
             self._seen_offboard = False
             try:
-                await self.system.offboard.start()
+                await self.lease.start()
             except Exception as exc:
                 self._hold = None
                 return PrimitiveResult(PrimitiveStatus.DENIED, ex.name, f"offboard refused: {exc}")
@@ -609,6 +353,31 @@ class PrimitiveSupervisor:
             return False
         r.execution.preempt(Preemption.OPERATOR, self.clock.now_s())
         return True
+
+    async def hold(self) -> PrimitiveResult | None:
+        """Stop the running primitive (brake) and hold the reference in OFFBOARD; None if nothing ran."""
+        r = self._running
+        if r is None:
+            return None
+        r.execution.preempt(Preemption.OPERATOR, self.clock.now_s())
+        await asyncio.shield(r.future)
+        return r.future.result()
+
+    async def leave_offboard(self, action: Callable[[], Any], why: str) -> None:
+        """Hand the vehicle to one of the autopilot's own modes (hold, land, return): the running primitive
+        ends PREEMPTED, ``action()`` commands the mode first and only then does the stream stop (no moment
+        in which PX4 would see offboard loss).  ``action``'s errors propagate; the stream keeps holding then."""
+        now = self.clock.now_s()
+        if self._running is not None:
+            self._resolve(self._running.execution._finish(PrimitiveStatus.PREEMPTED, now, why))
+        if self._ref is not None and self._hold is None and self.system.offboard.streaming:
+            r = self._ref
+            self._hold = TrajectorySample(now, r.pos_ned_m, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), r.yaw_rad, 0.0)
+        await action()
+        self._hold = None
+        self._ref = None
+        if self.system.offboard.streaming:
+            await self._stop_stream()
 
     def replan(self, waypoints: Sequence) -> None:
         """Replace the running flight's remaining path (no stop, no jump).  MotionError if bad."""
@@ -668,7 +437,7 @@ class PrimitiveSupervisor:
         self._hold = None
         self._ref = None
         if self.system.offboard.streaming:
-            await self.system.offboard.stop()
+            await self._stop_stream()
         try:
             await self.system.wait_for(lambda s: s.landed_state == LandedState.ON_GROUND, self.cfg.land_timeout_s)
         except (asyncio.TimeoutError, TimeoutError):
@@ -678,5 +447,5 @@ class PrimitiveSupervisor:
                                final_pos_ned_m=tuple(p) if p else None)
 
 
-__all__ = ["Execution", "PrimitiveResult", "PrimitiveStatus", "PrimitiveSupervisor", "Preemption", "Progress",
-           "StepOutput", "SupervisorConfig", "setpoint_of"]
+__all__ = ["PrimitiveSupervisor"]
+
