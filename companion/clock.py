@@ -59,14 +59,15 @@ class VehicleClock:
     """
 
     def __init__(self, nominal_speed: float = 1.0, *, window: int = 24, slew_wall_s: float = 1.0,
-                 max_slew_s: float = 2.0):
+                 max_slew_s: float = 2.0, wall=time.monotonic):
         if not isinstance(nominal_speed, (int, float)) or not math.isfinite(nominal_speed) or nominal_speed <= 0:
             raise ValueError(f"clock speed must be a finite number > 0, got {nominal_speed!r}")
         self.nominal_speed = float(nominal_speed)
         self.window = int(window)
         self.slew_wall_s = float(slew_wall_s)
         self.max_slew_s = float(max_slew_s)
-        self._w0 = time.monotonic()
+        self._wall = wall                   # the monotonic wall-time source (injectable for tests)
+        self._w0 = wall()
         self._t0 = 0.0
         self._rate = self.nominal_speed
         self._samples: list[tuple[float, float, float]] = []
@@ -82,7 +83,7 @@ class VehicleClock:
         return self._t0 + (wall_s - self._w0) * self._rate
 
     def now_s(self) -> float:
-        return self._at(time.monotonic())
+        return self._at(self._wall())
 
     def to_wall_s(self, seconds: float) -> float:
         return seconds / self._rate
@@ -98,7 +99,7 @@ class VehicleClock:
             self._samples.clear()              # the autopilot's clock went back: it rebooted
         self._samples.append((wall_mid_s, vehicle_s, max(0.0, rtt_wall_s)))
         del self._samples[:-self.window]
-        now_w = time.monotonic()
+        now_w = self._wall()
         target_at = self._fit()
         here = self._at(now_w)
         if not self.synced or abs(target_at(now_w) - here) > self.max_slew_s:

@@ -137,7 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where parameters persist (default: $XDG_STATE_HOME/asv/sim or ~/.local/state/asv/sim)")
     p.add_argument("--params-file", default=None, help="parameter file (default: <state dir>/params.json)")
     p.add_argument("--zenoh-listen", type=_endpoint, action="append", default=[], help="zenoh endpoint to listen on")
-    p.add_argument("--zenoh-connect", type=_endpoint, action="append", default=[], help="zenoh endpoint to connect to")
+    p.add_argument("--zenoh-connect", type=_endpoint, action="append", default=[],
+                   help="zenoh endpoint to connect to (default, when neither --zenoh-listen nor --zenoh-connect is "
+                        f"given: {DEFAULT_ZENOH_CONNECT}, where asv companion listens by default: the camera's "
+                        "frames reach the companion as a camera driver's on the vehicle would)")
     p.add_argument("--vehicle-id", default="asv1", help="zenoh key chunk of this vehicle (asv/<id>/...)")
     cam = p.add_mutually_exclusive_group()
     cam.add_argument("--camera", dest="camera", action="store_true", default=None, help="publish stereo frames")
@@ -177,6 +180,9 @@ class _Stop:
 def _default_state_dir() -> Path:
     base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
     return Path(base) / "asv" / "sim"
+
+
+DEFAULT_ZENOH_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def _open_zenoh(listen: list[str], connect: list[str]):
@@ -420,8 +426,9 @@ def _make_camera(args, cfg: SimConfig, world, log):
         cc.validate()
     except ValueError as exc:
         raise _StartError(f"{args.config}: {exc}") from None
+    connect = args.zenoh_connect or ([] if args.zenoh_listen else [DEFAULT_ZENOH_CONNECT])
     try:
-        zs = _open_zenoh(args.zenoh_listen, args.zenoh_connect)
+        zs = _open_zenoh(args.zenoh_listen, connect)
     except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
         raise _StartError(f"cannot open zenoh session (listen {args.zenoh_listen}, connect {args.zenoh_connect}): "
                           f"{exc}") from None
