@@ -107,10 +107,12 @@ def main(argv: list[str]) -> int:
     from mapper.world import load_world
     from mapper.yamlio import ConfigError
     mission_path = Path(args.mission) if args.mission else config_path("missions/inspection.yaml")
+    from companion.control_manager import load_control_profiles
     try:
         library = load_plan_library(config_path("plan_library.yaml"))
+        profiles = tuple(load_control_profiles(config_path("profiles.yaml")).names)
         world = load_world(args.world) if args.world else None
-        mission = load_mission(mission_path, library, world)
+        mission = load_mission(mission_path, library, world, profiles=profiles)
         if world is None:
             world = load_world(mission.world_path)
     except ConfigError as exc:

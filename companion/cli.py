@@ -86,11 +86,13 @@ def _load_site(cfg, args, run_dir: Path | None):
     from companion.executive.missions import load_mission
     from companion.executive.plan_library import load_plan_library
     from mapper.world import load_world
+    from companion.control_manager import load_control_profiles
     library = load_plan_library(resolve_file(cfg, cfg.executive.plan_library))
+    profiles = tuple(load_control_profiles(resolve_file(cfg, cfg.control.profiles_file)).names)
     world = load_world(args.world) if args.world else None
     mission = None
     if args.mission:
-        mission = load_mission(Path(args.mission), library, world)
+        mission = load_mission(Path(args.mission), library, world, profiles=profiles)
         if world is None and mission.world_path:
             world = load_world(mission.world_path)
     if world is None and run_dir is not None and (run_dir / C.FILENAME).is_file():

@@ -175,3 +175,14 @@ def test_dataclass_sections_are_frozen():
     cfg = load_config(None)
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.monitor.period_s = 1.0
+
+
+def test_a_mission_naming_an_unknown_controller_profile_is_refused_before_anything_connects(tmp_path):
+    from asv_common.resources import config_path
+    m = tmp_path / "m.yaml"
+    m.write_text(f"name: x\nworld: {config_path('worlds/plant.yaml')}\ntasks:\n"
+                 "  - {task: TakeOff, alt_m: 3, constraints: {profile: cont9}}\n")
+    r = subprocess.run([sys.executable, "-m", "asv", "companion", "--mission", str(m), "--no-zenoh",
+                        "--autopilot", "udpin://127.0.0.1:9"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert f"{m}:4: tasks[0].constraints.profile: 'cont9' is not one of" in r.stderr

@@ -72,7 +72,8 @@ class ExecutiveComponent:
         async def mission(yaml: str) -> object:
             try:
                 m = load_mission_text(yaml, self.library, self.world, source="cmd/mission",
-                                      base_dir=self.mission_base_dir)
+                                      base_dir=self.mission_base_dir,
+                                      profiles=tuple(self.supervisor.control.table.names))
             except ConfigError as exc:
                 return rejected(f"mission refused: {exc}")
             ok, why = await self.runtime.submit_mission(m)
