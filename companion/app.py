@@ -32,7 +32,7 @@ class _Shutdown(Exception):
 
 
 class CompanionApp:
-    def __init__(self, config, clock: Clock, system, zenoh_session=None, *, run_dir=None, zenoh=None):
+    def __init__(self, config, clock: Clock, system, zenoh_session=None, *, run_dir=None, zenoh=None, access=None):
         from companion.zenoh_iface import Zenoh
 
         self.config = config
@@ -44,6 +44,7 @@ class CompanionApp:
         self.vehicle_id = vid
         self.zenoh = zenoh if zenoh is not None else (Zenoh(zenoh_session, vid) if zenoh_session is not None else None)
         self.bus = Bus()
+        self.telemetry = None
         self.components: list[Any] = []
         self._stop = asyncio.Event()
         self.stop_reason = ""
@@ -53,7 +54,8 @@ class CompanionApp:
         self.events = EventRecorder(self.bus, None if run_dir is None else run_dir / "events.jsonl", self.zenoh,
                                     clock=clock)
         system.on_event(self.events.on_bridge_event)
-        self.operator = Operator(self.zenoh, clock=clock, bus=self.bus)
+        self.access = access
+        self.operator = Operator(self.zenoh, clock=clock, bus=self.bus, access=access, limits=config.security)
         self.add(self.events)
         self.speed_check = self.add(SpeedCheck(system, self.bus, clock=clock, expected_speed=config.companion.speed))
         if config.operator.enabled:
@@ -62,7 +64,8 @@ class CompanionApp:
         else:
             self.vehicle_verbs = None
         if self.zenoh is not None:
-            self.add(TelemetryPublisher(self.zenoh, system, config.telemetry, clock=clock, vehicle_id=vid))
+            self.telemetry = self.add(TelemetryPublisher(self.zenoh, system, config.telemetry, clock=clock,
+                                                         vehicle_id=vid))
             self.add(self.operator)
 
     def replay_bridge_events(self, events) -> None:

@@ -40,6 +40,7 @@ class OperatorCommand:
     time_s: float
     accepted: bool
     reason: str = ""
+    sender: str = "local"     # the authenticated user, "anonymous" (loopback), or "local" (in-process)
 
 
 @dataclass(frozen=True, slots=True)

@@ -192,13 +192,23 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
         except (BridgeError, ValueError) as exc:
             print(f"asv companion: signing: {exc}", file=sys.stderr)
             return 2
-    # zenoh first: a bad endpoint is reported before anything talks to the autopilot
+    # zenoh first: a bad endpoint or an unsafe security setting is reported before anything talks to the autopilot
     session = None
+    access = None
     if not args.no_zenoh:
+        from companion.security import SecurityError, resolve_access, zenoh_config_entries
         from companion.zenoh_iface import open_session
+        listen = tuple(args.zenoh_listen) if args.zenoh_listen else cfg.zenoh.listen
+        connect = tuple(args.zenoh_connect) if args.zenoh_connect else cfg.zenoh.connect
+        base = Path(cfg.source).resolve().parent if cfg.source and not cfg.source.startswith("<") else None
         try:
-            session = open_session(cfg.zenoh, listen=tuple(args.zenoh_listen) if args.zenoh_listen else None,
-                                   connect=tuple(args.zenoh_connect) if args.zenoh_connect else None)
+            access = resolve_access(cfg.security, listen=listen, connect=connect, base_dir=base)
+            extra = zenoh_config_entries(access, cfg.security, cfg.companion.vehicle_id, base_dir=base)
+        except SecurityError as exc:
+            print(f"asv companion: security: {exc}", file=sys.stderr)
+            return 2
+        try:
+            session = open_session(cfg.zenoh, listen=listen, connect=connect, extra=extra)
         except Exception as exc:   # zenoh raises its own ZError with Rust-side text: say which setting
             eps = args.zenoh_listen or list(cfg.zenoh.listen)
             print(f"asv companion: zenoh could not open with listen={eps} connect="
@@ -246,7 +256,7 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
     system.timesync.listeners.append(clock.observe)
     if b.gcs_forward_url:
         await system.add_forward(b.gcs_forward_url)
-    app = CompanionApp(cfg, clock, system, session, run_dir=run_dir)
+    app = CompanionApp(cfg, clock, system, session, run_dir=run_dir, access=access)
     pending, early_events = early_events or [], None
     app.replay_bridge_events(pending)
     compose(app, cfg, world=world, library=library, mission=mission,
@@ -275,16 +285,19 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
 
 
 def _op_parser() -> argparse.ArgumentParser:
+    import re
     p = argparse.ArgumentParser(prog="asv op", description="operator commands and status over zenoh")
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
-                   help="zenoh endpoint of the companion (e.g. tcp/127.0.0.1:7447)")
+                   help="zenoh endpoint of the companion (default tcp/127.0.0.1:7447)")
     p.add_argument("--vehicle-id", default="asv1")
-    p.add_argument("--timeout", type=float, default=15.0, help="seconds to wait for a reply")
+    p.add_argument("--timeout", default="15", help="seconds to wait for a reply (0.1 .. 600)")
+    p.add_argument("--credentials", default=None, metavar="FILE",
+                   help="user:password file (mode 600) for a companion with authentication (or $ASV_CREDENTIALS)")
     sub = p.add_subparsers(dest="verb", required=True)
     st = sub.add_parser("status", help="live status view (--once: one JSON snapshot)")
     st.add_argument("--once", action="store_true")
     st.add_argument("--text", action="store_true", help="with --once: text instead of JSON")
-    for v in ("arm", "disarm", "hold", "land", "rtl", "help"):
+    for v in ("arm", "disarm", "hold", "land", "rtl", "help", "who"):
         sub.add_parser(v)
     t = sub.add_parser("takeoff")
     t.add_argument("alt_m", nargs="?", help="height above home, m")
@@ -293,47 +306,76 @@ def _op_parser() -> argparse.ArgumentParser:
     g.add_argument("east_m")
     g.add_argument("down_m")
     g.add_argument("yaw_rad", nargs="?")
+    tp = sub.add_parser("teleop", help="fly with the keyboard (assisted: filtered against the map); "
+                        "w/s a/d r/f move, q/e yaw, space stop, x quit")
+    tp.add_argument("--speed", type=float, default=0.5, help="speed of one key, m/s (default 0.5)")
+    tp.add_argument("--take", action="store_true", help="take over control first")
+    tp.add_argument("--stdin-json", action="store_true",
+                    help="forward JSON commands read line by line from stdin (a joystick driver, a script)")
     c = sub.add_parser("call", help="call any verb: call VERB [JSON]")
     c.add_argument("name")
     c.add_argument("payload", nargs="?", default="{}")
+    # numbers like -1.5e3 are values, not options (argparse's own matcher misses exponents)
+    neg = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|nan)$", re.IGNORECASE)
+    for sp in (p, g, t):
+        sp._negative_number_matcher = neg
     return p
 
 
 def _number(text: str, name: str) -> float:
+    import math
     try:
-        return float(text)
+        v = float(text)
     except ValueError:
-        raise SystemExit(f"asv op: {name} must be a number, got {text!r}") from None
+        raise SystemExit(f"asv op: {name} must be a number, got {text[:40]!r}") from None
+    if not math.isfinite(v):
+        raise SystemExit(f"asv op: {name} must be finite, got {text[:40]!r}")
+    return v
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _op_options(args) -> tuple[tuple[str, ...], float, tuple[str, str] | None]:
+    import math
+    import os
+    from companion.security import SecurityError, load_credentials
+    try:
+        timeout = float(args.timeout)
+    except ValueError:
+        raise _UsageError(f"--timeout must be a number of seconds, got {args.timeout[:40]!r}") from None
+    if not (math.isfinite(timeout) and 0.1 <= timeout <= 600):
+        raise _UsageError(f"--timeout must be within 0.1 .. 600 s, got {args.timeout[:40]}")
+    vid = args.vehicle_id
+    if not vid or any(c in vid for c in "/*$?# @") or len(vid) > 64:
+        raise _UsageError(f"--vehicle-id must be one plain name (no wildcards: one vehicle at a time), got {vid!r}")
+    endpoints = tuple(args.connect or ("tcp/127.0.0.1:7447",))
+    for ep in endpoints:
+        proto, sep, rest = ep.partition("/")
+        if not sep or proto not in ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream") or ":" not in rest:
+            raise _UsageError(f"--connect {ep[:60]!r}: expected PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    cred_file = args.credentials or os.environ.get("ASV_CREDENTIALS")
+    creds = None
+    if cred_file:
+        try:
+            creds = load_credentials(Path(cred_file))
+        except SecurityError as exc:
+            raise _UsageError(str(exc)) from None
+    return endpoints, timeout, creds
 
 
 def op_main(argv: list[str]) -> int:
     p = _op_parser()
     args = p.parse_args(argv)
-    from companion.zenoh_iface import query_json, zenoh_config
-    import zenoh
-
-    endpoints = tuple(args.connect or ("tcp/127.0.0.1:7447",))
-    session = zenoh.open(zenoh_config("peer", connect=endpoints))
-    prefix = f"asv/{args.vehicle_id}"
     try:
-        if args.verb == "status":
-            if args.once:
-                time.sleep(0.3)       # let the session reach its peer
-                rep = query_json(session, f"{prefix}/status", timeout_s=args.timeout)
-                from companion.executive.component import executive_status
-                rep = executive_status(session, prefix, rep)
-                if args.text:
-                    print(_status_text(rep))
-                else:
-                    print(json.dumps(rep, indent=1))
-                return 0 if rep.get("accepted") else 1
-            return _live_status(session, prefix)
+        endpoints, timeout, creds = _op_options(args)
         if args.verb == "call":
+            from companion.security import PayloadError, parse_payload
             try:
-                payload = json.loads(args.payload)
-            except ValueError:
-                print(f"asv op: payload is not JSON: {args.payload!r}", file=sys.stderr)
-                return 2
+                payload = parse_payload(args.payload.encode(), max_bytes=1 << 20, max_depth=64)
+            except PayloadError as exc:
+                raise _UsageError(str(exc)) from None
             verb = args.name
         elif args.verb == "takeoff":
             verb, payload = "takeoff", ({} if args.alt_m is None else {"alt_m": _number(args.alt_m, "ALT")})
@@ -345,12 +387,29 @@ def op_main(argv: list[str]) -> int:
                 payload["yaw_rad"] = _number(args.yaw_rad, "YAW")
         else:
             verb, payload = args.verb, {}
-        time.sleep(0.3)
-        rep = query_json(session, f"{prefix}/cmd/{verb}", payload, timeout_s=args.timeout)
+    except _UsageError as exc:
+        print(f"asv op: {exc}", file=sys.stderr)
+        return 2
+    from companion.op_client import OpClient
+    try:
+        client = OpClient.open(endpoints, args.vehicle_id, creds, timeout_s=timeout)
+    except Exception as exc:     # zenoh's own error (Rust-side text): name what was asked
+        print(f"asv op: cannot open a zenoh session to {', '.join(endpoints)}: {str(exc)[:200]}", file=sys.stderr)
+        return 2
+    try:
+        if verb == "teleop":
+            return _teleop(client, args)
+        if verb == "status":
+            if args.once:
+                rep = client.status()
+                print(_status_text(rep) if args.text else json.dumps(rep, indent=1))
+                return 0 if rep.get("accepted") else 1
+            return _live_status(client)
+        rep = client.call(verb, payload)
         print(json.dumps(rep))
         return 0 if rep.get("accepted") else 1
     finally:
-        session.close()
+        client.close()
 
 
 def _status_text(rep: dict) -> str:
@@ -374,39 +433,16 @@ def _executive_text(ex) -> str:
     return executive_text(ex)
 
 
-def _live_status(session, prefix: str) -> int:
-    """Redraw the latest telemetry and events until Ctrl-C."""
-    latest: dict[str, dict] = {}
-    events: list[str] = []
+def _live_status(client) -> int:
+    """A live terminal view (rich): vehicle, autonomy level and holder, intention stack, active controller
+    profile, link, and the last events, until Ctrl-C."""
+    from companion.status_view import run_live_status
+    return run_live_status(client)
 
-    def on_tel(sample) -> None:
-        try:
-            latest[str(sample.key_expr).rsplit("/", 1)[-1]] = json.loads(sample.payload.to_bytes())
-        except ValueError:
-            pass
 
-    def on_ev(sample) -> None:
-        try:
-            e = json.loads(sample.payload.to_bytes())
-            events.append(f"{e.get('time_s', 0):8.2f} {e.get('kind')} "
-                          + " ".join(f"{k}={v}" for k, v in e.items() if k not in ("time_s", "kind", "wall_time", "source")))
-            del events[:-8]
-        except ValueError:
-            pass
-
-    subs = [session.declare_subscriber(f"{prefix}/telemetry/*", on_tel), session.declare_subscriber(f"{prefix}/events", on_ev),
-            session.declare_subscriber(f"{prefix}/executive/intentions", on_tel)]
-    try:
-        while True:
-            rep = {"accepted": bool(latest), "reason": "no telemetry yet", "vehicle_id": prefix.split("/")[1], **latest}
-            sys.stdout.write("\x1b[2J\x1b[H" + _status_text(rep) + "\n\nevents:\n" + "\n".join(events) + "\n")
-            sys.stdout.flush()
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        for s in subs:
-            s.undeclare()
+def _teleop(client, args) -> int:
+    from companion.status_view import run_teleop
+    return run_teleop(client, speed_m_s=args.speed, take=args.take, stdin_json=args.stdin_json)
 
 
 # ---------------------------------------------------------------------------------------------- report

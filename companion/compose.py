@@ -56,6 +56,7 @@ class Composition:
     executive: ExecutiveComponent
     recorder: RunRecorder
     motion: "OperatorMotion"
+    teleop: Any = None
 
 
 def link_latency_s(system, default_s: float = 0.05) -> float:
@@ -89,40 +90,120 @@ def make_monitor_limits(cfg: CompanionConfig, control: ControlManager, system):
 
 
 class OperatorMotion:
-    """How the operator's verbs move the vehicle: through the same planner, monitor and supervisor as a mission.
+    """How the operator's verbs move the vehicle: through the same planner, monitor and supervisor as a mission,
+    under one authority (``companion.autonomy``): the autonomy level and who holds control.
 
-    ``authority(verb)`` arbitrates with the executive: while a mission flies under the executive's control,
-    goto and takeoff are refused (pause or take over first); hold, land and return are always allowed and
-    take control from the executive first (its running primitive is braked, the mission waits).
+    ``authorize(verb, user, role)`` arbitrates: while the executive flies a mission, goto / takeoff / teleop are
+    refused (pause or take over first); while an operator holds control, everyone else's motion is refused
+    unless they take over; hold, land and return are always accepted from an operator and take control (the
+    executive's running primitive is braked, the mission waits for a handback).
     """
 
-    SAFETY = ("hold", "land", "rtl")
-
     def __init__(self, system, supervisor: PrimitiveSupervisor, flight: SupervisorFlight, executor: MotionExecutor,
-                 executive: ExecutiveComponent, clock, *, goto_constraints: dict | None = None):
+                 executive: ExecutiveComponent, clock, *, publish=None, goto_constraints: dict | None = None,
+                 bus=None):
+        from companion.autonomy import Authority, ProposalDesk
         self.system = system
         self.sup = supervisor
         self.flight = flight
         self.executor = executor
         self.executive = executive
         self.clock = clock
+        self.bus = bus
+        self.publish = publish or (lambda key, obj: None)
         self.goto_constraints = dict(goto_constraints or {})
         self._task: asyncio.Task | None = None
         self.last_outcome: Outcome | None = None
+        self.authority = Authority(since_s=clock.now_s())
+        self.desk = ProposalDesk(clock, self.publish)
+
+    # ------------------------------------------------------------------ authority
 
     def _mission_flying(self) -> bool:
         base = self.executive.runtime.base
         return base.mission_status == "running" and base.control == "autonomous" and not base.paused
 
-    async def authority(self, verb: str) -> str | None:
-        """None when the operator may do ``verb`` now; else the reason it is refused."""
-        if not self._mission_flying():
-            return None
-        if verb in self.SAFETY:
-            ok, why = await self.executive.runtime.operator("takeover")
-            return None if ok else f"cannot take control from the executive: {why}"
-        return (f"mission {self.executive.runtime.base.mission!r} is flying: pause it or take over first "
-                f"(asv op call pause | takeover)")
+    def _changed(self, why: str, user: str) -> None:
+        d = self.authority.as_dict()
+        self.publish("executive/autonomy", d)
+        if self.bus is not None:
+            from companion.bus import Event
+            self.bus.publish(Event("autonomy", self.clock.now_s(), "operator", {**d, "why": why, "by": user}))
+
+    async def take(self, user: str, level, why: str) -> str | None:
+        """``user`` takes control at ``level`` (assisted or manual); None, or why not."""
+        from companion.autonomy import Level
+        rt = self.executive.runtime
+        if rt.base.mission_status == "running" and rt.base.control == "autonomous":
+            ok, reason = await rt.operator("takeover")
+            if not ok:
+                return f"cannot take control from the executive: {reason}"
+        previous = self.authority.holder
+        self.authority = self.authority.take(user, level, self.clock.now_s())
+        if level is Level.MANUAL:
+            await self.cancel()
+            from mavlink_bridge.errors import BridgeError
+            try:       # the autopilot's own position control, flown by RC / a GCS joystick
+                await self.sup.leave_offboard(lambda: self.system.action.set_mode("POSCTL"), "manual control")
+            except BridgeError as exc:
+                self.authority = self.authority.take(user, Level.ASSISTED, self.clock.now_s())
+                self._changed(f"{why}; manual refused by the autopilot ({exc})", user)
+                return None
+        self._changed(f"{why} (from {previous})", user)
+        return None
+
+    async def give_back(self, user: str, role: str) -> str | None:
+        rt = self.executive.runtime
+        try:
+            self.authority = self.authority.give_back(user, admin=role == "admin", now_s=self.clock.now_s())
+        except PermissionError as exc:
+            return str(exc)
+        await self.cancel()
+        if rt.base.control == "operator":
+            ok, reason = await rt.operator("handback")
+            if not ok:
+                return reason
+        self._changed("handback", user)
+        return None
+
+    async def set_level(self, user: str, role: str, level_name: str) -> str | None:
+        from companion.autonomy import Level
+        try:
+            level = Level(level_name)
+        except ValueError:
+            return f"unknown autonomy level {level_name!r} (levels: {', '.join(v.value for v in Level)})"
+        if level in (Level.ASSISTED, Level.MANUAL):
+            holder = self.authority.holder
+            if self.authority.operator_holds and holder != user and role != "admin":
+                return f"{holder} holds control: take over first"
+            return await self.take(user, level, f"autonomy {level.value}")
+        self.authority = self.authority.set_auto_level(level, self.clock.now_s())
+        self.executor.approve = self.approve if level is Level.SUPERVISED else None
+        self.executive.runtime.approve = self.approve if level is Level.SUPERVISED else None
+        self._changed(f"executive level {level.value}", user)
+        return None
+
+    async def approve(self, kind: str, reason: str, detail: dict, timeout_s: float | None = None) -> bool:
+        """Supervised mode: ask the operator; True only when approved in time."""
+        return await self.desk.ask(kind, reason, detail, timeout_s=timeout_s) == "approved"
+
+    async def authorize(self, verb: str, user: str, role: str) -> str | None:
+        """None when ``user`` may ``verb`` now (taking control where the verb implies it); else why not."""
+        from companion.autonomy import SAFETY_VERBS, Level
+        why = self.authority.refusal(verb, user, mission_flying=self._mission_flying())
+        if why is not None:
+            return why
+        if verb in SAFETY_VERBS and (self._mission_flying() or
+                                     (self.authority.operator_holds and self.authority.holder != user)):
+            return await self.take(user, Level.ASSISTED, f"{verb} (safety)")
+        if verb in ("goto", "takeoff", "teleop") and not self.authority.operator_holds:
+            return await self.take(user, Level.ASSISTED, verb)
+        return None
+
+    async def authority_verb(self, user: str, role: str) -> dict:
+        return {"autonomy": self.authority.as_dict(), "proposals": [p.as_dict() for p in self.desk.open.values()]}
+
+    # ------------------------------------------------------------------ motion
 
     async def cancel(self) -> None:
         t, self._task = self._task, None
@@ -160,6 +241,13 @@ class OperatorMotion:
         if path is None:
             out = self._task.result() if self._task.done() else Outcome(False, "no_path")
             return out
+        # answer once the vehicle is on its way (the supervisor flies it in OFFBOARD), or after 5 s anyway
+        for _ in range(100):
+            if self._task.done() or (self.sup.running is not None and self.system.state.mode == "OFFBOARD"):
+                break
+            await self.clock.sleep(0.05)
+        if self._task.done() and not self._task.result().ok:
+            return self._task.result()
         return Outcome(True, data={"waypoints": len(path)})
 
     async def hold(self) -> None:
@@ -229,13 +317,68 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
                                  publish_period_s=ex.publish_period_s),
         on_notify=on_notify, resume=resume, on_mission_end=ex.on_mission_end)
     app.add(executive)
-    motion = OperatorMotion(system, supervisor, flight, executor, executive, clock)
+    zen = app.zenoh
+    motion = OperatorMotion(system, supervisor, flight, executor, executive, clock, bus=app.bus,
+                            publish=(lambda k, o: zen.publish(k, o, reliable=True)) if zen is not None else None)
+    executive.motion = motion
     if app.vehicle_verbs is not None:
         app.vehicle_verbs.motion = motion
+    _register_autonomy_verbs(app.operator, motion)
+    teleop = None
+    if cfg.teleop.enabled:
+        from dataclasses import replace as _replace
+
+        from companion.teleop import TeleopComponent
+        mon = make_monitor_limits(cfg, control, system)
+        t = cfg.teleop
+        teleop = app.add(TeleopComponent(app, motion, supervisor, executor, max_speed_m_s=t.max_speed_m_s,
+                                         deadman_s=t.deadman_s,
+                                         limits_source=lambda cons: _replace(mon(cons),
+                                                                             min_clearance_m=t.min_clearance_m)))
+    if app.telemetry is not None:
+        def control_state() -> dict:
+            prof = control.active
+            return {"time_s": round(clock.now_s(), 3), "profile": prof.name if prof else None,
+                    "e_max_m": prof.e_max_m if prof else None, "primitive": supervisor.running,
+                    "tracking_error_m": round(float(supervisor.last_error_m), 4),
+                    "autonomy": motion.authority.level.value, "holder": motion.authority.holder,
+                    "stream_holder": system.offboard.holder}
+        app.telemetry.add_topic("control", control_state, cfg.telemetry.mode_hz)
+        app.telemetry.add_topic("autonomy", lambda: motion.authority.as_dict(), 1.0)
     recorder = app.add(RunRecorder(app, world=world, occupancy=occupancy if mapping is not None else None,
                                    mapping=mapping, executor=executor, flight=flight, supervisor=supervisor,
                                    executive=executive))
-    return Composition(occupancy, mapping, control, supervisor, flight, executor, executive, recorder, motion)
+    return Composition(occupancy, mapping, control, supervisor, flight, executor, executive, recorder, motion, teleop)
+
+
+def _register_autonomy_verbs(op, motion: OperatorMotion) -> None:
+    from companion.operator import Arg, accepted, rejected
+
+    async def autonomy(level: str | None = None):
+        user, role = op.sender
+        if level is None:
+            return accepted(motion.authority.level.value, **await motion.authority_verb(user, role))
+        why = await motion.set_level(user, role, level)
+        return rejected(why) if why else accepted(f"autonomy {level}", **motion.authority.as_dict())
+
+    async def decide(approve: bool, pid: int):
+        user, _ = op.sender
+        why = motion.desk.answer(pid, approve, user)
+        return rejected(why) if why else accepted(f"proposal {pid} {'approved' if approve else 'vetoed'}")
+
+    async def approve(proposal_id: int):
+        return await decide(True, proposal_id)
+
+    async def veto(proposal_id: int):
+        return await decide(False, proposal_id)
+
+    op.register("autonomy", autonomy, (Arg("level", str, required=False, default=None,
+                                            choices=("autonomous", "supervised", "assisted", "manual"),
+                                            doc="the new level (none: show it)"),),
+                doc="the autonomy level and who holds control; set it (assisted / manual take control)")
+    pid = (Arg("proposal_id", int, min=1, aliases=("id",), doc="the proposal's id (executive/proposal)"),)
+    op.register("approve", approve, pid, doc="supervised mode: approve the executive's proposal")
+    op.register("veto", veto, pid, doc="supervised mode: veto the executive's proposal (the vehicle holds)")
 
 
 def _vehicle_time_us(system, clock) -> int | None:

@@ -81,6 +81,30 @@ class ZenohSettings:
 
 
 @dataclass(frozen=True, slots=True)
+class SecuritySettings:
+    """Who may talk to the companion over zenoh (companion/security.py).  Without a users file, commands are
+    accepted only from this machine (every endpoint loopback) as ``anonymous`` with ``anonymous_role``."""
+
+    users_file: str = setting("", doc="zenoh user/password dictionary (user:password lines, mode 600): turns on "
+                              "authentication; relative paths: to the config file's folder")
+    roles_file: str = setting("", doc="YAML {users: {name: viewer|operator|admin|sensor}} (TLS: certificate CNs)")
+    credentials_file: str = setting("", doc="the companion's own user:password toward routers (mode 600)")
+    anonymous_role: str = setting("operator", choices=("none", "viewer", "operator", "admin"),
+                                  doc="role of unauthenticated peers (only possible when every endpoint is loopback)")
+    allow_plain_tcp: bool = setting(False, doc="allow authentication over plain tcp/ beyond loopback (a trusted "
+                                    "network only: passwords travel in the clear)")
+    tls_certificate: str = setting("", doc="TLS certificate (PEM) for tls/ endpoints")
+    tls_private_key: str = setting("", doc="its private key (PEM, mode 600)")
+    tls_root_ca_certificate: str = setting("", doc="the CA that signs the peers' certificates")
+    tls_mtls: bool = setting(False, doc="mutual TLS: peers present certificates; their common names are the roles "
+                             "file's names")
+    max_payload_bytes: int = setting(262144, min=256, max=16 << 20, doc="largest command payload accepted (bytes)")
+    max_json_depth: int = setting(32, min=2, max=256, doc="deepest JSON nesting accepted in a command")
+    audit_excerpt_chars: int = setting(200, min=16, max=4096,
+                                       doc="how much of a command's arguments the audit event keeps")
+
+
+@dataclass(frozen=True, slots=True)
 class TelemetrySettings:
     """Rates of ``asv/<id>/telemetry/<topic>`` (vehicle time; 0 = not published)."""
 
@@ -189,6 +213,18 @@ class MonitorSettings:
 
 
 @dataclass(frozen=True, slots=True)
+class TeleopSettings:
+    """Assisted teleoperation (companion/teleop.py): velocity commands filtered against the map."""
+
+    enabled: bool = setting(True, doc="accept teleop streams (asv/<id>/teleop[/@user]) from the holder of control")
+    max_speed_m_s: float = setting(1.0, unit="m/s", min=0.05, max=10, doc="fastest commanded speed")
+    deadman_s: float = setting(0.5, unit="s", min=0.05, max=10, doc="no command for this long: come to rest")
+    min_clearance_m: float = setting(0.8, unit="m", min=0.1, max=20,
+                                     doc="the vehicle's centre stops at least this far from obstacles and unseen "
+                                         "space (body radius + margin)")
+
+
+@dataclass(frozen=True, slots=True)
 class MapperSettings:
     """The stereo voxel mapper in the loop (companion/mapping): frames from ``asv/<id>/<sensor_key>``."""
 
@@ -202,6 +238,7 @@ SECTIONS: dict[str, Any] = {
     "companion": CompanionSettings,
     "bridge": BridgeSettings,
     "zenoh": ZenohSettings,
+    "security": SecuritySettings,
     "telemetry": TelemetrySettings,
     "operator": OperatorSettings,
     "shutdown": ShutdownSettings,
@@ -210,6 +247,7 @@ SECTIONS: dict[str, Any] = {
     "control": ControlSettings,
     "supervisor": SupervisorSettings,
     "monitor": MonitorSettings,
+    "teleop": TeleopSettings,
     "mapping": MapperSettings,
     "mapper": "companion.config:MapperSection",
     "planner": "companion.config:PlannerSection",

@@ -150,15 +150,26 @@ def parse_args(args: tuple[Arg, ...], payload: Any) -> dict[str, Any]:
 
 
 class Operator:
-    """The command registry and its zenoh queryables.  A component: ``await start(tg)`` / ``await stop()``."""
+    """The command registry and its zenoh queryables.  A component: ``await start(tg)`` / ``await stop()``.
 
-    def __init__(self, zenoh=None, *, clock: Clock, bus: Bus | None = None):
+    With ``access`` (``companion.security.Access``) the queryables are ``asv/<id>/cmd/*`` for this machine's
+    anonymous peers, or ``asv/<id>/cmd/*/@<user>`` per user when authentication is on (zenoh's access control lets
+    each user query only her own); the verb and the sender come from the key, the sender's role must allow the
+    verb, and the payload is parsed off the event loop within ``limits`` (size, depth, no duplicate keys)."""
+
+    def __init__(self, zenoh=None, *, clock: Clock, bus: Bus | None = None, access=None, limits=None):
+        from companion.config import SecuritySettings
+        from companion.security import Access
         self.zenoh = zenoh
         self.clock = clock
         self.bus = bus or Bus()
+        self.access = access or Access(False, {}, {}, "operator", None)
+        self.limits = limits or SecuritySettings()
         self.verbs: dict[str, Verb] = {}
         self._started = False
+        self.refused = 0
         self.register("help", self._help, (), doc="list the verbs and their arguments")
+        self.register("who", self._who, (), doc="who you are to the companion (user and role)")
 
     def register(self, verb: str, handler: Handler, args: tuple[Arg, ...] = (), *, doc: str = "",
                  replace: bool = False) -> None:
@@ -168,28 +179,60 @@ class Operator:
         if verb in self.verbs and not replace:
             raise ValueError(f"verb {verb!r} is already registered (replace=True to swap its handler)")
         self.verbs[verb] = Verb(verb, handler, tuple(args), doc)
-        if self._started and self.zenoh is not None:
-            self._offer(verb)
 
-    def _offer(self, verb: str) -> None:
-        async def on_query(payload, _raw, verb=verb):
-            return (await self.handle(verb, payload)).as_dict()
+    def command_keys(self) -> list[str]:
+        """The key expressions the commands are offered on."""
+        prefix = self.zenoh.prefix if self.zenoh is not None else "asv/<id>"
+        if not self.access.authenticated:
+            return [f"{prefix}/cmd/*"]
+        return [f"{prefix}/cmd/*/@{u}" for u, r in sorted(self.access.roles.items()) if r != "sensor"]
 
-        self.zenoh.queryable(f"cmd/{verb}", on_query)
+    async def handle_key(self, key: str, raw: bytes) -> Reply:
+        """One command from zenoh: identity from the key, the role's right to the verb, the payload parsed
+        off the event loop within the limits, then ``handle``."""
+        import asyncio as _asyncio
 
-    async def handle(self, verb: str, payload: Any) -> Reply:
-        """Validate and run one command (the zenoh path calls this; tests may call it directly)."""
+        from companion.security import CommandKeyError, PayloadError, allowed, excerpt, identify, parse_payload
+        prefix = self.zenoh.prefix if self.zenoh is not None else ""
+        try:
+            ident = identify(key, prefix, self.access)
+        except CommandKeyError as exc:
+            return self._refuse("?", "?", "?", str(exc))
+        if ident.verb not in self.verbs:
+            return self._refuse(ident.verb, ident.user, ident.role,
+                                f"unknown verb {excerpt(ident.verb, 40)} (known: {', '.join(sorted(self.verbs))})")
+        if not allowed(ident.role, ident.verb):
+            from companion.security import VERB_ROLE
+            return self._refuse(ident.verb, ident.user, ident.role,
+                                f"{ident.user} ({ident.role}) may not {ident.verb}: it needs the "
+                                f"{VERB_ROLE.get(ident.verb, 'operator')} role")
+        try:
+            payload = await _asyncio.to_thread(parse_payload, raw, max_bytes=self.limits.max_payload_bytes,
+                                               max_depth=self.limits.max_json_depth)
+        except PayloadError as exc:
+            return self._refuse(ident.verb, ident.user, ident.role, str(exc))
+        return await self.handle(ident.verb, payload, sender=ident.user, role=ident.role)
+
+    def _refuse(self, verb: str, user: str, role: str, reason: str) -> Reply:
+        self.refused += 1
+        reply = rejected(reason)
+        self._record(verb, {}, reply, sender=user, role=role)
+        return reply
+
+    async def handle(self, verb: str, payload: Any, *, sender: str = "local", role: str = "admin") -> Reply:
+        """Validate and run one command (``handle_key`` calls this; tests and components may call it directly)."""
         v = self.verbs.get(verb)
         if v is None:
             reply = rejected(f"unknown verb {verb!r} (known: {', '.join(sorted(self.verbs))})")
-            self._record(verb, {}, reply)
+            self._record(verb, {}, reply, sender=sender, role=role)
             return reply
         try:
             kwargs = parse_args(v.args, payload)
         except ArgError as exc:
             reply = rejected(str(exc))
-            self._record(verb, payload if isinstance(payload, dict) else {}, reply)
+            self._record(verb, payload if isinstance(payload, dict) else {}, reply, sender=sender, role=role)
             return reply
+        self._sender = (sender, role)
         try:
             reply = await v.handler(**kwargs)
         except CommandError as exc:
@@ -197,29 +240,49 @@ class Operator:
         except CommandTimeout as exc:
             reply = rejected(f"vehicle did not answer: {exc}")
         except (OffboardError, ValueError) as exc:
-            reply = rejected(str(exc))
+            reply = rejected(str(exc)[:500])
         except BridgeError as exc:          # params, missions, link: a typed failure, said plainly
-            reply = rejected(f"{type(exc).__name__}: {exc}")
+            reply = rejected(f"{type(exc).__name__}: {str(exc)[:500]}")
         if not isinstance(reply, Reply):
             reply = rejected(f"internal error: handler for {verb!r} returned {type(reply).__name__}")
-        self._record(verb, kwargs, reply)
+        self._record(verb, kwargs, reply, sender=sender, role=role)
         return reply
 
-    def _record(self, verb: str, args: dict, reply: Reply) -> None:
+    @property
+    def sender(self) -> tuple[str, str]:
+        """(user, role) of the command being handled (handlers that care about who asks read it first)."""
+        return getattr(self, "_sender", ("local", "admin"))
+
+    def _record(self, verb: str, args: dict, reply: Reply, *, sender: str = "local", role: str = "") -> None:
+        from companion.security import excerpt
         now = self.clock.now_s()
-        self.bus.publish(OperatorCommand(verb, tuple(sorted(args.items())), now, reply.accepted, reply.reason))
+        cap = self.limits.audit_excerpt_chars
+        shown = {str(k)[:40]: (v if isinstance(v, (int, float, bool)) or v is None else excerpt(v, cap))
+                 for k, v in list(args.items())[:16]}
+        self.bus.publish(OperatorCommand(verb, tuple(sorted(shown.items())), now, reply.accepted,
+                                         reply.reason[:cap * 2], sender))
         self.bus.publish(Event("operator_command", now, "operator",
-                               {"verb": verb, "args": args, "accepted": reply.accepted, "reason": reply.reason}))
+                               {"verb": excerpt(verb, 40), "sender": sender, "role": role, "args": shown,
+                                "accepted": reply.accepted, "reason": reply.reason[:cap * 2]}))
 
     async def _help(self) -> Reply:
-        return accepted("verbs", verbs={n: {"doc": v.doc, "args": [a.describe() for a in v.args]}
+        from companion.security import VERB_ROLE
+        return accepted("verbs", verbs={n: {"doc": v.doc, "role": VERB_ROLE.get(n, "operator"),
+                                            "args": [a.describe() for a in v.args]}
                                         for n, v in sorted(self.verbs.items())})
+
+    async def _who(self) -> Reply:
+        user, role = self.sender
+        return accepted(f"{user} ({role})", user=user, role=role, authenticated=self.access.authenticated)
 
     async def start(self, tg: asyncio.TaskGroup) -> None:
         self._started = True
         if self.zenoh is not None:
-            for verb in self.verbs:
-                self._offer(verb)
+            for key in self.command_keys():
+                self.zenoh.raw_queryable(key, lambda k, raw: self._reply_dict(k, raw))
+
+    async def _reply_dict(self, key: str, raw: bytes) -> dict:
+        return (await self.handle_key(key, raw)).as_dict()
 
     async def stop(self) -> None:
         self._started = False
@@ -288,7 +351,8 @@ class VehicleVerbs:
         if (why := self._link_reason()) is not None:
             return why
         if self.motion is not None:
-            return await self.motion.authority(verb)
+            user, role = self.op.sender
+            return await self.motion.authorize(verb, user, role)
         return None
 
     # ------------------------------------------------------------------ verbs

@@ -73,6 +73,13 @@ class TelemetryPublisher:
         self.periods = {t: 1.0 / hz for t, hz in rates.items() if hz > 0}
         self._task: asyncio.Task | None = None
         self._last_change: tuple | None = None
+        self.extra: dict[str, Any] = {}       # topic -> () -> dict, published with the others (add_topic)
+
+    def add_topic(self, topic: str, source, hz: float) -> None:
+        """Another ``telemetry/<topic>`` from another component (e.g. the active controller and primitive)."""
+        if hz > 0:
+            self.extra[topic] = source
+            self.periods[topic] = 1.0 / hz
 
     async def start(self, tg: asyncio.TaskGroup) -> None:
         self.z.queryable("status", self._status)
@@ -83,6 +90,8 @@ class TelemetryPublisher:
 
     async def _status(self, _payload, _raw) -> dict:
         snap = snapshot(self.system, self.clock, self.vehicle_id)
+        for t, fn in self.extra.items():
+            snap[t] = fn()
         return {"accepted": True, "reason": "status", "vehicle_id": self.vehicle_id, **snap}
 
     async def _run(self) -> None:
@@ -101,7 +110,7 @@ class TelemetryPublisher:
                 if now >= due[t] or (changed and t in ("mode", "armed", "landed")):
                     snap = snap or snapshot(self.system, self.clock, self.vehicle_id)
                     try:
-                        self.z.publish(f"telemetry/{t}", snap[t])
+                        self.z.publish(f"telemetry/{t}", self.extra[t]() if t in self.extra else snap[t])
                     except Exception as exc:   # zenoh closed under us at shutdown
                         log.debug("telemetry publish failed: %s", exc)
                     due[t] = max(due[t] + period, now)

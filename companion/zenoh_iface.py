@@ -36,10 +36,14 @@ def zenoh_config(mode: str = "peer", listen: tuple[str, ...] = (), connect: tupl
 
 
 def open_session(settings, *, listen: tuple[str, ...] | None = None,
-                 connect: tuple[str, ...] | None = None) -> "zenoh.Session":
-    """A session from ``ZenohSettings`` (command-line endpoints, when given, replace the config's)."""
-    return zenoh.open(zenoh_config(settings.mode, settings.listen if listen is None else listen,
-                                   settings.connect if connect is None else connect, settings.multicast_scouting))
+                 connect: tuple[str, ...] | None = None, extra: dict | None = None) -> "zenoh.Session":
+    """A session from ``ZenohSettings`` (command-line endpoints, when given, replace the config's); ``extra``:
+    more config keys (json5 path -> value), e.g. authentication and access control (companion/security.py)."""
+    c = zenoh_config(settings.mode, settings.listen if listen is None else listen,
+                     settings.connect if connect is None else connect, settings.multicast_scouting)
+    for key, value in (extra or {}).items():
+        c.insert_json5(key, json.dumps(value))
+    return zenoh.open(c)
 
 
 def _json_default(o: Any):
@@ -159,6 +163,48 @@ class Zenoh:
             fut.add_done_callback(done)
 
         self._queryables[topic_key] = self.session.declare_queryable(self.key(topic_key), on_query)
+
+    def raw_queryable(self, key_expr: str, handler: Callable[[str, bytes], Awaitable[dict]]) -> None:
+        """Offer the full key expression ``key_expr``; ``handler(query_key, raw_payload) -> reply dict`` runs in
+        the event loop (zenoh's thread is never blocked); the reply is JSON.  The query's own key (which names
+        the verb and the sender) reaches the handler unparsed."""
+        loop = self.loop
+        timeout = self.query_timeout_s
+
+        def on_query(query) -> None:
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            key = str(query.key_expr)
+
+            async def run() -> dict:
+                try:
+                    return await asyncio.wait_for(handler(key, raw), timeout)
+                except asyncio.TimeoutError:
+                    return {"accepted": False, "reason": f"no decision within {timeout:g} s"}
+                except Exception as exc:  # a handler bug is a rejection with its reason, never a crash
+                    return {"accepted": False, "reason": f"internal error: {type(exc).__name__}: {str(exc)[:200]}"}
+
+            try:
+                fut = asyncio.run_coroutine_threadsafe(run(), loop)
+            except RuntimeError:          # the loop is closing: the query times out on its side
+                return
+
+            def done(f) -> None:
+                try:
+                    reply = f.result()
+                except BaseException as exc:  # cancelled at shutdown
+                    reply = {"accepted": False, "reason": f"companion stopping ({type(exc).__name__})"}
+                try:
+                    query.reply(query.key_expr, to_json(reply))
+                    query.drop()
+                except Exception:         # the querier went away: nothing to answer
+                    pass
+                self.queries += 1
+
+            fut.add_done_callback(done)
+
+        if key_expr in self._queryables:
+            self._queryables.pop(key_expr).undeclare()
+        self._queryables[key_expr] = self.session.declare_queryable(key_expr, on_query)
 
     def close(self) -> None:
         for q in self._queryables.values():

@@ -30,6 +30,19 @@ zenoh:
   listen: ["tcp/127.0.0.1:7447"]    # loopback: operators on this machine
   connect: []
   multicast_scouting: false
+security:                     # companion/security.py; configs/deploy/companion.yaml turns authentication on
+  users_file: ""              # zenoh user:password dictionary (mode 600): authentication for every peer
+  roles_file: ""              # {users: {name: viewer | operator | admin | sensor}}
+  credentials_file: ""        # the companion's own user:password toward routers
+  anonymous_role: operator    # without users_file: this machine's processes (loopback endpoints only)
+  allow_plain_tcp: false
+  tls_certificate: ""
+  tls_private_key: ""
+  tls_root_ca_certificate: ""
+  tls_mtls: false
+  max_payload_bytes: 262144
+  max_json_depth: 32
+  audit_excerpt_chars: 200
 telemetry:
   pose_hz: 10.0
   velocity_hz: 10.0
@@ -80,6 +93,11 @@ monitor:
   decision_latency_s: 0.1
   max_deviation_m: 2.0
   check_step_m: 0.1
+teleop:
+  enabled: true
+  max_speed_m_s: 1.0
+  deadman_s: 0.5
+  min_clearance_m: 0.8
 mapping:
   enabled: true
   sensor_key: sensors/stereo

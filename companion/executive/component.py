@@ -51,6 +51,7 @@ class ExecutiveComponent:
         self.executor = executor
         self.on_mission_end = on_mission_end
         self.final_status: str | None = None
+        self.motion = None          # companion.compose.OperatorMotion (the authority), set by the composition
         extra = None
         if occupancy is not None:
             def extra() -> dict:
@@ -70,21 +71,44 @@ class ExecutiveComponent:
         from companion.operator import Arg, accepted, rejected
 
         async def mission(yaml: str) -> object:
-            try:
-                m = load_mission_text(yaml, self.library, self.world, source="cmd/mission",
-                                      base_dir=self.mission_base_dir,
-                                      profiles=tuple(self.supervisor.control.table.names))
+            import asyncio
+
+            from companion.security import excerpt
+            try:        # parsing runs off the event loop: a hostile file never stalls the setpoint stream
+                m = await asyncio.to_thread(load_mission_text, yaml, self.library, self.world, source="cmd/mission",
+                                            base_dir=self.mission_base_dir,
+                                            profiles=tuple(self.supervisor.control.table.names))
             except ConfigError as exc:
-                return rejected(f"mission refused: {exc}")
+                return rejected(f"mission refused: {excerpt(str(exc), 400)}")
+            motion = self.motion
+            if motion is not None and motion.authority.operator_holds:
+                user, role = op.sender
+                if motion.authority.holder != user and role != "admin":
+                    return rejected(f"{motion.authority.holder} holds control: a mission starts only when control "
+                                    "is handed back to the executive")
+                why = await motion.give_back(user, role)
+                if why:
+                    return rejected(why)
             ok, why = await self.runtime.submit_mission(m)
             return accepted(f"mission {m.name!r} started", tasks=[t.label for t in m.tasks]) if ok else rejected(why)
 
         def simple(verb: str):
             async def handler() -> object:
-                verbs = getattr(self.app, "vehicle_verbs", None)
-                if verb == "handback" and self.runtime.base.control == "operator" and verbs is not None \
-                        and verbs.motion is not None:
-                    await verbs.motion.cancel()          # the operator's goto ends; the executive flies on
+                user, role = op.sender
+                motion = self.motion
+                if motion is not None and verb == "takeover":
+                    from companion.autonomy import Level
+                    holder = motion.authority.holder
+                    if motion.authority.operator_holds and holder == user:
+                        return rejected(f"{user} already holds control")
+                    why = await motion.take(user, Level.ASSISTED, "takeover")
+                    return rejected(why) if why else accepted("takeover", **motion.authority.as_dict())
+                if motion is not None and verb == "handback":
+                    why = await motion.give_back(user, role)
+                    return rejected(why) if why else accepted("handback", **motion.authority.as_dict())
+                if motion is not None and verb in ("pause", "resume", "abort") and motion.authority.operator_holds \
+                        and motion.authority.holder != user and role != "admin":
+                    return rejected(f"{motion.authority.holder} holds control: take over first")
                 ok, why = await self.runtime.operator(verb)
                 return accepted(verb) if ok else rejected(why)
             return handler

@@ -147,6 +147,9 @@ class MotionExecutor:
         # the path monitor's figures (braking deceleration and jerk of the active profile, measured latency):
         # ``monitor_limits(constraints) -> companion.monitor.MonitorLimits``; the composition root supplies it
         self.monitor_limits = monitor_limits or self._default_monitor_limits
+        # supervised autonomy: ``approve(kind, reason, detail, timeout_s) -> bool`` before a replan or an
+        # escape when time allows; None = autonomous.  Brake never asks.
+        self.approve: Callable[..., Any] | None = None
 
     # ---------------------------------------------------------------- helpers
 
@@ -168,6 +171,10 @@ class MotionExecutor:
             w = self.world
             self._prior = SdfMap(lambda p: w.signed_distance_m(p), w.bounds_min_ned_m, w.bounds_max_ned_m, 0.1)
         return self._prior
+
+    def current_map(self):
+        """The map the planner and the monitor use now (the observed map, or the known world's geometry)."""
+        return self._map()
 
     def _config(self, constraints: dict):
         from dataclasses import replace
@@ -267,9 +274,20 @@ class MotionExecutor:
                 d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
                 if d.action is MonitorAction.CONTINUE:
                     continue
-                self.monitor_decisions.append({"action": d.action.value, "reason": d.reason})
                 if d.action is MonitorAction.REPLAN and d.collision_ned_m is None:
                     continue          # off the path but nothing in the way: the supervisor copes with tracking
+                detail = self._decision_detail(d)
+                self.monitor_decisions.append({"reason": d.reason, **detail})
+                self.on_event(f"monitor_{d.action.value}", reason=d.reason,
+                              **{k: v for k, v in detail.items() if k != "action"})
+                if d.action is MonitorAction.REPLAN and self.approve is not None:
+                    # ask while there is time: the answer must come before braking would have to start
+                    window = (d.t_c_s - d.t_b_s) - 2 * self.monitor_period_s
+                    if window < 1.0 or not await self.approve(
+                            "replan", d.reason, self._decision_detail(d), min(window, 20.0)):
+                        stop_reason = f"obstacle: replan not approved: {d.reason}"
+                        await self.flight.hold("monitor")
+                        break
                 if d.action is MonitorAction.REPLAN and hasattr(self.flight, "replan_path"):
                     new = await self._replan(poses, st, d, cons, goal)
                     if new is not None:
@@ -282,8 +300,11 @@ class MotionExecutor:
                 await self.flight.hold("monitor")
                 if d.action is MonitorAction.ESCAPE and d.escape_waypoints:
                     await asyncio.wait({fly}, timeout=5.0)
-                    await self.flight.fly_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad)
-                                                for q in d.escape_waypoints], cons, None)
+                    if self.approve is None or await self.approve("escape", d.reason, self._decision_detail(d)):
+                        await self.flight.fly_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad)
+                                                    for q in d.escape_waypoints], cons, None)
+                    else:
+                        stop_reason = f"obstacle: escape not approved: {d.reason}"
                 break
         finally:
             if not fly.done() and stop_reason:
@@ -296,6 +317,20 @@ class MotionExecutor:
                 fly.exception()       # consume it
             return Outcome(False, stop_reason)
         return fly.result()
+
+    @staticmethod
+    def _decision_detail(d) -> dict:
+        """The numbers that decided a monitor decision, for the operator and the logs."""
+        def r(x):
+            return None if x is None or not math.isfinite(x) else round(float(x), 3)
+        out = {"action": d.action.value, "t_c_s": r(d.t_c_s), "t_b_s": r(d.t_b_s), "t_e_s": r(d.t_e_s),
+               "brake_distance_m": r(d.brake_distance_m), "replan_time_s": r(d.replan_time_s)}
+        if d.collision_ned_m is not None:
+            out["collision_ned_m"] = [round(float(x), 3) for x in d.collision_ned_m]
+        if d.escape_waypoints:
+            out["escape_path_ned_m"] = [[round(q.north_m, 3), round(q.east_m, 3), round(q.down_m, 3)]
+                                        for q in d.escape_waypoints]
+        return out
 
     async def _replan(self, poses, st, d, cons, goal):
         """Algorithm 3 (planner.replan.replan) from the vehicle's position; the new path or None."""

@@ -92,6 +92,9 @@ class ExecutiveRuntime:
         self._done: asyncio.Event | None = None
         self.notes: list[Notify] = []
         self.resumed = False
+        # supervised autonomy: ``approve(kind, reason, detail) -> bool`` is asked before a plan repair (an
+        # alternative plan after a failure); None = autonomous (companion.compose.OperatorMotion sets it)
+        self.approve: Callable[..., Any] | None = None
         if resume and self.run_dir is not None:
             self._restore()
 
@@ -208,13 +211,16 @@ class ExecutiveRuntime:
                     fut.set_result((False, f"internal error: {exc}"))
                 continue
             refusal = ""
+            repair = next((a for a in actions if isinstance(a, Notify) and a.kind == "plan_failed"), None)
             for a in actions:
                 if isinstance(a, Notify):
                     if a.kind in ("refused", "mission_refused") and not refusal:
                         refusal = a.data.get("reason", a.kind)
                     self._emit(a)
                 elif isinstance(a, Execute):
-                    self._tasks[a.action_id] = self._tg.create_task(self._execute(a), name=f"primitive-{a.action_id}")
+                    run = self._execute(a) if repair is None or self.approve is None else \
+                        self._execute_approved(a, repair)
+                    self._tasks[a.action_id] = self._tg.create_task(run, name=f"primitive-{a.action_id}")
                 elif isinstance(a, Cancel):
                     await self._cancel(a)
             if isinstance(event, LoadMission) and not refusal:
@@ -242,6 +248,19 @@ class ExecutiveRuntime:
         if diff:
             await self._queue.put((BeliefUpdate(diff), None))
         await self._queue.put((PrimitiveResult(a.action_id, out.ok, out.reason, dict(out.data or {})), None))
+
+    async def _execute_approved(self, a: Execute, failed: Notify) -> None:
+        """Supervised: the alternative plan runs only once the operator approves it; else the mission pauses
+        (the vehicle holds) until the operator decides."""
+        d = failed.data
+        ok = await self.approve("alternative", f"{d.get('task', '')}: {d.get('reason', 'plan failed')}",
+                                {"failed_plan": d.get("plan"), "next_primitive": a.primitive,
+                                 "args": {k: v for k, v in a.args.items() if isinstance(v, (int, float, str))}})
+        if ok:
+            await self._execute(a)
+            return
+        self._tasks.pop(a.action_id, None)
+        await self._queue.put((OperatorCommand("pause", None), None))
 
     async def _cancel(self, c: Cancel) -> None:
         t = self._tasks.pop(c.action_id, None)

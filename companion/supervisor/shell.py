@@ -283,6 +283,29 @@ class PrimitiveSupervisor:
             self._resolve(r.execution._finish(PrimitiveStatus.PREEMPTED, now, f"superseded by {name}"))
         return await self._run(Execution(name, gen, choice, self.cfg, now), on_progress)
 
+    async def teleop(self, *, max_speed_m_s: float, demand: Any = None,
+                     mode: OperativeMode = OperativeMode.FREE_FLIGHT, profile: str | None = None,
+                     on_progress: Callable[[Progress], None] | None = None):
+        """Start a velocity-commanded flight (teleoperation) from the current reference; returns the follower
+        (``set_target(vel_ned, yaw_rate)``) and the task that ends with the primitive's result (preempted by
+        the next primitive, ``hold`` or ``brake``).  ``ControlError`` / ``MotionError`` before anything moves."""
+        from planner.velocity import VelocityFollower
+        st = self.system.state
+        if not (st.armed and st.in_air):
+            raise MotionError("teleop: the vehicle is not flying (take off first)")
+        choice = self.control.select(demand, mode, profile=profile)
+        lim = choice.limits.capped(max_speed_m_s)
+        now = self.clock.now_s()
+        r = self._running
+        start = r.execution.gen.state if r is not None else self._start_state()
+        gen = VelocityFollower(lim, self.cfg.dt_s, start=start)
+        if r is not None:
+            r.execution.preemption = Preemption.SUPERSEDED
+            self._resolve(r.execution._finish(PrimitiveStatus.PREEMPTED, now, "superseded by Teleop"))
+        ex = Execution("Teleop", gen, choice, self.cfg, now)
+        task = asyncio.get_running_loop().create_task(self._run(ex, on_progress), name="supervisor-teleop")
+        return gen, task
+
     async def _run(self, ex: Execution, on_progress, *, switch: bool = True) -> PrimitiveResult:
         if switch and (self.control.active is None or self.control.active.name != ex.choice.profile.name):
             try:
