@@ -245,9 +245,9 @@ tasks:
 
 
 def test_takeover_then_handback_sliding_autonomy_over_zenoh(tmp_path):
-    """The operator takes control (the executive holds and steps back: AUTO.LOITER), flies the vehicle
-    with the companion's own goto verb, hands back; the executive flies its interrupted task again from
-    wherever the operator left the vehicle and finishes the mission."""
+    """The operator takes control (the executive brakes and holds), flies the vehicle with the companion's
+    goto verb (planned) and then with teleop, hands back; the executive flies its interrupted task again from
+    wherever the operator left the vehicle (not from the mission's start) and finishes the mission."""
     from companion.zenoh_iface import query_json
     mission = tmp_path / "m.yaml"
     mission.write_text(f"""name: shared_control
@@ -284,6 +284,14 @@ tasks:
             time.sleep(0.5)
         else:
             raise AssertionError(f"the operator's goto did not arrive: {s.get('pose')}")
+        # then a little teleop: east at 0.5 m/s for 3 s of wall time (the dead-man stops it after)
+        pub = session.declare_publisher("asv/asv1/teleop")
+        for _ in range(30):
+            pub.put(json.dumps({"vel_ned_m_s": [0.0, 0.5, 0.0], "yaw_rate_rad_s": 0.0}).encode())
+            time.sleep(0.1)
+        time.sleep(2.0)
+        p = query_json(session, "asv/asv1/status", {}, timeout_s=10)["pose"]
+        assert p["east_m"] > -3.0 + 1.0, p                       # it went east
         rep = query_json(session, "asv/asv1/cmd/handback", {}, timeout_s=20)
         assert rep["accepted"], rep
         rc = proc.wait(timeout=400)

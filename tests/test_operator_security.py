@@ -201,3 +201,57 @@ def test_teleop_toward_a_wall_stops_with_the_configured_clearance(tmp_path):
     assert clearance - 0.05 <= gap < clearance + 1.5, gap
     track = np.loadtxt(cp.run_dir / "track.csv", delimiter=",", skiprows=1)
     assert 19.8 - track[:, 1].max() >= clearance - 0.05
+
+
+def test_supervised_repairs_wait_for_the_operator_approved_vetoed_and_timed_out(tmp_path):
+    """Supervised autonomy: three inspections whose first viewpoint cannot be reached (a closed cage); each
+    alternative plan is proposed to the operator: the first is approved (it flies on), the second vetoed and the
+    third left unanswered (both hold, paused, until resumed)."""
+    from tests.conftest import CONFIGS
+    from tests.test_executive_e2e import CAGE, read_events
+    world = tmp_path / "cage_world.yaml"
+    world.write_text((CONFIGS / "worlds" / "plant.yaml").read_text() + CAGE)
+    tasks = "".join(f"  - {{task: Inspect, label: look{k}, object: gauge, dwell_s: 1, "
+                    f"viewpoints: [[6, 0, -3], [6, {4.8 + 0.4 * k}, -3]]}}\n" for k in range(3))
+    mission = tmp_path / "m.yaml"
+    mission.write_text(f"name: supervised\nworld: {world}\nconstraints: {{min_clearance_m: 0.6, planner_timeout_s: 1.0}}\n"
+                       f"tasks:\n  - {{task: TakeOff, alt_m: 3}}\n{tasks}  - {{task: Land}}\n")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("mapping:\n  enabled: false\n")
+    proposals: list[dict] = []
+    with start_sim(tmp_path, speed=SPEED, world=world, extra_args=("--vehicle", "kinematic")) as sim:
+        with start_companion(tmp_path, sim.api_url, speed=SPEED, config=cfg, extra=("--world", str(world))) as cp:
+            c = client(cp, None)
+            try:
+                c.session.declare_subscriber(f"{c.prefix}/executive/proposal",
+                                             lambda smp: proposals.append(json.loads(smp.payload.to_bytes())))
+                r = c.call("autonomy", {"level": "supervised"})
+                assert r["accepted"] and r["executive_level"] == "supervised", r
+                assert c.call("mission", {"yaml": mission.read_text()}, timeout_s=30)["accepted"]
+                # look0: approve every repair; look1: veto the first, then approve; look2: let the first time
+                # out, then approve.  A veto or a timeout leaves the mission paused until resumed.
+                answered: set[int] = set()
+                first = {"look1": "veto", "look2": "timeout"}
+                deadline = time.monotonic() + 280
+                while c.call("executive")["mission_status"] != "succeeded":
+                    assert time.monotonic() < deadline, proposals[-3:]
+                    for p in [p for p in proposals if p["decision"] == "open" and p["id"] not in answered]:
+                        assert p["kind"] == "alternative" and "failed" in p["reason"], p
+                        answered.add(p["id"])
+                        how = first.pop(p.get("label"), "approve")
+                        if how == "timeout":
+                            wait_until(lambda: any(q["id"] == p["id"] and q["decision"] == "timeout"
+                                                   for q in proposals), 120, "the proposal to time out")
+                        else:
+                            assert c.call(how, {"proposal_id": p["id"]})["accepted"]
+                        if how != "approve":
+                            wait_until(lambda: c.call("executive")["paused"], 60, f"paused after {how}")
+                            assert c.call("resume")["accepted"]
+                    time.sleep(0.2)
+                decided = [(p.get("label"), p["decision"]) for p in proposals if p["decision"] != "open"]
+            finally:
+                c.close()
+            ev = read_events(cp.run_dir / "executive_events.jsonl")
+    assert ("look1", "vetoed") in decided and ("look2", "timeout") in decided
+    assert all(d == "approved" for label, d in decided if label == "look0")
+    assert sum(1 for e in ev if e["kind"] == "task_done" and str(e.get("label", "")).startswith("look")) == 3

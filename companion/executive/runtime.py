@@ -253,8 +253,11 @@ class ExecutiveRuntime:
         """Supervised: the alternative plan runs only once the operator approves it; else the mission pauses
         (the vehicle holds) until the operator decides."""
         d = failed.data
+        goal = d.get("goal")
+        it = self.base.intention(goal) if isinstance(goal, int) else None
         ok = await self.approve("alternative", f"{d.get('task', '')}: {d.get('reason', 'plan failed')}",
-                                {"failed_plan": d.get("plan"), "next_primitive": a.primitive,
+                                {"goal": goal, "label": it.label if it is not None else None,
+                                 "failed_plan": d.get("plan"), "next_primitive": a.primitive,
                                  "args": {k: v for k, v in a.args.items() if isinstance(v, (int, float, str))}})
         if ok:
             await self._execute(a)
