@@ -39,7 +39,8 @@ RANK = {"none": -1, "sensor": -1, "viewer": 0, "operator": 1, "admin": 2}
 
 #: the lowest role that may use a verb; verbs not listed need "operator"
 VERB_ROLE = {
-    "help": "viewer", "executive": "viewer", "status": "viewer", "who": "viewer",
+    "help": "viewer", "executive": "viewer", "status": "viewer", "who": "viewer", "teleop_stats": "viewer",
+    "autonomy": "viewer",
     "param_get": "admin", "param_set": "admin", "config": "admin",
 }
 

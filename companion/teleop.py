@@ -129,9 +129,14 @@ class TeleopComponent:
         self.commands = 0
         self.refused = 0
         self.limited = 0
-        self.latencies_s: list[float] = []        # command received (wall) -> its target given to the follower
+        self.latencies_s: list[float] = []        # command received (wall) -> its first setpoint on the wire
+        self.hop_s: list[float] = []              # command sent (the sender's t_wall, same machine) -> received
         self.filter_cost_s: list[float] = []
+        self._pending: float | None = None        # wall time (monotonic) the newest command arrived
         self._refusal_noted: dict[str, float] = {}
+        supervisor.feed_listeners.append(self._on_fed)
+        app.operator.register("teleop_stats", self._stats_verb, (), doc="teleop figures (commands, refusals, "
+                              "filter interventions, latencies)")
 
     # ------------------------------------------------------------------ lifecycle
     async def start(self, tg) -> None:
@@ -180,6 +185,10 @@ class TeleopComponent:
             cmd = json.loads(raw)
             if not isinstance(cmd, dict):
                 raise ValueError("not an object")
+            sent = cmd.get("t_wall")
+            if isinstance(sent, (int, float)) and math.isfinite(sent):
+                self.hop_s.append(max(0.0, time.time() - float(sent) - (time.monotonic() - t_wall)))
+                del self.hop_s[:-2000]
             yaw_rate = float(cmd.get("yaw_rate_rad_s", 0.0))
             if "vel_ned_m_s" in cmd:
                 v = np.asarray(cmd["vel_ned_m_s"], dtype=float).reshape(3)
@@ -224,8 +233,7 @@ class TeleopComponent:
             asyncio.ensure_future(self._start_flight(res, yaw_rate, t_wall))
             return
         self._follower.set_target(res.vel_ned_m_s, yaw_rate)
-        self.latencies_s.append(time.monotonic() - t_wall)
-        del self.latencies_s[:-2000]
+        self._pending = t_wall
 
     async def _start_flight(self, res: FilterResult, yaw_rate: float, t_wall: float) -> None:
         await self.motion.cancel()
@@ -237,7 +245,18 @@ class TeleopComponent:
             return
         self.app.event("teleop_started", sender=self.motion.authority.holder, profile=self._task.get_name())
         self._follower.set_target(res.vel_ned_m_s, yaw_rate)
-        self.latencies_s.append(time.monotonic() - t_wall)
+        self._pending = t_wall
+
+    def _on_fed(self) -> None:
+        """A setpoint went out: the newest command has now reached the wire."""
+        if self._pending is not None:
+            self.latencies_s.append(time.monotonic() - self._pending)
+            del self.latencies_s[:-2000]
+            self._pending = None
+
+    async def _stats_verb(self):
+        from companion.operator import accepted
+        return accepted("teleop", **self.stats())
 
     async def _deadman(self) -> None:
         """No command for ``deadman_s``: come to rest (the Teleop primitive holds there)."""
@@ -269,7 +288,9 @@ class TeleopComponent:
         def pct(xs, q):
             return None if not xs else round(float(np.percentile(xs, q)) * 1e3, 3)
         return {"commands": self.commands, "refused": self.refused, "limited": self.limited,
-                "latency_ms_p50": pct(self.latencies_s, 50), "latency_ms_p95": pct(self.latencies_s, 95),
+                "zenoh_hop_ms_p50": pct(self.hop_s, 50), "zenoh_hop_ms_p95": pct(self.hop_s, 95),
+                "to_setpoint_ms_p50": pct(self.latencies_s, 50), "to_setpoint_ms_p95": pct(self.latencies_s, 95),
+                "to_setpoint_ms_max": pct(self.latencies_s, 100),
                 "filter_ms_p50": pct(self.filter_cost_s, 50), "filter_ms_p95": pct(self.filter_cost_s, 95)}
 
 

@@ -105,6 +105,7 @@ class SetpointStreamer:
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
         self._lease: StreamLease | None = None
+        self._last_send_s = -1e18
 
     # ------------------------------------------------------------------ ownership
 
@@ -172,6 +173,14 @@ class SetpointStreamer:
         self._sp = sp
         self._fed_s = self.clock.now_s()
         self._fed_wall = time.monotonic()
+        # a producer's setpoint goes out at once (one clock drives the stream: the producer's); the stream's
+        # own loop only keeps it alive when the producer is slower than the rate, and runs the dead-man
+        if self.state == StreamState.STREAMING and self.conn.link.can_send and \
+                self._fed_s - self._last_send_s >= 0.5 / self.rate_hz:      # at most twice the stream's rate
+            try:
+                self._send(sp)
+            except Exception:             # a send error must not reach the producer: count it
+                self.send_failures += 1
 
     @property
     def last_setpoint(self) -> Setpoint | None:
@@ -257,6 +266,7 @@ class SetpointStreamer:
     # ------------------------------------------------------------------ stream loop
 
     def _send(self, sp: Setpoint) -> None:
+        self._last_send_s = self.clock.now_s()
         c = self.conn
         p = sp.pos_ned_m or (0.0, 0.0, 0.0)
         v = sp.vel_ned_m_s or (0.0, 0.0, 0.0)
@@ -308,9 +318,10 @@ class SetpointStreamer:
                 self._trip(age)
                 self._task = None
                 return
-            if self._sp is not None and self.conn.link.can_send:
-                self._send(self._sp)
             period = 1.0 / self.rate_hz
+            if self._sp is not None and self.conn.link.can_send and \
+                    now - self._last_send_s >= 0.9 * period:          # the producer did not send this period
+                self._send(self._sp)
             next_s += period
             delay = next_s - self.clock.now_s()
             if delay < -period:           # fell behind (a stall of the loop): do not burst, resync

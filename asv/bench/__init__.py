@@ -19,6 +19,7 @@ AREAS = {
     "planner": "asv.bench.planner",
     "motion": "asv.bench.motion",
     "executive": "asv.bench.executive",
+    "teleop": "asv.bench.teleop",
 }
 
 

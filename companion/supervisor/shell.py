@@ -72,6 +72,7 @@ class PrimitiveSupervisor:
         self.last_error_m = 0.0
         self._seen_offboard = False     # telemetry has shown OFFBOARD since the stream started
         self._lease = None              # the setpoint stream's lease (mavlink_bridge.offboard.StreamLease)
+        self.feed_listeners: list[Callable[[], None]] = []    # called after each setpoint (measurements)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -152,6 +153,8 @@ class PrimitiveSupervisor:
         self._lease.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration))
         self._ref = s.state() if self._running is None else self._running.execution.gen.state
         self.fed += 1
+        for fn in self.feed_listeners:
+            fn()
         if self.setpoints is not None:
             self.setpoints.append(s)
 
