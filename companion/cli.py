@@ -77,7 +77,7 @@ def _companion_parser() -> argparse.ArgumentParser:
 
 def companion_main(argv: list[str]) -> int:
     from companion.config import describe, load_config
-    from mapper.yamlio import ConfigError
+    from asv_common.yamlio import ConfigError
 
     args = _companion_parser().parse_args(argv)
     if args.describe_config:
@@ -129,7 +129,7 @@ async def _run_companion(cfg, run_dir: Path, args) -> int:
     from mavlink_bridge import BridgeError, System
     from mavlink_bridge.signing import Signing, load_key_file
     from mavlink_bridge.tlog import TlogWriter
-    from mavlink_bridge.types import mavlink
+    from asv_common.mavlink import mavlink
 
     log = logging.getLogger("asv.companion")
     run_dir.mkdir(parents=True, exist_ok=True)

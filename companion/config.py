@@ -1,6 +1,6 @@
 """The companion's configuration: one validated schema per section, composed at the root.
 
-Consumes: a YAML file (``configs/companion.yaml``) read through ``mapper.yamlio`` so every error names
+Consumes: a YAML file (``configs/companion.yaml``) read through ``asv_common.yamlio`` so every error names
 ``file:line: field: problem``.  Produces: ``CompanionConfig`` whose sections are frozen dataclasses:
 ``config.bridge``, ``config.zenoh``, ``config.telemetry``, ``config.operator``, ``config.shutdown``, ...
 
@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 
 def setting(default: Any, *, unit: str = "", min: float | None = None, max: float | None = None,

@@ -6,8 +6,8 @@ Control Manager selects the controller from the waypoint constraints and the ope
 controller has trajectory constraints (max velocity, acceleration, jerk) that guarantee a maximum
 position error e_max; it sends the controller and its constraints to the Primitive Supervisor.
 
-Consumes: the profile table ``configs/profiles.yaml`` (read here with the companion's own loader: the
-companion never imports ``sim_autopilot``), a segment's constraints (``SegmentDemand``: max speed, min
+Consumes: the profile table (``asv_common.profiles.ProfileTable``, from ``configs/profiles.yaml``: the
+same rows and PX4 parameter map the simulator uses), a segment's constraints (``SegmentDemand``: max speed, min
 clearance, error tolerance — the planner's ``SegmentConstraints`` has the same fields), the operative
 mode (free flight, approach, contact), and a parameter client with ``async get(name)`` / ``async
 set(name, value)`` (``mavlink_bridge.System.params``).
@@ -29,10 +29,9 @@ import enum
 import logging
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Iterable, Mapping, Protocol
 
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.profiles import ControllerProfile, ProfileTable, UnknownProfileError, px4_params
 from planner.motion_types import MotionLimits
 
 log = logging.getLogger("asv.control_manager")
@@ -49,139 +48,6 @@ class OperativeMode(enum.Enum):
     FREE_FLIGHT = "free_flight"
     APPROACH = "approach"
     CONTACT = "contact"
-
-
-@dataclass(frozen=True, slots=True)
-class ControlProfile:
-    """One row of the controller table (configs/profiles.yaml)."""
-    name: str
-    index: int
-    e_max_m: float
-    max_vel_m_s: Vec3
-    max_acc_m_s2: Vec3
-    max_jerk_m_s3: Vec3
-    yaw_max_step_rad: float
-    yaw_max_rate_rad_s: float
-    yaw_max_acc_rad_s2: float
-    yaw_max_jerk_rad_s3: float
-    description: str = ""
-
-    def motion_limits(self, max_speed_m_s: float | None = None, *, max_jerk_cap_m_s3: float | None = None,
-                      speed_margin: float = 1.0) -> MotionLimits:
-        """Trajectory limits of this profile: velocity times ``speed_margin`` (headroom for the
-        autopilot's own limiter), jerk capped at what the airframe can follow, speed capped by the
-        segment."""
-        jerk = self.max_jerk_m_s3 if max_jerk_cap_m_s3 is None else tuple(
-            min(j, max_jerk_cap_m_s3) for j in self.max_jerk_m_s3)
-        vel = tuple(v * speed_margin for v in self.max_vel_m_s)
-        # PX4 limits the horizontal speed and acceleration as norms (MPC_XY_VEL_MAX, MPC_ACC_HOR)
-        lim = MotionLimits(vel, self.max_acc_m_s2, jerk, self.yaw_max_rate_rad_s * speed_margin,
-                           self.yaw_max_acc_rad_s2, self.yaw_max_jerk_rad_s3, e_max_m=self.e_max_m,
-                           profile_name=self.name, max_speed_xy_m_s=min(vel[0], vel[1]),
-                           max_acc_xy_m_s2=min(self.max_acc_m_s2[0], self.max_acc_m_s2[1]),
-                           yaw_e_max_rad=self.yaw_max_step_rad)
-        return lim.capped(max_speed_m_s)
-
-    def stopping_distance_m(self) -> float:
-        """Worst-axis distance to stop from the top speed (jerk-limited trapezoid: v²/2a + v·a/2j)."""
-        return max(v * v / (2 * a) + v * a / (2 * j)
-                   for v, a, j in zip(self.max_vel_m_s, self.max_acc_m_s2, self.max_jerk_m_s3))
-
-    def px4_params(self) -> dict[str, float]:
-        """The PX4 parameters that express this profile (horizontal = the smaller of x and y)."""
-        vx, vy, vz = self.max_vel_m_s
-        ax, ay, az = self.max_acc_m_s2
-        return {
-            "MPC_XY_VEL_MAX": float(min(vx, vy)),
-            "MPC_Z_VEL_MAX_UP": float(vz),
-            "MPC_Z_VEL_MAX_DN": float(vz),
-            "MPC_ACC_HOR": float(min(ax, ay)),
-            "MPC_ACC_UP_MAX": float(az),
-            "MPC_ACC_DOWN_MAX": float(az),
-            "MPC_JERK_MAX": float(min(self.max_jerk_m_s3)),
-            "MPC_YAWRAUTO_MAX": float(math.degrees(self.yaw_max_rate_rad_s)),
-            "MPC_XY_ERR_MAX": float(self.e_max_m),
-        }
-
-
-@dataclass(frozen=True, slots=True)
-class ProfileTable:
-    profiles: tuple[ControlProfile, ...]
-    default_name: str
-
-    def by_name(self, name: str) -> ControlProfile:
-        for p in self.profiles:
-            if p.name == name:
-                return p
-        raise ControlError(f"unknown controller profile {name!r} (known: {', '.join(self.names)})")
-
-    def by_index(self, index: int) -> ControlProfile:
-        for p in self.profiles:
-            if p.index == index:
-                return p
-        raise ControlError(f"no controller profile with index {index}")
-
-    @property
-    def names(self) -> list[str]:
-        return [p.name for p in self.profiles]
-
-    @property
-    def default(self) -> ControlProfile:
-        return self.by_name(self.default_name)
-
-
-def parse_profiles(data: Any, source: str = "<profiles>") -> ProfileTable:
-    top = Fields(data, source)
-    yaw = top.sub("yaw")
-    y_step = yaw.float("max_step_rad", min=0, exclusive_min=True)
-    y_rate = yaw.float("max_rate_rad_s", min=0, exclusive_min=True)
-    y_acc = yaw.float("max_acc_rad_s2", min=0, exclusive_min=True)
-    y_jerk = yaw.float("max_jerk_rad_s3", min=0, exclusive_min=True)
-    yaw.done()
-    items = top.list("profiles")
-    if not items:
-        raise top.error("profiles", "at least one profile is needed")
-    out: list[ControlProfile] = []
-    for i, item in enumerate(items):
-        f = Fields(item, source, f"profiles[{i}]")
-        name = f.str("name")
-        index = f.int("index", min=0)
-        if any(p.name == name for p in out):
-            raise f.error("name", f"duplicate profile name {name!r}")
-        if any(p.index == index for p in out):
-            raise f.error("index", f"duplicate profile index {index}")
-        prof = ControlProfile(
-            name=name, index=index,
-            e_max_m=f.float("e_max_m", min=0, exclusive_min=True),
-            max_vel_m_s=f.vec("max_vel_m_s", 3, min=0, exclusive_min=True),
-            max_acc_m_s2=f.vec("max_acc_m_s2", 3, min=0, exclusive_min=True),
-            max_jerk_m_s3=f.vec("max_jerk_m_s3", 3, min=0, exclusive_min=True),
-            yaw_max_step_rad=f.float("yaw_max_step_rad", y_step, min=0, exclusive_min=True),
-            yaw_max_rate_rad_s=f.float("yaw_max_rate_rad_s", y_rate, min=0, exclusive_min=True),
-            yaw_max_acc_rad_s2=f.float("yaw_max_acc_rad_s2", y_acc, min=0, exclusive_min=True),
-            yaw_max_jerk_rad_s3=f.float("yaw_max_jerk_rad_s3", y_jerk, min=0, exclusive_min=True),
-            description=f.raw("description", "") or "")
-        f.done()
-        out.append(prof)
-    default = top.str("default", out[0].name)
-    top.done()
-    table = ProfileTable(tuple(out), default)
-    if default not in table.names:
-        raise top.error("default", f"{default!r} is not a profile (known: {', '.join(table.names)})")
-    return table
-
-
-def load_control_profiles(path: str | Path) -> ProfileTable:
-    """The controller table from a profiles YAML (``ConfigError`` naming file, line and field)."""
-    return parse_profiles(load_yaml(path), str(path))
-
-
-def load_control_profiles_text(text: str, source: str = "<profiles>") -> ProfileTable:
-    return parse_profiles(load_yaml_text(text, source), source)
-
-
-def default_profiles_path() -> Path:
-    return Path(__file__).resolve().parent.parent / "configs" / "profiles.yaml"
 
 
 @dataclass(frozen=True, slots=True)
@@ -219,7 +85,7 @@ class SegmentDemand:
 
 @dataclass(frozen=True, slots=True)
 class ProfileChoice:
-    profile: ControlProfile
+    profile: ControllerProfile
     limits: MotionLimits
     mode: OperativeMode
     reason: str
@@ -279,16 +145,22 @@ class ControlManager:
             names = tuple(n for n in mp.get(mode, ()) if n in table.names)
             if mode_profiles is not None:
                 for n in mp.get(mode, ()):
-                    table.by_name(n)          # unknown name in the configuration -> ControlError
+                    self._profile(n, table)   # unknown name in the configuration -> ControlError
             if not names:
                 names = tuple(table.names)
             self.mode_profiles[mode] = names
         self.profile_param = profile_param
         self._has_profile_param: bool | None = None
-        self.active: ControlProfile | None = None
+        self.active: ControllerProfile | None = None
         self.switches: list[SwitchRecord] = []
 
     # ------------------------------------------------------------------ choice (pure)
+    def _profile(self, name: str, table: ProfileTable | None = None) -> ControllerProfile:
+        try:
+            return (self.table if table is None else table).by_name(name)
+        except UnknownProfileError as exc:
+            raise ControlError(str(exc)) from None
+
     def select(self, demand: Any = None, mode: OperativeMode = OperativeMode.FREE_FLIGHT, *,
                profile: str | None = None) -> ProfileChoice:
         """The profile for ``demand`` in ``mode`` (or the named ``profile``, checked against both)."""
@@ -300,12 +172,12 @@ class ControlManager:
                                    f"(known: {', '.join(m.value for m in OperativeMode)})") from None
         d = SegmentDemand.of(demand)
         if profile is not None:
-            p = self.table.by_name(profile)
+            p = self._profile(profile)
             problem = self._misfit(p, d)
             if problem:
                 raise ControlError(f"profile {p.name} cannot meet the segment: {problem}")
             return ProfileChoice(p, self.limits_of(p, d), mode, "requested")
-        candidates = sorted((self.table.by_name(n) for n in self.mode_profiles[mode]),
+        candidates = sorted((self._profile(n) for n in self.mode_profiles[mode]),
                             key=lambda p: (-min(p.max_vel_m_s[:2]), p.index))
         problems = []
         for p in candidates:
@@ -316,11 +188,11 @@ class ControlManager:
             problems.append(f"{p.name}: {problem}")
         raise ControlError(f"no controller profile for {mode.value} meets the segment ({'; '.join(problems)})")
 
-    def limits_of(self, p: ControlProfile, demand: Any = None) -> MotionLimits:
+    def limits_of(self, p: ControllerProfile, demand: Any = None) -> MotionLimits:
         """The trajectory limits handed to trajectory generation for ``p`` under ``demand``."""
         d = SegmentDemand.of(demand)
-        return p.motion_limits(d.max_speed_m_s, max_jerk_cap_m_s3=self.airframe_max_jerk_m_s3,
-                               speed_margin=self.speed_margin * self.speed_scale.get(p.name, 1.0))
+        return MotionLimits.from_profile(p, d.max_speed_m_s, max_jerk_cap_m_s3=self.airframe_max_jerk_m_s3,
+                                         speed_margin=self.speed_margin * self.speed_scale.get(p.name, 1.0))
 
     def observe(self, profile: str, p95_error_m: float, cycles: int) -> float:
         """Learn from a flown primitive how fast this vehicle can follow ``profile`` within its e_max.
@@ -330,7 +202,7 @@ class ControlManager:
         0.9 e_max / p95 (never below ``min_speed_scale``); when it stays under half of e_max the scale
         relaxes back towards 1.  Short primitives (< 100 cycles) teach nothing.  Returns the scale.
         """
-        p = self.table.by_name(profile)
+        p = self._profile(profile)
         scale = self.speed_scale.get(p.name, 1.0)
         if cycles < 100 or not math.isfinite(p95_error_m) or p95_error_m <= 0:
             return scale
@@ -343,24 +215,19 @@ class ControlManager:
         return scale
 
     @staticmethod
-    def _misfit(p: ControlProfile, d: SegmentDemand) -> str:
+    def _misfit(p: ControllerProfile, d: SegmentDemand) -> str:
         if d.e_max_m is not None and p.e_max_m > d.e_max_m + 1e-12:
             return f"e_max {p.e_max_m:g} m > tolerance {d.e_max_m:g} m"
         if d.min_clearance_m is not None:
-            v_cap = d.max_speed_m_s
-            prof = p if v_cap is None else ControlProfile(
-                p.name, p.index, p.e_max_m, tuple(min(v, v_cap) for v in p.max_vel_m_s), p.max_acc_m_s2,
-                p.max_jerk_m_s3, p.yaw_max_step_rad, p.yaw_max_rate_rad_s, p.yaw_max_acc_rad_s2,
-                p.yaw_max_jerk_rad_s3)
-            need = prof.stopping_distance_m() + p.e_max_m
+            need = p.stopping_distance_m(d.max_speed_m_s) + p.e_max_m
             if need > d.min_clearance_m:
                 return f"stop distance + e_max {need:.2f} m > clearance {d.min_clearance_m:g} m"
         return ""
 
     # ------------------------------------------------------------------ switching (async)
-    async def apply(self, profile: ControlProfile | str) -> SwitchRecord:
+    async def apply(self, profile: ControllerProfile | str) -> SwitchRecord:
         """Switch the autopilot to ``profile`` through its parameters.  ``ControlError`` if refused."""
-        p = self.table.by_name(profile) if isinstance(profile, str) else profile
+        p = self._profile(profile) if isinstance(profile, str) else profile
         if self.params is None:
             self.active = p
             rec = SwitchRecord(p.name)
@@ -378,7 +245,7 @@ class ControlManager:
             if self._has_profile_param:
                 await self.params.set(self.profile_param, int(p.index))
                 from_param = True
-            values = p.px4_params()
+            values = px4_params(p)
             for name, value in values.items():
                 await self.params.set(name, value)
         except ControlError:
@@ -392,6 +259,4 @@ class ControlManager:
         return rec
 
 
-__all__ = ["ControlError", "ControlManager", "ControlProfile", "OperativeMode", "ProfileChoice", "ProfileTable",
-           "SegmentDemand", "SwitchRecord", "default_profiles_path", "load_control_profiles",
-           "load_control_profiles_text", "parse_profiles", "ConfigError"]
+__all__ = ["ControlError", "ControlManager", "OperativeMode", "ProfileChoice", "SegmentDemand", "SwitchRecord"]

@@ -154,8 +154,8 @@ def main(argv: list[str]) -> int:
         return 2
     from companion.executive.missions import default_mission_path, load_mission
     from companion.executive.plan_library import default_plan_library_path, load_plan_library
-    from mapper.world import load_world
-    from mapper.yamlio import ConfigError
+    from asv_common.world import load_world
+    from asv_common.yamlio import ConfigError
     mission_path = Path(args.mission) if args.mission else default_mission_path()
     try:
         library = load_plan_library(default_plan_library_path())

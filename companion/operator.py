@@ -24,7 +24,8 @@ from typing import Any, Awaitable, Callable
 
 from companion.bus import Bus, Event, OperatorCommand
 from companion.clock import Clock
-from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError, Setpoint
+from asv_common.setpoint import TrajectorySetpoint
+from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError
 from mavlink_bridge.types import LandedState
 from mavlink_bridge.aio import cancel_and_wait
 
@@ -243,7 +244,7 @@ class VehicleVerbs:
         self.s = settings
         self.clock = clock
         self.bus = bus or operator.bus
-        self.target: Setpoint | None = None
+        self.target: TrajectorySetpoint | None = None
         self._producer: asyncio.Task | None = None
         self._tg: asyncio.TaskGroup | None = None
         r = operator.register
@@ -345,7 +346,8 @@ class VehicleVerbs:
         if dist > self.s.max_goto_distance_m:
             return rejected(f"target is {dist:.1f} m away, more than max_goto_distance_m {self.s.max_goto_distance_m:g}")
         yaw = st.yaw_rad if yaw_rad is None else yaw_rad
-        sp = Setpoint(pos_ned_m=(north_m, east_m, down_m), yaw_rad=yaw)
+        sp = TrajectorySetpoint(self.clock.now_s(), position_ned_m=(north_m, east_m, down_m),
+                                yaw_rad=math.nan if yaw is None else yaw)
         self.target = sp
         streamer = self.system.offboard
         streamer.feed(sp)

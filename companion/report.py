@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mapper.world import World
+from asv_common.world import World
 
 
 @dataclass(frozen=True, slots=True)

@@ -322,13 +322,14 @@ class Execution:
 
 
 def setpoint_of(s: TrajectorySample, *, acceleration: bool = True):
-    """A bridge ``Setpoint`` from a sample: position with velocity and acceleration feed-forward, yaw.
+    """The ``TrajectorySetpoint`` of a sample: position with velocity and acceleration feed-forward, yaw.
 
-    (The bridge's Setpoint takes yaw or yaw rate, not both; the reference's yaw is sent.)
+    (The reference's yaw is sent; its yaw rate is not, as before.)
     """
-    from mavlink_bridge.types import Setpoint
-    return Setpoint(pos_ned_m=tuple(s.pos_ned_m), vel_ned_m_s=tuple(s.vel_ned_m_s),
-                    acc_ned_m_s2=tuple(s.acc_ned_m_s2) if acceleration else None, yaw_rad=float(s.yaw_rad))
+    from asv_common.setpoint import NAN3, TrajectorySetpoint
+    return TrajectorySetpoint(s.time_s, position_ned_m=tuple(s.pos_ned_m), velocity_ned_m_s=tuple(s.vel_ned_m_s),
+                              acceleration_ned_m_s2=tuple(s.acc_ned_m_s2) if acceleration else NAN3,
+                              yaw_rad=float(s.yaw_rad))
 
 
 @dataclass(slots=True)

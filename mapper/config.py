@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from mapper.types import PriorFreeSpace
-from mapper.yamlio import ConfigError, Fields, load_yaml
+from asv_common.yamlio import ConfigError, Fields, load_yaml
 
 #: log-odds are stored as int8 multiples of this quantum (value -128 marks "unknown")
 LOGODDS_QUANTUM = 0.05

@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from asv_common.mathx import quat_to_rotmat
+
 MAGIC = b"ASVS"
 VERSION = 1
 _PREFIX = struct.Struct("<4sHHI")
@@ -183,25 +185,6 @@ class StereoFrame:
 
 def _to_tuple(v):
     return tuple(_to_tuple(x) for x in v) if isinstance(v, (list, tuple)) else float(v)
-
-
-def quat_to_rotmat(q_wxyz) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z): body vectors -> NED vectors."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def euler_to_quat(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """ZYX (yaw, pitch, roll) Euler angles, body -> NED, as (w, x, y, z)."""
-    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def camera_to_ned(points_cam_m: np.ndarray, position_ned_m, q_body_to_ned_wxyz,

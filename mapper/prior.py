@@ -3,7 +3,7 @@
 What it is for: the companion starts from what the plant's drawings say (objects with ``known: true``)
 and discovers the rest with the stereo camera (issue 4, "start from a world's known geometry").
 
-Consumes: a ``mapper.world.World`` (only ``known_only()`` objects are used) and an ``OccupancyMap``.
+Consumes: a ``asv_common.world.World`` (only ``known_only()`` objects are used) and an ``OccupancyMap``.
 Produces: the map with every cell whose centre lies inside an object or within half a cell of its
 surface set to occupied (log-odds at ``clamp_max``), the ground (z = 0) too when
 ``prior_include_ground``; the other cells stay unknown or become free (one miss's worth of evidence,

@@ -8,8 +8,9 @@ with dead-man), ``params``, ``missions``, ``timesync``, ``signing``, ``tlog``.  
 from mavlink_bridge.errors import (BridgeError, CommandError, CommandTimeout, ConnectTimeout, LinkError,
                                    LinkUrlError, MissionError, OffboardError, ParamError, SigningError)
 from mavlink_bridge.system import System
-from mavlink_bridge.types import LandedState, MissionItem, Setpoint, VehicleStateView
+from asv_common.setpoint import TrajectorySetpoint
+from mavlink_bridge.types import LandedState, MissionItem, VehicleStateView
 
-__all__ = ["System", "Setpoint", "VehicleStateView", "LandedState", "MissionItem", "BridgeError", "CommandError",
+__all__ = ["System", "TrajectorySetpoint", "VehicleStateView", "LandedState", "MissionItem", "BridgeError", "CommandError",
            "CommandTimeout", "ConnectTimeout", "LinkError", "LinkUrlError", "MissionError", "OffboardError",
            "ParamError", "SigningError"]

@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING
 
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.errors import CommandError, CommandTimeout
-from mavlink_bridge.types import PX4_MODES, CommandAck, mavlink
+from asv_common.mavlink import mavlink
+from asv_common.px4 import set_mode_params
+from mavlink_bridge.types import CommandAck
 
 if TYPE_CHECKING:
     from mavlink_bridge.params import ParamClient
@@ -155,11 +157,7 @@ class Action:
 
     async def set_mode(self, name: str) -> CommandAck:
         """Switch to a PX4 mode by name (``"OFFBOARD"``, ``"AUTO.LOITER"``, ...)."""
-        if name not in PX4_MODES:
-            raise ValueError(f"unknown PX4 mode {name!r} (known: {', '.join(PX4_MODES)})")
-        main, sub = PX4_MODES[name]
-        return await self.commands.long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                        main, sub)
+        return await self.commands.long(mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(name))
 
     async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, *, yaw_rad: float | None = None,
                          ground_speed_m_s: float | None = None) -> CommandAck:

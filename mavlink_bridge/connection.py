@@ -16,18 +16,16 @@ Spec: MAVLink 2 (https://mavlink.io/en/guide/serialization.html), heartbeat/conn
 from __future__ import annotations
 
 import asyncio
-import os
 import threading
 import time
 from collections import defaultdict
 from typing import Any, Callable, Protocol
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from mavlink_bridge.links import Link  # noqa: E402
-from mavlink_bridge.signing import Signing  # noqa: E402
-from mavlink_bridge.tlog import TlogWriter  # noqa: E402
-from mavlink_bridge.types import BridgeEvent, EventKind, mavlink  # noqa: E402
+from asv_common.mavlink import mavlink
+from mavlink_bridge.links import Link
+from mavlink_bridge.signing import Signing
+from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.types import BridgeEvent, EventKind
 
 Handler = Callable[[Any], None]
 

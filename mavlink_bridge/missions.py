@@ -13,12 +13,12 @@ import asyncio
 
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.errors import MissionError
-from mavlink_bridge.types import MissionItem, mavlink
+from asv_common.mavlink import enum_name, mavlink
+from mavlink_bridge.types import MissionItem
 
 
 def _mission_result_name(r: int) -> str:
-    e = mavlink.enums["MAV_MISSION_RESULT"].get(r)
-    return e.name.removeprefix("MAV_MISSION_") if e else str(r)
+    return enum_name("MAV_MISSION_RESULT", r, "MAV_MISSION_")
 
 
 class MissionClient:

@@ -1,7 +1,8 @@
 """Offboard setpoint streaming with a dead-man.
 
-Consumes: ``Setpoint`` values fed by a producer (trajectory follower, operator goto) and a clock.
-Produces: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask from which fields are set) at
+Consumes: ``asv_common.setpoint.TrajectorySetpoint`` values fed by a producer (trajectory follower,
+operator goto) and a clock.  Produces: SET_POSITION_TARGET_LOCAL_NED encoded by the shared codec
+(``asv_common.setpoint.encode_set_position_target``: MAV_FRAME_LOCAL_NED, a type_mask bit per NaN) at
 ``rate_hz`` (50 Hz default, in the clock's time base, so a simulation at ``--speed X`` gets the same
 setpoints per simulated second), and events.
 
@@ -13,7 +14,8 @@ forever - the flaw users report in MAVSDK's offboard plugin.  Only ``start()`` r
 wall time (``asv sim --speed X``), 0.5 s of vehicle time is only 0.5/X s of wall time, and on a loaded
 machine a process can go unscheduled that long without its producer having failed.  At speed 1 the
 floor is below ``deadman_s`` and changes nothing.
-Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
+Bad setpoints (inf, wrong shape, nothing controlled) are refused at ``feed()`` with ValueError
+(``SetpointError``); nothing is sent.  NaN is an axis that is not controlled, as in PX4.
 
 Two timing engines, same behaviour: an asyncio task with absolute deadlines (the default), or, with
 ``threaded=True`` (UDP/serial links and a clock that can convert to wall time, e.g. ``ScaledClock``),
@@ -33,10 +35,11 @@ import threading
 import time
 from typing import Callable
 
+from asv_common.setpoint import TrajectorySetpoint, encode_set_position_target
+from mavlink_bridge.aio import cancel_and_wait
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock
 from mavlink_bridge.errors import OffboardError
-from mavlink_bridge.types import EventKind, Setpoint, mavlink
-from mavlink_bridge.aio import cancel_and_wait
+from mavlink_bridge.types import EventKind
 
 
 class StreamState(enum.Enum):
@@ -58,7 +61,7 @@ class SetpointStreamer:
         self._set_mode = set_mode            # async fn(name) -> ack; given by System (Action.set_mode)
         self.min_wall_interval_s = min_wall_interval_s
         self.deadman_min_wall_s = float(deadman_min_wall_s)
-        self._sp: Setpoint | None = None
+        self._sp: TrajectorySetpoint | None = None
         self._fed_s: float | None = None
         self._fed_wall: float | None = None
         self.state = StreamState.IDLE
@@ -97,23 +100,17 @@ class SetpointStreamer:
 
     # ------------------------------------------------------------------ producer side
 
-    def feed(self, sp: Setpoint) -> None:
-        """Give the next setpoint.  ValueError if it is not a valid ``Setpoint`` (nothing changes)."""
-        if not isinstance(sp, Setpoint):
-            raise ValueError(f"feed() takes a Setpoint, got {type(sp).__name__}")
-        # Setpoint validates at construction; re-check in case someone bypassed it with object.__setattr__
-        for v in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2):
-            if v is not None and not all(math.isfinite(x) for x in v):
-                raise ValueError(f"setpoint has a non-finite value: {sp}")
-        for v in (sp.yaw_rad, sp.yaw_rate_rad_s):
-            if v is not None and not math.isfinite(v):
-                raise ValueError(f"setpoint has a non-finite value: {sp}")
+    def feed(self, sp: TrajectorySetpoint) -> None:
+        """Give the next setpoint.  ValueError if it is not a valid ``TrajectorySetpoint`` (nothing changes)."""
+        if not isinstance(sp, TrajectorySetpoint):
+            raise ValueError(f"feed() takes a TrajectorySetpoint, got {type(sp).__name__}")
+        sp.check()      # validated at construction; again in case someone bypassed it with object.__setattr__
         self._sp = sp
         self._fed_s = self.clock.now_s()
         self._fed_wall = time.monotonic()
 
     @property
-    def last_setpoint(self) -> Setpoint | None:
+    def last_setpoint(self) -> TrajectorySetpoint | None:
         return self._sp
 
     @property
@@ -180,16 +177,11 @@ class SetpointStreamer:
 
     # ------------------------------------------------------------------ stream loop
 
-    def _send(self, sp: Setpoint) -> None:
+    def _send(self, sp: TrajectorySetpoint) -> None:
         c = self.conn
-        p = sp.pos_ned_m or (0.0, 0.0, 0.0)
-        v = sp.vel_ned_m_s or (0.0, 0.0, 0.0)
-        a = sp.acc_ned_m_s2 or (0.0, 0.0, 0.0)
-        t_ms = int((self.clock.now_s() - self._t0_s) * 1000) & 0xFFFFFFFF
-        c.send(c.mav.set_position_target_local_ned_encode(
-            t_ms, c.target_system, c.target_component, mavlink.MAV_FRAME_LOCAL_NED, sp.type_mask,
-            p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2],
-            sp.yaw_rad or 0.0, sp.yaw_rate_rad_s or 0.0))
+        t_ms = int((self.clock.now_s() - self._t0_s) * 1000)
+        c.send(encode_set_position_target(c.mav, sp, time_boot_ms=t_ms, target_system=c.target_system,
+                                          target_component=c.target_component))
         self.sent += 1
 
     def _trip(self, age: float | None) -> None:

@@ -1,8 +1,9 @@
 """Parameter client: read and write autopilot parameters with PX4's bytewise INT32 encoding.
 
 Consumes: PARAM_VALUE from the autopilot.  Produces: ``get(name) -> int | float``, ``set(name, value)``
-(waits for the echo and checks it), ``get_all()``.  PX4 puts the four bytes of an INT32 parameter into
-PARAM_VALUE's float field unchanged (MAVSDK decodes them so); REAL32 parameters are plain floats.
+(waits for the echo and checks it), ``get_all()``.  PX4 puts the bytes of an integer parameter into
+PARAM_VALUE's float field unchanged (MAVSDK decodes them so); REAL32 parameters are plain floats.  The
+codec is the shared one (``asv_common.px4.encode_param_value`` / ``decode_param_value``).
 Retries: ``retries`` re-sends after ``timeout_s`` each.  Spec: https://mavlink.io/en/services/parameter.html
 """
 
@@ -10,32 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import math
-import struct
 
+from asv_common.px4 import ParamCodecError, decode_param_value, encode_param_value
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.errors import ParamError
-from mavlink_bridge.types import mavlink
-
-_INT_TYPES = {mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT16,
-              mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT32}
-
-
-def decode_param(value: float, param_type: int) -> int | float:
-    """PX4 bytewise decode: INT types are the float's bytes reinterpreted as int32."""
-    if param_type in _INT_TYPES:
-        return struct.unpack("<i", struct.pack("<f", value))[0]
-    return float(value)
-
-
-def encode_param(value: int | float, param_type: int) -> float:
-    if param_type in _INT_TYPES:
-        if isinstance(value, float) and not value.is_integer():
-            raise ParamError(f"integer parameter cannot take {value!r}")
-        iv = int(value)
-        if not -2**31 <= iv < 2**31:
-            raise ParamError(f"integer parameter out of int32 range: {iv}")
-        return struct.unpack("<f", struct.pack("<i", iv))[0]
-    return float(value)
 
 
 def _name(m) -> str:
@@ -59,7 +38,7 @@ class ParamClient:
             return
         name = _name(m)
         self.types[name] = m.param_type
-        self.values[name] = decode_param(m.param_value, m.param_type)
+        self.values[name] = decode_param_value(m.param_value, m.param_type)
 
     @staticmethod
     def _check_name(name: str) -> None:
@@ -81,7 +60,7 @@ class ParamClient:
         m = await self._request(name)
         if m is None:
             raise ParamError(f"parameter {name}: no answer after {self.retries + 1} requests (unknown name?)")
-        return decode_param(m.param_value, m.param_type)
+        return decode_param_value(m.param_value, m.param_type)
 
     async def set(self, name: str, value: int | float, *, param_type: int | None = None) -> int | float:
         """Write ``name``; returns the value the autopilot reports back.  The type is learnt from the
@@ -94,9 +73,12 @@ class ParamClient:
             if param_type is None:
                 await self.get(name)
                 param_type = self.types[name]
-        raw = encode_param(value, param_type)
+        try:
+            raw = encode_param_value(value, param_type)
+        except ParamCodecError as exc:
+            raise ParamError(f"parameter {name}: {exc}") from None
         c = self.conn
-        want = decode_param(raw, param_type)
+        want = decode_param_value(raw, param_type)
         loop = asyncio.get_running_loop()
         reported = None
         for _ in range(self.retries + 1):
@@ -107,7 +89,7 @@ class ParamClient:
                                          and m.get_srcSystem() == c.target_system, remaining)
                 if m is None:
                     break
-                got = decode_param(m.param_value, m.param_type)
+                got = decode_param_value(m.param_value, m.param_type)
                 if got == want or (isinstance(got, float) and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)):
                     return got
                 # another value may be a late or duplicated answer to an earlier read (lossy links
@@ -134,7 +116,7 @@ class ParamClient:
             total[0] = m.param_count
             if m.param_index != 65535:
                 seen[m.param_index] = _name(m)
-            out[_name(m)] = decode_param(m.param_value, m.param_type)
+            out[_name(m)] = decode_param_value(m.param_value, m.param_type)
 
         unsub = c.subscribe("PARAM_VALUE", on)
         try:

@@ -10,15 +10,13 @@ Used where ``asv sim`` cannot isolate the behaviour under test (NACKs, silence, 
 
 from __future__ import annotations
 
-import os
 import socket
 import struct
 import threading
 import time
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from asv_common.mavlink import mavlink
 
 ACCEPT, DENY, SILENT, IN_PROGRESS, TEMP_REJECT = "accept", "deny", "silent", "in_progress", "temp_reject"
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavlink_bridge.errors import SigningError
-from mavlink_bridge.types import mavlink
+from asv_common.mavlink import mavlink
 
 _EPOCH_2015_S = 1420070400
 

@@ -15,9 +15,11 @@ import time
 from dataclasses import replace
 from typing import Callable
 
+from asv_common.mavlink import mavlink
+from asv_common.px4 import mode_name
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.types import (Attitude, Battery, EventKind, GlobalPosition, Health, Home, LandedState,
-                                  StatusText, VehicleStateView, mavlink, px4_mode_name)
+                                  StatusText, VehicleStateView)
 from mavlink_bridge.aio import cancel_and_wait
 
 _S = mavlink  # sensor bit names
@@ -133,7 +135,7 @@ class Telemetry:
         now = self.conn.clock.now_s()
         armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if m.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            mode = px4_mode_name(m.custom_mode) if m.autopilot == mavlink.MAV_AUTOPILOT_PX4 else \
+            mode = mode_name(m.custom_mode) if m.autopilot == mavlink.MAV_AUTOPILOT_PX4 else \
                 f"custom_mode {m.custom_mode}"
         else:
             mode = "UNKNOWN"

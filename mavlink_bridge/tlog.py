@@ -25,7 +25,7 @@ from typing import Callable, Iterator
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink_apm  # noqa: E402  (superset of common)
 
-from mavlink_bridge.types import px4_mode_name  # noqa: E402
+from asv_common.px4 import mode_name  # noqa: E402
 
 _TS = struct.Struct(">Q")
 
@@ -177,7 +177,7 @@ class TlogSummary:
 
 def _mode_name(hb) -> str:
     if hb.autopilot == mavlink_apm.MAV_AUTOPILOT_PX4:
-        return px4_mode_name(hb.custom_mode)
+        return mode_name(hb.custom_mode)
     if hb.autopilot == mavlink_apm.MAV_AUTOPILOT_ARDUPILOTMEGA:
         table = {mavlink_apm.MAV_TYPE_FIXED_WING: "PLANE_MODE", mavlink_apm.MAV_TYPE_GROUND_ROVER: "ROVER_MODE",
                  mavlink_apm.MAV_TYPE_SUBMARINE: "SUB_MODE"}.get(hb.type, "COPTER_MODE")

@@ -1,81 +1,31 @@
-"""Typed values of the MAVLink bridge: vehicle state, setpoints, mission items, events, PX4 modes.
+"""Typed values of the MAVLink bridge: vehicle state, mission items, events, command results.
 
 Consumes nothing; produced by ``telemetry`` (state), consumed by everyone who reads the vehicle.
 All values are frozen, slotted dataclasses.  Frames and units are in the names: local NED metres,
 radians, seconds.  ``*_time_s`` fields are the bridge clock's time when the value arrived (the clock
-given to ``System.connect``; ``None`` = never received).  PX4 mode encoding (custom_mode =
-main_mode << 16 | sub_mode << 24) follows PX4's ``px4_custom_mode.h``.
+given to ``System.connect``; ``None`` = never received).  PX4 modes and the setpoint type are the
+shared vocabulary (``asv_common.px4``, ``asv_common.setpoint``).
 """
 
 from __future__ import annotations
 
 import enum
 import math
-import os
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from asv_common.mavlink import enum_name, mavlink
 
 Vec3 = tuple[float, float, float]
-
-# ---------------------------------------------------------------------------------------------- PX4 modes
-
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0),
-    "ALTCTL": (2, 0),
-    "POSCTL": (3, 0),
-    "AUTO.READY": (4, 1),
-    "AUTO.TAKEOFF": (4, 2),
-    "AUTO.LOITER": (4, 3),
-    "AUTO.MISSION": (4, 4),
-    "AUTO.RTL": (4, 5),
-    "AUTO.LAND": (4, 6),
-    "AUTO.FOLLOW_TARGET": (4, 8),
-    "AUTO.PRECLAND": (4, 9),
-    "ACRO": (5, 0),
-    "OFFBOARD": (6, 0),
-    "STABILIZED": (7, 0),
-}
-_MAIN_ONLY = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
-
-
-def px4_custom_mode(name: str) -> int:
-    """custom_mode for a PX4 mode name (``"OFFBOARD"`` -> 6<<16).  ValueError on an unknown name."""
-    try:
-        main, sub = PX4_MODES[name]
-    except KeyError:
-        raise ValueError(f"unknown PX4 mode {name!r} (known: {', '.join(PX4_MODES)})") from None
-    return (main << 16) | (sub << 24)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    """PX4 mode name from a HEARTBEAT custom_mode; ``"UNKNOWN(main/sub)"`` when not a PX4 mode."""
-    main = (int(custom_mode) >> 16) & 0xFF
-    sub = (int(custom_mode) >> 24) & 0xFF
-    for name, (m, s) in PX4_MODES.items():
-        if m == main and s == sub:
-            return name
-    if main in _MAIN_ONLY and main != 4:
-        return _MAIN_ONLY[main]
-    return f"UNKNOWN({main}/{sub})"
-
-
-def _enum_name(enum_name: str, value: int, prefix: str) -> str:
-    entry = mavlink.enums.get(enum_name, {}).get(int(value))
-    if entry is None:
-        return f"{prefix}{int(value)}"
-    return entry.name.removeprefix(prefix)
 
 
 def result_name(result: int) -> str:
     """``MAV_RESULT`` name without its prefix, e.g. ``"DENIED"``."""
-    return _enum_name("MAV_RESULT", result, "MAV_RESULT_")
+    return enum_name("MAV_RESULT", result, "MAV_RESULT_")
 
 
 def command_name(command: int) -> str:
     """``MAV_CMD`` name without its prefix, e.g. ``"NAV_TAKEOFF"``."""
-    return _enum_name("MAV_CMD", command, "MAV_CMD_")
+    return enum_name("MAV_CMD", command, "MAV_CMD_")
 
 
 class LandedState(enum.Enum):
@@ -195,74 +145,6 @@ class VehicleStateView:
     @property
     def in_air(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.TAKING_OFF, LandedState.LANDING)
-
-
-# ---------------------------------------------------------------------------------------------- setpoints
-
-
-def _finite_vec(name: str, v) -> Vec3 | None:
-    if v is None:
-        return None
-    try:
-        t = tuple(float(x) for x in v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 3 numbers, got {v!r}") from None
-    if len(t) != 3:
-        raise ValueError(f"{name} must be 3 numbers, got {len(t)}")
-    if not all(math.isfinite(x) for x in t):
-        raise ValueError(f"{name} must be finite, got {t}")
-    return t  # type: ignore[return-value]
-
-
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    """One offboard setpoint in local NED.  ``None`` = that field is not controlled.
-
-    Position with velocity/acceleration: velocity and acceleration are feed-forward (PX4 semantics).
-    Construction validates: every given value must be finite (ValueError otherwise), at least one of
-    position / velocity / acceleration must be given, and not both yaw and yaw rate.
-    """
-
-    pos_ned_m: Vec3 | None = None
-    vel_ned_m_s: Vec3 | None = None
-    acc_ned_m_s2: Vec3 | None = None
-    yaw_rad: float | None = None
-    yaw_rate_rad_s: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "pos_ned_m", _finite_vec("pos_ned_m", self.pos_ned_m))
-        object.__setattr__(self, "vel_ned_m_s", _finite_vec("vel_ned_m_s", self.vel_ned_m_s))
-        object.__setattr__(self, "acc_ned_m_s2", _finite_vec("acc_ned_m_s2", self.acc_ned_m_s2))
-        for name in ("yaw_rad", "yaw_rate_rad_s"):
-            v = getattr(self, name)
-            if v is not None:
-                try:
-                    v = float(v)
-                except (TypeError, ValueError):
-                    raise ValueError(f"{name} must be a number, got {v!r}") from None
-                if not math.isfinite(v):
-                    raise ValueError(f"{name} must be finite, got {v}")
-                object.__setattr__(self, name, v)
-        if self.pos_ned_m is None and self.vel_ned_m_s is None and self.acc_ned_m_s2 is None:
-            raise ValueError("a setpoint needs a position, a velocity or an acceleration")
-        if self.yaw_rad is not None and self.yaw_rate_rad_s is not None:
-            raise ValueError("give yaw_rad or yaw_rate_rad_s, not both")
-
-    @property
-    def type_mask(self) -> int:
-        """POSITION_TARGET_TYPEMASK: a bit set = that field is ignored."""
-        m = 0
-        if self.pos_ned_m is None:
-            m |= 0b111
-        if self.vel_ned_m_s is None:
-            m |= 0b111 << 3
-        if self.acc_ned_m_s2 is None:
-            m |= 0b111 << 6
-        if self.yaw_rad is None:
-            m |= 1024
-        if self.yaw_rate_rad_s is None:
-            m |= 2048
-        return m
 
 
 # ---------------------------------------------------------------------------------------------- missions

@@ -14,6 +14,10 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from asv_common.profiles import ControllerProfile
 
 Vec3 = tuple[float, float, float]
 
@@ -89,6 +93,27 @@ class MotionLimits:
         for k in ("max_speed_xy_m_s", "max_acc_xy_m_s2", "yaw_e_max_rad"):
             if getattr(self, k) is not None:
                 object.__setattr__(self, k, _positive(k, getattr(self, k)))
+
+    @staticmethod
+    def from_profile(profile: "ControllerProfile", max_speed_m_s: float | None = None, *,
+                     max_jerk_cap_m_s3: float | None = None, speed_margin: float = 1.0) -> "MotionLimits":
+        """The trajectory limits of a controller profile (``asv_common.profiles``).
+
+        Velocity and yaw rate times ``speed_margin`` (headroom for the autopilot's own limiter), jerk
+        capped at ``max_jerk_cap_m_s3`` (what the airframe can follow; None = the table's), every speed
+        capped at the segment's ``max_speed_m_s``.  The horizontal speed and acceleration are also
+        bounded as norms by the smaller of x and y, as PX4 applies MPC_XY_VEL_MAX and MPC_ACC_HOR.
+        """
+        p = profile
+        jerk = p.max_jerk_m_s3 if max_jerk_cap_m_s3 is None else tuple(
+            min(j, max_jerk_cap_m_s3) for j in p.max_jerk_m_s3)
+        vel = tuple(v * speed_margin for v in p.max_vel_m_s)
+        lim = MotionLimits(vel, p.max_acc_m_s2, jerk, p.yaw_max_rate_rad_s * speed_margin,  # type: ignore[arg-type]
+                           p.yaw_max_acc_rad_s2, p.yaw_max_jerk_rad_s3, e_max_m=p.e_max_m,
+                           profile_name=p.name, max_speed_xy_m_s=min(vel[0], vel[1]),
+                           max_acc_xy_m_s2=min(p.max_acc_m_s2[0], p.max_acc_m_s2[1]),
+                           yaw_e_max_rad=p.yaw_max_step_rad)
+        return lim.capped(max_speed_m_s)
 
     # 4-DoF views for the engines (n, e, d, yaw)
     @property

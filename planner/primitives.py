@@ -24,6 +24,7 @@ from typing import Sequence, Union
 
 import numpy as np
 
+from asv_common.mathx import wrap_pi
 from planner.motion_types import ArcPath, Circle, MotionError, TrajectoryState, Vec3, Waypoint, _finite_vec
 
 
@@ -245,7 +246,7 @@ def _yaws(circle: Circle, sweep: float, mode: YawMode, yaw_now: float) -> tuple[
         raise MotionError("yaw_mode face_center: needs a (nearly) horizontal circle")
     to_c = -np.asarray(circle.u_ned)
     y0 = math.atan2(to_c[1], to_c[0])
-    y0 = yaw_now + ((y0 - yaw_now + math.pi) % (2 * math.pi) - math.pi)
+    y0 = yaw_now + wrap_pi(y0 - yaw_now)
     return y0, y0 + math.copysign(sweep, n[2])
 
 

@@ -24,6 +24,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from asv_common.mathx import wrap_pi
 from planner.config import PlannerConfig
 from planner.rrt import RefineRRT
 from planner.types import PlanResult, PlanStatus, Pose4D
@@ -75,8 +76,8 @@ def remaining_path(path: Sequence[Pose4D], p) -> list[Pose4D]:
     if len(path) == 1:
         return [path[0]]
     a, b = path[i], path[i + 1]
-    yaw = a.yaw_rad + _wrap(b.yaw_rad - a.yaw_rad) * t
-    return [Pose4D(float(q[0]), float(q[1]), float(q[2]), _wrap(yaw))] + list(path[i + 1:])
+    yaw = a.yaw_rad + wrap_pi(b.yaw_rad - a.yaw_rad) * t
+    return [Pose4D(float(q[0]), float(q[1]), float(q[2]), wrap_pi(yaw))] + list(path[i + 1:])
 
 
 def point_at(path: Sequence[Pose4D], s_m: float) -> tuple[Pose4D, int]:
@@ -87,17 +88,13 @@ def point_at(path: Sequence[Pose4D], s_m: float) -> tuple[Pose4D, int]:
         if s <= L or i == len(path) - 2:
             t = 1.0 if L == 0 else min(1.0, s / L)
             return Pose4D(a.north_m + (b.north_m - a.north_m) * t, a.east_m + (b.east_m - a.east_m) * t,
-                          a.down_m + (b.down_m - a.down_m) * t, _wrap(a.yaw_rad + _wrap(b.yaw_rad - a.yaw_rad) * t)), i
+                          a.down_m + (b.down_m - a.down_m) * t, wrap_pi(a.yaw_rad + wrap_pi(b.yaw_rad - a.yaw_rad) * t)), i
         s -= L
     return path[-1], max(0, len(path) - 2)
 
 
 def path_length_m(path: Sequence[Pose4D]) -> float:
     return float(sum(a.distance_m(b) for a, b in zip(path[:-1], path[1:])))
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def estimated_rep_time(q_c: Pose4D, q_goal: Pose4D, path_old: Sequence[Pose4D], q_obs,

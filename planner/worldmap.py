@@ -4,7 +4,7 @@ For: planning on a known world (tests, benchmarks, the companion's prior map) wi
 Consumes: ``sdf(points (N, 3) local NED m) -> (N,) signed distance m`` (negative inside), bounds, a
 nominal resolution, and optionally ``unknown(points) -> (N,) bool`` for never-observed space.
 Produces: the ``planner.types.ClearanceMap`` protocol.  The planner never imports the mapper: the caller
-passes ``mapper.world.World.signed_distance_m`` (or anything else) as the callable.
+passes ``asv_common.world.World.signed_distance_m`` (or anything else) as the callable.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 For: giving the companion's mapper the same sensor frames a real camera driver would publish (issue 2
 section 6), and the sim's DISTANCE_SENSOR stream a forward range (issue 2 section 4).
 
-Consumes: a ``mapper.world.World`` (every object, ``known: false`` ones too, plus the ground at
+Consumes: a ``asv_common.world.World`` (every object, ``known: false`` ones too, plus the ground at
 z = 0) and the vehicle's ground-truth ``VehicleState``.  Produces: ``mapper.frames.StereoFrame``
 (mono8 pair, calibration, pose at capture, mount) and, for tests, the ray-cast z-depth of the left
 eye; ``forward_range_m`` gives the distance along body x to the first surface.
@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from mapper.frames import (CameraMount, FrameError, StereoCalibration, StereoFrame, camera_pose_ned,
-                           quat_to_rotmat)
-from mapper.world import World, WorldObject
+from asv_common.mathx import quat_to_rotmat
+from mapper.frames import CameraMount, FrameError, StereoCalibration, StereoFrame, camera_pose_ned
+from asv_common.world import World, WorldObject
 
 _TILE_TEXELS = 1024          # texture tile size (texels per side), tiles seamlessly
 _TEXEL_M = 0.01              # metres per texel of the tile

@@ -26,7 +26,7 @@ import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from mapper.yamlio import ConfigError, Fields, load_yaml
+from asv_common.yamlio import ConfigError, Fields, load_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = ROOT / "configs" / "sim.yaml"
@@ -215,12 +215,12 @@ class _StartError(Exception):
 
 
 def _run(args, log: logging.Logger, stop: _Stop) -> int:
-    from mapper.world import load_world
+    from asv_common.world import load_world
     from sim_autopilot.mav_commander import Commander
     from sim_autopilot.mavlink_server import Link, MavlinkServer, ServerHooks
     from sim_autopilot.mav_telemetry import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
-    from sim_autopilot.params import BASE_PARAMS, ParamError, ParamStore
-    from sim_autopilot.profiles import load_profiles, profile_to_params
+    from asv_common.profiles import PX4_PROFILE_PARAMS, UnknownProfileError, load_profiles, params_to_profile
+    from sim_autopilot.params import BASE_PARAMS, PROFILE_PARAM, ParamError, ParamStore, profile_params
     from sim_autopilot.runner import Runner
     import time
 
@@ -230,7 +230,7 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     default_prof = table.default
 
     # parameters: profile-derived defaults, then the persisted values
-    overrides = {k: float(v) for k, v in profile_to_params(default_prof).items() if k in {d.name for d in BASE_PARAMS}}
+    overrides = {k: float(v) for k, v in profile_params(default_prof).items() if k in {d.name for d in BASE_PARAMS}}
     defs = list(BASE_PARAMS)
     params_path = Path(args.params_file) if args.params_file else \
         (Path(args.state_dir) if args.state_dir else _default_state_dir()) / "params.json"
@@ -251,36 +251,31 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
 
     # the active profile: ASV_CTRL_PROF, with any persisted MPC_* limits on top
     try:
-        profile = table.by_index(params.get_int("ASV_CTRL_PROF"))
-    except KeyError:
-        log.warning("ASV_CTRL_PROF %d names no profile; using %s", params.get_int("ASV_CTRL_PROF"), default_prof.name)
+        profile = table.by_index(params.get_int(PROFILE_PARAM))
+    except UnknownProfileError:
+        log.warning("%s %d names no profile; using %s", PROFILE_PARAM, params.get_int(PROFILE_PARAM),
+                    default_prof.name)
         profile = default_prof
-        params.set_internal("ASV_CTRL_PROF", profile.index)
-
-    from sim_autopilot.profiles import params_to_limits
+        params.set_internal(PROFILE_PARAM, profile.index)
 
     def limits_from_params(base):
-        names = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_UP_MAX",
-                 "MPC_ACC_DOWN_MAX", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_XY_ERR_MAX")
-        return params_to_limits({n: params.get(n) for n in names if n in params}, base)
+        return params_to_profile({n: params.get(n) for n in PX4_PROFILE_PARAMS if n in params}, base)
 
     vehicle = _make_vehicle(args, cfg, world, limits_from_params(profile), log)
 
     def on_param_set(name: str, value: float) -> str | None:
-        if name == "ASV_CTRL_PROF":
+        if name == PROFILE_PARAM:
             try:
                 prof = table.by_index(int(value))
-            except KeyError as exc:
-                return str(exc.args[0])[:40]
-            for k, v in profile_to_params(prof).items():
-                if k in params and k != "ASV_CTRL_PROF":
+            except UnknownProfileError as exc:
+                return str(exc)[:40]
+            for k, v in profile_params(prof).items():
+                if k in params and k != PROFILE_PARAM:
                     params.set_internal(k, float(v))
             vehicle.set_profile(prof)
             log.info("controller profile %s (%d)", prof.name, prof.index)
             return None
-        if name.startswith("MPC_") and name in ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
-                                                "MPC_ACC_HOR", "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX",
-                                                "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_XY_ERR_MAX"):
+        if name in PX4_PROFILE_PARAMS:
             old = params.get(name)
             params.set_internal(name, value)
             try:
@@ -376,7 +371,7 @@ def _range_function(world, max_m: float):
     if forward_range_m is not None:
         return lambda st: forward_range_m(world, st, max_m)
     import numpy as np
-    from mapper.frames import quat_to_rotmat
+    from asv_common.mathx import quat_to_rotmat
 
     def march(st):
         p = np.asarray(st.pos_ned_m, float)

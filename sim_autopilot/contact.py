@@ -5,7 +5,7 @@ What it is for: the seed's contact operative mode (docking, pushing against a wa
 manipulation) and honest collisions in free flight.  The ground is not handled here: JSBSim's gear
 contacts carry the vehicle on the ground (sim_autopilot/dynamics.py).
 
-Consumes: ``mapper.world.World`` (``signed_distance_m``, ``normal_at``; objects only, no ground), the
+Consumes: ``asv_common.world.World`` (``signed_distance_m``, ``normal_at``; objects only, no ground), the
 vehicle's position and velocity (local NED).  Produces: ``ContactResult`` with the force on the vehicle
 (N, NED), the normal force magnitude, whether it touches, and whether this step began a collision.
 

@@ -33,7 +33,8 @@ from pathlib import Path
 
 import jsbsim
 
-from sim_autopilot.control import Airframe, quat_from_euler
+from asv_common.mathx import quat_from_euler, wrap_pi
+from sim_autopilot.control import Airframe
 
 FT_M = 0.3048
 LBF_N = 4.4482216152605
@@ -200,7 +201,7 @@ class JsbsimQuad:
         n = self._origin_ne[0] + (lat - self._lat0_rad) * self._r_north
         e = self._origin_ne[1] + (lon - self._lon0_rad) * self._r_east
         agl = agl_ft * FT_M
-        yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        yaw = wrap_pi(yaw)
         thrust = tuple(nd.get_double_value() * LBF_N for nd in self._n_thrust)
         wow = any(nd.get_double_value() > 0.5 for nd in self._n_wow)
         self.time_s = self._time0 + self._fdm.get_sim_time()

@@ -24,40 +24,36 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mapper.world import World, geodetic_to_ned
-from sim_autopilot.mav_types import (ACCEPTED, LANDED_IN_AIR, LANDED_LANDING, LANDED_ON_GROUND, LANDED_TAKEOFF,
-                                     RESULT_DENIED, RESULT_TEMPORARILY_REJECTED, RESULT_UNSUPPORTED,
-                                     SEV_CRITICAL, SEV_INFO, SEV_WARNING, MissionItem, OffboardSetpoint, Reply,
-                                     StatusText)
-from sim_autopilot.mav_modes import SUPPORTED_MODES
+from asv_common.mathx import wrap_pi
+from asv_common.mavlink import mavlink
+from asv_common.world import World, geodetic_to_ned
+from sim_autopilot.mav_types import ACCEPTED, MissionItem, OffboardSetpoint, Reply, StatusText
 from sim_autopilot.params import ParamStore
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 
 NAN = float("nan")
 
-# MAV_CMD values used as mission items
-CMD_NAV_WAYPOINT = 16
-CMD_NAV_LOITER_UNLIM = 17
-CMD_NAV_LOITER_TIME = 19
-CMD_NAV_RETURN_TO_LAUNCH = 20
-CMD_NAV_LAND = 21
-CMD_NAV_TAKEOFF = 22
-CMD_NAV_DELAY = 93
-CMD_DO_CHANGE_SPEED = 178
-NAV_ITEMS = (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_UNLIM, CMD_NAV_LOITER_TIME, CMD_NAV_RETURN_TO_LAUNCH,
-             CMD_NAV_LAND, CMD_NAV_TAKEOFF)
+# Mission items this vehicle flies (MAV_CMD values of the common dialect)
+NAV_ITEMS = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TIME,
+             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF)
 # DO items accepted in a mission and passed over (no payload on this vehicle)
-SKIPPED_DO_ITEMS = (200, 201, 203, 205, 206, 2000, 2001, 2500, 2501, 1000, 530, 531, 3000, 195, 197, 178)
+SKIPPED_DO_ITEMS = (mavlink.MAV_CMD_DO_CONTROL_VIDEO, mavlink.MAV_CMD_DO_SET_ROI, mavlink.MAV_CMD_DO_DIGICAM_CONTROL,
+                    mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+                    mavlink.MAV_CMD_IMAGE_START_CAPTURE, mavlink.MAV_CMD_IMAGE_STOP_CAPTURE,
+                    mavlink.MAV_CMD_VIDEO_START_CAPTURE, mavlink.MAV_CMD_VIDEO_STOP_CAPTURE,
+                    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_SET_CAMERA_MODE,
+                    mavlink.MAV_CMD_SET_CAMERA_ZOOM, mavlink.MAV_CMD_DO_VTOL_TRANSITION,
+                    mavlink.MAV_CMD_DO_SET_ROI_LOCATION, mavlink.MAV_CMD_DO_SET_ROI_NONE,
+                    mavlink.MAV_CMD_DO_CHANGE_SPEED)
 
-# MAV_FRAME values for mission items
-FRAME_GLOBAL = 0
-FRAME_LOCAL_NED = 1
-FRAME_MISSION = 2
-FRAME_GLOBAL_RELATIVE_ALT = 3
-FRAME_GLOBAL_INT = 5
-FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-GLOBAL_FRAMES = (FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
-RELATIVE_FRAMES = (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
+# MAV_FRAME groups for mission items
+GLOBAL_FRAMES = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                 mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+RELATIVE_FRAMES = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+# The PX4 modes this vehicle flies (others are answered UNSUPPORTED).
+SUPPORTED_MODES = ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION",
+                   "AUTO.RTL", "AUTO.LAND")
 
 FAILSAFE_MODES = {0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LOITER"}
 BREACH_MARGIN_M = 0.3      # a breach is this far beyond the fence (tracking overshoot at the fence is not)
@@ -67,10 +63,6 @@ ARMABLE_MODES = ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO
 
 def _finite(*vals) -> bool:
     return all(v is not None and math.isfinite(v) for v in vals)
-
-
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class Leg:
@@ -170,7 +162,7 @@ class Commander:
         self._manual_hold_z: float | None = None
 
     # ---- helpers --------------------------------------------------------------------------------------
-    def _say(self, text: str, severity: int = SEV_INFO) -> None:
+    def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         self.texts.append(StatusText(severity, text[:400]))
 
     def _set_mode(self, name: str) -> None:
@@ -255,14 +247,14 @@ class Commander:
     def landed_state(self) -> int:
         if self._landed:
             if self.armed and self.mode == "AUTO.TAKEOFF":
-                return LANDED_TAKEOFF
-            return LANDED_ON_GROUND
+                return mavlink.MAV_LANDED_STATE_TAKEOFF
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
         if self.mode == "AUTO.TAKEOFF":
-            return LANDED_TAKEOFF
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
         if self.mode == "AUTO.LAND" or (self.mode == "AUTO.RTL" and self._phase == "land") or \
                 (self.mode == "AUTO.MISSION" and self._run.phase == "land"):
-            return LANDED_LANDING
-        return LANDED_IN_AIR
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
 
     def _update_landed(self, state: VehicleState) -> None:
         """Land detector: on the ground and (nearly) still for 0.3 s → landed; off the ground → flying."""
@@ -288,8 +280,8 @@ class Commander:
         if not force:
             why = self._prearm_failure()
             if why:
-                self._say(f"Arming denied: {why}", SEV_CRITICAL)
-                return Reply(RESULT_TEMPORARILY_REJECTED, why)
+                self._say(f"Arming denied: {why}", mavlink.MAV_SEVERITY_CRITICAL)
+                return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, why)
         self.armed = True
         self.mode_changed = True
         self._arm_time_s = self.t_s
@@ -330,8 +322,8 @@ class Commander:
         if not self.armed:
             return ACCEPTED
         if not force and not self._landed:
-            self._say("Disarming denied: not landed", SEV_CRITICAL)
-            return Reply(RESULT_DENIED, "not landed")
+            self._say("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_DENIED, "not landed")
         self.armed = False
         self.mode_changed = True
         self.failsafe_active = False
@@ -342,15 +334,15 @@ class Commander:
     # ---- modes ----------------------------------------------------------------------------------------
     def request_mode(self, name: str) -> Reply:
         if name not in SUPPORTED_MODES:
-            return Reply(RESULT_UNSUPPORTED, f"mode {name} not supported")
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"mode {name} not supported")
         if name == self.mode:
             return ACCEPTED
         if name == "OFFBOARD" and not self.offboard_available():
-            self._say("Switching to Offboard is currently not possible", SEV_CRITICAL)
-            return Reply(RESULT_TEMPORARILY_REJECTED, "offboard setpoints not streaming")
+            self._say("Switching to Offboard is currently not possible", mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "offboard setpoints not streaming")
         if name == "AUTO.MISSION" and not self.mission_valid():
-            self._say("Mission mode not available: no valid mission", SEV_CRITICAL)
-            return Reply(RESULT_TEMPORARILY_REJECTED, "no valid mission")
+            self._say("Mission mode not available: no valid mission", mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "no valid mission")
         self.failsafe_active = False
         self._enter_mode(name)
         return ACCEPTED
@@ -375,17 +367,17 @@ class Commander:
     def takeoff(self, alt_rel_m: float | None) -> Reply:
         """NAV_TAKEOFF: ``alt_rel_m`` above home, None = MIS_TAKEOFF_ALT."""
         if not self.armed:
-            self._say("Takeoff denied: arm first", SEV_CRITICAL)
-            return Reply(RESULT_TEMPORARILY_REJECTED, "not armed")
+            self._say("Takeoff denied: arm first", mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "not armed")
         if alt_rel_m is not None:
             if not math.isfinite(alt_rel_m) or alt_rel_m <= 0.0:
-                return Reply(RESULT_DENIED, f"takeoff altitude {alt_rel_m!r} not above home")
+                return Reply(mavlink.MAV_RESULT_DENIED, f"takeoff altitude {alt_rel_m!r} not above home")
             z = self.home_ned_m[2] - alt_rel_m
             p = self._pos()
             why = self.fence_violation((p[0], p[1], z))
             if why:
-                self._say(f"Takeoff denied: {why}", SEV_CRITICAL)
-                return Reply(RESULT_DENIED, why)
+                self._say(f"Takeoff denied: {why}", mavlink.MAV_SEVERITY_CRITICAL)
+                return Reply(mavlink.MAV_RESULT_DENIED, why)
         self._set_mode("AUTO.TAKEOFF")
         self._start_takeoff(alt_rel_m)
         return ACCEPTED
@@ -409,7 +401,7 @@ class Commander:
 
     def rtl(self) -> Reply:
         if not self.home_set:
-            return Reply(RESULT_TEMPORARILY_REJECTED, "no home position")
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "no home position")
         self._enter_mode("AUTO.RTL")
         return ACCEPTED
 
@@ -427,13 +419,13 @@ class Commander:
     def reposition(self, target_ned_m: tuple, yaw_rad: float | None, speed_m_s: float | None) -> Reply:
         """DO_REPOSITION to a local NED point (NaN components = keep current)."""
         if not self.armed or self._landed:
-            return Reply(RESULT_TEMPORARILY_REJECTED, "not flying")
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "not flying")
         p = self._pos()
         t = tuple(p[i] if not math.isfinite(target_ned_m[i]) else float(target_ned_m[i]) for i in range(3))
         why = self.fence_violation(t)
         if why:
-            self._say(f"Reposition rejected: {why}", SEV_CRITICAL)
-            return Reply(RESULT_DENIED, why)
+            self._say(f"Reposition rejected: {why}", mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_DENIED, why)
         if speed_m_s is not None and math.isfinite(speed_m_s) and speed_m_s > 0:
             self._cruise_override_m_s = speed_m_s
         self._enter_mode("AUTO.LOITER")
@@ -448,7 +440,7 @@ class Commander:
         h = self._pos() if home_ned_m is None else tuple(float(c) for c in home_ned_m)
         lo, hi = self.world.bounds_min_ned_m, self.world.bounds_max_ned_m
         if not all(lo[i] <= h[i] <= hi[i] + 0.5 for i in range(3)):
-            return Reply(RESULT_DENIED, "home outside the world")
+            return Reply(mavlink.MAV_RESULT_DENIED, "home outside the world")
         self.home_ned_m = h
         self.home_set = True
         self._say("Home position set")
@@ -456,18 +448,18 @@ class Commander:
 
     def change_speed(self, speed_type: int, speed_m_s: float) -> Reply:
         if not math.isfinite(speed_m_s):
-            return Reply(RESULT_DENIED, "speed is not finite")
+            return Reply(mavlink.MAV_RESULT_DENIED, "speed is not finite")
         if speed_m_s == -2:
             self._cruise_override_m_s = None
             return ACCEPTED
         if speed_m_s == -1:
             return ACCEPTED
         if speed_m_s <= 0 or speed_m_s > 20:
-            return Reply(RESULT_DENIED, f"speed {speed_m_s:g} m/s out of range")
+            return Reply(mavlink.MAV_RESULT_DENIED, f"speed {speed_m_s:g} m/s out of range")
         if speed_type in (0, 1):
             self._cruise_override_m_s = speed_m_s
             return ACCEPTED
-        return Reply(RESULT_UNSUPPORTED, "only ground speed changes are supported")
+        return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "only ground speed changes are supported")
 
     # ---- offboard -------------------------------------------------------------------------------------
     def offboard_setpoint(self, sp: OffboardSetpoint) -> None:
@@ -538,13 +530,13 @@ class Commander:
         if it.frame in GLOBAL_FRAMES and (it.x != 0 or it.y != 0):
             lat, lon = it.x * 1e-7, it.y * 1e-7
             n, e, _ = geodetic_to_ned(self.world.origin, lat, lon, self.world.origin.alt_m)
-        elif it.frame == FRAME_LOCAL_NED:
+        elif it.frame == mavlink.MAV_FRAME_LOCAL_NED:
             n, e = it.x * 1e-4, it.y * 1e-4
         if it.frame in RELATIVE_FRAMES:
             d = self.home_ned_m[2] - float(it.z)
-        elif it.frame in (FRAME_GLOBAL, FRAME_GLOBAL_INT):
+        elif it.frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
             d = self.world.origin.alt_m - float(it.z)
-        elif it.frame == FRAME_LOCAL_NED:
+        elif it.frame == mavlink.MAV_FRAME_LOCAL_NED:
             d = float(it.z)
         else:
             d = p[2]
@@ -564,28 +556,28 @@ class Commander:
         if run.phase == "start":
             self.mission_current = run.seq
             self.mission_changed = True
-            if it.command == CMD_NAV_DELAY:          # hold where we are for param1 seconds (MAVSDK's loiter)
+            if it.command == mavlink.MAV_CMD_NAV_DELAY:          # hold where we are for param1 seconds (MAVSDK's loiter)
                 run.phase = "hold"
                 run.hold_until_s = now + max(0.0, float(it.param1))
                 self._hold_pos = self._stop_point() if not self._landed else self._pos()
                 return self._hold_cmd() if not self._landed else FlightCommand(CommandKind.IDLE)
             if it.command not in NAV_ITEMS:
-                if it.command == CMD_DO_CHANGE_SPEED:
+                if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
                     self.change_speed(int(it.param1), it.param2)
                 return self._mission_advance()
-            if it.command == CMD_NAV_RETURN_TO_LAUNCH:
+            if it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 self.reached.append(run.seq)
                 self._enter_mode("AUTO.RTL")
                 return self._hold_cmd()
             target = self._item_target(it)
-            if it.command == CMD_NAV_TAKEOFF:
+            if it.command == mavlink.MAV_CMD_NAV_TAKEOFF:
                 p = self._pos()
                 target = (p[0], p[1], target[2])
-            if it.command == CMD_NAV_LAND:
+            if it.command == mavlink.MAV_CMD_NAV_LAND:
                 target = (target[0], target[1], self._pos()[2])
             run.target = target
             p = self._pos()
-            if self._landed and it.command != CMD_NAV_LAND:
+            if self._landed and it.command != mavlink.MAV_CMD_NAV_LAND:
                 z = min(target[2], self.home_ned_m[2] - self.params["MIS_TAKEOFF_ALT"])
                 run.leg = self._leg_to((p[0], p[1], z), takeoff=True)
                 run.phase = "climb"
@@ -593,8 +585,8 @@ class Commander:
                 run.leg = self._leg_to(target)
                 run.phase = "go"
             # param4: yaw in degrees (MAVLink NAV_WAYPOINT), NaN = keep the heading
-            self._mission_yaw = (_wrap_pi(math.radians(it.param4)) if math.isfinite(it.param4)
-                                 and it.command != CMD_NAV_LAND else None)
+            self._mission_yaw = (wrap_pi(math.radians(it.param4)) if math.isfinite(it.param4)
+                                 and it.command != mavlink.MAV_CMD_NAV_LAND else None)
         if run.phase == "climb":
             pos, vel = run.leg.step(self.dt_s)
             if run.leg.done and abs(self._pos()[2] - run.leg.target[2]) < self.params["NAV_MC_ALT_RAD"]:
@@ -604,18 +596,18 @@ class Commander:
         yaw = self._mission_yaw if self._mission_yaw is not None else self._hold_yaw
         if run.phase == "go":
             pos, vel = run.leg.step(self.dt_s)
-            if run.leg.done and self._near(run.target, it.param2 if it.command == CMD_NAV_WAYPOINT else 0.0):
-                if it.command == CMD_NAV_LAND:
+            if run.leg.done and self._near(run.target, it.param2 if it.command == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0):
+                if it.command == mavlink.MAV_CMD_NAV_LAND:
                     run.phase = "land"
                     self._hold_pos = run.target
                     return self._land_cmd()
                 self.reached.append(run.seq)
                 self._hold_pos = run.target
                 self._hold_yaw = yaw
-                if it.command == CMD_NAV_LOITER_UNLIM:
+                if it.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
                     run.phase = "hold"
                     run.hold_until_s = math.inf
-                elif it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_TIME) and it.param1 > 0:
+                elif it.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME) and it.param1 > 0:
                     run.phase = "hold"
                     run.hold_until_s = now + float(it.param1)
                 else:
@@ -623,7 +615,7 @@ class Commander:
             return self._traj(pos, vel, yaw)
         if run.phase == "hold":
             if now >= run.hold_until_s:
-                return self._mission_advance(reached_already=it.command != CMD_NAV_DELAY)
+                return self._mission_advance(reached_already=it.command != mavlink.MAV_CMD_NAV_DELAY)
             return self._hold_cmd() if not self._landed else FlightCommand(CommandKind.IDLE)
         if run.phase == "land":
             if self._landed:
@@ -800,7 +792,7 @@ class Commander:
         self._fence_breached = True
         action = self.params.get_int("GF_ACTION")
         mode = {2: "AUTO.LOITER", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LAND"}.get(action)
-        self._say(f"Geofence breached: {why}" + (f", switching to {mode}" if mode else ""), SEV_CRITICAL)
+        self._say(f"Geofence breached: {why}" + (f", switching to {mode}" if mode else ""), mavlink.MAV_SEVERITY_CRITICAL)
         if mode is not None and mode != self.mode:
             self.failsafe_active = True
             self._enter_mode(mode)
@@ -813,10 +805,10 @@ class Commander:
     def _battery_check(self, st: VehicleState) -> None:
         if st.battery_remaining < self.params["BAT_CRIT_THR"] and self._battery_warned < 2:
             self._battery_warned = 2
-            self._say("Battery critical: land now", SEV_CRITICAL)
+            self._say("Battery critical: land now", mavlink.MAV_SEVERITY_CRITICAL)
         elif st.battery_remaining < self.params["BAT_LOW_THR"] and self._battery_warned < 1:
             self._battery_warned = 1
-            self._say("Battery low", SEV_WARNING)
+            self._say("Battery low", mavlink.MAV_SEVERITY_WARNING)
 
     def _hold_cmd(self) -> FlightCommand:
         if self._hold_pos is None:
@@ -870,7 +862,7 @@ class Commander:
         loss = self.params["COM_OF_LOSS_T"]
         if sp is None or self.t_s - sp.received_s > loss:
             action = FAILSAFE_MODES.get(self.params.get_int("COM_OBL_RC_ACT"), "AUTO.LOITER")
-            self._say(f"Failsafe: offboard lost, switching to {action}", SEV_CRITICAL)
+            self._say(f"Failsafe: offboard lost, switching to {action}", mavlink.MAV_SEVERITY_CRITICAL)
             self.failsafe_active = True
             self._enter_mode(action)
             return self._update()

@@ -20,33 +20,14 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from mapper.world import geodetic_to_ned
-from sim_autopilot.mav_commander import Commander
-from sim_autopilot.mav_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode_from_main_sub
-from sim_autopilot.mav_types import (ACCEPTED, RESULT_DENIED, RESULT_UNSUPPORTED, Reply)
+from asv_common.mavlink import mavlink
+from asv_common.px4 import mode_from_main_sub
+from asv_common.world import geodetic_to_ned
+from sim_autopilot.mav_commander import GLOBAL_FRAMES, RELATIVE_FRAMES, Commander
+from sim_autopilot.mav_types import ACCEPTED, Reply
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_DO_SET_HOME = 179
-MAV_CMD_DO_REPOSITION = 192
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_CMD_MISSION_START = 300
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_GET_HOME_POSITION = 410
-MAV_CMD_GET_MESSAGE_INTERVAL = 510
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_REQUEST_PROTOCOL_VERSION = 519
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-
+#: PX4's magic param2 of COMPONENT_ARM_DISARM that forces arming / disarming (not in the dialect)
 FORCE_MAGIC = 21196
-FRAME_GLOBAL = 0
-FRAME_GLOBAL_RELATIVE_ALT = 3
-FRAME_GLOBAL_INT = 5
-FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +36,7 @@ class CommandRequest:
     params: tuple[float, float, float, float, float, float, float]
     source: tuple[int, int]           # sender sysid, compid
     is_int: bool = False
-    frame: int = FRAME_GLOBAL         # COMMAND_INT only
+    frame: int = mavlink.MAV_FRAME_GLOBAL         # COMMAND_INT only
     x: int = 0                        # COMMAND_INT: lat degE7
     y: int = 0                        # COMMAND_INT: lon degE7
     confirmation: int = 0
@@ -117,11 +98,11 @@ class CommandHandler:
         try:
             reply = self._dispatch(req)
         except (ValueError, OverflowError, TypeError) as exc:   # a param the checks below missed
-            reply = Reply(RESULT_DENIED, f"bad parameter: {exc}")
+            reply = Reply(mavlink.MAV_RESULT_DENIED, f"bad parameter: {exc}")
         self.acted += 1
         # one-shot message requests are cheap and idempotent: answer every request, do not dedupe
-        if req.command not in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                               MAV_CMD_GET_MESSAGE_INTERVAL):
+        if req.command not in (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                               mavlink.MAV_CMD_GET_MESSAGE_INTERVAL):
             self.dedup.store(req, reply, now_wall_s)
         return reply
 
@@ -132,23 +113,23 @@ class CommandHandler:
         world = self.c.world
         if req.is_int:
             frame = req.frame
-            if frame not in (FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT):
-                return Reply(RESULT_UNSUPPORTED, f"frame {frame} unsupported")
+            if frame not in GLOBAL_FRAMES:
+                return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"frame {frame} unsupported")
             has_ll = not (req.x == 0 and req.y == 0) and req.x != 0x7FFFFFFF
             lat, lon = (req.x * 1e-7, req.y * 1e-7) if has_ll else (math.nan, math.nan)
             alt = p[6]
-            relative = frame in (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
+            relative = frame in RELATIVE_FRAMES
         else:
             lat, lon, alt = p[4], p[5], p[6]
             relative = False
             if lat == 0 and lon == 0:
                 lat = lon = math.nan
         if math.isinf(lat) or math.isinf(lon) or math.isinf(alt):
-            return Reply(RESULT_DENIED, "position is not finite")
+            return Reply(mavlink.MAV_RESULT_DENIED, "position is not finite")
         if not math.isnan(lat) and not (-90 <= lat <= 90):
-            return Reply(RESULT_DENIED, f"latitude {lat} out of range")
+            return Reply(mavlink.MAV_RESULT_DENIED, f"latitude {lat} out of range")
         if not math.isnan(lon) and not (-180 <= lon <= 180):
-            return Reply(RESULT_DENIED, f"longitude {lon} out of range")
+            return Reply(mavlink.MAV_RESULT_DENIED, f"longitude {lon} out of range")
         n = e = math.nan
         if not math.isnan(lat) and not math.isnan(lon):
             n, e, _ = geodetic_to_ned(world.origin, lat, lon, world.origin.alt_m)
@@ -160,86 +141,86 @@ class CommandHandler:
     def _dispatch(self, req: CommandRequest) -> Reply:
         cmd, p = req.command, req.params
         c = self.c
-        if cmd == MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if not _is_num(p[0]) or p[0] not in (0.0, 1.0):
-                return Reply(RESULT_DENIED, f"arm param1 must be 0 or 1, got {p[0]!r}")
+                return Reply(mavlink.MAV_RESULT_DENIED, f"arm param1 must be 0 or 1, got {p[0]!r}")
             force = _is_num(p[1]) and int(p[1]) == FORCE_MAGIC
             return c.arm(force) if p[0] == 1.0 else c.disarm(force)
-        if cmd == MAV_CMD_DO_SET_MODE:
-            if not _is_num(p[0]) or not int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return Reply(RESULT_UNSUPPORTED, "only custom (PX4) modes are supported")
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not _is_num(p[0]) or not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "only custom (PX4) modes are supported")
             if not (_is_num(p[1]) and _is_num(p[2] if not math.isnan(p[2]) else 0.0)):
-                return Reply(RESULT_DENIED, "mode params are not numbers")
+                return Reply(mavlink.MAV_RESULT_DENIED, "mode params are not numbers")
             name = mode_from_main_sub(p[1], 0.0 if math.isnan(p[2]) else p[2])
             if name is None:
-                return Reply(RESULT_DENIED, f"no PX4 mode {p[1]!r}/{p[2]!r}")
+                return Reply(mavlink.MAV_RESULT_DENIED, f"no PX4 mode {p[1]!r}/{p[2]!r}")
             return c.request_mode(name)
-        if cmd == MAV_CMD_NAV_TAKEOFF:
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             if req.is_int:
                 alt = p[6]
-                rel = req.frame in (FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT)
+                rel = req.frame in RELATIVE_FRAMES
             else:
                 alt, rel = p[6], False
             if math.isnan(alt):
                 return c.takeoff(None)
             if not math.isfinite(alt):
-                return Reply(RESULT_DENIED, "takeoff altitude is not finite")
+                return Reply(mavlink.MAV_RESULT_DENIED, "takeoff altitude is not finite")
             alt_rel = alt if rel else alt - (c.world.origin.alt_m - c.home_ned_m[2])
             return c.takeoff(alt_rel)
-        if cmd == MAV_CMD_NAV_LAND:
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
             t = self._target_ned(req)
             if isinstance(t, Reply):
                 return t
             return c.land()
-        if cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return c.rtl()
-        if cmd == MAV_CMD_DO_REPOSITION:
+        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
             t = self._target_ned(req)
             if isinstance(t, Reply):
                 return t
             speed = p[0] if _is_num(p[0]) and p[0] > 0 else None
             yaw = math.radians(p[3]) if _is_num(p[3]) else None
             if math.isinf(p[0]) or math.isinf(p[3]):
-                return Reply(RESULT_DENIED, "speed or yaw is not finite")
+                return Reply(mavlink.MAV_RESULT_DENIED, "speed or yaw is not finite")
             return c.reposition(t, yaw, speed)
-        if cmd == MAV_CMD_DO_CHANGE_SPEED:
+        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             if not _is_num(p[0]) or not _is_num(p[1]):
-                return Reply(RESULT_DENIED, "speed params are not numbers")
+                return Reply(mavlink.MAV_RESULT_DENIED, "speed params are not numbers")
             return c.change_speed(int(p[0]), float(p[1]))
-        if cmd == MAV_CMD_DO_SET_HOME:
+        if cmd == mavlink.MAV_CMD_DO_SET_HOME:
             if _is_num(p[0]) and p[0] == 1:
                 return c.set_home(None)
             t = self._target_ned(req)
             if isinstance(t, Reply):
                 return t
             if any(math.isnan(v) for v in t):
-                return Reply(RESULT_DENIED, "home needs latitude, longitude and altitude")
+                return Reply(mavlink.MAV_RESULT_DENIED, "home needs latitude, longitude and altitude")
             return c.set_home(t)
-        if cmd == MAV_CMD_GET_HOME_POSITION:
-            return self.request_message(242, req)
-        if cmd == MAV_CMD_MISSION_START:
+        if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            return self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION, req)
+        if cmd == mavlink.MAV_CMD_MISSION_START:
             if _is_num(p[0]) and p[0] > 0:
                 if not c.set_mission_current(int(p[0])):
-                    return Reply(RESULT_DENIED, f"no mission item {int(p[0])}")
+                    return Reply(mavlink.MAV_RESULT_DENIED, f"no mission item {int(p[0])}")
             return c.request_mode("AUTO.MISSION")
-        if cmd == MAV_CMD_DO_SET_MISSION_CURRENT:
+        if cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             if not _is_num(p[0]) or p[0] < 0 or p[0] != int(p[0]):
-                return Reply(RESULT_DENIED, f"bad mission item {p[0]!r}")
-            return ACCEPTED if c.set_mission_current(int(p[0])) else Reply(RESULT_DENIED, "no such item")
-        if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+                return Reply(mavlink.MAV_RESULT_DENIED, f"bad mission item {p[0]!r}")
+            return ACCEPTED if c.set_mission_current(int(p[0])) else Reply(mavlink.MAV_RESULT_DENIED, "no such item")
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if not _is_num(p[0]) or not _is_num(p[1]) or p[0] < 0 or p[0] != int(p[0]) or (p[1] < 0 and p[1] != -1):
-                return Reply(RESULT_DENIED, f"bad message interval request {p[0]!r} {p[1]!r}")
+                return Reply(mavlink.MAV_RESULT_DENIED, f"bad message interval request {p[0]!r} {p[1]!r}")
             return self.set_message_interval(int(p[0]), float(p[1]), req)
-        if cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
+        if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             if not _is_num(p[0]) or p[0] < 0:
-                return Reply(RESULT_DENIED, "bad message id")
+                return Reply(mavlink.MAV_RESULT_DENIED, "bad message id")
             return self.get_message_interval(int(p[0]), req)
-        if cmd == MAV_CMD_REQUEST_MESSAGE:
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             if not _is_num(p[0]) or p[0] < 0 or p[0] != int(p[0]):
-                return Reply(RESULT_DENIED, f"bad message id {p[0]!r}")
+                return Reply(mavlink.MAV_RESULT_DENIED, f"bad message id {p[0]!r}")
             return self.request_message(int(p[0]), req)
-        if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return self.request_message(148, req)
-        if cmd == MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            return Reply(RESULT_UNSUPPORTED, "PROTOCOL_VERSION is not in this dialect")
-        return Reply(RESULT_UNSUPPORTED, f"command {cmd} unsupported")
+        if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, req)
+        if cmd == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "PROTOCOL_VERSION is not in this dialect")
+        return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"command {cmd} unsupported")

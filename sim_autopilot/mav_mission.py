@@ -22,24 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from asv_common.mavlink import mavlink
 from sim_autopilot.mav_types import MissionItem
-
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_UNSUPPORTED_FRAME = 2
-MAV_MISSION_UNSUPPORTED = 3
-MAV_MISSION_NO_SPACE = 4
-MAV_MISSION_INVALID = 5
-MAV_MISSION_INVALID_PARAM1 = 6
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_DENIED = 14
-MAV_MISSION_OPERATION_CANCELLED = 15
-
-MAV_MISSION_TYPE_MISSION = 0
-MAV_MISSION_TYPE_FENCE = 1
-MAV_MISSION_TYPE_RALLY = 2
-MAV_MISSION_TYPE_ALL = 255
-
 
 @dataclass(frozen=True, slots=True)
 class Out:
@@ -61,7 +45,7 @@ class _Upload:
 class MissionProtocol:
     """Vehicle side of the mission protocol.
 
-    ``validate(item) -> (MAV_MISSION_RESULT, reason)``; ``commit(items)`` stores a complete upload;
+    ``validate(item) -> (mavlink.MAV_MISSION_RESULT, reason)``; ``commit(items)`` stores a complete upload;
     ``items()`` returns the stored mission; ``clear()`` removes it; ``say(text)`` reports to the user.
     """
 
@@ -91,33 +75,33 @@ class MissionProtocol:
     def _request(self, up: _Upload) -> Out:
         seq = len(up.items)
         name = "mission_request_int" if up.use_int else "mission_request"
-        return Out(up.peer, name, {"seq": seq, "mission_type": MAV_MISSION_TYPE_MISSION})
+        return Out(up.peer, name, {"seq": seq, "mission_type": mavlink.MAV_MISSION_TYPE_MISSION})
 
     # ---- upload ---------------------------------------------------------------------------------------
     def on_count(self, peer, count: int, mission_type: int, now_s: float) -> list[Out]:
-        if mission_type != MAV_MISSION_TYPE_MISSION:
-            return [self._ack(peer, MAV_MISSION_UNSUPPORTED, mission_type)]
+        if mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
         if count < 0 or count > self.max_items:
             self._up = None
             self._say(f"Mission rejected: {count} items exceed capacity {self.max_items}")
-            return [self._ack(peer, MAV_MISSION_NO_SPACE)]
+            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE)]
         if count == 0:
             self._up = None
             self._commit([])
-            return [self._ack(peer, MAV_MISSION_ACCEPTED)]
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
         self._up = _Upload(peer, count, last_rx_s=now_s)
         return [self._request(self._up)]
 
     def on_item(self, peer, item: MissionItem, now_s: float, *, is_int: bool = True) -> list[Out]:
-        if item.mission_type != MAV_MISSION_TYPE_MISSION:
-            return [self._ack(peer, MAV_MISSION_UNSUPPORTED, item.mission_type)]
+        if item.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, item.mission_type)]
         up = self._up
         if up is None:
             last = self._last_done
             if last is not None and last[0] == peer and item.seq == last[1] - 1 and now_s - last[2] < 3.0:
                 # a retransmission of the final item (our ACK was lost): acknowledge it again
-                return [self._ack(peer, MAV_MISSION_ACCEPTED)]
-            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE)]
+                return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
         if not is_int:
             up.use_int = False
         expected = len(up.items)
@@ -129,9 +113,9 @@ class MissionProtocol:
             self._up = None
             self.uploads_rejected += 1
             self._say(f"Mission rejected: item {item.seq} out of sequence (expected {expected})")
-            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE)]
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
         result, reason = self._validate(item)
-        if result != MAV_MISSION_ACCEPTED:
+        if result != mavlink.MAV_MISSION_ACCEPTED:
             self._up = None
             self.uploads_rejected += 1
             self._say(f"Mission rejected: item {item.seq}: {reason}")
@@ -145,7 +129,7 @@ class MissionProtocol:
         self._commit(list(up.items))
         self._last_done = (peer, up.count, now_s)
         self.uploads_accepted += 1
-        return [self._ack(peer, MAV_MISSION_ACCEPTED)]
+        return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
 
     def poll(self, now_s: float) -> list[Out]:
         """Re-request a stalled upload item; cancel the transfer after the retries."""
@@ -158,21 +142,21 @@ class MissionProtocol:
             self._up = None
             self.uploads_rejected += 1
             self._say("Mission upload timed out")
-            return [self._ack(up.peer, MAV_MISSION_OPERATION_CANCELLED)]
+            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)]
         return [self._request(up)]
 
     # ---- download / clear -------------------------------------------------------------------------------
     def on_request_list(self, peer, mission_type: int) -> list[Out]:
-        n = len(self._items()) if mission_type == MAV_MISSION_TYPE_MISSION else 0
+        n = len(self._items()) if mission_type == mavlink.MAV_MISSION_TYPE_MISSION else 0
         return [Out(peer, "mission_count", {"count": n, "mission_type": mission_type})]
 
     def on_request(self, peer, seq: int, mission_type: int, *, want_int: bool) -> list[Out]:
-        if self._up is not None and peer == self._up.peer and mission_type == MAV_MISSION_TYPE_MISSION:
+        if self._up is not None and peer == self._up.peer and mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
             # a request while we are receiving makes no sense: ignore, as PX4 does
             return []
-        items = self._items() if mission_type == MAV_MISSION_TYPE_MISSION else []
+        items = self._items() if mission_type == mavlink.MAV_MISSION_TYPE_MISSION else []
         if not (0 <= seq < len(items)):
-            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE, mission_type)]
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)]
         it = items[seq]
         fields = {"seq": it.seq, "frame": it.frame, "command": it.command, "current": it.current,
                   "autocontinue": it.autocontinue, "param1": it.param1, "param2": it.param2,
@@ -187,7 +171,7 @@ class MissionProtocol:
         return [Out(peer, "mission_item", fields)]
 
     def on_clear_all(self, peer, mission_type: int) -> list[Out]:
-        if mission_type in (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_ALL):
+        if mission_type in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_ALL):
             self._up = None
             self._commit([])
-        return [self._ack(peer, MAV_MISSION_ACCEPTED, mission_type)]
+        return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mission_type)]

@@ -5,110 +5,77 @@ and the vehicle's current position and yaw in, an ``OffboardSetpoint`` (local NE
 trajectory_setpoint semantics: NaN = axis not controlled) or a ``SetpointRejected`` with the reason out.
 
 Spec: MAVLink common ``POSITION_TARGET_TYPEMASK`` and ``ATTITUDE_TARGET_TYPEMASK``; PX4's
-mavlink_receiver: every combination of ignored position / velocity / acceleration axes, yaw and yaw
-rate is accepted (MAVSDK sends 2552 for position + yaw, 2503 for velocity + yaw); the force bit is
-not supported.  Frames: MAV_FRAME_LOCAL_NED (1); MAV_FRAME_LOCAL_OFFSET_NED (7, position relative to
-the vehicle); MAV_FRAME_BODY_NED (8, position as LOCAL_NED, velocity/acceleration rotated by the
-vehicle's heading); MAV_FRAME_BODY_OFFSET_NED (9) and MAV_FRAME_BODY_FRD (12): position offset,
-velocity and acceleration in the heading frame, yaw relative to the current heading.
-Non-finite values in a used field reject the whole setpoint (nothing moves because of it).
+mavlink_receiver.  SET_POSITION_TARGET_LOCAL_NED is decoded by the codec the companion encodes with
+(``asv_common.setpoint.from_position_target``): every combination of ignored position / velocity /
+acceleration axes, yaw and yaw rate (MAVSDK sends 2552 for position + yaw, 2503 for velocity + yaw), a
+setpoint that controls no position, velocity or acceleration refused, force refused, inf refused.  On
+top of the codec's MAV_FRAME_LOCAL_NED (1), this vehicle takes MAV_FRAME_LOCAL_OFFSET_NED (7, position
+relative to the vehicle); MAV_FRAME_BODY_NED (8, position as LOCAL_NED, velocity/acceleration rotated
+by the vehicle's heading); MAV_FRAME_BODY_OFFSET_NED (9) and MAV_FRAME_BODY_FRD (12): position offset,
+velocity and acceleration in the heading frame, yaw relative to the current heading.  Non-finite
+values in a used field reject the whole setpoint (nothing moves because of it).
 """
 
 from __future__ import annotations
 
 import math
 
+from asv_common.mathx import rotate_yaw, wrap_pi
+from asv_common.mavlink import mavlink
+from asv_common.setpoint import SetpointError, from_position_target
 from sim_autopilot.mav_types import OffboardSetpoint
 
 NAN = float("nan")
 
-TM_X, TM_Y, TM_Z = 1, 2, 4
-TM_VX, TM_VY, TM_VZ = 8, 16, 32
-TM_AX, TM_AY, TM_AZ = 64, 128, 256
-TM_FORCE = 512
-TM_YAW = 1024
-TM_YAW_RATE = 2048
+SUPPORTED_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
+                    mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_BODY_FRD)
 
-FRAME_LOCAL_NED = 1
-FRAME_LOCAL_OFFSET_NED = 7
-FRAME_BODY_NED = 8
-FRAME_BODY_OFFSET_NED = 9
-FRAME_BODY_FRD = 12
-SUPPORTED_FRAMES = (FRAME_LOCAL_NED, FRAME_LOCAL_OFFSET_NED, FRAME_BODY_NED, FRAME_BODY_OFFSET_NED, FRAME_BODY_FRD)
-
-ATT_TM_ROLL_RATE, ATT_TM_PITCH_RATE, ATT_TM_YAW_RATE = 1, 2, 4
-ATT_TM_THRUST_BODY = 32
-ATT_TM_THROTTLE = 64
-ATT_TM_ATTITUDE = 128
+ATT_TM_ROLL_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+ATT_TM_PITCH_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+ATT_TM_YAW_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+ATT_TM_THROTTLE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+ATT_TM_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
 
 class SetpointRejected(ValueError):
     """The setpoint is ignored; the message says why (sent to the client as STATUSTEXT)."""
 
 
-def _axes(vals, mask, bits) -> tuple | None:
-    out = tuple(NAN if mask & b else float(v) for v, b in zip(vals, bits))
-    if all(mask & b for b in bits):
-        return None
-    return out
-
-
-def _check_finite(name: str, vec) -> None:
-    if vec is None:
-        return
-    for v, b in zip(vec, "xyz"):
-        if isinstance(v, float) and math.isnan(v):
-            continue
-        if not math.isfinite(v):
-            raise SetpointRejected(f"{name}.{b} is not finite")
+def _or_none(vec):
+    """A vector with no controlled axis is None (the commander's "not given")."""
+    return None if all(math.isnan(c) for c in vec) else vec
 
 
 def _rot_yaw(vec, yaw: float):
-    if vec is None:
-        return None
-    c, s = math.cos(yaw), math.sin(yaw)
-    x, y, z = vec
-    return (c * x - s * y, s * x + c * y, z)
+    return None if vec is None else rotate_yaw(vec, yaw)
 
 
 def decode_position_target(*, type_mask: int, frame: int, x: float, y: float, z: float, vx: float, vy: float,
                            vz: float, afx: float, afy: float, afz: float, yaw: float, yaw_rate: float,
                            pos_ned_m, yaw_rad: float, now_s: float) -> OffboardSetpoint:
     """SET_POSITION_TARGET_LOCAL_NED fields → setpoint, given the vehicle's position and yaw."""
-    tm = int(type_mask)
     if frame not in SUPPORTED_FRAMES:
         raise SetpointRejected(f"offboard frame {frame} unsupported")
-    if tm & TM_FORCE:
-        raise SetpointRejected("force setpoints unsupported")
-    pos = _axes((x, y, z), tm, (TM_X, TM_Y, TM_Z))
-    vel = _axes((vx, vy, vz), tm, (TM_VX, TM_VY, TM_VZ))
-    acc = _axes((afx, afy, afz), tm, (TM_AX, TM_AY, TM_AZ))
-    # NaN in a field that is not masked: PX4 takes NaN as "not controlled" there; inf is an error
-    for name, vec in (("position", pos), ("velocity", vel), ("acceleration", acc)):
-        _check_finite(name, vec)
-    yaw_sp = None if tm & TM_YAW else float(yaw)
-    yaw_rate_sp = None if tm & TM_YAW_RATE else float(yaw_rate)
-    if yaw_sp is not None and math.isnan(yaw_sp):
-        yaw_sp = None
-    if yaw_rate_sp is not None and math.isnan(yaw_rate_sp):
-        yaw_rate_sp = None
-    if yaw_sp is not None and not math.isfinite(yaw_sp):
-        raise SetpointRejected("yaw is not finite")
-    if yaw_rate_sp is not None and not math.isfinite(yaw_rate_sp):
-        raise SetpointRejected("yaw_rate is not finite")
-    if pos is None and vel is None and acc is None and yaw_sp is None and yaw_rate_sp is None:
-        raise SetpointRejected("setpoint controls nothing (all fields ignored)")
-    if all(v is None or all(math.isnan(c) for c in v) for v in (pos, vel, acc)):
-        if yaw_sp is None and yaw_rate_sp is None:
-            raise SetpointRejected("setpoint controls nothing (all values NaN)")
+    fields = dict(type_mask=type_mask, coordinate_frame=mavlink.MAV_FRAME_LOCAL_NED, x=x, y=y, z=z, vx=vx,
+                  vy=vy, vz=vz, afx=afx, afy=afy, afz=afz, yaw=yaw, yaw_rate=yaw_rate)
+    try:
+        # the fields as if in local NED: the codec masks, checks and refuses; the frame is applied below
+        sp = from_position_target(fields, timestamp_s=now_s)
+    except SetpointError as exc:
+        raise SetpointRejected(str(exc)) from None
+    pos = _or_none(sp.position_ned_m)
+    vel = _or_none(sp.velocity_ned_m_s)
+    acc = _or_none(sp.acceleration_ned_m_s2)
+    yaw_sp = sp.yaw_rad if sp.controls_yaw else None
+    yaw_rate_sp = sp.yaw_rate_rad_s if sp.controls_yaw_rate else None
     cur = tuple(float(c) for c in pos_ned_m)
-    if frame == FRAME_LOCAL_OFFSET_NED and pos is not None:
+    if frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED and pos is not None:
         pos = tuple(c + o if not math.isnan(o) else NAN for c, o in zip(cur, pos))
-    elif frame == FRAME_BODY_NED:
+    elif frame == mavlink.MAV_FRAME_BODY_NED:
         vel, acc = _rot_yaw(vel, yaw_rad), _rot_yaw(acc, yaw_rad)
-    elif frame in (FRAME_BODY_OFFSET_NED, FRAME_BODY_FRD):
+    elif frame in (mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_BODY_FRD):
         if pos is not None:
-            r = _rot_yaw(tuple(0.0 if math.isnan(c) else c for c in pos), yaw_rad)
+            r = rotate_yaw(tuple(0.0 if math.isnan(c) else c for c in pos), yaw_rad)
             no_xy = math.isnan(pos[0]) and math.isnan(pos[1])
             pos = (NAN if no_xy else cur[0] + r[0], NAN if no_xy else cur[1] + r[1],
                    NAN if math.isnan(pos[2]) else cur[2] + pos[2])
@@ -116,7 +83,7 @@ def decode_position_target(*, type_mask: int, frame: int, x: float, y: float, z:
         if yaw_sp is not None:
             yaw_sp = yaw_sp + yaw_rad
     if yaw_sp is not None:
-        yaw_sp = (yaw_sp + math.pi) % (2 * math.pi) - math.pi
+        yaw_sp = wrap_pi(yaw_sp)
     return OffboardSetpoint("trajectory", now_s, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc,
                             yaw_rad=yaw_sp, yaw_rate_rad_s=yaw_rate_sp)
 

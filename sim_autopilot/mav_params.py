@@ -16,11 +16,11 @@ from __future__ import annotations
 import math
 from typing import Callable
 
-from sim_autopilot.params import (MAV_PARAM_TYPE_UINT32, ParamError, ParamStore, decode_wire, encode_value)
-from sim_autopilot.mav_types import SEV_WARNING, StatusText
-import struct
-
-HASH_PARAM = "_HASH_CHECK"
+from asv_common.mavlink import mavlink
+from asv_common.px4 import (HASH_CHECK_INDEX, HASH_CHECK_PARAM, decode_param_value, encode_hash_check,
+                            encode_param_value, is_int_type)
+from sim_autopilot.mav_types import StatusText
+from sim_autopilot.params import INT32, ParamError, ParamStore
 
 
 class ParamProtocol:
@@ -34,13 +34,15 @@ class ParamProtocol:
 
     def value_fields(self, name: str) -> dict:
         d = self.store.definition(name)
-        return {"param_id": name.encode(), "param_value": encode_value(d, self.store.get(name)),
+        return {"param_id": name.encode(), "param_value": encode_param_value(self.store.get_int(name) if d.type == INT32
+                                                                             else self.store.get(name), d.wire_type),
                 "param_type": d.wire_type, "param_count": len(self.store), "param_index": self.store.index(name)}
 
     def hash_fields(self) -> dict:
         h = self.store.hash_value()
-        return {"param_id": HASH_PARAM.encode(), "param_value": struct.unpack("<f", struct.pack("<I", h))[0],
-                "param_type": MAV_PARAM_TYPE_UINT32, "param_count": len(self.store), "param_index": 65535}
+        return {"param_id": HASH_CHECK_PARAM.encode(), "param_value": encode_hash_check(h),
+                "param_type": mavlink.MAV_PARAM_TYPE_UINT32, "param_count": len(self.store),
+                "param_index": HASH_CHECK_INDEX}
 
     def on_request_list(self, link) -> None:
         self._queues[link] = list(range(len(self.store)))
@@ -61,25 +63,26 @@ class ParamProtocol:
 
     def on_request_read(self, param_id: str, param_index: int) -> list[tuple[str, dict]]:
         if param_index == -1 or param_index >= 65535 or param_index < 0:
-            if param_id == HASH_PARAM:
+            if param_id == HASH_CHECK_PARAM:
                 return [("param_value", self.hash_fields())]
             if param_id in self.store:
                 return [("param_value", self.value_fields(param_id))]
-            return [("statustext", {"severity": SEV_WARNING, "text": f"unknown parameter {param_id}"[:50].encode()})]
+            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING, "text": f"unknown parameter {param_id}"[:50].encode()})]
         name = self.store.name_at(param_index)
         if name is None:
-            return [("statustext", {"severity": SEV_WARNING, "text": f"no parameter index {param_index}".encode()})]
+            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING, "text": f"no parameter index {param_index}".encode()})]
         return [("param_value", self.value_fields(name))]
 
     def on_set_request(self, param_id: str, value: float, wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
         """Apply a PARAM_SET; returns the messages to send (always the current value) and a warning."""
         if param_id not in self.store:
-            return [], StatusText(SEV_WARNING, f"Param set: unknown parameter {param_id}")
+            return [], StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param set: unknown parameter {param_id}")
         d = self.store.definition(param_id)
         try:
-            v = decode_wire(value, wire_type) if d.type == "INT32" else float(value)
-            if d.type == "INT32" and wire_type not in (1, 2, 3, 4, 5, 6):
-                # a client that sends an integer parameter as a plain float (REAL32)
+            if d.type == INT32 and is_int_type(wire_type):
+                v = float(decode_param_value(value, wire_type))
+            else:
+                # a REAL32 parameter, or a client that sends an integer parameter as a plain float
                 v = float(value)
             if not math.isfinite(v):
                 raise ParamError(f"{param_id}: value is not finite")
@@ -90,4 +93,4 @@ class ParamProtocol:
             self.store.set(param_id, v)
             return [("param_value", self.value_fields(param_id))], None
         except ParamError as exc:
-            return [("param_value", self.value_fields(param_id))], StatusText(SEV_WARNING, f"Param rejected: {exc}")
+            return [("param_value", self.value_fields(param_id))], StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param rejected: {exc}")

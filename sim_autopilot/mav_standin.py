@@ -13,9 +13,10 @@ import math
 
 import numpy as np
 
-from mapper.frames import euler_to_quat
-from mapper.world import World
-from sim_autopilot.types import CommandKind, ControllerProfile, FlightCommand, VehicleState
+from asv_common.mathx import quat_from_euler, wrap_pi
+from asv_common.world import World
+from asv_common.profiles import ControllerProfile
+from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 
 RADIUS_M = 0.25
 
@@ -71,7 +72,7 @@ class KinematicVehicle:
             v_des = np.clip(v_des, -vmax, vmax)
             self._thrust = 0.5
             if cmd.yaw_rad is not None:
-                err = (cmd.yaw_rad - self._yaw + math.pi) % (2 * math.pi) - math.pi
+                err = wrap_pi(cmd.yaw_rad - self._yaw)
                 self._yaw_rate = max(-pr.yaw_max_rate_rad_s, min(pr.yaw_max_rate_rad_s, 2.0 * err))
             elif cmd.yaw_rate_rad_s is not None:
                 self._yaw_rate = max(-pr.yaw_max_rate_rad_s, min(pr.yaw_max_rate_rad_s, cmd.yaw_rate_rad_s))
@@ -98,7 +99,7 @@ class KinematicVehicle:
         if self._p[2] > 0.0:
             self._p[2] = 0.0
             self._v[2] = min(self._v[2], 0.0)
-        self._yaw = (self._yaw + self._yaw_rate * dt_s + math.pi) % (2 * math.pi) - math.pi
+        self._yaw = wrap_pi(self._yaw + self._yaw_rate * dt_s)
         d = float(self.world.signed_distance_m(self._p.reshape(1, 3), include_ground=False)[0])
         contact = d < RADIUS_M
         if contact and not self._in_contact:
@@ -116,7 +117,7 @@ class KinematicVehicle:
         return self._state
 
     def _make_state(self) -> VehicleState:
-        q = euler_to_quat(0.0, 0.0, self._yaw)
+        q = quat_from_euler(0.0, 0.0, self._yaw)
         return VehicleState(
             time_s=self._t, pos_ned_m=tuple(float(c) for c in self._p), vel_ned_m_s=tuple(float(c) for c in self._v),
             acc_ned_m_s2=tuple(float(c) for c in self._a), q_wxyz=q, rates_frd_rad_s=(0.0, 0.0, self._yaw_rate),

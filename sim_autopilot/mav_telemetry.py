@@ -20,18 +20,18 @@ import math
 import time
 from dataclasses import dataclass
 
-from mapper.world import World, ned_to_geodetic
-from sim_autopilot.mav_modes import base_mode, custom_mode
+from asv_common.mavlink import mavlink
+from asv_common.px4 import base_mode, custom_mode
+from asv_common.setpoint import type_mask_of
+from asv_common.world import World, ned_to_geodetic
 from sim_autopilot.params import ParamStore
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 
-# name -> message id
-MESSAGE_IDS = {
-    "HEARTBEAT": 0, "SYS_STATUS": 1, "SYSTEM_TIME": 2, "GPS_RAW_INT": 24, "ATTITUDE": 30,
-    "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42,
-    "POSITION_TARGET_LOCAL_NED": 85, "VFR_HUD": 74, "ALTITUDE": 141, "AUTOPILOT_VERSION": 148,
-    "BATTERY_STATUS": 147, "DISTANCE_SENSOR": 132, "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245,
-}
+# name -> message id, for the messages this vehicle sends
+MESSAGE_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
+    "HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT", "ATTITUDE", "ATTITUDE_QUATERNION",
+    "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "POSITION_TARGET_LOCAL_NED", "VFR_HUD",
+    "ALTITUDE", "AUTOPILOT_VERSION", "BATTERY_STATUS", "DISTANCE_SENSOR", "HOME_POSITION", "EXTENDED_SYS_STATE")}
 NAMES_BY_ID = {v: k for k, v in MESSAGE_IDS.items()}
 
 ONBOARD_RATES_HZ = {
@@ -49,19 +49,17 @@ NORMAL_RATES_HZ = {
 # messages that can be requested once (REQUEST_MESSAGE) but are not streams
 ON_REQUEST = ("AUTOPILOT_VERSION", "HEARTBEAT")
 
-SENSORS = (1 | 2 | 4 | 8 | 32)          # 3D gyro, 3D accel, 3D mag, absolute pressure, GPS
-SENSOR_PREARM = 0x10000000
-SENSOR_BATTERY = 0x2000000
+# SYS_STATUS sensors present, enabled and healthy (what MAVSDK's health_all_ok reads), and the pre-arm bit
+SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+           | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 
-CAP_MISSION_FLOAT = 1
-CAP_MISSION_INT = 4
-CAP_COMMAND_INT = 8
-CAP_PARAM_ENCODE_BYTEWISE = 16
-CAP_SET_ATTITUDE_TARGET = 128
-CAP_SET_POSITION_TARGET_LOCAL_NED = 256
-CAP_MAVLINK2 = 8192
-CAPABILITIES = (CAP_MISSION_FLOAT | CAP_MISSION_INT | CAP_COMMAND_INT | CAP_PARAM_ENCODE_BYTEWISE
-                | CAP_SET_ATTITUDE_TARGET | CAP_SET_POSITION_TARGET_LOCAL_NED | CAP_MAVLINK2)
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 # PX4 v1.14.0 release: major.minor.patch.type (0xFF = official release)
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF
 
@@ -166,15 +164,14 @@ def build(name: str, s: Snapshot, mav):
     n, e, d = st.pos_ned_m
     vn, ve, vd = st.vel_ned_m_s
     if name == "HEARTBEAT":
-        return mav.heartbeat_encode(2, 12, base_mode(s.mode, s.armed), custom_mode(s.mode), s.system_status, 3)
+        return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed),
+                                    custom_mode(s.mode), s.system_status, 3)
     if name == "SYS_STATUS":
-        health = SENSORS | SENSOR_BATTERY | SENSOR_PREARM
-        return mav.sys_status_encode(SENSORS | SENSOR_BATTERY | SENSOR_PREARM, SENSORS | SENSOR_BATTERY | SENSOR_PREARM,
-                                     health, 250, int(st.battery_voltage_v * 1000) & 0xFFFF,
+        return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 250, int(st.battery_voltage_v * 1000) & 0xFFFF,
                                      max(-1, min(32767, int(st.battery_current_a * 100))),
                                      max(-1, min(100, int(round(st.battery_remaining * 100)))), 0, 0, 0, 0, 0, 0)
     if name == "EXTENDED_SYS_STATE":
-        return mav.extended_sys_state_encode(0, s.landed_state)
+        return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     if name == "ATTITUDE":
         p, q, r = st.rates_frd_rad_s
         return mav.attitude_encode(s.time_boot_ms, st.roll_rad, st.pitch_rad, st.yaw_rad, p, q, r)
@@ -194,7 +191,7 @@ def build(name: str, s: Snapshot, mav):
                                                   _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg)
         gs = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.2 else 65535
-        return mav.gps_raw_int_encode(s.time_usec, 3, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
                                       int(round(alt * 1000)), 50, 80, int(round(gs * 100)), cog, 16,
                                       int(round(alt * 1000)), 300, 400, 200, 5000, 0)
     if name == "HOME_POSITION":
@@ -210,36 +207,25 @@ def build(name: str, s: Snapshot, mav):
     if name == "BATTERY_STATUS":
         cell = st.battery_voltage_v / 4.0
         volts = [int(cell * 1000)] * 4 + [65535] * 6
-        return mav.battery_status_encode(0, 1, 1, 32767, volts, max(-1, min(32767, int(st.battery_current_a * 100))),
+        return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, volts, max(-1, min(32767, int(st.battery_current_a * 100))),
                                          -1, -1, max(-1, min(100, int(round(st.battery_remaining * 100)))))
     if name == "POSITION_TARGET_LOCAL_NED":
         c = s.command
         nan = float("nan")
-        mask = 0
         pos = c.pos_ned_m if c.kind == CommandKind.TRAJECTORY and c.pos_ned_m is not None else (nan, nan, nan)
         vel = c.vel_ned_m_s if c.kind == CommandKind.TRAJECTORY and c.vel_ned_m_s is not None else (nan, nan, nan)
         acc = c.acc_ned_m_s2 if c.kind == CommandKind.TRAJECTORY and c.acc_ned_m_s2 is not None else (nan, nan, nan)
-        for i, bit in enumerate((1, 2, 4)):
-            if math.isnan(pos[i]):
-                mask |= bit
-        for i, bit in enumerate((8, 16, 32)):
-            if math.isnan(vel[i]):
-                mask |= bit
-        for i, bit in enumerate((64, 128, 256)):
-            if math.isnan(acc[i]):
-                mask |= bit
         yaw = c.yaw_rad if c.yaw_rad is not None else nan
         yr = c.yaw_rate_rad_s if c.yaw_rate_rad_s is not None else nan
-        if math.isnan(yaw):
-            mask |= 1024
-        if math.isnan(yr):
-            mask |= 2048
-        return mav.position_target_local_ned_encode(s.time_boot_ms, 1, mask, pos[0], pos[1], pos[2], vel[0],
+        mask = type_mask_of(pos, vel, acc, yaw, yr)
+        return mav.position_target_local_ned_encode(s.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, mask,
+                                                    pos[0], pos[1], pos[2], vel[0],
                                                     vel[1], vel[2], acc[0], acc[1], acc[2], yaw, yr)
     if name == "DISTANCE_SENSOR":
         max_cm = int(RANGE_MAX_M * 100)
         cur = max_cm + 1 if s.range_m is None else int(round(max(RANGE_MIN_M, s.range_m) * 100))
-        return mav.distance_sensor_encode(s.time_boot_ms, int(RANGE_MIN_M * 100), max_cm, min(cur, 65535), 0, 0, 0,
+        return mav.distance_sensor_encode(s.time_boot_ms, int(RANGE_MIN_M * 100), max_cm, min(cur, 65535),
+                                          mavlink.MAV_DISTANCE_SENSOR_LASER, 0, mavlink.MAV_SENSOR_ROTATION_NONE,
                                           255, math.radians(3.0), math.radians(3.0), [1.0, 0.0, 0.0, 0.0],
                                           100 if s.range_m is not None else 0)
     if name == "VFR_HUD":

@@ -1,39 +1,17 @@
 """Messages between the MAVLink server modules of ``asv sim`` (commander, commands, offboard, missions).
 
-Frozen, slotted; local NED metres, radians, seconds of simulation time.  MAVLink enum values are kept
-as the ints of the common dialect (MAV_RESULT, MAV_MISSION_RESULT, MAV_SEVERITY, MAV_FRAME).
+Frozen, slotted; local NED metres, radians, seconds of simulation time.  MAVLink enum values are the
+ints of the common dialect, named through ``asv_common.mavlink`` (``mavlink.MAV_RESULT_DENIED``,
+``mavlink.MAV_SEVERITY_WARNING``, ``mavlink.MAV_LANDED_STATE_IN_AIR`` ...).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from asv_common.mavlink import mavlink
+
 Vec3 = tuple[float, float, float]
-
-# MAV_RESULT
-RESULT_ACCEPTED = 0
-RESULT_TEMPORARILY_REJECTED = 1
-RESULT_DENIED = 2
-RESULT_UNSUPPORTED = 3
-RESULT_FAILED = 4
-RESULT_IN_PROGRESS = 5
-
-# MAV_SEVERITY
-SEV_EMERGENCY = 0
-SEV_ALERT = 1
-SEV_CRITICAL = 2
-SEV_ERROR = 3
-SEV_WARNING = 4
-SEV_NOTICE = 5
-SEV_INFO = 6
-
-# MAV_LANDED_STATE
-LANDED_UNDEFINED = 0
-LANDED_ON_GROUND = 1
-LANDED_IN_AIR = 2
-LANDED_TAKEOFF = 3
-LANDED_LANDING = 4
-
 
 @dataclass(frozen=True, slots=True)
 class Reply:
@@ -44,10 +22,10 @@ class Reply:
 
     @property
     def ok(self) -> bool:
-        return self.result == RESULT_ACCEPTED
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
 
 
-ACCEPTED = Reply(RESULT_ACCEPTED)
+ACCEPTED = Reply(mavlink.MAV_RESULT_ACCEPTED)
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,7 +9,7 @@ STATUSTEXT, and the flight commands.
 Links as PX4 SITL (../shared/FACTS.md, ../shared/DESIGN.md): MAVLink 2, sysid 1 compid 1; the API link
 ("onboard" rates) sends to 127.0.0.1:api_port and the GCS link ("normal" rates) to 127.0.0.1:gcs_port,
 each from its own bound socket, and each answers whichever address last sent it a packet.  One
-concern per module: modes (mav_modes), commander/navigator (mav_commander), commands (mav_commands),
+concern per module: PX4 modes (asv_common.px4), commander/navigator (mav_commander), commands (mav_commands),
 offboard decoding (mav_offboard), missions (mav_mission), parameters (mav_params), telemetry streams
 (mav_telemetry).  Everything that arrives is untrusted: packets that do not parse are counted and
 dropped, unknown messages ignored, messages for another system ignored, handler errors logged (once
@@ -25,41 +25,30 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import socket
 import struct
 import time
 from dataclasses import dataclass
 from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
-from mapper.world import World  # noqa: E402
-from sim_autopilot.mav_commander import (CMD_NAV_DELAY, CMD_NAV_LAND, CMD_NAV_LOITER_TIME,  # noqa: E402
-                                         CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT,
-                                         FRAME_LOCAL_NED, GLOBAL_FRAMES, NAV_ITEMS,
-                                         SKIPPED_DO_ITEMS, Commander)
-from sim_autopilot.mav_commands import CommandHandler, CommandRequest  # noqa: E402
-from sim_autopilot.mav_mission import (MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_INVALID_PARAM1,  # noqa: E402
-                                       MAV_MISSION_UNSUPPORTED, MAV_MISSION_UNSUPPORTED_FRAME, MissionProtocol)
-from sim_autopilot.mav_modes import mode_from_custom  # noqa: E402
-from sim_autopilot.mav_offboard import (SetpointRejected, decode_attitude_target,  # noqa: E402
-                                        decode_position_target, setpoint_fence_check)
-from sim_autopilot.mav_params import ParamProtocol  # noqa: E402
-from sim_autopilot.mav_telemetry import (MESSAGE_IDS, NAMES_BY_ID, NORMAL_RATES_HZ, ON_REQUEST,  # noqa: E402
-                                         ONBOARD_RATES_HZ, Snapshot, StreamSchedule, build)
-from sim_autopilot.mav_types import (ACCEPTED, RESULT_UNSUPPORTED, SEV_CRITICAL, SEV_WARNING,  # noqa: E402
-                                     MissionItem, Reply, StatusText)
-from sim_autopilot.params import ParamStore  # noqa: E402
-from sim_autopilot.types import FlightCommand, VehicleState  # noqa: E402
+from asv_common.mavlink import mavlink
+from asv_common.px4 import mode_from_custom
+from asv_common.world import World
+from sim_autopilot.mav_commander import GLOBAL_FRAMES, NAV_ITEMS, SKIPPED_DO_ITEMS, Commander
+from sim_autopilot.mav_commands import CommandHandler, CommandRequest
+from sim_autopilot.mav_mission import MissionProtocol
+from sim_autopilot.mav_offboard import (SetpointRejected, decode_attitude_target, decode_position_target,
+                                        setpoint_fence_check)
+from sim_autopilot.mav_params import ParamProtocol
+from sim_autopilot.mav_telemetry import (MESSAGE_IDS, NAMES_BY_ID, NORMAL_RATES_HZ, ON_REQUEST, ONBOARD_RATES_HZ,
+                                         Snapshot, StreamSchedule, build)
+from sim_autopilot.mav_types import ACCEPTED, MissionItem, Reply, StatusText
+from sim_autopilot.params import ParamStore
+from sim_autopilot.types import FlightCommand, VehicleState
 
 SYSID = 1
 COMPID = 1
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-UNSIGNED_OK = frozenset({109})   # RADIO_STATUS: radios cannot sign
+UNSIGNED_OK = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})   # radios cannot sign
 RANGE_PERIOD_S = 0.05      # forward range finder sample period (sim seconds), 20 Hz
 
 
@@ -87,7 +76,7 @@ class Link:
         self.sock.bind((bind_host, bind_port))
         self.sock.setblocking(False)
         self.remote = (remote_host, int(remote_port))
-        self.mav = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
+        self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.mav.robust_parsing = True
         if signing_key is not None:
             if len(signing_key) != 32:
@@ -114,14 +103,14 @@ class Link:
             self.mav.seq = (self.mav.seq + 1) % 256
             self.sock.sendto(buf, self.remote)
             self.stats.tx_messages += 1
-        except (OSError, ValueError, TypeError, OverflowError, mavlink2.MAVError, struct.error):
+        except (OSError, ValueError, TypeError, OverflowError, mavlink.MAVError, struct.error):
             self.stats.tx_errors += 1
 
     def reset_parser(self) -> None:
         m = self.mav
         m.buf = bytearray()
         m.buf_index = 0
-        m.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        m.expected_length = mavlink.HEADER_LEN_V1 + 2
         m.have_prefix_error = False
 
     def send_text(self, severity: int, text: str) -> None:
@@ -169,7 +158,7 @@ class MavlinkServer:
         self.params_proto = ParamProtocol(params, on_set=self.hooks.on_param_set)
         self.mission = MissionProtocol(validate=self._validate_item, commit=commander.set_mission,
                                        items=lambda: commander.mission,
-                                       say=lambda t: commander.texts.append(StatusText(SEV_WARNING, t)))
+                                       say=lambda t: commander.texts.append(StatusText(mavlink.MAV_SEVERITY_WARNING, t)))
         self._current_link: Link | None = None
         self._after_ack: list = []
         self.rx_counts: dict[str, int] = {}
@@ -299,8 +288,8 @@ class MavlinkServer:
             if m.target_system not in (0, SYSID):
                 return
             name = mode_from_custom(m.custom_mode)
-            reply = self.commander.request_mode(name) if name else Reply(RESULT_UNSUPPORTED)
-            lk.send(lk.mav.command_ack_encode(176, reply.result, 0, 0, peer[0], peer[1]))   # as PX4: DO_SET_MODE
+            reply = self.commander.request_mode(name) if name else Reply(mavlink.MAV_RESULT_UNSUPPORTED)
+            lk.send(lk.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, reply.result, 0, 0, peer[0], peer[1]))   # as PX4: DO_SET_MODE
             return
         if t == "MANUAL_CONTROL":
             if m.target in (0, SYSID) and self.params.get_int("COM_RC_IN_MODE") != 4:
@@ -366,13 +355,13 @@ class MavlinkServer:
             outs = self.mission.on_clear_all((lk, peer), mt)
         elif t == "MISSION_SET_CURRENT":
             if not self.commander.set_mission_current(int(m.seq)):
-                lk.send_text(SEV_WARNING, f"No mission item {int(m.seq)}")
+                lk.send_text(mavlink.MAV_SEVERITY_WARNING, f"No mission item {int(m.seq)}")
             self._send_mission_current(lk)
             return
         elif t == "MISSION_ACK":
             return
         elif t in ("MISSION_WRITE_PARTIAL_LIST", "MISSION_REQUEST_PARTIAL_LIST"):
-            lk.send(lk.mav.mission_ack_encode(peer[0], peer[1], MAV_MISSION_UNSUPPORTED, mt))
+            lk.send(lk.mav.mission_ack_encode(peer[0], peer[1], mavlink.MAV_MISSION_UNSUPPORTED, mt))
             return
         else:               # MISSION_CURRENT, MISSION_ITEM_REACHED … from a peer: not requests
             return
@@ -391,7 +380,7 @@ class MavlinkServer:
         if now_wall_s - last.get(key, -10.0) >= 1.0:
             last[key] = now_wall_s
             self.log.info("%s link: %s", lk.name, text)
-            lk.send_text(SEV_WARNING, text)
+            lk.send_text(mavlink.MAV_SEVERITY_WARNING, text)
 
     # ---- command hooks (per link) ----------------------------------------------------------------------------
     def _request_message(self, msg_id: int, req: CommandRequest) -> Reply:
@@ -399,10 +388,10 @@ class MavlinkServer:
         name = NAMES_BY_ID.get(msg_id)
         snap = self.snapshot()
         if name is None or lk is None or snap is None:
-            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
         msg = build(name, snap, lk.mav)
         if msg is None:
-            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
         self._after_ack.append(msg)
         return ACCEPTED
 
@@ -410,7 +399,7 @@ class MavlinkServer:
         lk = self._current_link
         name = NAMES_BY_ID.get(msg_id)
         if name is None or name in ON_REQUEST or lk is None:
-            return Reply(RESULT_UNSUPPORTED, f"message {msg_id} is not a stream here")
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"message {msg_id} is not a stream here")
         if interval_us > 0 and interval_us < 1000:
             return Reply(2, "interval below 1 ms")
         lk.streams.set_interval(name, interval_us, self._now_wall_s)
@@ -419,7 +408,7 @@ class MavlinkServer:
     def _get_message_interval(self, msg_id: int, req: CommandRequest) -> Reply:
         lk = self._current_link
         if lk is None:
-            return Reply(RESULT_UNSUPPORTED)
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED)
         name = NAMES_BY_ID.get(msg_id)
         iv = lk.streams.interval_us(name) if name else 0
         self._after_ack.append(lk.mav.message_interval_encode(msg_id, iv if name else 0))
@@ -428,46 +417,46 @@ class MavlinkServer:
     # ---- mission item validation -----------------------------------------------------------------------------
     def _validate_item(self, it: MissionItem) -> tuple[int, str]:
         if it.command in NAV_ITEMS:
-            if it.command != CMD_NAV_RETURN_TO_LAUNCH and it.frame not in GLOBAL_FRAMES + (FRAME_LOCAL_NED,):
-                return MAV_MISSION_UNSUPPORTED_FRAME, f"frame {it.frame} unsupported"
+            if it.command != mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH and it.frame not in GLOBAL_FRAMES + (mavlink.MAV_FRAME_LOCAL_NED,):
+                return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {it.frame} unsupported"
             for i, v in enumerate((it.param1, it.param2, it.param3)):
                 if math.isinf(v):
-                    return MAV_MISSION_INVALID_PARAM1 + i, f"param{i + 1} is not finite"
-            if it.command in (CMD_NAV_WAYPOINT, CMD_NAV_LOITER_TIME) and (math.isnan(it.param1) or it.param1 < 0):
-                if it.command == CMD_NAV_LOITER_TIME or not math.isnan(it.param1):
-                    return MAV_MISSION_INVALID_PARAM1, "hold time must be >= 0"
+                    return mavlink.MAV_MISSION_INVALID_PARAM1 + i, f"param{i + 1} is not finite"
+            if it.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME) and (math.isnan(it.param1) or it.param1 < 0):
+                if it.command == mavlink.MAV_CMD_NAV_LOITER_TIME or not math.isnan(it.param1):
+                    return mavlink.MAV_MISSION_INVALID_PARAM1, "hold time must be >= 0"
             if math.isinf(it.param4):
-                return MAV_MISSION_INVALID_PARAM1 + 3, "param4 (yaw) is not finite"
-            if it.command == CMD_NAV_RETURN_TO_LAUNCH:
-                return MAV_MISSION_ACCEPTED, ""
+                return mavlink.MAV_MISSION_INVALID_PARAM1 + 3, "param4 (yaw) is not finite"
+            if it.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                return mavlink.MAV_MISSION_ACCEPTED, ""
             if it.frame in GLOBAL_FRAMES:
                 if abs(it.x) > 900000000:
-                    return MAV_MISSION_INVALID_PARAM1 + 4, "latitude out of range"
+                    return mavlink.MAV_MISSION_INVALID_PARAM1 + 4, "latitude out of range"
                 if abs(it.y) > 1800000000:
-                    return MAV_MISSION_INVALID_PARAM1 + 5, "longitude out of range"
+                    return mavlink.MAV_MISSION_INVALID_PARAM1 + 5, "longitude out of range"
             if not math.isfinite(it.z):
-                return MAV_MISSION_INVALID_PARAM1 + 6, "altitude is not finite"
+                return mavlink.MAV_MISSION_INVALID_PARAM1 + 6, "altitude is not finite"
             target = self.commander._item_target(it)
             check = target
-            if it.command in (CMD_NAV_LAND,):
+            if it.command in (mavlink.MAV_CMD_NAV_LAND,):
                 check = (target[0], target[1], float("nan"))
-            if it.command == CMD_NAV_TAKEOFF:
+            if it.command == mavlink.MAV_CMD_NAV_TAKEOFF:
                 check = (float("nan"), float("nan"), target[2])
                 if target[2] >= self.commander.home_ned_m[2] - 0.3:
-                    return MAV_MISSION_INVALID_PARAM1 + 6, "takeoff altitude must be above home"
+                    return mavlink.MAV_MISSION_INVALID_PARAM1 + 6, "takeoff altitude must be above home"
             why = self.commander.fence_violation(check)
             if why:
-                return MAV_MISSION_DENIED, f"outside geofence: {why}"
-            return MAV_MISSION_ACCEPTED, ""
-        if it.command == CMD_NAV_DELAY:
+                return mavlink.MAV_MISSION_DENIED, f"outside geofence: {why}"
+            return mavlink.MAV_MISSION_ACCEPTED, ""
+        if it.command == mavlink.MAV_CMD_NAV_DELAY:
             if not math.isfinite(it.param1) or it.param1 < 0:
-                return MAV_MISSION_INVALID_PARAM1, "delay must be a time in seconds (>= 0)"
-            return MAV_MISSION_ACCEPTED, ""
+                return mavlink.MAV_MISSION_INVALID_PARAM1, "delay must be a time in seconds (>= 0)"
+            return mavlink.MAV_MISSION_ACCEPTED, ""
         if it.command in SKIPPED_DO_ITEMS:
             if it.command == 178 and not (math.isfinite(it.param2)):
-                return MAV_MISSION_INVALID_PARAM1 + 1, "speed is not finite"
-            return MAV_MISSION_ACCEPTED, ""
-        return MAV_MISSION_UNSUPPORTED, f"command {it.command} unsupported"
+                return mavlink.MAV_MISSION_INVALID_PARAM1 + 1, "speed is not finite"
+            return mavlink.MAV_MISSION_ACCEPTED, ""
+        return mavlink.MAV_MISSION_UNSUPPORTED, f"command {it.command} unsupported"
 
     # ---- control tick ---------------------------------------------------------------------------------------
     def control(self, t_s: float, state: VehicleState) -> FlightCommand:
@@ -478,7 +467,7 @@ class MavlinkServer:
             self.params.set_internal("ASV_COLLISIONS", state.collisions)
             obj, dist = self.world.nearest_object(state.pos_ned_m)
             what = obj.name if obj is not None else "ground"
-            self.commander.texts.append(StatusText(SEV_CRITICAL, f"Collision with {what}"))
+            self.commander.texts.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL, f"Collision with {what}"))
             self.log.warning("collision #%d with %s at %s", state.collisions, what,
                              tuple(round(c, 2) for c in state.pos_ned_m))
         return self.commander.update(t_s, state)
@@ -494,8 +483,8 @@ class MavlinkServer:
         STANDBY (disarmed) / ACTIVE (armed)."""
         c = self.commander
         if c.armed and c.failsafe_active:
-            return MAV_STATE_CRITICAL
-        return MAV_STATE_ACTIVE if c.armed else MAV_STATE_STANDBY
+            return mavlink.MAV_STATE_CRITICAL
+        return mavlink.MAV_STATE_ACTIVE if c.armed else mavlink.MAV_STATE_STANDBY
 
     def snapshot(self) -> Snapshot | None:
         st = self.state

@@ -4,8 +4,8 @@ For: ``asv sim``'s parameter protocol (``sim_autopilot.mav_params``) and the com
 values from here.  Consumes: the table below, the controller profile table (``configs/profiles.yaml``,
 whose limits become the ``MPC_*`` parameters), and a JSON params file (``--params-file`` or
 ``<state dir>/params.json``) holding the values set over MAVLink, so they survive restarts like PX4's
-parameter storage.  Produces: typed values and PX4's wire encoding (INT32 values are carried
-bytewise in PARAM_VALUE's float, as PX4 does; see ../shared/FACTS.md).
+parameter storage.  Produces: typed values (the wire encoding, PX4's bytewise INT32, is
+``asv_common.px4``'s codec, applied by ``sim_autopilot.mav_params``).
 
 PX4 reference: the parameter reference of PX4 v1.14 (names, units and meanings kept; defaults chosen
 for a small inspection vehicle in the plant world).  ``ASV_*`` parameters are this project's own:
@@ -22,21 +22,16 @@ import struct
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Iterable, Mapping
+
+from asv_common.mavlink import mavlink
+from asv_common.profiles import px4_params
+
+if TYPE_CHECKING:
+    from asv_common.profiles import ControllerProfile
 
 INT32 = "INT32"
 REAL32 = "REAL32"
-
-# MAVLink MAV_PARAM_TYPE values
-MAV_PARAM_TYPE_UINT8 = 1
-MAV_PARAM_TYPE_INT8 = 2
-MAV_PARAM_TYPE_UINT16 = 3
-MAV_PARAM_TYPE_INT16 = 4
-MAV_PARAM_TYPE_UINT32 = 5
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
-INT_WIRE_TYPES = (MAV_PARAM_TYPE_UINT8, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_UINT16, MAV_PARAM_TYPE_INT16,
-                  MAV_PARAM_TYPE_UINT32, MAV_PARAM_TYPE_INT32)
 
 
 class ParamError(ValueError):
@@ -56,7 +51,7 @@ class ParamDef:
 
     @property
     def wire_type(self) -> int:
-        return MAV_PARAM_TYPE_INT32 if self.type == INT32 else MAV_PARAM_TYPE_REAL32
+        return mavlink.MAV_PARAM_TYPE_INT32 if self.type == INT32 else mavlink.MAV_PARAM_TYPE_REAL32
 
 
 def _p(name, typ, default, lo, hi, unit="", desc="", readonly=False) -> ParamDef:
@@ -108,32 +103,14 @@ BASE_PARAMS: tuple[ParamDef, ...] = (
        readonly=True),
 )
 
-PROFILE_PARAM_NAMES = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR",
-                       "MPC_ACC_HOR_MAX", "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX", "MPC_JERK_MAX",
-                       "MPC_JERK_AUTO", "MPC_YAWRAUTO_MAX", "MPC_YAWRAUTO_ACC")
+#: The simulator's own parameter selecting the controller profile by index (a stock PX4 has none).
+PROFILE_PARAM = "ASV_CTRL_PROF"
 
 
-def encode_value(defn: ParamDef, value: float) -> float:
-    """The float that goes into PARAM_VALUE.param_value (INT32 bytewise, as PX4 does)."""
-    if defn.type == INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-    return float(value)
-
-
-def decode_wire(value: float, wire_type: int) -> float:
-    """A PARAM_SET value as the client meant it: integer types are bytewise in the float."""
-    if wire_type in INT_WIRE_TYPES:
-        raw = struct.pack("<f", value)
-        if wire_type == MAV_PARAM_TYPE_UINT32:
-            return float(struct.unpack("<I", raw)[0])
-        if wire_type == MAV_PARAM_TYPE_INT32:
-            return float(struct.unpack("<i", raw)[0])
-        if wire_type in (MAV_PARAM_TYPE_UINT16, MAV_PARAM_TYPE_INT16):
-            fmt = "<H" if wire_type == MAV_PARAM_TYPE_UINT16 else "<h"
-            return float(struct.unpack(fmt, raw[:2])[0])
-        fmt = "<B" if wire_type == MAV_PARAM_TYPE_UINT8 else "<b"
-        return float(struct.unpack(fmt, raw[:1])[0])
-    return float(value)
+def profile_params(profile: "ControllerProfile") -> dict[str, float | int]:
+    """The parameter values that express a profile on this autopilot: PX4's map
+    (``asv_common.profiles.px4_params``) plus ``ASV_CTRL_PROF``, the profile's index."""
+    return {**px4_params(profile), PROFILE_PARAM: int(profile.index)}
 
 
 class ParamStore:

@@ -43,23 +43,6 @@ class FlightCommand:
 
 
 @dataclass(frozen=True, slots=True)
-class ControllerProfile:
-    """One row of the seed's Control Manager table (configs/profiles.yaml)."""
-
-    name: str
-    index: int
-    e_max_m: float
-    max_vel_m_s: Vec3
-    max_acc_m_s2: Vec3
-    max_jerk_m_s3: Vec3
-    yaw_max_rate_rad_s: float
-    yaw_max_acc_rad_s2: float
-    yaw_max_jerk_rad_s3: float
-    yaw_max_step_rad: float
-    description: str = ""
-
-
-@dataclass(frozen=True, slots=True)
 class VehicleState:
     """Ground truth of the simulated vehicle after a step."""
 

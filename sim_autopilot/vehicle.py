@@ -37,14 +37,14 @@ from typing import Mapping
 
 import numpy as np
 
-from mapper.yamlio import Fields, load_yaml
+from asv_common.profiles import ControllerProfile, params_to_profile
+from asv_common.yamlio import Fields, load_yaml
 from sim_autopilot.battery import Battery, BatteryConfig
 from sim_autopilot.contact import ContactConfig, ContactModel
 from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
                                    RateControl, Reference, SetpointShaper)
 from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
-from sim_autopilot.profiles import params_to_limits
-from sim_autopilot.types import CommandKind, ControllerProfile, FlightCommand, VehicleState
+from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 from sim_autopilot.wind import Wind, WindConfig
 
 MAX_EXTRAPOLATION_S = 0.5     # how far a held moving set-point is carried on (see _control)
@@ -217,7 +217,7 @@ class SimVehicle:
         if isinstance(limits, ControllerProfile):
             prof = limits
         else:
-            prof = params_to_limits(dict(limits), self.profile)
+            prof = params_to_profile(dict(limits), self.profile)
         self.set_profile(prof)
 
     def reset(self, pos_ned_m=(0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> VehicleState:

@@ -271,7 +271,7 @@ class MavClient:
     # ---- modes -------------------------------------------------------------------------------------------
     @staticmethod
     def mode_of(hb) -> str | None:
-        from sim_autopilot.mav_modes import mode_from_custom
+        from asv_common.px4 import mode_from_custom
         return mode_from_custom(hb.custom_mode)
 
     def mode(self) -> str | None:
@@ -286,7 +286,7 @@ class MavClient:
         return self.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and self.mode_of(m) == name, timeout_s)
 
     def set_mode(self, name: str) -> int:
-        from sim_autopilot.mav_modes import PX4_MODES
+        from asv_common.px4 import PX4_MODES
         main, sub = PX4_MODES[name]
         return self.command(176, 1, main, sub)
 

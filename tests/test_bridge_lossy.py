@@ -11,7 +11,7 @@ import threading
 
 from mavlink_bridge import MissionItem, System
 from mavlink_bridge.responder import Responder
-from mavlink_bridge.types import mavlink
+from asv_common.mavlink import mavlink
 from tests.conftest import free_udp_port
 
 

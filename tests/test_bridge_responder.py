@@ -9,11 +9,13 @@ import math
 import pytest
 
 from mavlink_bridge import (CommandError, CommandTimeout, ConnectTimeout, LinkUrlError, MissionItem, OffboardError,
-                            ParamError, Setpoint, System)
+                            ParamError, System, TrajectorySetpoint)
 from mavlink_bridge.links import parse_link_url
 from mavlink_bridge.offboard import StreamState
 from mavlink_bridge.responder import DENY, IN_PROGRESS, SILENT, TEMP_REJECT, Responder
-from mavlink_bridge.types import EventKind, mavlink, px4_custom_mode, px4_mode_name
+from asv_common.mavlink import mavlink
+from asv_common.px4 import custom_mode, mode_name
+from mavlink_bridge.types import EventKind
 from tests.conftest import free_udp_port
 
 
@@ -39,12 +41,12 @@ def test_link_urls_parse_and_bad_ones_name_the_problem():
 
 
 def test_px4_mode_encoding_round_trips():
-    assert px4_custom_mode("OFFBOARD") == 6 << 16
-    assert px4_custom_mode("AUTO.LOITER") == (4 << 16) | (3 << 24)
+    assert custom_mode("OFFBOARD") == 6 << 16
+    assert custom_mode("AUTO.LOITER") == (4 << 16) | (3 << 24)
     for name in ("MANUAL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"):
-        assert px4_mode_name(px4_custom_mode(name)) == name
+        assert mode_name(custom_mode(name)) == name
     with pytest.raises(ValueError):
-        px4_custom_mode("FLY")
+        custom_mode("FLY")
 
 
 def test_connect_discovers_autopilot_and_reports_mode_and_arm():
@@ -62,7 +64,7 @@ def test_connect_discovers_autopilot_and_reports_mode_and_arm():
                 await sysm.wait_for(lambda s: s.armed, 3)
                 await sysm.action.set_mode("POSCTL")
                 await sysm.wait_for(lambda s: s.mode == "POSCTL", 3)
-                assert r.custom_mode == px4_custom_mode("POSCTL")
+                assert r.custom_mode == custom_mode("POSCTL")
                 # the responder sees our heartbeat as an onboard controller, compid 191
                 assert r.log.messages.get("HEARTBEAT", 0) >= 1
             finally:
@@ -215,10 +217,12 @@ def test_setpoint_type_masks_rate_and_deadman_stops_streaming(threaded):
                 with pytest.raises(OffboardError):
                     await sysm.offboard.start()          # nothing fed yet
                 with pytest.raises(ValueError):
-                    sysm.offboard.feed(Setpoint(pos_ned_m=(0, 0, math.nan)))
+                    sysm.offboard.feed((0, 0, -3))         # not a setpoint
                 with pytest.raises(ValueError):
-                    Setpoint()
-                current = [Setpoint(pos_ned_m=(1, 2, -3), yaw_rad=0.5)]
+                    TrajectorySetpoint(0.0, position_ned_m=(0, 0, math.inf))
+                with pytest.raises(ValueError):
+                    TrajectorySetpoint(0.0)                # controls nothing
+                current = [TrajectorySetpoint(0.0, position_ned_m=(1, 2, -3), yaw_rad=0.5)]
 
                 async def producer():               # feeds while start() waits for the mode change
                     while True:
@@ -230,7 +234,7 @@ def test_setpoint_type_masks_rate_and_deadman_stops_streaming(threaded):
                 await sysm.offboard.start()
                 await sysm.wait_for(lambda s: s.mode == "OFFBOARD", 3)
                 await asyncio.sleep(0.2)
-                current[0] = Setpoint(vel_ned_m_s=(0.5, 0, 0), yaw_rad=0.0)
+                current[0] = TrajectorySetpoint(0.5, velocity_ned_m_s=(0.5, 0, 0), yaw_rad=0.0)
                 await asyncio.sleep(0.3)
                 assert sysm.offboard.state == StreamState.STREAMING
                 prod.cancel()

@@ -15,7 +15,7 @@ import pytest
 from mavlink_bridge import ConnectTimeout, SigningError, System
 from mavlink_bridge.responder import Responder
 from mavlink_bridge.signing import Signing, key_from_hex, key_from_passphrase, load_key_file, signing_timestamp_now
-from mavlink_bridge.types import mavlink
+from asv_common.mavlink import mavlink
 from tests.conftest import free_udp_port
 
 KEY = key_from_passphrase("asv test key")

@@ -12,7 +12,8 @@ import threading
 import pytest
 
 from companion.clock import ScaledClock
-from mavlink_bridge import CommandError, Setpoint, System
+from asv_common.setpoint import TrajectorySetpoint
+from mavlink_bridge import CommandError, System
 from mavlink_bridge.offboard import StreamState
 from mavlink_bridge.types import EventKind, LandedState
 from tests.conftest import free_udp_port
@@ -100,11 +101,11 @@ def test_fly_takeoff_goto_deadman_failsafe_land_and_tlog(tmp_path):
                                  on_event=events.append)
         try:
             assert s.state.link_ok
-            with pytest.raises(ValueError):
-                s.offboard.feed(Setpoint(pos_ned_m=(3, float("nan"), -3)))     # NaN goto refused, nothing sent
+            with pytest.raises(ValueError):                                   # an infinite goto: nothing sent
+                s.offboard.feed(TrajectorySetpoint(0.0, position_ned_m=(3, float("inf"), -3)))
             await _hover(s)
             assert s.state.armed and s.state.in_air
-            target = Setpoint(pos_ned_m=(3.0, 1.0, -3.0), yaw_rad=0.3)
+            target = TrajectorySetpoint(clock.now_s(), position_ned_m=(3.0, 1.0, -3.0), yaw_rad=0.3)
             s.offboard.feed(target)
 
             async def producer():

@@ -122,7 +122,8 @@ def test_takeoff_after_landing_in_offboard(tmp_path):
     from companion.clock import ScaledClock
     from companion.config import load_config
     from companion.operator import Operator, VehicleVerbs
-    from mavlink_bridge import CommandError, Setpoint, System
+    from asv_common.setpoint import TrajectorySetpoint
+    from mavlink_bridge import CommandError, System
     from mavlink_bridge.types import LandedState
 
     async def main(sim):
@@ -134,7 +135,7 @@ def test_takeoff_after_landing_in_offboard(tmp_path):
             await s.wait_for(lambda st: st.health.all_ok and st.landed_state == LandedState.ON_GROUND, 30)
             assert (await op.handle("takeoff", {"alt_m": 2})).accepted
             await s.wait_for(lambda st: st.position_ned_m is not None and st.position_ned_m[2] < -1.7, 60)
-            down = Setpoint(vel_ned_m_s=(0, 0, 0.6))
+            down = TrajectorySetpoint(0.0, velocity_ned_m_s=(0, 0, 0.6))
             s.offboard.feed(down)
 
             async def producer():

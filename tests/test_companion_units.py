@@ -13,7 +13,7 @@ from companion import config as cfgmod
 from companion.app import CompanionApp
 from companion.clock import ManualClock, ScaledClock
 from companion.config import load_config, load_config_text, setting
-from mapper.yamlio import ConfigError
+from asv_common.yamlio import ConfigError
 from tests.conftest import CONFIGS, free_udp_port
 
 
@@ -167,14 +167,14 @@ def test_safe_ending_follows_the_config_when_flying(tmp_path, action, expect_cmd
     nothing, as configured; the responder (a test double) records what it was told."""
     from mavlink_bridge import System
     from mavlink_bridge.responder import Responder
-    from mavlink_bridge.types import px4_custom_mode
+    from asv_common.px4 import custom_mode
 
     port = free_udp_port()
 
     async def main():
         with Responder(port) as r:
             r.armed = True
-            r.custom_mode = px4_custom_mode("POSCTL")
+            r.custom_mode = custom_mode("POSCTL")
             system = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
             await system.wait_for(lambda s: s.armed, 5)
             cfg = load_config_text(f"shutdown:\n  action: {action}\n")
@@ -188,8 +188,8 @@ def test_safe_ending_follows_the_config_when_flying(tmp_path, action, expect_cmd
 
     cmds, mode = asyncio.run(main())
     if expect_cmd is None:
-        assert cmds == [] and mode == px4_custom_mode("POSCTL")
+        assert cmds == [] and mode == custom_mode("POSCTL")
     else:
         assert cmds[:1] == [expect_cmd]
     if action == "hold":
-        assert mode == px4_custom_mode("AUTO.LOITER")
+        assert mode == custom_mode("AUTO.LOITER")

@@ -11,11 +11,12 @@ import math
 
 import pytest
 
-from companion.control_manager import (ConfigError, ControlError, ControlManager, OperativeMode, SegmentDemand,
-                                       default_profiles_path, load_control_profiles, load_control_profiles_text)
+from asv_common.profiles import load_profiles, load_profiles_text
+from asv_common.yamlio import ConfigError
+from companion.control_manager import ControlError, ControlManager, OperativeMode, SegmentDemand
 from planner.types import SegmentConstraints
 
-TABLE = load_control_profiles(default_profiles_path())
+TABLE = load_profiles()
 
 
 def test_shipped_table_has_the_seeds_three_controllers():
@@ -82,7 +83,7 @@ def test_impossible_or_unknown_requests_are_clear_errors():
 ])
 def test_bad_profile_files_name_the_line_and_field(text, match):
     with pytest.raises(ConfigError, match=match):
-        load_control_profiles_text(text, "p.yaml")
+        load_profiles_text(text, "p.yaml")
 
 
 class RecordingParams:

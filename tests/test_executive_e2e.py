@@ -326,7 +326,7 @@ tasks:
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     track = np.loadtxt(out / "track.csv", delimiter=",", skiprows=1)
     assert track[:, 1].max() > 16.0                        # it got across
-    from mapper.world import load_world
+    from asv_common.world import load_world
     pallet = load_world(CONFIGS / "worlds" / "plant.yaml").object("pallet_stack")
     assert pallet.signed_distance_m(track[:, 1:]).min() > 0.3
     assert "collisions 0" in (out / "sim.stderr").read_text()

@@ -14,7 +14,7 @@ from companion.executive.plan_library import default_plan_library_path, load_pla
 from companion.executive.types import (
     BeliefUpdate, Cancel, Execute, IntentionBase, LoadMission, Notify, OperatorCommand, PostGoal,
     PrimitiveResult, Tick)
-from mapper.world import load_world
+from asv_common.world import load_world
 from tests.conftest import CONFIGS
 
 LIB = load_plan_library(default_plan_library_path())

@@ -16,7 +16,7 @@ from companion.executive.missions import load_mission, load_mission_text
 from companion.executive.plan_library import default_plan_library_path, load_plan_library
 from companion.executive.runtime import Outcome
 from companion.executive.types import Execute, IntentionBase, LoadMission, PrimitiveResult
-from mapper.world import load_world, load_world_text
+from asv_common.world import load_world, load_world_text
 from tests.conftest import CONFIGS
 
 LIB = load_plan_library(default_plan_library_path())

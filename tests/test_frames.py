@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from mapper.frames import FrameError, StereoCalibration, StereoFrame, camera_to_ned, euler_to_quat
+from asv_common.mathx import quat_from_euler
+from mapper.frames import FrameError, StereoCalibration, StereoFrame, camera_to_ned
 
 
 def _frame(**kw):
@@ -9,7 +10,7 @@ def _frame(**kw):
     left = rng.integers(0, 255, (48, 64), dtype=np.uint8)
     args = dict(seq=7, timestamp_us=123456, width=64, height=48, encoding="mono8",
                 calibration=StereoCalibration(fx=50.0, fy=50.0, cx=32.0, cy=24.0, baseline_m=0.12),
-                position_ned_m=(1.0, 2.0, -3.0), q_body_to_ned_wxyz=euler_to_quat(0, 0, 0.3),
+                position_ned_m=(1.0, 2.0, -3.0), q_body_to_ned_wxyz=quat_from_euler(0, 0, 0.3),
                 left=left, right=np.roll(left, 2, axis=1))
     args.update(kw)
     return StereoFrame(**args)
@@ -41,5 +42,5 @@ def test_nan_pose_and_bad_calibration_rejected():
 
 def test_camera_to_ned_forward_camera_with_yaw():
     # a point 2 m straight ahead of the camera, vehicle yawed 90 deg (facing east), camera 0.1 m forward
-    p = camera_to_ned(np.array([[0.0, 0.0, 2.0]]), (0.0, 0.0, -1.0), euler_to_quat(0, 0, np.pi / 2))
+    p = camera_to_ned(np.array([[0.0, 0.0, 2.0]]), (0.0, 0.0, -1.0), quat_from_euler(0, 0, np.pi / 2))
     assert np.allclose(p, [[0.0, 2.1, -1.0]], atol=1e-9)

@@ -12,11 +12,11 @@ import zenoh
 
 from companion.mapping import MappingComponent
 from mapper import snapshot
-from mapper.frames import euler_to_quat
+from asv_common.mathx import quat_from_euler
 from mapper.occupancy import OccupancyMap
 from mapper.stereo import StereoMatcher
 from mapper.types import CellState
-from mapper.world import load_world
+from asv_common.world import load_world
 from sim_autopilot.camera import CameraConfig, StereoCamera
 from sim_autopilot.sensor_pub import SensorPublisher
 from tests.conftest import CONFIGS, free_tcp_port
@@ -55,7 +55,7 @@ def sessions():
 
 
 def state(n, e, d, yaw=0.0):
-    return SimpleNamespace(pos_ned_m=(n, e, d), q_wxyz=euler_to_quat(0.0, 0.0, yaw))
+    return SimpleNamespace(pos_ned_m=(n, e, d), q_wxyz=quat_from_euler(0.0, 0.0, yaw))
 
 
 async def wait_for(pred, timeout_s=30.0):
@@ -227,7 +227,7 @@ objects:
 def test_asv_sim_process_frames_reveal_an_unknown_crate(tmp_path):
     """`asv sim` as a process publishes its camera over zenoh; the component maps what the prior lacks."""
     from mapper.prior import map_from_world
-    from mapper.world import load_world_text
+    from asv_common.world import load_world_text
     from tests.simproc import start_sim
 
     world_path = tmp_path / "box.yaml"
@@ -265,7 +265,7 @@ def test_asv_sim_process_frames_reveal_an_unknown_crate(tmp_path):
 def test_flying_asv_sim_past_the_plant_maps_the_wall_and_the_unknown_pallets(tmp_path):
     """Arm, take off and fly `asv sim` north over MAVLink; its camera frames, over zenoh, build the map
     (starting from nothing) of wall_a ahead and of the pallet stack that no prior knows."""
-    from mapper.world import ned_to_geodetic
+    from asv_common.world import ned_to_geodetic
     from tests.simproc import MavClient, start_sim
 
     world = load_world(CONFIGS / "worlds" / "plant.yaml")

@@ -13,7 +13,8 @@ import math
 import numpy as np
 import open3d as o3d
 
-from mapper.frames import CameraMount, camera_pose_ned, euler_to_quat
+from asv_common.mathx import quat_from_euler
+from mapper.frames import CameraMount, camera_pose_ned
 
 
 def _box_mesh(obj) -> o3d.geometry.TriangleMesh:
@@ -51,7 +52,7 @@ class WorldCaster:
                height: int = 120, hfov_rad: float = math.radians(90), max_m: float = 12.0,
                mount: CameraMount = CameraMount()):
         """(points (N, 3) NED, camera origin (3,) NED) for a pinhole camera at this pose."""
-        q = euler_to_quat(0.0, pitch_rad, yaw_rad)
+        q = quat_from_euler(0.0, pitch_rad, yaw_rad)
         origin, r_ned_cam = camera_pose_ned(position_ned_m, q, mount)
         fx = (width / 2) / math.tan(hfov_rad / 2)
         u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)

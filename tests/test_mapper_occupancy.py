@@ -8,8 +8,8 @@ import pytest
 from mapper.config import MapperConfig, load_mapper_config, parse_mapper_config
 from mapper.occupancy import OccupancyMap
 from mapper.types import CellState
-from mapper.world import load_world, load_world_text
-from mapper.yamlio import ConfigError, load_yaml_text
+from asv_common.world import load_world, load_world_text
+from asv_common.yamlio import ConfigError, load_yaml_text
 from planner.types import ClearanceMap
 from tests.conftest import CONFIGS
 from tests.test_mapper_helpers import WorldCaster

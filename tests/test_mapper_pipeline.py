@@ -9,20 +9,21 @@ import pytest
 from scipy import ndimage
 
 from mapper.config import MapperConfig
-from mapper.frames import StereoCalibration, euler_to_quat
+from asv_common.mathx import quat_from_euler
+from mapper.frames import StereoCalibration
 from mapper.occupancy import OccupancyMap
 from mapper.pipeline import MapUpdater
 from mapper.planes import planes_near
 from mapper.stereo import StereoConfig, StereoMatcher
 from mapper.types import CellState, DropReason
-from mapper.world import load_world
+from asv_common.world import load_world
 from sim_autopilot.camera import CameraConfig, StereoCamera
 from tests.conftest import CONFIGS
 from tests.test_mapper_helpers import WorldCaster
 
 
 def pose(n, e, d, yaw_rad=0.0):
-    return SimpleNamespace(pos_ned_m=(n, e, d), q_wxyz=euler_to_quat(0.0, 0.0, yaw_rad))
+    return SimpleNamespace(pos_ned_m=(n, e, d), q_wxyz=quat_from_euler(0.0, 0.0, yaw_rad))
 
 
 @pytest.fixture(scope="module")

@@ -111,13 +111,13 @@ def _good_frame():
     if "f" not in _GOOD:
         from types import SimpleNamespace
 
-        from mapper.frames import euler_to_quat
-        from mapper.world import load_world
+        from asv_common.mathx import quat_from_euler
+        from asv_common.world import load_world
         from sim_autopilot.camera import CameraConfig, StereoCamera
         from tests.conftest import CONFIGS
         w = load_world(CONFIGS / "worlds" / "plant.yaml")
         cam = StereoCamera(w, CameraConfig(width_px=160, height_px=120))
-        _GOOD["f"] = cam.render(SimpleNamespace(pos_ned_m=(15.0, 0.0, -3.0), q_wxyz=euler_to_quat(0, 0, 0)), 10)
+        _GOOD["f"] = cam.render(SimpleNamespace(pos_ned_m=(15.0, 0.0, -3.0), q_wxyz=quat_from_euler(0, 0, 0)), 10)
     return _GOOD["f"]
 
 

@@ -10,7 +10,7 @@ from mapper.config import MapperConfig
 from mapper.occupancy import OccupancyMap
 from mapper.prior import map_from_world, rasterize_prior
 from mapper.types import CellState, PriorFreeSpace
-from mapper.world import load_world, load_world_text
+from asv_common.world import load_world, load_world_text
 from tests.conftest import CONFIGS
 
 SMALL = """

@@ -8,8 +8,8 @@ import pytest
 from companion.executive.expr import ExprError, parse_expr
 from companion.executive.missions import load_mission, load_mission_text, mission_from_dict, mission_to_dict
 from companion.executive.plan_library import default_plan_library_path, load_plan_library, load_plan_library_text
-from mapper.world import load_world
-from mapper.yamlio import ConfigError
+from asv_common.world import load_world
+from asv_common.yamlio import ConfigError
 from tests.conftest import CONFIGS
 
 LIB = load_plan_library(default_plan_library_path())

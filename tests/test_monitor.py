@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from companion.monitor import MonitorAction, MonitorLimits, PathMonitor, assess
-from mapper.world import GeoOrigin, World, WorldObject
+from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import load_planner_config
 from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
 from planner.rrt import RefineRRT

@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mapper.world import WorldObject, load_world
+from asv_common.world import WorldObject, load_world
 from planner.config import load_planner_config
 from planner.macro import MacroExpander
 from planner.rrt import RefineRRT, wrap_pi

@@ -10,7 +10,7 @@ import pytest
 
 from mapper.config import MapperConfig
 from mapper.occupancy import OccupancyMap
-from mapper.world import GeoOrigin, World, WorldObject
+from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import load_planner_config
 from planner.cost import ClearanceGrid
 from planner.rrt import RefineRRT

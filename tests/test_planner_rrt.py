@@ -1,6 +1,6 @@
 """Refine_RRT (planner/rrt.py): valid paths on a dense re-check, limits, determinism, monotone cost, bad input.
 
-Worlds are real geometry (mapper.world objects) planned on through planner.worldmap.SdfMap; the
+Worlds are real geometry (asv_common.world objects) planned on through planner.worldmap.SdfMap; the
 dense re-check here is independent of the planner's own (its own densification and the world's SDF).
 """
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from asv.bench.planner import narrow_passage_world, random_world
-from mapper.world import GeoOrigin, World, WorldObject, load_world
+from asv_common.world import GeoOrigin, World, WorldObject, load_world
 from planner.config import CostWeights, PlannerConfig, PlannerConfigError, config_from_dict, load_planner_config
 from planner.rrt import RefineRRT, wrap_pi
 from planner.types import ClearanceMap, PlanStatus, Pose4D

@@ -14,8 +14,9 @@ import threading
 import numpy as np
 import pytest
 
-from mapper.frames import FrameError, StereoFrame, camera_pose_ned, euler_to_quat
-from mapper.world import load_world
+from asv_common.mathx import quat_from_euler
+from mapper.frames import FrameError, StereoFrame, camera_pose_ned
+from asv_common.world import load_world
 from sim_autopilot.camera import CameraConfig, StereoCamera, forward_range_m, ray_distances_m
 from sim_autopilot.sensor_pub import SensorPublisher, stereo_key
 from sim_autopilot.types import VehicleState
@@ -26,7 +27,7 @@ PLANT = CONFIGS / "worlds" / "plant.yaml"
 
 def vstate(pos, yaw=0.0, pitch=0.0, roll=0.0, t=0.0) -> VehicleState:
     return VehicleState(time_s=t, pos_ned_m=tuple(pos), vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0),
-                        q_wxyz=euler_to_quat(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
+                        q_wxyz=quat_from_euler(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, on_ground=False, thrust=0.5, battery_voltage_v=16.0,
                         battery_current_a=1.0, battery_remaining=1.0, collisions=0, in_contact=False,
                         contact_force_n=0.0)
@@ -137,7 +138,7 @@ def test_forward_range_agrees_with_the_world_sdf(world):
             continue
         s = vstate(pos, yaw=rng.uniform(-math.pi, math.pi), pitch=rng.uniform(-1.2, 1.2), roll=rng.uniform(-0.5, 0.5))
         r = forward_range_m(world, s, 60.0)
-        from mapper.frames import quat_to_rotmat
+        from asv_common.mathx import quat_to_rotmat
         fwd = quat_to_rotmat(s.q_wxyz)[:, 0]
         if r is None:
             # sampled along the ray, the SDF never reaches zero within range
@@ -207,7 +208,7 @@ objects:
 @pytest.mark.parametrize("pose", [((0.0, 0.0, -2.0), 0.0, 0.0, 0.0), ((2.0, 6.0, -7.0), 0.2, -0.9, 0.0),
                                   ((6.0, 7.5, -5.0), -1.5708, -0.8, 0.0), ((3.0, -6.0, -1.5), 0.9, -0.1, 0.3)])
 def test_renderers_agree_on_yawed_boxes_planes_and_cylinder_caps(pose):
-    from mapper.world import load_world_text
+    from asv_common.world import load_world_text
     odd = load_world_text(ODD_WORLD)
     pos, yaw, pitch, roll = pose
     s = vstate(pos, yaw, pitch, roll)
@@ -475,7 +476,7 @@ def test_asv_sim_process_publishes_frames_the_mapper_can_use(tmp_path, world):
 
 
 def test_empty_world_shows_ground_and_sky():
-    from mapper.world import load_world_text
+    from asv_common.world import load_world_text
     bare = load_world_text("name: bare\norigin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400.0}\n"
                            "bounds_ned_m: {min: [-10, -10, -10], max: [10, 10, 0]}\n")
     f, depth = StereoCamera(bare).render_with_depth(vstate((0.0, 0.0, -2.0), pitch=-0.3), 0)

@@ -10,12 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper.yamlio import ConfigError
-from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, SetpointShaper,
-                                   attitude_from_body_z, quat_from_euler, quat_rotate, quat_to_euler)
+from asv_common.yamlio import ConfigError
+from asv_common.mathx import quat_from_euler, quat_rotate, quat_to_euler
+from sim_autopilot.control import AttitudeControl, ControlLimits, Mixer, SetpointShaper, attitude_from_body_z
 from sim_autopilot.dynamics import F450_AIRFRAME
-from sim_autopilot.profiles import (PROFILE_PARAMS, load_profiles, load_profiles_text, params_to_limits,
-                                    profile_to_params)
+from asv_common.profiles import (PX4_PROFILE_PARAMS, UnknownProfileError, load_profiles, load_profiles_text,
+                                 params_to_profile)
+from sim_autopilot.params import PROFILE_PARAM, profile_params
 
 from .conftest import CONFIGS
 
@@ -26,7 +27,7 @@ G = 9.80665
 
 def test_default_profiles_hold_the_seed_table_and_transit():
     t = load_profiles(CONFIGS / "profiles.yaml")
-    assert t.names() == ["transit", "cont1", "cont2", "cont3"]
+    assert t.names == ("transit", "cont1", "cont2", "cont3")
     c1, c2, c3 = t.by_name("cont1"), t.by_name("cont2"), t.by_name("cont3")
     assert (c1.e_max_m, c2.e_max_m, c3.e_max_m) == (0.25, 0.15, 0.1)
     assert c1.max_acc_m_s2[0] == pytest.approx(0.2 * G)
@@ -36,7 +37,7 @@ def test_default_profiles_hold_the_seed_table_and_transit():
     tr = t.by_index(0)
     assert tr.name == "transit" and tr.max_vel_m_s[0] == 2.0
     assert t.default.name == "cont1"
-    with pytest.raises(KeyError, match="no controller profile named 'cont9'"):
+    with pytest.raises(UnknownProfileError, match="unknown controller profile 'cont9'"):
         t.by_name("cont9")
 
 
@@ -66,20 +67,20 @@ def test_bad_profile_file_names_file_line_and_field():
 def test_profile_to_px4_params_and_back():
     t = load_profiles(CONFIGS / "profiles.yaml")
     for p in t.profiles:
-        params = profile_to_params(p)
-        assert set(params) == set(PROFILE_PARAMS)
+        params = profile_params(p)
+        assert set(params) == set(PX4_PROFILE_PARAMS) | {PROFILE_PARAM}
         assert params["ASV_CTRL_PROF"] == p.index
         assert params["MPC_YAWRAUTO_MAX"] == pytest.approx(math.degrees(p.yaw_max_rate_rad_s))
-        back = params_to_limits(params, p)
+        back = params_to_profile(params, p)
         assert back.max_vel_m_s == pytest.approx(p.max_vel_m_s)
         assert back.max_acc_m_s2 == pytest.approx(p.max_acc_m_s2)
         assert back.yaw_max_rate_rad_s == pytest.approx(p.yaw_max_rate_rad_s)
     c1 = t.by_name("cont1")
-    faster = params_to_limits({"MPC_XY_VEL_MAX": 1.5, "MPC_Z_VEL_MAX_DN": 0.2}, c1)
+    faster = params_to_profile({"MPC_XY_VEL_MAX": 1.5, "MPC_Z_VEL_MAX_DN": 0.2}, c1)
     assert faster.max_vel_m_s == (1.5, 1.5, 0.2)
     for bad in (math.nan, -1.0, 0.0, "2", math.inf):
         with pytest.raises(ValueError, match="MPC_XY_VEL_MAX"):
-            params_to_limits({"MPC_XY_VEL_MAX": bad}, c1)
+            params_to_profile({"MPC_XY_VEL_MAX": bad}, c1)
 
 
 # --- set-point shaping ----------------------------------------------------------------------------

@@ -11,15 +11,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper.world import load_world
+from asv_common.world import load_world
 from sim_autopilot.mav_commander import Commander, Leg
 from sim_autopilot.mav_commands import CommandDeduper, CommandHandler, CommandRequest
 from sim_autopilot.mav_mission import MissionProtocol
 from sim_autopilot.mav_offboard import SetpointRejected, decode_attitude_target, decode_position_target
 from sim_autopilot.mav_standin import KinematicVehicle
 from sim_autopilot.mav_types import ACCEPTED, MissionItem, OffboardSetpoint
-from sim_autopilot.params import ParamError, ParamStore, decode_wire, encode_value
-from sim_autopilot.profiles import load_profiles
+from asv_common.px4 import decode_param_value, encode_param_value
+from sim_autopilot.params import ParamError, ParamStore
+from asv_common.profiles import load_profiles
 from tests.conftest import CONFIGS
 
 NAN = float("nan")
@@ -178,7 +179,7 @@ def test_params_bytewise_and_persistence(tmp_path):
     ps = ParamStore(path=path)
     d = ps.definition("COM_OBL_RC_ACT")
     for v in (0, 1, 5, 3):
-        assert decode_wire(encode_value(d, v), 6) == v
+        assert decode_param_value(encode_param_value(v, d.wire_type), 6) == v
     ps.set("COM_OBL_RC_ACT", 4)
     ps.set("COM_OF_LOSS_T", 0.5)
     with pytest.raises(ParamError, match="read-only"):
@@ -383,7 +384,7 @@ def test_runner_drops_a_backlog_it_cannot_catch_up():
 # ---- missions and geofence in the commander -----------------------------------------------------------------
 
 def _local_item(seq, cmd, n=0.0, e=0.0, alt=2.0, p1=0.0):
-    from mapper.world import ned_to_geodetic
+    from asv_common.world import ned_to_geodetic
     lat, lon, _ = ned_to_geodetic(PLANT.origin, n, e, 0.0)
     return MissionItem(seq, 6 if cmd != 20 else 2, cmd, 0, 1, p1, 0.0, 0.0, NAN, int(round(lat * 1e7)),
                        int(round(lon * 1e7)), alt)

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from mapper.world import load_world, ned_to_geodetic
+from asv_common.world import load_world, ned_to_geodetic
 from tests.conftest import CONFIGS
 from tests.simproc import start_sim
 

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from mapper.world import load_world
+from asv_common.world import load_world
 from tests.conftest import CONFIGS
 from tests.simproc import MavClient, decode_param, start_sim
 
@@ -61,8 +61,11 @@ def test_looks_like_px4_on_the_wire(tmp_path):
         # AUTOPILOT_VERSION on request, with PX4's capability bits for what is implemented
         assert c.command(CMD_REQUEST_MESSAGE, 148) == ACCEPTED
         av = c.wait("AUTOPILOT_VERSION")
-        for bit in (4, 8, 16, 128, 256, 8192):    # MISSION_INT COMMAND_INT PARAM_BYTEWISE ATT POS MAVLINK2
+        # MISSION_INT 4, COMMAND_INT 8, PARAM_ENCODE_BYTEWISE 16, SET_ATTITUDE_TARGET 64,
+        # SET_POSITION_TARGET_LOCAL_NED 128, MAVLINK2 8192 (the values of MAV_PROTOCOL_CAPABILITY)
+        for bit in (4, 8, 16, 64, 128, 8192):
             assert av.capabilities & bit, bit
+        assert not av.capabilities & 256            # SET_POSITION_TARGET_GLOBAL_INT: not implemented
         assert c.command(520, 1) == ACCEPTED        # REQUEST_AUTOPILOT_CAPABILITIES
         c.wait("AUTOPILOT_VERSION")
 
@@ -142,7 +145,7 @@ def test_arm_takeoff_duplicates_land(tmp_path):
         assert c.command(CMD_ARM, 0) == DENIED
         assert c.armed()
         # reposition 1 m north via COMMAND_INT in the global frame, relative altitude
-        from mapper.world import ned_to_geodetic
+        from asv_common.world import ned_to_geodetic
         lat, lon, _ = ned_to_geodetic(PLANT.origin, 1.0, 0.0, 0.0)
         assert c.command_int(CMD_REPOSITION, 6, -1, 1, 0, NAN, int(lat * 1e7), int(lon * 1e7), 1.5) == ACCEPTED
         c.wait_position(lambda m: abs(m.x - 1.0) < 0.2 and abs(m.y) < 0.2, timeout_s=30)
@@ -326,7 +329,7 @@ def test_params_bytewise_hash_and_persistence(tmp_path):
 
 
 def _item(c, seq, cmd=16, lat=None, lon=None, alt=2.0, frame=6, p1=0.0, p2=0.0, current=0):
-    from mapper.world import ned_to_geodetic
+    from asv_common.world import ned_to_geodetic
     if lat is None:
         lat, lon, _ = ned_to_geodetic(PLANT.origin, 1.0 * seq, 0.0, 0.0)
     c.mav.mission_item_int_send(1, 1, seq, frame, cmd, current, 1, p1, p2, 0, NAN, int(lat * 1e7), int(lon * 1e7),
@@ -507,14 +510,14 @@ def test_collision_announced_and_counted_and_range_finder_sees_the_wall(tmp_path
 
 
 def test_attitude_setpoints_over_the_wire(tmp_path):
-    from mapper.frames import euler_to_quat
+    from asv_common.mathx import quat_from_euler
     with start_sim(tmp_path, speed=3.0) as sim:
         c = MavClient(sim.api_port)
         assert c.set_param("MIS_TAKEOFF_ALT", 2.0) == pytest.approx(2.0)
         assert c.command(CMD_ARM, 1) == ACCEPTED
         assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
         c.wait_mode("AUTO.LOITER", timeout_s=30)
-        q = euler_to_quat(math.radians(8.0), 0.0, 0.0)
+        q = quat_from_euler(math.radians(8.0), 0.0, 0.0)
 
         def att(n, thrust=0.45):
             for _ in range(n):

@@ -15,11 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper.world import load_world
-from mapper.yamlio import ConfigError
+from asv_common.world import load_world
+from asv_common.yamlio import ConfigError
 from sim_autopilot.battery import Battery
 from sim_autopilot.dynamics import F450_AIRFRAME, measure_thrust_curve
-from sim_autopilot.profiles import load_profiles
+from asv_common.profiles import load_profiles
 from sim_autopilot.types import CommandKind, FlightCommand
 from sim_autopilot.vehicle import SimVehicle, load_vehicle_config, parse_vehicle_config
 from sim_autopilot.wind import WindConfig
@@ -297,11 +297,11 @@ def test_vehicle_config_file_and_errors():
     assert cfg.contact.collision_rearm_s == 1.0 and cfg.battery.capacity_mah == 5000.0
     assert 0.38 < SimVehicle(None, PROFILES.default, config=cfg).hover_thrust < 0.45
     with pytest.raises(ConfigError, match=r"v.yaml:2: contact.body_radius_m: .*must be >= 0.05"):
-        from mapper.yamlio import load_yaml_text
+        from asv_common.yamlio import load_yaml_text
         parse_vehicle_config(load_yaml_text("physics_rate_hz: 250\ncontact: {body_radius_m: -1}\n", "v.yaml"),
                              "v.yaml")
     with pytest.raises(ConfigError, match="unknown field"):
-        from mapper.yamlio import load_yaml_text
+        from asv_common.yamlio import load_yaml_text
         parse_vehicle_config(load_yaml_text("physics_rate: 250\n", "v.yaml"), "v.yaml")
 
 
@@ -374,7 +374,7 @@ def test_landing_settles_on_the_gear_at_supported_rates(rate_hz):
 def test_physics_rates_where_the_gear_bounces_are_refused():
     with pytest.raises(ValueError, match="gear contact"):
         SimVehicle(None, PROFILES.default, rate_hz=120.0)
-    from mapper.yamlio import load_yaml_text
+    from asv_common.yamlio import load_yaml_text
     with pytest.raises(ConfigError, match="physics_rate_hz"):
         parse_vehicle_config(load_yaml_text("physics_rate_hz: 150\n", "v.yaml"), "v.yaml")
 

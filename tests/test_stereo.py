@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from mapper.frames import FrameError, StereoCalibration, StereoFrame, euler_to_quat
+from asv_common.mathx import quat_from_euler
+from mapper.frames import FrameError, StereoCalibration, StereoFrame
 from mapper.stereo import (StereoConfig, StereoMatcher, depth_from_disparity, points_from_frame,
                            rectification_for)
-from mapper.world import load_world
+from asv_common.world import load_world
 from sim_autopilot.camera import CameraConfig, StereoCamera
 from sim_autopilot.types import VehicleState
 from tests.conftest import CONFIGS
@@ -29,7 +30,7 @@ MB_F_PX, MB_DOFFS_PX, MB_BASELINE_M = 994.978, 31.086, 0.193001
 
 def vstate(pos, yaw=0.0, pitch=0.0, roll=0.0) -> VehicleState:
     return VehicleState(time_s=0.0, pos_ned_m=tuple(pos), vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0),
-                        q_wxyz=euler_to_quat(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
+                        q_wxyz=quat_from_euler(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, on_ground=False, thrust=0.5, battery_voltage_v=16.0,
                         battery_current_a=1.0, battery_remaining=1.0, collisions=0, in_contact=False,
                         contact_force_n=0.0)

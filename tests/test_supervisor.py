@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+from asv_common.profiles import load_profiles
+from companion.control_manager import ControlManager
 from companion.supervisor import Execution, Preemption, PrimitiveStatus, SupervisorConfig
 from planner.motion_types import TrajectoryState
 from planner.trajectory import TrajectoryGenerator
 
-CM = ControlManager(load_control_profiles(default_profiles_path()))
+CM = ControlManager(load_profiles())
 CFG = SupervisorConfig(dt_s=0.02, error_grace_s=0.5, settle_timeout_s=3.0)
 
 

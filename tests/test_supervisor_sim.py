@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from companion.clock import ScaledClock
-from companion.control_manager import (ControlManager, OperativeMode, SegmentDemand, default_profiles_path,
-                                       load_control_profiles)
+from asv_common.profiles import load_profiles
+from companion.control_manager import ControlManager, OperativeMode, SegmentDemand
 from companion.supervisor import PrimitiveStatus, PrimitiveSupervisor, SupervisorConfig
-from mapper.world import load_world
+from asv_common.world import load_world
 from mavlink_bridge import System
 from planner.motion_types import ArcPath
 from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, Land, TakeOff, circle_through
@@ -24,7 +24,7 @@ from tests.conftest import CONFIGS
 from tests.simproc import start_sim
 
 SPEED = float(__import__("os").environ.get("ASV_TEST_SIM_SPEED", "4"))
-TABLE = load_control_profiles(default_profiles_path())
+TABLE = load_profiles()
 WORLD = load_world(CONFIGS / "worlds" / "plant.yaml")
 FENCE = (tuple(WORLD.bounds_min_ned_m), tuple(WORLD.bounds_max_ned_m))
 ALT = 2.0

@@ -71,7 +71,7 @@ def test_truncated_and_spliced_logs_do_not_crash(shared_data, tmp_path):
 
 def test_bridge_session_round_trip_every_message_present(tmp_path):
     """Record a session through the bridge, read it back with pymavlink's own tlog reader."""
-    from mavlink_bridge import Setpoint, System
+    from mavlink_bridge import System, TrajectorySetpoint
     from mavlink_bridge.responder import Responder
     from pymavlink import mavutil
 
@@ -83,10 +83,10 @@ def test_bridge_session_round_trip_every_message_present(tmp_path):
             sysm = await System.connect(f"udpin://127.0.0.1:{port}", tlog=str(path), timeout_s=5)
             await sysm.action.arm()
             await sysm.params.get("SYS_AUTOSTART")
-            sysm.offboard.feed(Setpoint(pos_ned_m=(0, 0, -2)))
+            sysm.offboard.feed(TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2)))
             await sysm.offboard.start(set_mode=False)
             for _ in range(10):
-                sysm.offboard.feed(Setpoint(pos_ned_m=(0, 0, -2)))
+                sysm.offboard.feed(TrajectorySetpoint(0.0, position_ned_m=(0, 0, -2)))
                 await asyncio.sleep(0.02)
             await sysm.close()
             return sysm.conn.sent, sysm.conn.received, dict(r.log.messages)

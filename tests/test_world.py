@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from mapper.world import ConfigError, load_world, load_world_text
+from asv_common.world import ConfigError, load_world, load_world_text
 from tests.conftest import CONFIGS
 
 
@@ -59,5 +59,5 @@ def test_duplicate_names_and_bad_bounds_rejected():
         load_world_text(base + "bounds_ned_m: {min: [0, 0, 0], max: [1, 1, 0]}\n")
     with pytest.raises(ConfigError, match="duplicate object name"):
         load_world_text(base + "bounds_ned_m: {min: [-1, -1, -1], max: [1, 1, 0]}\nobjects:\n"
-                        "  - {name: a, type: cylinder, center_ned_m: [0, 0, 0], radius_m: 1, height_m: 1}\n"
-                        "  - {name: a, type: cylinder, center_ned_m: [0, 0, 0], radius_m: 1, height_m: 1}\n")
+                        "  - {name: a, type: cylinder, center_ned_m: [0, 0, -0.5], radius_m: 1, height_m: 1}\n"
+                        "  - {name: a, type: cylinder, center_ned_m: [0, 0, -0.5], radius_m: 1, height_m: 1}\n")

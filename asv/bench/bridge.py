@@ -62,18 +62,19 @@ async def _loop_hog(block_s: float, every_s: float) -> None:
 
 
 async def _stream(port: int, rate: float, seconds: float, engine: str, loop_busy: bool) -> None:
-    from mavlink_bridge import Setpoint, System
+    from asv_common.setpoint import TrajectorySetpoint, encode_set_position_target
+    from mavlink_bridge import System
 
     s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=15, setpoint_rate_hz=rate, deadman_s=1.0)
     hog = asyncio.ensure_future(_loop_hog(0.015, 0.04)) if loop_busy else None
     try:
-        sp = Setpoint(pos_ned_m=(1.0, 2.0, -3.0), yaw_rad=0.0)
+        sp = TrajectorySetpoint(0.0, position_ned_m=(1.0, 2.0, -3.0), yaw_rad=0.0)
         if engine == "naive":
             c = s.conn
             t_end = time.monotonic() + seconds
             while time.monotonic() < t_end:
-                c.send(c.mav.set_position_target_local_ned_encode(0, c.target_system, c.target_component, 1,
-                                                                  sp.type_mask, 1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
+                c.send(encode_set_position_target(c.mav, sp, time_boot_ms=0, target_system=c.target_system,
+                                                  target_component=c.target_component))
                 await asyncio.sleep(1.0 / rate)
         else:
             s.offboard.configure(threaded=engine == "thread")
@@ -113,7 +114,7 @@ def _jitter_run(rate: float, seconds: float, busy: bool, engine: str, loop_busy:
 
 async def _command_rtts(port: int, n: int) -> list[float]:
     from mavlink_bridge import System
-    from mavlink_bridge.types import mavlink
+    from asv_common.mavlink import mavlink
 
     s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=15)
     out = []

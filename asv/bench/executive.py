@@ -48,7 +48,7 @@ def run(args) -> list[Figure]:
     from companion.executive.engine import Engine
     from companion.executive.missions import default_mission_path, load_mission
     from companion.executive.plan_library import default_plan_library_path, load_plan_library
-    from mapper.world import load_world
+    from asv_common.world import load_world
 
     figs: list[Figure] = []
     t = []

@@ -46,7 +46,7 @@ def add_arguments(p) -> None:
 
 def _poses(n: int):
     """A pass along the plant's wall_a, past the pallet stack, at 2.5–3.5 m height, yawing a little."""
-    from mapper.frames import euler_to_quat
+    from asv_common.mathx import quat_from_euler
     out = []
     for i in range(n):
         t = i / max(1, n - 1)
@@ -54,7 +54,7 @@ def _poses(n: int):
         nn = 11.0 + 3.0 * math.sin(math.pi * t)
         yaw = 0.35 * math.sin(2 * math.pi * t)
         out.append(SimpleNamespace(pos_ned_m=(nn, e, -3.0 - 0.5 * math.cos(math.pi * t)),
-                                   q_wxyz=euler_to_quat(0.0, 0.0, yaw)))
+                                   q_wxyz=quat_from_euler(0.0, 0.0, yaw)))
     return out
 
 
@@ -69,7 +69,7 @@ def run(args) -> list[Figure]:
     from mapper.occupancy import OccupancyMap
     from mapper.pipeline import MapUpdater
     from mapper.stereo import StereoMatcher
-    from mapper.world import load_world
+    from asv_common.world import load_world
     from sim_autopilot.camera import CameraConfig, StereoCamera
 
     figs: list[Figure] = []

@@ -46,8 +46,9 @@ def _course(k: float):
 
 
 def _limits(profile: str):
-    from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
-    cm = ControlManager(load_control_profiles(default_profiles_path()))
+    from asv_common.profiles import load_profiles
+    from companion.control_manager import ControlManager
+    cm = ControlManager(load_profiles())
     return cm.select(None, profile=profile).limits
 
 
@@ -104,11 +105,10 @@ def _reference(engine: str, profile: str):
 
 def _track_offline(samples, profile: str, use_acc: bool = True) -> list[float]:
     """Tracking error of sim_autopilot.SimVehicle fed the reference at 50 Hz (offline, no MAVLink)."""
-    from sim_autopilot.profiles import load_profiles
+    from asv_common.profiles import load_profiles
     from sim_autopilot.types import CommandKind, FlightCommand
     from sim_autopilot.vehicle import SimVehicle
-    from companion.control_manager import default_profiles_path
-    prof = load_profiles(default_profiles_path()).by_name(profile)
+    prof = load_profiles().by_name(profile)
     v = SimVehicle(None, prof, start_pos_ned_m=(0.0, 0.0, -ALT))
     for _ in range(int(2.0 / DT)):
         v.step(DT, FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(0.0, 0.0, -ALT), yaw_rad=0.0))
@@ -131,7 +131,8 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
     from pathlib import Path
 
     from companion.clock import ScaledClock
-    from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+    from asv_common.profiles import load_profiles
+    from companion.control_manager import ControlManager
     from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
     from mavlink_bridge import System
     from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, TakeOff
@@ -148,7 +149,7 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
         s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=2.0)
         try:
             await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
-            cm = ControlManager(load_control_profiles(default_profiles_path()), s.params)
+            cm = ControlManager(load_profiles(), s.params)
             sup = PrimitiveSupervisor(s, clock, cm, SupervisorConfig(feed_acceleration=feed_acc))
             r = await sup.execute(TakeOff(ALT), profile=profile)
             if not r.ok:

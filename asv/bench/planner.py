@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from asv.bench.report import Figure, percentile
-from mapper.world import GeoOrigin, World, WorldObject, load_world
+from asv_common.world import GeoOrigin, World, WorldObject, load_world
 from planner.config import PlannerConfig, load_planner_config
 from planner.rrt import RefineRRT
 from planner.types import Pose4D

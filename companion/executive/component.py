@@ -29,8 +29,8 @@ from companion.executive.missions import load_mission_text
 from companion.executive.plan_library import default_plan_library_path, load_plan_library
 from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
-from mapper.world import World
-from mapper.yamlio import ConfigError
+from asv_common.world import World
+from asv_common.yamlio import ConfigError
 
 log = logging.getLogger("asv.executive")
 
@@ -47,10 +47,11 @@ class ExecutiveComponent:
         self.mission_base_dir = mission_base_dir
         self.supervisor = None
         if flight == "supervisor":
-            from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+            from asv_common.profiles import load_profiles
+            from companion.control_manager import ControlManager
             from companion.executive.flight import SupervisorFlight
             from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
-            cm = ControlManager(load_control_profiles(default_profiles_path()), app.system.params)
+            cm = ControlManager(load_profiles(), app.system.params)
             fence = (tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m))
             self.supervisor = PrimitiveSupervisor(app.system, app.clock, cm, SupervisorConfig(geofence_ned_m=fence))
             self.flight = SupervisorFlight(self.supervisor, app.system, app.clock)
@@ -180,7 +181,7 @@ __all__ = ["ExecutiveComponent", "install_executive"]
 
 def _cli_world(args, mission_path: Path | None):
     from companion.executive.missions import load_mission
-    from mapper.world import load_world
+    from asv_common.world import load_world
     library = load_plan_library(default_plan_library_path())
     world = load_world(args.world) if getattr(args, "world", None) else None
     mission = None
@@ -206,7 +207,7 @@ def install_from_cli(app, args) -> ExecutiveComponent | None:
         return None
     library, world, mission = _cli_world(args, Path(m) if m else None)
     if world is None:
-        from mapper.world import load_world
+        from asv_common.world import load_world
         got = C.load(Path(app.run_dir) / C.FILENAME)
         wpath = (got[2] or {}).get("world") if got else None
         world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")

@@ -31,7 +31,7 @@ import numpy as np
 from companion.executive import geometry as G
 from companion.executive.runtime import Outcome
 from companion.executive.types import Beliefs, Execute
-from mapper.world import World
+from asv_common.world import World
 
 
 class Flight(Protocol):

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.executive.runtime import Outcome
-from mapper.yamlio import Fields, load_yaml
+from asv_common.resources import config_path
+from asv_common.yamlio import Fields, load_yaml
 from mavlink_bridge.aio import cancel_and_wait
 
 log = logging.getLogger("asv.executive.flight")
@@ -48,7 +49,7 @@ def load_motion_limits(path: str | Path) -> dict:
 
 
 def default_profiles_path() -> Path:
-    return Path(__file__).resolve().parents[2] / "configs" / "profiles.yaml"
+    return config_path("profiles.yaml")
 
 
 class DirectFlight:
@@ -103,10 +104,11 @@ class DirectFlight:
         return m
 
     def _setpoint(self, s):
-        from mavlink_bridge.types import Setpoint
+        from asv_common.setpoint import TrajectorySetpoint
         # position + velocity feed-forward; no acceleration feed-forward: asv sim's setpoint shaper
         # (ruckig) raises on targets at v_max with a > 0, which the end of a cruise segment produces
-        return Setpoint(pos_ned_m=tuple(s.pos_ned_m), vel_ned_m_s=tuple(s.vel_ned_m_s), yaw_rad=float(s.yaw_rad))
+        return TrajectorySetpoint(self.clock.now_s(), position_ned_m=tuple(s.pos_ned_m),
+                                  velocity_ned_m_s=tuple(s.vel_ned_m_s), yaw_rad=float(s.yaw_rad))
 
     async def _idle_feed(self) -> None:
         """Between primitives (while the executor plans the next one) keep holding the last reference,

@@ -7,7 +7,7 @@ the outward normal of that face (Approach(p, d)), the coverage rows of a surface
 (Scan → FlyLinearTo(ps)), the three points of a circle about an object (MoveCircular →
 FlyCircular(p1, p2, p3)), the heading that faces an object (Inspect).
 
-Consumes: a ``mapper.world.World`` (the known part) and positions in local NED metres.  Produces:
+Consumes: a ``asv_common.world.World`` (the known part) and positions in local NED metres.  Produces:
 plain tuples in local NED metres and radians.  Pure; ``GeometryError`` for names or shapes it cannot use.
 """
 
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from mapper.world import World, WorldObject
+from asv_common.world import World, WorldObject
 
 
 class GeometryError(ValueError):

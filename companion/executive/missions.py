@@ -15,8 +15,8 @@ executive's goals.  Schema::
       - {task: Inspect, object: valve_panel, viewpoints: [[17, 4, -2], [17, 2.5, -2.5]], label: panel,
          constraints: {profile: cont2}}
 
-Consumes: the YAML (through ``mapper.yamlio``: every error is ``file:line: field: problem``), the plan
-library (task names and parameter types) and the world (``mapper.world``).  Produces: a ``Mission``.
+Consumes: the YAML (through ``asv_common.yamlio``: every error is ``file:line: field: problem``), the plan
+library (task names and parameter types) and the world (``asv_common.world``).  Produces: a ``Mission``.
 Rejected: unknown keys or tasks, a task whose plans are all unavailable (Dock, UnDock, Manipulate for
 now), missing or wrong-typed arguments, names that are not world objects of the right kind, poses
 outside the geofence or inside a known object, a geofence outside the world, nonsense constraints.
@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.executive.types import Mission, MissionTask, PlanLibrary
-from mapper.world import World, load_world
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.world import World, load_world
+from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 CONSTRAINT_KEYS = {
     "max_speed_m_s": "upper bound on speed for this task, m/s",

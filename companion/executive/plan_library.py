@@ -7,7 +7,7 @@ one or more plans say how it decomposes into sub-tasks and motion primitives (Fl
 FlyArc, Brake, Approach, …) that the runtime executes through the path planner and the Primitive
 Supervisor.  The C (constraints) of a task is inherited by everything it decomposes into.
 
-Consumes: the YAML file (read with ``mapper.yamlio`` so every error names ``file:line: field``).
+Consumes: the YAML file (read with ``asv_common.yamlio`` so every error names ``file:line: field``).
 Produces: a ``PlanLibrary``.  Rejected at load: unknown keys, unknown tasks or motion primitives,
 missing or unknown arguments, names in expressions that are neither parameters, ``for_each`` variables
 nor beliefs, expression syntax outside the safe language (expr.py), tasks without plans, and cycles in
@@ -25,7 +25,7 @@ from pathlib import Path
 from companion.executive.beliefs import BELIEFS
 from companion.executive.expr import ExprError, parse_expr
 from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Step, TaskSpec
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 PARAM_TYPES = ("number", "bool", "string", "pose", "poses", "interval", "surface", "object", "target")
 

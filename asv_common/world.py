@@ -5,8 +5,8 @@ Consumes: a world YAML (schema in docs/DESIGN-notes.md and ../shared/DESIGN.md: 
 flags).  Produces: a frozen ``World`` and vectorized geometry queries on it (signed distance to every
 object, outward normals), all in local NED metres.  The ground is implicit at z = 0 (NED, z down).
 
-Unknown keys, bad types, non-finite numbers, duplicate names and objects outside no bounds are errors
-naming the file, the line and the field.
+Unknown keys, bad types, non-finite numbers, duplicate names, objects wholly outside the world's bounds
+and objects that reach underground are errors naming the file, the line and the field.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Iterable
 
 import numpy as np
 
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 OBJECT_TYPES = ("box", "cylinder", "plane")
 
@@ -171,6 +171,31 @@ def _parse_object(item, source: str, idx: int) -> WorldObject:
     return WorldObject(**kw)
 
 
+#: Slack on the placement checks (m): values computed from decimal YAML numbers.
+PLACEMENT_TOLERANCE_M = 1e-6
+
+
+def _check_placement(obj: WorldObject, bmin, bmax, f: Fields) -> None:
+    """An object must reach into the world's bounds and must not reach below the ground (z = 0).
+
+    An object may stick out of the bounds (a wall that continues past the plant's fence); one that
+    lies wholly outside them, or any part of which is underground, is a mistake in the file.
+    """
+    key = "point_ned_m" if obj.type == "plane" else "center_ned_m"
+    if obj.type == "plane":
+        lo = hi = np.asarray(obj.center_ned_m, dtype=float)
+    else:
+        lo, hi = obj.aabb_ned_m()
+    tol = PLACEMENT_TOLERANCE_M
+    if hi[2] > tol:
+        raise f.error(key, f"object {obj.name!r} reaches {hi[2]:g} m below the ground "
+                           "(NED: z = 0 is the ground, z > 0 is underground)")
+    if np.any(hi < np.asarray(bmin) - tol) or np.any(lo > np.asarray(bmax) + tol):
+        raise f.error(key, f"object {obj.name!r} (from {[round(float(v), 3) for v in lo]} to "
+                           f"{[round(float(v), 3) for v in hi]}) lies wholly outside bounds_ned_m "
+                           f"(min {list(bmin)}, max {list(bmax)})")
+
+
 def parse_world(data, source: str = "<world>") -> World:
     f = Fields(data, source)
     name = f.str("name")
@@ -189,6 +214,7 @@ def parse_world(data, source: str = "<world>") -> World:
         obj = _parse_object(item, source, i)
         if obj.name in seen:
             raise Fields(item, source, f"objects[{i}]").error("name", f"duplicate object name {obj.name!r}")
+        _check_placement(obj, bmin, bmax, Fields(item, source, f"objects[{i}]"))
         seen.add(obj.name)
         objects.append(obj)
     f.done()
