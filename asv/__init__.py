@@ -1,6 +1,5 @@
-"""asv: the command line (``asv``) and the benchmarks; the system itself lives in the sibling packages."""
+"""asv: the command line (``asv``) and the benchmarks; the system itself lives in the sibling packages.
 
-from pathlib import Path
-
-#: The repository's configs/ folder (worlds, profiles, missions, plan library, service configs).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+The shipped configuration files (worlds, profiles, missions, plan library, service configs) are found
+through ``asv_common.resources.config_path``, wherever asv is installed.
+"""

@@ -26,10 +26,9 @@ import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from asv_common.resources import config_path
 from asv_common.yamlio import ConfigError, Fields, load_yaml
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = ROOT / "configs" / "sim.yaml"
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-local-port", type=_bind_port, default=0, help="local port of the GCS link (0: any)")
     p.add_argument("--remote-host", default="127.0.0.1", help="host the links send to before a client speaks")
     p.add_argument("--speed", type=_speed, default=1.0, help="simulation speed, x real time (default 1)")
-    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="sim config file (configs/sim.yaml)")
+    p.add_argument("--config", default=None, help="sim config file (default: the shipped configs/sim.yaml)")
     p.add_argument("--world", default=None, help="world file (default: the config's, configs/worlds/plant.yaml)")
     p.add_argument("--state-dir", default=None,
                    help="where parameters persist (default: $XDG_STATE_HOME/asv/sim or ~/.local/state/asv/sim)")
@@ -224,6 +223,8 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     from sim_autopilot.runner import Runner
     import time
 
+    if args.config is None:
+        args.config = str(config_path("sim.yaml"))
     cfg = load_sim_config(args.config)
     world = load_world(args.world if args.world else cfg.world)
     table = load_profiles(cfg.profiles)

@@ -34,11 +34,11 @@ from pathlib import Path
 import jsbsim
 
 from asv_common.mathx import quat_from_euler, wrap_pi
+from asv_common.resources import config_path
 from sim_autopilot.control import Airframe
 
 FT_M = 0.3048
 LBF_N = 4.4482216152605
-DEFAULT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "configs" / "jsbsim" / "aircraft"
 DEFAULT_MODEL = "asv_f450"
 MIN_RATE_HZ = 200.0    # below this the gear contact bounces (see the module docstring)
 MAX_RATE_HZ = 2000.0
@@ -88,7 +88,7 @@ class JsbsimQuad:
     """JSBSim quadrotor stepped at a fixed rate; SI units and local NED outside."""
 
     def __init__(self, rate_hz: float = 250.0, *, model: str = DEFAULT_MODEL,
-                 aircraft_dir: str | Path = DEFAULT_AIRCRAFT_DIR, lat_deg: float = 47.397742,
+                 aircraft_dir: str | Path | None = None, lat_deg: float = 47.397742,
                  lon_deg: float = 8.545594):
         if not (math.isfinite(rate_hz) and MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ):
             raise ValueError(f"physics rate must be within {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz (the gear "
@@ -96,7 +96,8 @@ class JsbsimQuad:
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         self.model = model
-        self.aircraft_dir = Path(aircraft_dir)
+        # JSBSim needs a real folder: the shipped one is installed as package data (asv_common.resources)
+        self.aircraft_dir = Path(aircraft_dir) if aircraft_dir is not None else config_path("jsbsim", "aircraft")
         self.lat0_deg = lat_deg
         self.lon0_deg = lon_deg
         self._fdm: jsbsim.FGFDMExec | None = None

@@ -38,6 +38,7 @@ from typing import Mapping
 import numpy as np
 
 from asv_common.profiles import ControllerProfile, params_to_profile
+from asv_common.resources import config_path
 from asv_common.yamlio import Fields, load_yaml
 from sim_autopilot.battery import Battery, BatteryConfig
 from sim_autopilot.contact import ContactConfig, ContactModel
@@ -48,7 +49,6 @@ from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 from sim_autopilot.wind import Wind, WindConfig
 
 MAX_EXTRAPOLATION_S = 0.5     # how far a held moving set-point is carried on (see _control)
-DEFAULT_VEHICLE_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "vehicle.yaml"
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,8 +97,10 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
     return VehicleConfig(rate, land, impact, contact, battery, wind)
 
 
-def load_vehicle_config(path: str | Path = DEFAULT_VEHICLE_CONFIG) -> VehicleConfig:
-    """Load and validate configs/vehicle.yaml; ``ConfigError`` names the file, line and field."""
+def load_vehicle_config(path: str | Path | None = None) -> VehicleConfig:
+    """Load and validate a vehicle config (the shipped configs/vehicle.yaml when ``path`` is None);
+    ``ConfigError`` names the file, line and field."""
+    path = config_path("vehicle.yaml") if path is None else path
     return parse_vehicle_config(load_yaml(path), str(path))
 
 
@@ -449,4 +451,4 @@ class SimVehicle:
 
 
 __all__ = ["SimVehicle", "VehicleConfig", "load_vehicle_config", "parse_vehicle_config",
-           "validate_command", "DEFAULT_VEHICLE_CONFIG"]
+           "validate_command"]

@@ -25,14 +25,13 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from asv.bench.report import Figure, percentile  # noqa: E402
+from asv_common.resources import config_path  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def add_arguments(p) -> None:
@@ -73,7 +72,7 @@ def run(args) -> list[Figure]:
     from sim_autopilot.camera import CameraConfig, StereoCamera
 
     figs: list[Figure] = []
-    world = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
+    world = load_world(config_path("worlds", "plant.yaml"))
     cam = StereoCamera(world, CameraConfig(width_px=args.width, height_px=args.height))
     poses = _poses(args.frames)
     frames = [cam.render(p, 1_000_000 + 100_000 * i) for i, p in enumerate(poses)]
@@ -397,7 +396,7 @@ def _jit_time() -> list[Figure]:
             "t3 = time.perf_counter()\n"
             "print(t1 - t0, t2 - t1, t3 - t2)\n")
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)      # the child imports asv as this process does
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
         cold = [float(x) for x in out.stdout.split()] if out.returncode == 0 else [math.nan] * 3
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)

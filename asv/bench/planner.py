@@ -14,18 +14,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from asv.bench.report import Figure, percentile
+from asv_common.resources import config_path
 from asv_common.world import GeoOrigin, World, WorldObject, load_world
 from planner.config import PlannerConfig, load_planner_config
 from planner.rrt import RefineRRT
 from planner.types import Pose4D
 from planner.worldmap import SdfMap, box_unknown
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,7 +98,7 @@ def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
         worlds.append(BenchWorld(f"boxes_{label}", w, _queries(w, rng, n_queries, r)))
     nw = narrow_passage_world()
     worlds.append(BenchWorld("narrow_passage", nw, _queries(nw, rng, n_queries, r)))
-    plant = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
+    plant = load_world(config_path("worlds", "plant.yaml"))
     pq = (
         (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(18.0, 2.0, -3.0, 0.0)),         # to the wall, past the pallets
         (Pose4D(0.0, -8.0, -2.0, 0.0), Pose4D(22.0, -8.0, -4.0, math.pi)),   # under/through the pipe rack
@@ -136,7 +135,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> list[Figure]:
-    base = load_planner_config(ROOT / "configs" / "planner.yaml")
+    base = load_planner_config(config_path("planner.yaml"))
     worlds = bench_worlds(args.queries, base.min_clearance_m)
     if args.worlds:
         keep = set(args.worlds.split(","))

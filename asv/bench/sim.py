@@ -27,7 +27,6 @@ from pathlib import Path
 
 from asv.bench.report import Figure
 
-ROOT = Path(__file__).resolve().parent.parent.parent
 
 
 def add_arguments(parser) -> None:
@@ -51,9 +50,9 @@ class _Sim:
                str(self.gcs_port), "--speed", str(speed), "--state-dir", str(state_dir),
                "--zenoh-listen", f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}",
                "--camera" if camera else "--no-camera"]
-        env = dict(os.environ, MAVLINK20="1", PYTHONPATH=str(ROOT))
+        env = dict(os.environ, MAVLINK20="1")       # the child imports asv as this process does
         with open(self.err, "wb") as fh:
-            self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=fh, stdin=subprocess.DEVNULL, env=env)
+            self.proc = subprocess.Popen(cmd, stdout=fh, stderr=fh, stdin=subprocess.DEVNULL, env=env)
         end = time.monotonic() + 60
         while "asv sim: ready" not in self.err.read_text(errors="replace"):
             if self.proc.poll() is not None or time.monotonic() > end:

@@ -29,6 +29,7 @@ from companion.executive.missions import load_mission_text
 from companion.executive.plan_library import default_plan_library_path, load_plan_library
 from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
+from asv_common.resources import config_path
 from asv_common.world import World
 from asv_common.yamlio import ConfigError
 
@@ -210,7 +211,7 @@ def install_from_cli(app, args) -> ExecutiveComponent | None:
         from asv_common.world import load_world
         got = C.load(Path(app.run_dir) / C.FILENAME)
         wpath = (got[2] or {}).get("world") if got else None
-        world = load_world(wpath or Path(__file__).resolve().parents[2] / "configs" / "worlds" / "plant.yaml")
+        world = load_world(wpath or config_path("worlds", "plant.yaml"))
     return install_executive(app, world, library=library, flight=getattr(args, "flight", None) or "direct",
                              mission=mission, mission_base_dir=Path(m).parent if m else None)
 

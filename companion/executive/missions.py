@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.executive.types import Mission, MissionTask, PlanLibrary
+from asv_common.resources import config_path
 from asv_common.world import World, load_world
 from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
@@ -294,7 +295,7 @@ def mission_from_dict(d: dict) -> Mission:
 
 
 def default_mission_path() -> Path:
-    return Path(__file__).resolve().parents[2] / "configs" / "missions" / "inspection.yaml"
+    return config_path("missions", "inspection.yaml")
 
 
 __all__ = ["CONSTRAINT_KEYS", "default_mission_path", "load_mission", "load_mission_text", "mission_from_dict",

@@ -25,6 +25,7 @@ from pathlib import Path
 from companion.executive.beliefs import BELIEFS
 from companion.executive.expr import ExprError, parse_expr
 from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Step, TaskSpec
+from asv_common.resources import config_path
 from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 PARAM_TYPES = ("number", "bool", "string", "pose", "poses", "interval", "surface", "object", "target")
@@ -242,7 +243,7 @@ def load_plan_library_text(text: str, source: str = "<plan library>") -> PlanLib
 
 
 def default_plan_library_path() -> Path:
-    return Path(__file__).resolve().parents[2] / "configs" / "plan_library.yaml"
+    return config_path("plan_library.yaml")
 
 
 __all__ = ["PARAM_TYPES", "PRIMITIVES", "default_plan_library_path", "load_plan_library",
