@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
+from asv_common.yamlio import ConfigError, load_yaml
 
 ALGORITHMS = ("refine_rrt", "rrtconnect", "rrtstar", "informed_rrtstar", "bitstar")
 UNKNOWN_MODES = ("forbid", "penalise")
@@ -198,12 +198,11 @@ def config_from_dict(data: Any, source: str = "<planner config>") -> PlannerConf
 
 
 def load_planner_config(path: str | Path) -> PlannerConfig:
-    """Read and validate ``configs/planner.yaml``."""
+    """Read and validate ``configs/planner.yaml`` (read through ``asv_common.yamlio``: capped, UTF-8,
+    bounded; a file that cannot be read or parsed is a ``PlannerConfigError`` naming file and line)."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise PlannerConfigError(f"{p}: cannot read: {exc}") from None
-    except yaml.YAMLError as exc:
-        raise PlannerConfigError(f"{p}: not valid YAML: {exc}") from None
+        data = load_yaml(p)
+    except ConfigError as exc:
+        raise PlannerConfigError(str(exc)) from None
     return config_from_dict(data, str(p))
