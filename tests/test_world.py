@@ -61,3 +61,36 @@ def test_duplicate_names_and_bad_bounds_rejected():
         load_world_text(base + "bounds_ned_m: {min: [-1, -1, -1], max: [1, 1, 0]}\nobjects:\n"
                         "  - {name: a, type: cylinder, center_ned_m: [0, 0, -0.5], radius_m: 1, height_m: 1}\n"
                         "  - {name: a, type: cylinder, center_ned_m: [0, 0, -0.5], radius_m: 1, height_m: 1}\n")
+
+
+@pytest.mark.parametrize("obj, field, what", [
+    ("{name: a, type: box, center_ned_m: [0, 0, -0.5], size_m: [1, 1, 2]}", "objects[0].center_ned_m",
+     "0.5 m below the ground"),
+    ("{name: a, type: cylinder, center_ned_m: [0, 0, 1], radius_m: 1, height_m: 1}", "objects[0].center_ned_m",
+     "below the ground"),
+    ("{name: a, type: box, center_ned_m: [50, 0, -1], size_m: [1, 1, 1]}", "objects[0].center_ned_m",
+     "wholly outside bounds_ned_m"),
+    ("{name: a, type: cylinder, center_ned_m: [0, -40, -1], radius_m: 1, height_m: 1}", "objects[0].center_ned_m",
+     "wholly outside"),
+    ("{name: a, type: box, center_ned_m: [0, 0, -30], size_m: [1, 1, 1]}", "objects[0].center_ned_m",
+     "wholly outside"),
+    ("{name: a, type: plane, point_ned_m: [0, 0, 3], normal_ned: [1, 0, 0]}", "objects[0].point_ned_m",
+     "below the ground"),
+])
+def test_objects_outside_the_bounds_or_underground_are_refused(obj, field, what):
+    text = ("name: t\norigin: {lat_deg: 0, lon_deg: 0, alt_m: 0}\n"
+            "bounds_ned_m: {min: [-10, -10, -20], max: [10, 10, 0]}\nobjects:\n  - " + obj + "\n")
+    with pytest.raises(ConfigError) as ei:
+        load_world_text(text, "w.yaml")
+    msg = str(ei.value)
+    assert msg.startswith(f"w.yaml:5: {field}:") and what in msg, msg
+
+
+def test_objects_on_the_ground_and_across_the_bounds_are_fine():
+    text = ("name: t\norigin: {lat_deg: 0, lon_deg: 0, alt_m: 0}\n"
+            "bounds_ned_m: {min: [-10, -10, -20], max: [10, 10, 0]}\nobjects:\n"
+            "  - {name: on_ground, type: box, center_ned_m: [0, 0, -1], size_m: [1, 1, 2]}\n"
+            "  - {name: long_wall, type: box, center_ned_m: [9, 0, -2], size_m: [0.4, 40, 4]}\n"
+            "  - {name: chimney, type: cylinder, center_ned_m: [-5, 5, -15], radius_m: 1, height_m: 30}\n")
+    w = load_world_text(text, "w.yaml")
+    assert w.names() == {"on_ground", "long_wall", "chimney"}
