@@ -147,9 +147,10 @@ def parse_profiles(data: Any, source: str = "<profiles>") -> ProfileTable:
         ya = p.float("yaw_max_acc_rad_s2", yaw_acc, min=0.0, exclusive_min=True)
         yj = p.float("yaw_max_jerk_rad_s3", yaw_jerk, min=0.0, exclusive_min=True)
         p.done()
-        profiles.append(ControllerProfile(name=name, index=index, e_max_m=e_max, max_vel_m_s=vel,  # type: ignore[arg-type]
-                                          max_acc_m_s2=acc, max_jerk_m_s3=jerk, yaw_max_step_rad=ys,  # type: ignore[arg-type]
-                                          yaw_max_rate_rad_s=yr, yaw_max_acc_rad_s2=ya,
+        profiles.append(ControllerProfile(name=name, index=index, e_max_m=e_max,
+                                          max_vel_m_s=vel, max_acc_m_s2=acc,  # type: ignore[arg-type]
+                                          max_jerk_m_s3=jerk,  # type: ignore[arg-type]
+                                          yaw_max_step_rad=ys, yaw_max_rate_rad_s=yr, yaw_max_acc_rad_s2=ya,
                                           yaw_max_jerk_rad_s3=yj, description=desc))
     default = f.str("default", names[0])
     if default not in names:

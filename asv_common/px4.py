@@ -53,6 +53,11 @@ _AUTO_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABIL
                | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
 
 
+def custom_mode_of(main: int, sub: int) -> int:
+    """custom_mode of a (main_mode, sub_mode) pair: main << 16 | sub << 24."""
+    return ((int(main) & 0xFF) << 16) | ((int(sub) & 0xFF) << 24)
+
+
 def custom_mode(name: str) -> int:
     """HEARTBEAT / SET_MODE custom_mode of a PX4 mode (``"OFFBOARD"`` -> 6 << 16).
 
@@ -61,7 +66,7 @@ def custom_mode(name: str) -> int:
         main, sub = PX4_MODES[name]
     except KeyError:
         raise ValueError(f"unknown PX4 mode {name!r} (known: {', '.join(PX4_MODES)})") from None
-    return (main << 16) | (sub << 24)
+    return custom_mode_of(main, sub)
 
 
 def main_sub(custom: int) -> tuple[int, int]:
@@ -120,6 +125,10 @@ def base_mode(name: str, armed: bool) -> int:
     else:  # AUTO.* and OFFBOARD
         flags |= _AUTO_FLAGS
     return flags
+
+
+#: COMPONENT_ARM_DISARM param2 that forces arming / disarming past the checks (PX4; not in the dialect)
+ARM_DISARM_FORCE_MAGIC = 21196
 
 
 def is_armed(base_mode_flags: int) -> bool:
@@ -189,7 +198,7 @@ def decode_hash_check(value: float) -> int:
     return int(decode_param_value(value, mavlink.MAV_PARAM_TYPE_UINT32))
 
 
-__all__ = ["HASH_CHECK_INDEX", "HASH_CHECK_PARAM", "INT_PARAM_TYPES", "PX4_MODES", "ParamCodecError",
-           "base_mode", "custom_mode", "decode_hash_check", "decode_param_value", "encode_hash_check",
-           "encode_param_value", "is_armed", "is_int_type", "main_sub", "mode_from_custom",
+__all__ = ["ARM_DISARM_FORCE_MAGIC", "HASH_CHECK_INDEX", "HASH_CHECK_PARAM", "INT_PARAM_TYPES", "PX4_MODES",
+           "ParamCodecError", "base_mode", "custom_mode", "custom_mode_of", "decode_hash_check", "decode_param_value",
+           "encode_hash_check", "encode_param_value", "is_armed", "is_int_type", "main_sub", "mode_from_custom",
            "mode_from_main_sub", "mode_name", "set_mode_params"]

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.errors import CommandError, CommandTimeout
 from asv_common.mavlink import mavlink
-from asv_common.px4 import set_mode_params
+from asv_common.px4 import ARM_DISARM_FORCE_MAGIC, set_mode_params
 from mavlink_bridge.types import CommandAck
 
 if TYPE_CHECKING:
@@ -131,10 +131,10 @@ class Action:
         self.params = params
 
     async def arm(self, *, force: bool = False) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0)
+        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_DISARM_FORCE_MAGIC if force else 0)
 
     async def disarm(self, *, force: bool = False) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, ARM_DISARM_FORCE_MAGIC if force else 0)
 
     async def takeoff(self, alt_m: float | None = None) -> CommandAck:
         """Take off to ``alt_m`` above home (through MIS_TAKEOFF_ALT), or PX4's configured altitude."""

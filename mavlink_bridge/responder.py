@@ -11,12 +11,12 @@ Used where ``asv sim`` cannot isolate the behaviour under test (NACKs, silence, 
 from __future__ import annotations
 
 import socket
-import struct
 import threading
 import time
 from dataclasses import dataclass, field
 
 from asv_common.mavlink import mavlink
+from asv_common.px4 import custom_mode, custom_mode_of, decode_param_value, encode_param_value
 
 ACCEPT, DENY, SILENT, IN_PROGRESS, TEMP_REJECT = "accept", "deny", "silent", "in_progress", "temp_reject"
 
@@ -54,7 +54,7 @@ class Responder:
 
             self.mav.signing.allow_unsigned_callback = allow
         self.heartbeat_hz = heartbeat_hz
-        self.custom_mode = (4 << 16) | (3 << 24)    # AUTO.LOITER
+        self.custom_mode = custom_mode("AUTO.LOITER")
         self.armed = False
         self.behaviour: dict[int, str] = {}         # MAV_CMD -> ACCEPT/DENY/SILENT/IN_PROGRESS
         self.params: dict[str, tuple[float, int]] = {
@@ -154,11 +154,11 @@ class Responder:
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = p[0] == 1
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
-            self.custom_mode = (int(p[1]) << 16) | (int(p[2]) << 24)
+            self.custom_mode = custom_mode_of(int(p[1]), int(p[2]))
         elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
-            self.custom_mode = (4 << 16) | (2 << 24)
+            self.custom_mode = custom_mode("AUTO.TAKEOFF")
         elif command == mavlink.MAV_CMD_NAV_LAND:
-            self.custom_mode = (4 << 16) | (6 << 24)
+            self.custom_mode = custom_mode("AUTO.LAND")
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             pass
         self._ack(command, mavlink.MAV_RESULT_ACCEPTED)
@@ -168,10 +168,7 @@ class Responder:
 
     def _param_value(self, name: str, index: int) -> None:
         value, ptype = self.params[name]
-        if ptype != mavlink.MAV_PARAM_TYPE_REAL32:
-            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        else:
-            wire = float(value)
+        wire = encode_param_value(int(value) if ptype != mavlink.MAV_PARAM_TYPE_REAL32 else value, ptype)
         self.mav.send(self.mav.param_value_encode(name.encode(), wire, ptype, len(self.params), index))
 
     def _on_param_request_read(self, m) -> None:
@@ -191,10 +188,7 @@ class Responder:
         if name not in self.params:
             return
         _, ptype = self.params[name]
-        if ptype != mavlink.MAV_PARAM_TYPE_REAL32:
-            value = struct.unpack("<i", struct.pack("<f", m.param_value))[0]
-        else:
-            value = m.param_value
+        value = decode_param_value(m.param_value, ptype)
         self.params[name] = (value, ptype)
         self._param_value(name, list(self.params).index(name))
 

@@ -556,7 +556,7 @@ class Commander:
         if run.phase == "start":
             self.mission_current = run.seq
             self.mission_changed = True
-            if it.command == mavlink.MAV_CMD_NAV_DELAY:          # hold where we are for param1 seconds (MAVSDK's loiter)
+            if it.command == mavlink.MAV_CMD_NAV_DELAY:      # hold where we are for param1 seconds (MAVSDK's loiter)
                 run.phase = "hold"
                 run.hold_until_s = now + max(0.0, float(it.param1))
                 self._hold_pos = self._stop_point() if not self._landed else self._pos()
@@ -596,7 +596,8 @@ class Commander:
         yaw = self._mission_yaw if self._mission_yaw is not None else self._hold_yaw
         if run.phase == "go":
             pos, vel = run.leg.step(self.dt_s)
-            if run.leg.done and self._near(run.target, it.param2 if it.command == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0):
+            radius = it.param2 if it.command == mavlink.MAV_CMD_NAV_WAYPOINT else 0.0
+            if run.leg.done and self._near(run.target, radius):
                 if it.command == mavlink.MAV_CMD_NAV_LAND:
                     run.phase = "land"
                     self._hold_pos = run.target
@@ -792,7 +793,8 @@ class Commander:
         self._fence_breached = True
         action = self.params.get_int("GF_ACTION")
         mode = {2: "AUTO.LOITER", 3: "AUTO.RTL", 4: "AUTO.LAND", 5: "AUTO.LAND"}.get(action)
-        self._say(f"Geofence breached: {why}" + (f", switching to {mode}" if mode else ""), mavlink.MAV_SEVERITY_CRITICAL)
+        self._say(f"Geofence breached: {why}" + (f", switching to {mode}" if mode else ""),
+                  mavlink.MAV_SEVERITY_CRITICAL)
         if mode is not None and mode != self.mode:
             self.failsafe_active = True
             self._enter_mode(mode)

@@ -21,14 +21,10 @@ from dataclasses import dataclass
 from typing import Callable
 
 from asv_common.mavlink import mavlink
-from asv_common.px4 import mode_from_main_sub
+from asv_common.px4 import ARM_DISARM_FORCE_MAGIC, mode_from_main_sub
 from asv_common.world import geodetic_to_ned
 from sim_autopilot.mav_commander import GLOBAL_FRAMES, RELATIVE_FRAMES, Commander
 from sim_autopilot.mav_types import ACCEPTED, Reply
-
-#: PX4's magic param2 of COMPONENT_ARM_DISARM that forces arming / disarming (not in the dialect)
-FORCE_MAGIC = 21196
-
 
 @dataclass(frozen=True, slots=True)
 class CommandRequest:
@@ -144,7 +140,7 @@ class CommandHandler:
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if not _is_num(p[0]) or p[0] not in (0.0, 1.0):
                 return Reply(mavlink.MAV_RESULT_DENIED, f"arm param1 must be 0 or 1, got {p[0]!r}")
-            force = _is_num(p[1]) and int(p[1]) == FORCE_MAGIC
+            force = _is_num(p[1]) and int(p[1]) == ARM_DISARM_FORCE_MAGIC
             return c.arm(force) if p[0] == 1.0 else c.disarm(force)
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not _is_num(p[0]) or not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

@@ -25,6 +25,11 @@ from typing import Any, Callable
 from asv_common.mavlink import mavlink
 from sim_autopilot.mav_types import MissionItem
 
+_GLOBAL_FRAMES = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
+                  mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                  mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
+
+
 @dataclass(frozen=True, slots=True)
 class Out:
     peer: Any
@@ -69,7 +74,7 @@ class MissionProtocol:
     def uploading(self) -> bool:
         return self._up is not None
 
-    def _ack(self, peer, result: int, mission_type: int = 0) -> Out:
+    def _ack(self, peer, result: int, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> Out:
         return Out(peer, "mission_ack", {"type": result, "mission_type": mission_type})
 
     def _request(self, up: _Upload) -> Out:
@@ -164,7 +169,7 @@ class MissionProtocol:
         if want_int:
             fields.update(x=it.x, y=it.y, z=it.z)
             return [Out(peer, "mission_item_int", fields)]
-        if it.frame in (0, 3, 5, 6, 10, 11):
+        if it.frame in _GLOBAL_FRAMES:        # MISSION_ITEM carries degrees there, metres elsewhere
             fields.update(x=it.x * 1e-7, y=it.y * 1e-7, z=it.z)
         else:
             fields.update(x=it.x * 1e-4, y=it.y * 1e-4, z=it.z)

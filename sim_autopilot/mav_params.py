@@ -34,8 +34,8 @@ class ParamProtocol:
 
     def value_fields(self, name: str) -> dict:
         d = self.store.definition(name)
-        return {"param_id": name.encode(), "param_value": encode_param_value(self.store.get_int(name) if d.type == INT32
-                                                                             else self.store.get(name), d.wire_type),
+        value = self.store.get_int(name) if d.type == INT32 else self.store.get(name)
+        return {"param_id": name.encode(), "param_value": encode_param_value(value, d.wire_type),
                 "param_type": d.wire_type, "param_count": len(self.store), "param_index": self.store.index(name)}
 
     def hash_fields(self) -> dict:
@@ -67,10 +67,12 @@ class ParamProtocol:
                 return [("param_value", self.hash_fields())]
             if param_id in self.store:
                 return [("param_value", self.value_fields(param_id))]
-            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING, "text": f"unknown parameter {param_id}"[:50].encode()})]
+            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING,
+                                    "text": f"unknown parameter {param_id}"[:50].encode()})]
         name = self.store.name_at(param_index)
         if name is None:
-            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING, "text": f"no parameter index {param_index}".encode()})]
+            return [("statustext", {"severity": mavlink.MAV_SEVERITY_WARNING,
+                                    "text": f"no parameter index {param_index}".encode()})]
         return [("param_value", self.value_fields(name))]
 
     def on_set_request(self, param_id: str, value: float, wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
@@ -93,4 +95,5 @@ class ParamProtocol:
             self.store.set(param_id, v)
             return [("param_value", self.value_fields(param_id))], None
         except ParamError as exc:
-            return [("param_value", self.value_fields(param_id))], StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param rejected: {exc}")
+            return ([("param_value", self.value_fields(param_id))],
+                    StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param rejected: {exc}"))

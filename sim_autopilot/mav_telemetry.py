@@ -191,7 +191,8 @@ def build(name: str, s: Snapshot, mav):
                                                   _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg)
         gs = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.2 else 65535
-        return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
+                                      int(round(lon * 1e7)),
                                       int(round(alt * 1000)), 50, 80, int(round(gs * 100)), cog, 16,
                                       int(round(alt * 1000)), 300, 400, 200, 5000, 0)
     if name == "HOME_POSITION":
@@ -207,7 +208,8 @@ def build(name: str, s: Snapshot, mav):
     if name == "BATTERY_STATUS":
         cell = st.battery_voltage_v / 4.0
         volts = [int(cell * 1000)] * 4 + [65535] * 6
-        return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, volts, max(-1, min(32767, int(st.battery_current_a * 100))),
+        return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767,
+                                         volts, max(-1, min(32767, int(st.battery_current_a * 100))),
                                          -1, -1, max(-1, min(100, int(round(st.battery_remaining * 100)))))
     if name == "POSITION_TARGET_LOCAL_NED":
         c = s.command

@@ -71,4 +71,4 @@ class MissionItem:
     x: int
     y: int
     z: float
-    mission_type: int = 0
+    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION

@@ -289,7 +289,8 @@ class MavlinkServer:
                 return
             name = mode_from_custom(m.custom_mode)
             reply = self.commander.request_mode(name) if name else Reply(mavlink.MAV_RESULT_UNSUPPORTED)
-            lk.send(lk.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, reply.result, 0, 0, peer[0], peer[1]))   # as PX4: DO_SET_MODE
+            # PX4 answers SET_MODE with the ACK of DO_SET_MODE
+            lk.send(lk.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, reply.result, 0, 0, peer[0], peer[1]))
             return
         if t == "MANUAL_CONTROL":
             if m.target in (0, SYSID) and self.params.get_int("COM_RC_IN_MODE") != 4:
@@ -328,7 +329,7 @@ class MavlinkServer:
     def _handle_mission(self, lk: Link, m, t: str, peer, now_wall_s: float) -> None:
         if not self._for_us(m):
             return
-        mt = int(getattr(m, "mission_type", 0))
+        mt = int(getattr(m, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION))
         outs = []
         if t == "MISSION_COUNT":
             outs = self.mission.on_count((lk, peer), int(m.count), mt, now_wall_s)
@@ -417,12 +418,14 @@ class MavlinkServer:
     # ---- mission item validation -----------------------------------------------------------------------------
     def _validate_item(self, it: MissionItem) -> tuple[int, str]:
         if it.command in NAV_ITEMS:
-            if it.command != mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH and it.frame not in GLOBAL_FRAMES + (mavlink.MAV_FRAME_LOCAL_NED,):
+            if it.command != mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH and \
+                    it.frame not in GLOBAL_FRAMES + (mavlink.MAV_FRAME_LOCAL_NED,):
                 return mavlink.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {it.frame} unsupported"
             for i, v in enumerate((it.param1, it.param2, it.param3)):
                 if math.isinf(v):
                     return mavlink.MAV_MISSION_INVALID_PARAM1 + i, f"param{i + 1} is not finite"
-            if it.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME) and (math.isnan(it.param1) or it.param1 < 0):
+            if it.command in (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME) and \
+                    (math.isnan(it.param1) or it.param1 < 0):
                 if it.command == mavlink.MAV_CMD_NAV_LOITER_TIME or not math.isnan(it.param1):
                     return mavlink.MAV_MISSION_INVALID_PARAM1, "hold time must be >= 0"
             if math.isinf(it.param4):
@@ -453,7 +456,7 @@ class MavlinkServer:
                 return mavlink.MAV_MISSION_INVALID_PARAM1, "delay must be a time in seconds (>= 0)"
             return mavlink.MAV_MISSION_ACCEPTED, ""
         if it.command in SKIPPED_DO_ITEMS:
-            if it.command == 178 and not (math.isfinite(it.param2)):
+            if it.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and not (math.isfinite(it.param2)):
                 return mavlink.MAV_MISSION_INVALID_PARAM1 + 1, "speed is not finite"
             return mavlink.MAV_MISSION_ACCEPTED, ""
         return mavlink.MAV_MISSION_UNSUPPORTED, f"command {it.command} unsupported"

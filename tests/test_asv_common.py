@@ -152,7 +152,8 @@ def test_mode_table_matches_px4():
         custom_mode("FLY")
     assert mode_name((6 << 16) | (1 << 24)) == "OFFBOARD"   # PX4 ignores a sub mode outside AUTO
     assert mode_name(9 << 16) == "UNKNOWN(9/0)" and mode_from_custom(9 << 16) is None
-    assert mode_from_main_sub(4, 0) is None and mode_from_main_sub(6.5, 0) is None and mode_from_main_sub(NAN, 0) is None
+    assert mode_from_main_sub(4, 0) is None and mode_from_main_sub(6.5, 0) is None
+    assert mode_from_main_sub(NAN, 0) is None
 
 
 def test_heartbeat_base_mode_flags_are_pymavlinks():
@@ -242,7 +243,8 @@ def test_px4_params_and_back():
     assert back.max_vel_m_s == (0.1, 0.1, 0.05) and back.max_acc_m_s2 == (0.4, 0.4, 0.3)
     assert back.max_jerk_m_s3 == (5.0, 5.0, 5.0) and back.yaw_max_rate_rad_s == pytest.approx(0.2)
     assert px4_params(back) == pytest.approx(params)                            # a fixed point
-    assert params_to_profile({"MPC_Z_VEL_MAX_UP": 0.5, "MPC_Z_VEL_MAX_DN": 0.02, "OTHER": 1}, slow).max_vel_m_s[2] == 0.02
+    vertical = params_to_profile({"MPC_Z_VEL_MAX_UP": 0.5, "MPC_Z_VEL_MAX_DN": 0.02, "OTHER": 1}, slow)
+    assert vertical.max_vel_m_s[2] == 0.02                                   # up and down: the smaller
     for bad in (NAN, -1.0, 0.0, "2", math.inf, True):
         with pytest.raises(ValueError, match="MPC_ACC_HOR"):
             params_to_profile({"MPC_ACC_HOR": bad}, slow)
