@@ -2,7 +2,7 @@
 # Each profile bounds the trajectory so that the position error stays within e_max_m.
 # g = 9.80665 m/s^2; accelerations below are the table's 0.2 g, 0.1 g, 0.05 g.
 # Yaw row (all profiles): max step 0.1 rad, 0.2 rad/s, 0.2 g rad/s^2, 2000 rad/s^3.
-# PX4 parameters each profile sets (see sim_autopilot and companion control manager):
+# PX4 parameters each profile sets (asv_common/profiles.py: px4_params; asv sim adds ASV_CTRL_PROF):
 #   MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
 #   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), and ASV_CTRL_PROF (the profile index below).
 #

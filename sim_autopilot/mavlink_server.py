@@ -31,7 +31,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from asv_common.mavlink import mavlink
+from asv_common.mavlink import MAVLINK_MSG_ID_PROTOCOL_VERSION, mavlink
 from asv_common.px4 import mode_from_custom
 from asv_common.world import World
 from sim_autopilot.mav_commander import GLOBAL_FRAMES, NAV_ITEMS, SKIPPED_DO_ITEMS, Commander
@@ -386,6 +386,8 @@ class MavlinkServer:
     # ---- command hooks (per link) ----------------------------------------------------------------------------
     def _request_message(self, msg_id: int, req: CommandRequest) -> Reply:
         lk = self._current_link
+        if msg_id == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "PROTOCOL_VERSION is not in this dialect")
         name = NAMES_BY_ID.get(msg_id)
         snap = self.snapshot()
         if name is None or lk is None or snap is None:

@@ -208,3 +208,11 @@ def test_shipped_configs_all_load():
     """The bounds do not refuse real files: every shipped YAML loads."""
     for p in sorted(Path(CONFIGS).rglob("*.yaml")):
         load_yaml(p)
+
+
+def test_a_key_that_is_a_number_where_a_name_is_expected_is_a_clear_error():
+    """Keys may be numbers in YAML; a loader that wants names says so (issue 16: an integer task name)."""
+    from companion.executive.plan_library import default_plan_library_path, load_plan_library_text
+    text = default_plan_library_path().read_text().replace("tasks:\n", "tasks:\n  5: {params: []}\n", 1)
+    with pytest.raises(ConfigError, match=r"^pl.yaml:\d+: tasks.5: task names start with a capital letter"):
+        load_plan_library_text(text, "pl.yaml")

@@ -141,7 +141,7 @@ def parse_plan_library(data, source: str = "<plan library>") -> PlanLibrary:
     tf = top.sub("tasks")
     tasks: dict[str, TaskSpec] = {}
     for tname in list(tf.data):
-        if not tname[:1].isupper():
+        if not isinstance(tname, str) or not tname[:1].isupper():
             raise tf.error(tname, "task names start with a capital letter (e.g. TakeOff)")
         tasks[tname] = _parse_task(tname, tf.data[tname], source, tf.data.line_of(tname)
                                    if hasattr(tf.data, "line_of") else None)
