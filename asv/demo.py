@@ -104,13 +104,13 @@ def main(argv: list[str]) -> int:
     from asv_common.resources import config_path
     from companion.executive.missions import load_mission
     from companion.executive.plan_library import load_plan_library
-    from mapper.world import load_world
-    from mapper.yamlio import ConfigError
+    from asv_common.world import load_world
+    from asv_common.yamlio import ConfigError
     mission_path = Path(args.mission) if args.mission else config_path("missions/inspection.yaml")
-    from companion.control_manager import load_control_profiles
+    from asv_common.profiles import load_profiles
     try:
         library = load_plan_library(config_path("plan_library.yaml"))
-        profiles = tuple(load_control_profiles(config_path("profiles.yaml")).names)
+        profiles = tuple(load_profiles(config_path("profiles.yaml")).names)
         world = load_world(args.world) if args.world else None
         mission = load_mission(mission_path, library, world, profiles=profiles)
         if world is None:

@@ -85,10 +85,10 @@ def _load_site(cfg, args, run_dir: Path | None):
     from companion.executive import checkpoint as C
     from companion.executive.missions import load_mission
     from companion.executive.plan_library import load_plan_library
-    from mapper.world import load_world
-    from companion.control_manager import load_control_profiles
+    from asv_common.world import load_world
+    from asv_common.profiles import load_profiles
     library = load_plan_library(resolve_file(cfg, cfg.executive.plan_library))
-    profiles = tuple(load_control_profiles(resolve_file(cfg, cfg.control.profiles_file)).names)
+    profiles = tuple(load_profiles(resolve_file(cfg, cfg.control.profiles_file)).names)
     world = load_world(args.world) if args.world else None
     mission = None
     if args.mission:
@@ -107,7 +107,7 @@ def _load_site(cfg, args, run_dir: Path | None):
 
 def companion_main(argv: list[str]) -> int:
     from companion.config import describe, load_config
-    from mapper.yamlio import ConfigError
+    from asv_common.yamlio import ConfigError
 
     args = _companion_parser().parse_args(argv)
     if args.describe_config:
@@ -160,7 +160,7 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
     from mavlink_bridge import BridgeError, System
     from mavlink_bridge.signing import Signing, load_key_file
     from mavlink_bridge.tlog import TlogWriter
-    from mavlink_bridge.types import mavlink
+    from asv_common.mavlink import mavlink
 
     library, world, mission = site
     log = logging.getLogger("asv.companion")

@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import CompanionConfig, resolve_file
-from companion.control_manager import ControlManager, OperativeMode, load_control_profiles
+from asv_common.profiles import load_profiles
+from companion.control_manager import ControlManager, OperativeMode
 from companion.executive.component import ExecutiveComponent
 from companion.executive.executor import MotionExecutor, ObservedWorldMap
 from companion.executive.flight import SupervisorFlight
@@ -40,7 +41,7 @@ from companion.executive.types import Mission, PlanLibrary
 from companion.monitor import MonitorLimits
 from companion.run_record import RunRecorder
 from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
-from mapper.world import World
+from asv_common.world import World
 
 log = logging.getLogger("asv.companion")
 
@@ -282,7 +283,7 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
     plan_map = ObservedWorldMap(world, occupancy) if mapping is not None else None
     # ---- the low level: Control Manager and Primitive Supervisor
     c = cfg.control
-    control = ControlManager(load_control_profiles(resolve_file(cfg, c.profiles_file)), system.params,
+    control = ControlManager(load_profiles(resolve_file(cfg, c.profiles_file)), system.params,
                              mode_profiles={OperativeMode.FREE_FLIGHT: c.free_flight_profiles,
                                             OperativeMode.APPROACH: c.approach_profiles,
                                             OperativeMode.CONTACT: c.contact_profiles},

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mapper.world import World
+from asv_common.world import World
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,8 +196,8 @@ def _json_lines(path: Path) -> list[dict]:
 
 def load_run(run_dir: str | Path) -> RunRecord:
     """A ``RunRecord`` from a companion run folder (``RunFolderError`` if it is not one)."""
-    from mapper.world import load_world
-    from mapper.yamlio import ConfigError
+    from asv_common.world import load_world
+    from asv_common.yamlio import ConfigError
     d = Path(run_dir)
     if not (d / "run.json").is_file():
         raise RunFolderError(f"{d}: no run.json (not a companion run folder, or the companion is still running)")

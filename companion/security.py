@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mapper.yamlio import ConfigError, Fields, load_yaml
+from asv_common.yamlio import ConfigError, Fields, load_yaml
 
 ROLES = ("viewer", "operator", "admin")
 SENSOR_ROLE = "sensor"

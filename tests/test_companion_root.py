@@ -13,7 +13,7 @@ import sys
 import pytest
 
 from companion.config import SECTIONS, _resolve, default_config_path, describe, load_config, load_config_text
-from mapper.yamlio import ConfigError
+from asv_common.yamlio import ConfigError
 
 
 def test_the_built_in_defaults_are_the_shipped_config():
@@ -58,7 +58,7 @@ def test_a_lease_makes_one_producer_of_the_setpoint_stream():
 
     from mavlink_bridge.errors import OffboardError
     from mavlink_bridge.offboard import SetpointStreamer
-    from mavlink_bridge.types import Setpoint
+    from asv_common.setpoint import TrajectorySetpoint
 
     class Conn:
         link = type("L", (), {"can_send": False, "thread_safe_send": False})()
@@ -68,7 +68,7 @@ def test_a_lease_makes_one_producer_of_the_setpoint_stream():
 
     async def main():
         s = SetpointStreamer(Conn())
-        sp = Setpoint(pos_ned_m=(0.0, 0.0, -1.0))
+        sp = TrajectorySetpoint(0.0, position_ned_m=(0.0, 0.0, -1.0))
         s.feed(sp)                                  # nobody holds it: a single producer may feed
         lease = s.lease("supervisor")
         assert s.holder == "supervisor"
@@ -115,11 +115,12 @@ def test_the_vehicle_clock_follows_a_slower_vehicle_without_going_back():
 def test_monitor_brakes_with_the_active_profiles_figures():
     from asv_common.resources import config_path
     from companion.compose import make_monitor_limits
-    from companion.control_manager import ControlManager, load_control_profiles
+    from asv_common.profiles import load_profiles
+    from companion.control_manager import ControlManager
     from companion.monitor import braking_distance_m
 
     cfg = load_config(None)
-    cm = ControlManager(load_control_profiles(config_path("profiles.yaml")), None)
+    cm = ControlManager(load_profiles(config_path("profiles.yaml")), None)
 
     class TimeSync:
         rtt_s = 0.004

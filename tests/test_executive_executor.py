@@ -16,7 +16,7 @@ from companion.executive.missions import load_mission, load_mission_text
 from companion.executive.plan_library import default_plan_library_path, load_plan_library
 from companion.executive.runtime import Outcome
 from companion.executive.types import Execute, IntentionBase, LoadMission, PrimitiveResult
-from mapper.world import load_world, load_world_text
+from asv_common.world import load_world, load_world_text
 from tests.conftest import CONFIGS
 
 LIB = load_plan_library(default_plan_library_path())
@@ -248,8 +248,12 @@ objects: []
         return await task
     out = asyncio.run(go())
     assert out.ok, out
-    assert [k for k, _ in events] == ["replan"] and fl.holds == 1
-    assert "obstacle" in events[0][1]["reason"]
+    # the monitor's decision is published with the numbers that decided it, then the replan
+    kinds = [k for k, _ in events]
+    assert kinds[-1] == "replan" and fl.holds == 1 and len(kinds) == 2, kinds
+    decision = events[0][1]
+    assert kinds[0] in ("monitor_brake", "monitor_escape") and decision["t_c_s"] < decision["t_e_s"]
+    assert "obstacle" in events[-1][1]["reason"]
     flown = np.asarray(fl.flown)
     assert np.allclose(flown[-1], [20.0, 0.0, -2.0], atol=1e-6)
     q = np.abs(flown - box_c) - 0.5

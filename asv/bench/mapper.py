@@ -25,14 +25,13 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from asv.bench.report import Figure, percentile  # noqa: E402
+from asv_common.resources import config_path  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def add_arguments(p) -> None:
@@ -46,7 +45,7 @@ def add_arguments(p) -> None:
 
 def _poses(n: int):
     """A pass along the plant's wall_a, past the pallet stack, at 2.5–3.5 m height, yawing a little."""
-    from mapper.frames import euler_to_quat
+    from asv_common.mathx import quat_from_euler
     out = []
     for i in range(n):
         t = i / max(1, n - 1)
@@ -54,7 +53,7 @@ def _poses(n: int):
         nn = 11.0 + 3.0 * math.sin(math.pi * t)
         yaw = 0.35 * math.sin(2 * math.pi * t)
         out.append(SimpleNamespace(pos_ned_m=(nn, e, -3.0 - 0.5 * math.cos(math.pi * t)),
-                                   q_wxyz=euler_to_quat(0.0, 0.0, yaw)))
+                                   q_wxyz=quat_from_euler(0.0, 0.0, yaw)))
     return out
 
 
@@ -69,11 +68,11 @@ def run(args) -> list[Figure]:
     from mapper.occupancy import OccupancyMap
     from mapper.pipeline import MapUpdater
     from mapper.stereo import StereoMatcher
-    from mapper.world import load_world
+    from asv_common.world import load_world
     from sim_autopilot.camera import CameraConfig, StereoCamera
 
     figs: list[Figure] = []
-    world = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
+    world = load_world(config_path("worlds", "plant.yaml"))
     cam = StereoCamera(world, CameraConfig(width_px=args.width, height_px=args.height))
     poses = _poses(args.frames)
     frames = [cam.render(p, 1_000_000 + 100_000 * i) for i, p in enumerate(poses)]
@@ -397,7 +396,7 @@ def _jit_time() -> list[Figure]:
             "t3 = time.perf_counter()\n"
             "print(t1 - t0, t2 - t1, t3 - t2)\n")
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(ROOT))
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)      # the child imports asv as this process does
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
         cold = [float(x) for x in out.stdout.split()] if out.returncode == 0 else [math.nan] * 3
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)

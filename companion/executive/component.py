@@ -27,8 +27,9 @@ from companion.executive.engine import Engine
 from companion.executive.missions import load_mission_text
 from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
-from mapper.world import World
-from mapper.yamlio import ConfigError
+from asv_common.resources import config_path
+from asv_common.world import World
+from asv_common.yamlio import ConfigError
 
 log = logging.getLogger("asv.executive")
 
