@@ -214,6 +214,8 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
             print(f"asv companion: zenoh could not open with listen={eps} connect="
                   f"{args.zenoh_connect or list(cfg.zenoh.connect)}: {str(exc)[:300]}", file=sys.stderr)
             return 2
+    from companion.compose import prepare_map
+    occupancy = await asyncio.to_thread(prepare_map, cfg, world)   # before the link: nothing waits on it
     tlog = TlogWriter(run_dir / "mavlink.tlog")
     stop = asyncio.Event()
     reason = {"why": ""}
@@ -259,7 +261,7 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
     app = CompanionApp(cfg, clock, system, session, run_dir=run_dir, access=access)
     pending, early_events = early_events or [], None
     app.replay_bridge_events(pending)
-    compose(app, cfg, world=world, library=library, mission=mission,
+    compose(app, cfg, world=world, library=library, mission=mission, occupancy=occupancy,
             mission_base_dir=Path(args.mission).parent if args.mission else None)
 
     async def watch_stop() -> None:

@@ -264,15 +264,27 @@ class OperatorMotion:
         await self.sup.leave_offboard(self.system.action.rtl, "operator: return to launch")
 
 
-def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mission: Mission | None = None,
-            mission_base_dir: Path | None = None, resume: bool = True, on_notify=None) -> Composition:
-    """Build every component into ``app`` (added in start order) and return them."""
-    system, clock = app.system, app.clock
-    # ---- the map: the world's known objects as the prior, the stereo camera for the rest
-    from mapper.occupancy import OccupancyMap
+def prepare_map(cfg: CompanionConfig, world: World):
+    """The occupancy map with the world's known objects as its prior and its clearance computed: seconds of
+    work, done before the autopilot link exists (nothing waits on it then)."""
+    from mapper.occupancy import OccupancyMap, warm_up
     from mapper.prior import rasterize_prior
     occupancy = OccupancyMap.from_world(world, cfg.mapper)
     rasterize_prior(occupancy, world.known_only())
+    warm_up()
+    occupancy.refresh_clearance()
+    return occupancy
+
+
+def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mission: Mission | None = None,
+            mission_base_dir: Path | None = None, resume: bool = True, on_notify=None,
+            occupancy=None) -> Composition:
+    """Build every component into ``app`` (added in start order) and return them.  ``occupancy``: the map
+    from ``prepare_map`` (made here when not given)."""
+    system, clock = app.system, app.clock
+    # ---- the map: the world's known objects as the prior, the stereo camera for the rest
+    if occupancy is None:
+        occupancy = prepare_map(cfg, world)
     mapping = None
     if cfg.mapping.enabled and app.session is not None:
         from companion.mapping import MappingComponent

@@ -94,6 +94,13 @@ def run_live_status(client) -> int:
         return Group(*parts)
 
     try:
+        if not sys.stdout.isatty():        # a pipe or a file: a fresh snapshot every second, no cursor tricks
+            from rich.console import Console
+            console = Console(width=120)
+            while True:
+                console.print(view())
+                sys.stdout.flush()
+                time.sleep(1.0)
         with Live(view(), refresh_per_second=4, screen=False) as live:
             while True:
                 time.sleep(0.25)

@@ -318,8 +318,14 @@ class MavConnection:
             await asyncio.sleep(period)
 
     async def _link_monitor(self) -> None:
+        period = min(0.1, self.link_timeout_s / 5)
         while True:
-            await asyncio.sleep(min(0.1, self.link_timeout_s / 5))
+            t0 = time.monotonic()
+            await asyncio.sleep(period)
+            if time.monotonic() - t0 > 2 * period + 0.05:
+                # this loop itself was held up (start-up work, a stalled event loop): the heartbeats that came
+                # meanwhile wait in the socket; let the reader take them before judging the link
+                continue
             if self.link_ok and self.last_heartbeat_wall is not None:
                 silent = time.monotonic() - self.last_heartbeat_wall
                 if silent > self.link_timeout_s:

@@ -190,11 +190,11 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
                                          "--vehicle-id", cp.vehicle_id, "status"], cwd=ROOT, stdout=screen_f,
                                         stderr=subprocess.DEVNULL, env=dict(os.environ, PYTHONUNBUFFERED="1"))
                 try:
-                    wait_until(lambda: "armed=True" in screen_path.read_text(), 30, "live status view")
+                    wait_until(lambda: "armed True" in screen_path.read_text(), 30, "live status view")
                 finally:
                     live.send_signal(signal.SIGINT)
                     live.wait(30)
-            assert live.returncode == 0 and "mode=AUTO.LOITER" in screen_path.read_text()
+            assert live.returncode == 0 and "mode AUTO.LOITER" in screen_path.read_text()
             assert cp.stop() == 0
         log = cp.stderr_text()
         assert '"msg": "exit"' in log

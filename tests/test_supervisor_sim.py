@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.clock import ScaledClock
+from companion.clock import VehicleClock
 from asv_common.profiles import load_profiles
 from companion.control_manager import ControlManager, OperativeMode, SegmentDemand
 from companion.supervisor import PrimitiveStatus, PrimitiveSupervisor, SupervisorConfig
@@ -35,9 +35,10 @@ def run(coro, timeout_s=240):
 
 
 async def connect(sim):
-    clock = ScaledClock(SPEED)
+    clock = VehicleClock(SPEED)          # as the companion: the vehicle's own clock, followed through TIMESYNC
     # dead-man in the clock's seconds: at --speed 4, 0.5 s would be 125 ms of wall time on a loaded machine
     s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=2.0)
+    s.timesync.listeners.append(clock.observe)
     await s.wait_for(lambda st: st.health.all_ok and st.position_ned_m is not None, 30)
     cm = ControlManager(TABLE, s.params)
     # Acceleration feed-forward off: asv sim's setpoint shaper (sim_autopilot/control.py) stalls for ~1 s
