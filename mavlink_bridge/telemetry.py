@@ -185,9 +185,18 @@ class Telemetry:
             return bool(m.onboard_control_sensors_present & bit and m.onboard_control_sensors_enabled & bit
                         and m.onboard_control_sensors_health & bit)
 
+        def sensor_ok(bit: int) -> bool:
+            # PX4 (main, 2024) reports the accelerometer's health bit without marking it present; MAVSDK
+            # then takes the health bit alone (its calibration fallback).  A sensor marked present must
+            # also be enabled and healthy.
+            if m.onboard_control_sensors_present & bit:
+                return ok(bit)
+            return bool(m.onboard_control_sensors_health & bit)
+
         prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        health = Health(gyro_ok=ok(_S.MAV_SYS_STATUS_SENSOR_3D_GYRO), accel_ok=ok(_S.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
-                        mag_ok=ok(_S.MAV_SYS_STATUS_SENSOR_3D_MAG), gps_ok=ok(_S.MAV_SYS_STATUS_SENSOR_GPS),
+        health = Health(gyro_ok=sensor_ok(_S.MAV_SYS_STATUS_SENSOR_3D_GYRO),
+                        accel_ok=sensor_ok(_S.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+                        mag_ok=sensor_ok(_S.MAV_SYS_STATUS_SENSOR_3D_MAG), gps_ok=ok(_S.MAV_SYS_STATUS_SENSOR_GPS),
                         prearm_ok=bool(m.onboard_control_sensors_health & prearm))
         old = self.state.battery
         volt = m.voltage_battery / 1000.0 if m.voltage_battery != 0xFFFF else None
