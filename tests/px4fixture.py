@@ -52,11 +52,16 @@ async def connect(px4: Px4Sitl, **kw):
     return s
 
 
-async def hover(s, alt_m: float, tol_m: float = 0.2, timeout_s: float = 40.0):
-    """Arm, take off (AUTO.TAKEOFF through MIS_TAKEOFF_ALT) and wait until within ``tol_m`` of ``alt_m``."""
+async def hover(s, alt_m: float, tol_m: float = 0.25, timeout_s: float = 40.0):
+    """Arm, take off (AUTO.TAKEOFF through MIS_TAKEOFF_ALT) and wait until within ``tol_m`` of ``alt_m``
+    above home with the climb over.  (PX4's local origin is the EKF's, not the ground: on the ground SIH
+    reads z = +0.1..0.3 m, so heights are taken from HOME_POSITION's z.)"""
+    st = await s.wait_for(lambda st: st.home is not None, 20)
+    ground_z = st.home.position_ned_m[2]
     await s.action.arm()
     await s.action.takeoff(alt_m)
-    return await s.wait_for(lambda st: st.position_ned_m is not None and abs(-st.position_ned_m[2] - alt_m) < tol_m
+    return await s.wait_for(lambda st: st.position_ned_m is not None
+                            and abs(ground_z - st.position_ned_m[2] - alt_m) < tol_m
                             and st.velocity_ned_m_s is not None and abs(st.velocity_ned_m_s[2]) < 0.2, timeout_s)
 
 

@@ -44,10 +44,11 @@ def test_operator_flies_px4_through_the_companion(px4, tmp_path):
 
             rep = op(cp, "takeoff", "2.5")
             assert rep["accepted"] is True, rep
-            wait_until(lambda: pose() and abs(-pose()[2] - 2.5) < 0.3 and mode() == "AUTO.LOITER", 40,
+            # heights above the ground point: PX4's local origin is the EKF's, not the ground
+            wait_until(lambda: pose() and abs(home[2] - pose()[2] - 2.5) < 0.3 and mode() == "AUTO.LOITER", 40,
                        "take-off to 2.5 m, then PX4 holds")
 
-            target = (home[0] + 3.0, home[1] + 1.0, -2.5)
+            target = (home[0] + 3.0, home[1] + 1.0, home[2] - 2.5)
             rep = op(cp, "goto", str(target[0]), str(target[1]), str(target[2]))
             assert rep["accepted"] is True, rep
             wait_until(lambda: mode() == "OFFBOARD", 5, "OFFBOARD for goto")
@@ -69,7 +70,7 @@ def test_operator_flies_px4_through_the_companion(px4, tmp_path):
 
             rep = op(cp, "takeoff", "2.0")                    # arms by itself
             assert rep["accepted"] is True, rep
-            wait_until(lambda: pose() and abs(-pose()[2] - 2.0) < 0.3, 40, "second take-off")
+            wait_until(lambda: pose() and abs(home[2] - pose()[2] - 2.0) < 0.3, 40, "second take-off")
             rep = op(cp, "land")
             assert rep["accepted"] is True, rep
             wait_until(lambda: mode() == "AUTO.LAND", 5, "AUTO.LAND")

@@ -9,6 +9,7 @@ import asyncio
 import math
 import time
 
+import numpy as np
 import pytest
 
 from mavlink_bridge import CommandError, Setpoint
@@ -49,9 +50,16 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
         s.on_event(events.append)
         feeder = None
         try:
-            await hover(s, ALT)
+            # the position/velocity gains the companion sets on PX4 SIH (docs/px4.md): with PX4's defaults
+            # (MPC_XY_VEL_I_ACC 0.4) a 0.6 m/s velocity setpoint reaches 0.35-0.5 m/s after 4 s against
+            # SIH's drag (SIH_KDV 1 N per m/s on 1 kg)
+            from asv.bench.px4 import PX4_SIH_GAINS
+            for k, v in PX4_SIH_GAINS.items():
+                assert await s.params.set(k, v) == pytest.approx(v)
+            st = await hover(s, ALT)
             assert s.state.mode == "AUTO.LOITER"
-            p0 = s.state.position_ned_m
+            p0 = st.position_ned_m
+            z_hold = p0[2]                   # the take-off height in PX4's local frame
 
             # --- entry rule: without a setpoint stream PX4 refuses OFFBOARD and stays where it is
             with pytest.raises(CommandError):
@@ -60,7 +68,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             assert s.state.mode == "AUTO.LOITER"
 
             # --- with the stream running (> 2 Hz) first, the switch is accepted
-            hold = Setpoint(pos_ned_m=(p0[0], p0[1], -ALT), yaw_rad=0.0)
+            hold = Setpoint(pos_ned_m=(p0[0], p0[1], z_hold), yaw_rad=0.0)
             feeder = Feeder(s)
             feeder.target = hold
             await asyncio.sleep(0.1)
@@ -68,31 +76,35 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             await s.wait_for(lambda st: st.mode == "OFFBOARD", 3)
 
             # --- position (with yaw): 2.5 m north, facing east
-            target = (p0[0] + 2.5, p0[1], -ALT)
+            target = (p0[0] + 2.5, p0[1], z_hold)
             feeder.target = Setpoint(pos_ned_m=target, yaw_rad=math.pi / 2)
             st = await s.wait_for(lambda st: horizontal_distance(st.position_ned_m, target) < 0.4
                                   and abs(st.position_ned_m[2] - target[2]) < 0.3
                                   and abs(math.remainder(st.yaw_rad - math.pi / 2, 2 * math.pi)) < 0.1, 20)
             assert st.mode == "OFFBOARD"
 
-            # --- yaw rate (position held): the heading turns at the commanded 0.4 rad/s
+            # --- yaw rate (position held): the heading turns at the commanded 0.4 rad/s (a line fitted
+            # through 3 s of headings after 1.5 s to spin up; PX4 SIH flies 0.32-0.38 rad/s)
             here = st.position_ned_m
-            feeder.target = Setpoint(pos_ned_m=(here[0], here[1], -ALT), yaw_rate_rad_s=0.4)
-            await asyncio.sleep(1.0)
-            y0, t0 = s.state.yaw_rad, time.monotonic()
-            await asyncio.sleep(2.0)
-            rate = math.remainder(s.state.yaw_rad - y0, 2 * math.pi) / (time.monotonic() - t0)
+            feeder.target = Setpoint(pos_ned_m=(here[0], here[1], z_hold), yaw_rate_rad_s=0.4)
+            await asyncio.sleep(1.5)
+            samples = []
+            for _ in range(30):
+                await asyncio.sleep(0.1)
+                samples.append((time.monotonic(), s.state.yaw_rad))
+            ts = np.array([t for t, _ in samples])
+            rate = np.polyfit(ts - ts[0], np.unwrap([y for _, y in samples]), 1)[0]
             assert rate == pytest.approx(0.4, abs=0.1)
 
             # --- velocity only (no position): 0.6 m/s west, vz = 0.  PX4 then controls no height, only the
             # climb rate, and the height wanders (0.3-0.7 m in 4 s measured, docs/px4.md): the companion
             # streams positions with velocity feed-forward instead
-            feeder.target = Setpoint(vel_ned_m_s=(0.0, -0.6, 0.0), yaw_rad=0.0)
+            feeder.target = Setpoint(vel_ned_m_s=(0.0, -0.6, 0.0), yaw_rad=s.state.yaw_rad)   # keep the heading
             p_start = s.state.position_ned_m
             await asyncio.sleep(4.0)
             v = s.state.velocity_ned_m_s
             p_end = s.state.position_ned_m
-            assert v[1] == pytest.approx(-0.6, abs=0.2) and abs(v[0]) < 0.25
+            assert v[1] == pytest.approx(-0.6, abs=0.15) and abs(v[0]) < 0.25
             assert p_end[1] - p_start[1] < -1.5                  # moved west, not north or south
             assert abs(p_end[2] - p_start[2]) < 1.0
 
@@ -101,13 +113,13 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             from planner.trajectory import TrajectoryGenerator
             from companion.supervisor import setpoint_of
             here = s.state.position_ned_m
-            start = (here[0], here[1], -ALT)
+            start = (here[0], here[1], z_hold)
             feeder.target = Setpoint(pos_ned_m=start, yaw_rad=0.0)
             await s.wait_for(lambda st: horizontal_distance(st.position_ned_m, start) < 0.3
                              and max(map(abs, st.velocity_ned_m_s)) < 0.2, 20)
             lim = MotionLimits((1.0, 1.0, 0.5), (1.0, 1.0, 1.0), (5.0, 5.0, 5.0), 0.5, 1.0, 5.0, e_max_m=0.5)
             gen = TrajectoryGenerator(lim, 0.02, start=TrajectoryState(start))
-            goal = (start[0] + 5.0, start[1], -ALT)
+            goal = (start[0] + 5.0, start[1], z_hold)
             gen.set_waypoints([goal])
             samples = []
             t_start = time.monotonic()
@@ -136,9 +148,10 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             t_left = time.monotonic()
             assert s.offboard.sent == sent                    # nothing streamed after the dead-man
             assert 0.4 < t_deadman - t_last_feed < 1.0        # deadman_s = 0.5
-            # COM_OF_LOSS_T = 1.0 s: PX4 left OFFBOARD within 2 s of the last setpoint, into its
-            # COM_OBL_RC_ACT action (0 = position mode)
-            assert t_left - t_deadman < 2.0, t_left - t_deadman
+            # COM_OF_LOSS_T = 1.0 s after the last setpoint PX4 leaves OFFBOARD into its COM_OBL_RC_ACT
+            # action (0 = position mode); the companion sees the mode in PX4's next HEARTBEAT, which comes
+            # at 1 Hz (PX4 refuses a faster one): 1.0-2.1 s measured
+            assert 0.9 < t_left - t_deadman < 2.5, t_left - t_deadman
             assert st.mode == "POSCTL"
             assert any(e.kind is EventKind.DEADMAN for e in events)
             await feeder.stop()
