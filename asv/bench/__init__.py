@@ -20,6 +20,7 @@ AREAS = {
     "motion": "asv.bench.motion",
     "executive": "asv.bench.executive",
     "teleop": "asv.bench.teleop",
+    "px4": "asv.bench.px4",
 }
 
 
