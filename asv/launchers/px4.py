@@ -18,6 +18,8 @@ What it does:
 - is ready when PX4 printed "Ready for takeoff!" AND a HEARTBEAT from its autopilot component arrived
   on the API port (127.0.0.1:14540+N).  The listening socket is closed before the caller gets the
   instance, so the caller can bind the port (``udpin://127.0.0.1:14540+N``);
+- PX4 gets SIGTERM if the launching process dies (``PR_SET_PDEATHSIG``), so a killed run leaves no
+  real-time PX4 behind;
 - typed errors: ``Px4SitlMissing`` (no ``run.sh`` / ``bin/px4`` in the SITL folder; tests skip on it),
   ``Px4SitlExited`` (PX4 ended before it was ready; the message ends with the tail of its log),
   ``Px4SitlTimeout`` (not ready in time), ``NoFreeInstance``.
@@ -307,6 +309,16 @@ class Px4Sitl:
         self.stop()
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the launching process dies (Linux PR_SET_PDEATHSIG), so a
+    killed test run or benchmark never leaves a real-time PX4 running."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 def _fresh_dir(parent: Path, instance: int) -> Path:
     parent.mkdir(parents=True, exist_ok=True)
     k = 0
@@ -362,7 +374,7 @@ def launch_px4(work_dir: str | os.PathLike, instance: int | None = None, *,
                 t0 = time.monotonic()
                 proc = subprocess.Popen(["/bin/bash", str(sitl / "run.sh"), str(state)], cwd=str(folder),
                                         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                        env=full_env, start_new_session=True)
+                                        env=full_env, start_new_session=True, preexec_fn=_die_with_parent)
             finally:
                 log.close()
             px4 = Px4Sitl(proc, ports=ports, work_dir=state, log_path=log_path, lock=lock,
