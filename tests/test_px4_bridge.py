@@ -153,3 +153,22 @@ def test_mission_upload_fly_progress_and_completion(px4):
             await s.close()
 
     run(main(), timeout_s=200)
+
+
+def test_px4_defaults_file_matches_the_live_vehicle(px4):
+    """configs/px4_defaults.yaml was read from a PX4 like this one: its values are what a fresh PX4 reports."""
+    from tests.test_px4_defaults import load
+
+    defaults = load()
+    names = ["COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_XY_VEL_MAX", "MPC_ACC_HOR", "MPC_JERK_MAX", "MPC_XY_P",
+             "MPC_XY_VEL_I_ACC", "MPC_Z_VEL_MAX_UP", "NAV_ACC_RAD", "RTL_RETURN_ALT", "GF_ACTION"]
+
+    async def main():
+        s = await connect(px4)
+        try:
+            for n in names:
+                assert await s.params.get(n) == pytest.approx(defaults[n]["value"], abs=1e-5), n
+        finally:
+            await s.close()
+
+    run(main())

@@ -5,23 +5,28 @@ process through ``tests/simproc.py``), flown with ``mavlink_bridge`` exactly as 
 
 1. command round trip: COMMAND_LONG (REQUEST_MESSAGE) -> COMMAND_ACK, wall time, on the ground;
 2. take-off to ``--alt`` m (arm + NAV_TAKEOFF through MIS_TAKEOFF_ALT): time from the command until the
-   height is within 0.1 m of the target and the vertical speed below 0.1 m/s;
+   height above home is within 0.15 m of the target and the vertical speed below 0.15 m/s;
 3. OFFBOARD entry (a setpoint stream > 2 Hz first, then DO_SET_MODE), holding the take-off point;
-4. per controller profile of ``configs/profiles.yaml`` (transit, cont1, cont2, cont3): the profile's PX4
-   parameters written (``ControlProfile.px4_params``: MPC_XY_VEL_MAX, MPC_ACC_HOR, MPC_JERK_MAX, ...; with
-   ``--tuning`` also the PX4 gains of ``TUNINGS``), then a straight leg out and back and a whole circle at
-   ``--speed-fraction`` of the profile's speed, streamed at 50 Hz as position + velocity + acceleration
-   feed-forward + yaw from ``planner.trajectory.TrajectoryGenerator`` (jerk capped at 10 m/s^3 as the
-   Control Manager does).  Figures: tracking error p95 / max against e_max (measured LOCAL_POSITION_NED
+4. per parameter set (``--tunings``: ``table`` = what the Control Manager writes today, ``ControlManager.apply``;
+   ``px4-sih`` = ``px4_sih_params``, PX4 only) and per controller profile of ``configs/profiles.yaml``
+   (transit, cont1, cont2, cont3): a hover of ``--hover-s`` on the take-off point (the error floor), then a
+   straight leg out and back and a whole circle at ``--speed-fraction`` of the profile's speed, streamed at
+   50 Hz as position + velocity + acceleration feed-forward + yaw from
+   ``planner.trajectory.TrajectoryGenerator`` (jerk capped at 10 m/s^3 as the Control Manager does).
+   Figures: tracking error p95 / max against e_max (3-D, and horizontal / vertical p95; LOCAL_POSITION_NED
    against the reference of the instant it was measured: ``time_boot_ms`` mapped to our clock through
-   TIMESYNC), the same judged at arrival time (what the Primitive Supervisor does today), cross-track
-   error on the legs, the velocity lag (the delay that best fits the measured path to the reference) and
-   the speed ratio at cruise; for PX4 also the estimate against SIH's ground truth (HIL_STATE_QUATERNION
-   on the SIH display port, bias removed: how much of the error is the estimator wandering on GPS noise);
+   TIMESYNC), the same judged at arrival time (what the Primitive Supervisor does today), the message's age
+   at arrival, cross-track error on the legs, the velocity lag (the delay that best fits the measured path
+   to the reference) and the speed ratio at cruise; for PX4 also the estimate against SIH's ground truth
+   (HIL_STATE_QUATERNION on the SIH display port, bias removed: how far the estimator wanders); the run stops
+   if the autopilot leaves OFFBOARD;
 5. offboard loss: the stream stops (the bridge's dead-man, ``deadman_s`` 0.5) and the time until the
-   autopilot leaves OFFBOARD, from the last setpoint sent (PX4: COM_OF_LOSS_T, then its failsafe);
+   autopilot's heartbeat shows another mode, from the last setpoint sent (PX4: COM_OF_LOSS_T, then its
+   failsafe, seen in its 1 Hz heartbeat);
 6. land.
 
+PX4 also gets SIM_BAT_DRAIN 600 / SIM_BAT_MIN_PCT 80 (simulation only) so that the long flight does not end
+in SIH's battery failsafe.  A whole run (both autopilots, both parameter sets) takes about 12 minutes.
 Both autopilots fly in vehicle time at the same speed (``--sim-speed``, default 1: real time, like SIH).
 Context fields: ``autopilot``, ``profile``, ``e_max_m``, ``speed_m_s``, ``tuning``.
 """
@@ -54,7 +59,13 @@ JERK_CAP_M_S3 = 10.0        # the Control Manager's airframe cap
 # limit with headroom for the position loop (``px4_sih_params``), and the trajectory speed, as a fraction
 # of the profile's max_vel, at which the e_max held.  None = no speed found at which it held.
 PX4_SIH_GAINS: dict[str, float] = {"MPC_XY_P": 2.0, "MPC_XY_VEL_P_ACC": 5.0, "MPC_XY_VEL_I_ACC": 5.0,
-                                   "MPC_XY_VEL_D_ACC": 0.4}
+                                   "MPC_XY_VEL_D_ACC": 0.4, "MPC_Z_P": 1.5, "MPC_Z_VEL_P_ACC": 8.0,
+                                   "MPC_Z_VEL_I_ACC": 3.0}
+# EKF2 noise settings that match SIH's simulated sensors (sih.cpp: accelerometer noise sigma 0.5/1.7/1.4 m/s^2,
+# gyro 0.14/0.07/0.03 rad/s; GNSS height noise 0.5 m against the barometer's 0.14 m): PX4's defaults trust
+# SIH's IMU far more than it deserves and take the height from GNSS.  They belong to the simulated vehicle,
+# not to the profile: a real vehicle has its own sensors and its own EKF2 tuning.
+PX4_SIH_ESTIMATOR: dict[str, float] = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.05, "EKF2_HGT_REF": 0}
 PX4_SIH_SPEED_FRACTION: dict[str, float | None] = {"transit": 1.0, "cont1": 1.0, "cont2": 1.0, "cont3": 1.0}
 TUNINGS = ("table", "px4-sih")
 # simulation-only PX4 parameters the benchmark sets so that a long flight does not end in SIH's battery
@@ -83,15 +94,17 @@ def clamp_to_px4(params: dict[str, float], ranges: dict) -> dict[str, float]:
 
 
 def px4_sih_params(profile, speed_m_s: float, ranges: dict | None = None) -> dict[str, float]:
-    """The profile's PX4 parameters for PX4 SIH: its own limits inside PX4's ranges, PX4_SIH_GAINS, and
+    """The profile's PX4 parameters for PX4 SIH: its own limits inside PX4's ranges, PX4_SIH_GAINS,
+    PX4_SIH_ESTIMATOR and
     speed limits with headroom: MPC_XY_VEL_MAX = speed + MPC_XY_P x 2 e_max (what the position loop asks
     for at the supervisor's failure threshold; PX4 clips feed-forward plus correction at MPC_XY_VEL_MAX),
-    the vertical ones likewise with MPC_Z_P (1.0)."""
+    the vertical ones likewise with MPC_Z_P."""
     ranges = px4_ranges() if ranges is None else ranges
     p = dict(profile.px4_params())
     p.update(PX4_SIH_GAINS)
+    p.update(PX4_SIH_ESTIMATOR)
     p["MPC_XY_VEL_MAX"] = speed_m_s + PX4_SIH_GAINS["MPC_XY_P"] * 2 * profile.e_max_m
-    vz = profile.max_vel_m_s[2] + 1.0 * 2 * profile.e_max_m
+    vz = profile.max_vel_m_s[2] + PX4_SIH_GAINS["MPC_Z_P"] * 2 * profile.e_max_m
     p["MPC_Z_VEL_MAX_UP"] = max(p["MPC_Z_VEL_MAX_UP"], vz)
     p["MPC_Z_VEL_MAX_DN"] = max(p["MPC_Z_VEL_MAX_DN"], vz)
     return clamp_to_px4(p, ranges)
@@ -121,11 +134,21 @@ class Track:
     ref_p: list[tuple] = field(default_factory=list)
     ref_v: list[tuple] = field(default_factory=list)
     ref_kind: list[str] = field(default_factory=list)     # "leg" | "circle" | "hold"
-    meas_t_s: list[float] = field(default_factory=list)   # time_boot_ms mapped to our clock
+    meas_t_s: list[float] = field(default_factory=list)   # time_boot_ms mapped to our clock (finish())
+    boot_s: list[float] = field(default_factory=list)     # time_boot_ms, s
+    offset_s: list[float] = field(default_factory=list)   # TIMESYNC offset (autopilot - ours) at each sample
     arr_t_s: list[float] = field(default_factory=list)    # arrival time on our clock
     meas_p: list[tuple] = field(default_factory=list)
     meas_v: list[tuple] = field(default_factory=list)
     truth_err: list[tuple] = field(default_factory=list)  # estimate - SIH truth (PX4 only)
+
+    def finish(self) -> "Track":
+        """Map ``time_boot_ms`` to our clock with the median TIMESYNC offset of the flight (one delayed
+        exchange moves the smoothed offset by half its extra delay; the median ignores it)."""
+        if self.offset_s:
+            off = float(np.median(self.offset_s))
+            self.meas_t_s = [b - off for b in self.boot_s]
+        return self
 
 
 def interp_ref(ref_t: np.ndarray, ref_x: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -282,20 +305,16 @@ class Flight:
     def close(self) -> None:
         self._unsub()
 
-    def _boot_to_clock_s(self, time_boot_ms: int) -> float | None:
-        off = self.s.timesync.offset_ns
-        if off is None:
-            return None
-        return time_boot_ms * 1e-3 - off * 1e-9
-
     def _on_lpos(self, m) -> None:
         tr = self.track
         if tr is None:
             return
-        t_meas = self._boot_to_clock_s(m.time_boot_ms)
-        if t_meas is None:
+        off = self.s.timesync.offset_ns
+        if off is None:
             return
-        tr.meas_t_s.append(t_meas)
+        tr.boot_s.append(m.time_boot_ms * 1e-3)
+        tr.offset_s.append(off * 1e-9)
+        tr.meas_t_s.append(m.time_boot_ms * 1e-3 - off * 1e-9)
         tr.arr_t_s.append(self.clock.now_s())
         tr.meas_p.append((m.x, m.y, m.z))
         tr.meas_v.append((m.vx, m.vy, m.vz))
@@ -397,7 +416,7 @@ class Flight:
             tr.ref_kind.append("hold")
             await self.clock.sleep(settle_s)
         self.track = None
-        return tr, leg_lines
+        return tr.finish(), leg_lines
 
     async def offboard_loss_s(self, timeout_s: float = 10.0) -> tuple[float, str]:
         """Stop feeding: the dead-man stops the stream; clock seconds from the last setpoint sent until the
@@ -497,6 +516,10 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
         center = await f.enter_offboard()
         tunings = args.tuning_list if name == "px4" else ["table"]
         for tuning in tunings:
+            if tuning == "px4-sih":
+                # the estimator settings first (a height-reference change resets the EKF's height): settle
+                await _write_params(system, PX4_SIH_ESTIMATOR)
+                await clock.sleep(5.0)
             for name_p in args.profile_list:
                 prof = table.by_name(name_p)
                 frac = args.speed_fraction
@@ -520,10 +543,12 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
                     figs += await _hover_figures(f, clock, center, args.hover_s, ctx)
                 tr, legs = await f.fly(profile_limits(prof, frac), center, speed)
                 figs += track_figures(tr, legs, ctx, prof.e_max_m, speed)
-                figs.append(Figure("mode after the flight is OFFBOARD", float(system.state.mode == "OFFBOARD"),
-                                   "", ctx))
-                if system.state.mode != "OFFBOARD":
-                    raise RuntimeError(f"{name} left OFFBOARD during {name_p}/{tuning}: {system.state.mode}")
+                st = system.state
+                flying = st.mode == "OFFBOARD" and st.armed and st.in_air
+                figs.append(Figure("still flying in OFFBOARD after the flight", float(flying), "", ctx))
+                if not flying:        # a failsafe (PX4 returns to OFFBOARD after landing: check armed too)
+                    raise RuntimeError(f"{name} stopped flying during {name_p}/{tuning}: mode {st.mode}, "
+                                       f"armed {st.armed}, {st.landed_state.name}")
         loss_s, mode = await f.offboard_loss_s()
         figs.append(Figure("offboard loss -> left OFFBOARD", loss_s, "s", {**base, "new_mode": mode}))
         await f.land()
@@ -545,6 +570,7 @@ async def _hover_figures(f: Flight, clock, center, seconds: float, ctx: dict) ->
     tr.ref_p.append(tuple(center))
     tr.ref_v.append((0.0, 0.0, 0.0))
     tr.ref_kind.append("leg")
+    tr.finish()
     err = tracking_errors(tr)
     return [Figure("hover error p95 (floor)", percentile(err, 95), "m", ctx),
             Figure("hover error p95 horizontal", percentile(tracking_errors(tr, axes=slice(0, 2)), 95), "m", ctx)]
