@@ -124,17 +124,47 @@ class CommandSender:
 
 
 class Action:
-    """Vehicle actions in PX4 terms.  Every call returns a ``CommandAck`` or raises."""
+    """Vehicle actions in PX4 terms.  Every call returns a ``CommandAck`` or raises.
+
+    After an accepted command that changes the mode or the arming state, the autopilot is asked for a
+    HEARTBEAT at once (REQUEST_MESSAGE, 20 ms and 120 ms later, not waited for): PX4 sends its heartbeat at
+    1 Hz on the API link and refuses a faster one, so without this the new mode is seen up to 1 s late -
+    long enough for a producer that waits for OFFBOARD before feeding to trip the dead-man."""
+
+    REFRESH_DELAYS_S = (0.02, 0.12)
 
     def __init__(self, commands: CommandSender, params: "ParamClient | None" = None):
         self.commands = commands
         self.params = params
 
+    def _refresh_state(self) -> None:
+        c = self.commands.conn
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            return
+
+        def ask() -> None:
+            if c.target_system and c.link.can_send and not c._closed:
+                c.send(c.mav.command_long_encode(c.target_system, c.target_component,
+                                                 mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                 mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+
+        for d in self.REFRESH_DELAYS_S:
+            loop.call_later(d, ask)
+
+    async def _state_changing(self, command: int, *params: float) -> CommandAck:
+        ack = await self.commands.long(command, *params)
+        self._refresh_state()
+        return ack
+
     async def arm(self, *, force: bool = False) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, ARM_DISARM_FORCE_MAGIC if force else 0)
+        return await self._state_changing(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1,
+                                          ARM_DISARM_FORCE_MAGIC if force else 0)
 
     async def disarm(self, *, force: bool = False) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, ARM_DISARM_FORCE_MAGIC if force else 0)
+        return await self._state_changing(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                          ARM_DISARM_FORCE_MAGIC if force else 0)
 
     async def takeoff(self, alt_m: float | None = None) -> CommandAck:
         """Take off to ``alt_m`` above home (through MIS_TAKEOFF_ALT), or PX4's configured altitude."""
@@ -144,20 +174,20 @@ class Action:
             if self.params is None:
                 raise ValueError("takeoff altitude needs the parameter client")
             await self.params.set("MIS_TAKEOFF_ALT", float(alt_m))
-        return await self.commands.long(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
+        return await self._state_changing(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN)
 
     async def land(self) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
+        return await self._state_changing(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN)
 
     async def rtl(self) -> CommandAck:
-        return await self.commands.long(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        return await self._state_changing(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     async def hold(self) -> CommandAck:
         return await self.set_mode("AUTO.LOITER")
 
     async def set_mode(self, name: str) -> CommandAck:
         """Switch to a PX4 mode by name (``"OFFBOARD"``, ``"AUTO.LOITER"``, ...)."""
-        return await self.commands.long(mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(name))
+        return await self._state_changing(mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(name))
 
     async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float, *, yaw_rad: float | None = None,
                          ground_speed_m_s: float | None = None) -> CommandAck:
