@@ -73,7 +73,9 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             feeder.target = hold
             await asyncio.sleep(0.1)
             await s.offboard.start(set_mode=True)        # streams 0.2 s, then DO_SET_MODE OFFBOARD
-            await s.wait_for(lambda st: st.mode == "OFFBOARD", 3)
+            # seen at once (the bridge asks for a heartbeat after the ACK; PX4's own come at 1 Hz), well
+            # within the dead-man of a producer that waits for OFFBOARD before it feeds
+            await s.wait_for(lambda st: st.mode == "OFFBOARD", 0.3)
 
             # --- position (with yaw): 2.5 m north, facing east
             target = (p0[0] + 2.5, p0[1], z_hold)

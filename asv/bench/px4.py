@@ -143,11 +143,24 @@ class Track:
     truth_err: list[tuple] = field(default_factory=list)  # estimate - SIH truth (PX4 only)
 
     def finish(self) -> "Track":
-        """Map ``time_boot_ms`` to our clock with the median TIMESYNC offset of the flight (one delayed
-        exchange moves the smoothed offset by half its extra delay; the median ignores it)."""
-        if self.offset_s:
-            off = float(np.median(self.offset_s))
-            self.meas_t_s = [b - off for b in self.boot_s]
+        """Map ``time_boot_ms`` to our clock with a line fitted through the flight's TIMESYNC offsets.
+
+        A line, not a constant: PX4 SITL's clock is lockstepped to its simulator and ran 0.5-0.7 % slower
+        than wall time here, 0.2 s over a 40 s flight - 0.4 m at 2 m/s if ignored.  Outliers (an exchange
+        delayed on one side shifts the smoothed offset by half the delay) are dropped before the refit."""
+        if len(self.offset_s) >= 2:
+            b = np.asarray(self.boot_s)
+            o = np.asarray(self.offset_s)
+            keep = np.ones(len(b), dtype=bool)
+            for _ in range(2):
+                if np.ptp(b[keep]) < 1e-6:
+                    coef = (0.0, float(np.median(o[keep])))
+                    break
+                coef = np.polyfit(b[keep], o[keep], 1)
+                res = o - np.polyval(coef, b)
+                mad = float(np.median(np.abs(res[keep] - np.median(res[keep])))) or 1e-4
+                keep = np.abs(res) < 5 * mad + 2e-3
+            self.meas_t_s = list(b - np.polyval(coef, b))
         return self
 
 
