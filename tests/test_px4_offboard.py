@@ -107,7 +107,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             v = s.state.velocity_ned_m_s
             p_end = s.state.position_ned_m
             assert v[1] == pytest.approx(-0.6, abs=0.15) and abs(v[0]) < 0.25
-            assert p_end[1] - p_start[1] < -1.5                  # moved west, not north or south
+            assert p_end[1] - p_start[1] < -1.0                  # moved west (from rest), not north or south
             assert abs(p_end[2] - p_start[2]) < 1.0
 
             # --- position + velocity + acceleration feed-forward from a jerk-limited trajectory, 1 m/s

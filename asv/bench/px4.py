@@ -66,8 +66,14 @@ PX4_SIH_GAINS: dict[str, float] = {"MPC_XY_P": 2.0, "MPC_XY_VEL_P_ACC": 5.0, "MP
 # SIH's IMU far more than it deserves and take the height from GNSS.  They belong to the simulated vehicle,
 # not to the profile: a real vehicle has its own sensors and its own EKF2 tuning.
 PX4_SIH_ESTIMATOR: dict[str, float] = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 0.05, "EKF2_HGT_REF": 0}
-PX4_SIH_SPEED_FRACTION: dict[str, float | None] = {"transit": 1.0, "cont1": 1.0, "cont2": 1.0, "cont3": 1.0}
+# measured (docs/px4.md): transit and cont1 hold e_max at the table's speed; cont2 and cont3 hold it at no
+# speed - hovering alone PX4 SIH's error p95 is 0.15-0.20 m, and half speed changed nothing
+PX4_SIH_SPEED_FRACTION: dict[str, float | None] = {"transit": 1.0, "cont1": 1.0, "cont2": None, "cont3": None}
 TUNINGS = ("table", "px4-sih")
+# parameters PX4 rewrites by itself (and keeps) when a profile lowers MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*:
+# saved before the profiles and restored before landing, or its own landing and RTL stay at the profile's speed
+PX4_DERIVED = ("MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_XY_CRUISE", "MPC_VEL_MANUAL", "MPC_LAND_SPEED",
+               "MPC_TKO_SPEED")
 # simulation-only PX4 parameters the benchmark sets so that a long flight does not end in SIH's battery
 # failsafe (its simulated battery drains in SIM_BAT_DRAIN seconds)
 PX4_SIM_BATTERY = {"SIM_BAT_DRAIN": 600.0, "SIM_BAT_MIN_PCT": 80.0}
@@ -508,6 +514,18 @@ async def _write_params(system, params: dict[str, float]) -> dict[str, float]:
     return failed
 
 
+async def _read_params(system, names) -> dict[str, float]:
+    """The current values of those of ``names`` the autopilot has."""
+    from mavlink_bridge import ParamError
+    out = {}
+    for n in dict.fromkeys(names):
+        try:
+            out[n] = await system.params.get(n)
+        except ParamError:
+            pass
+    return out
+
+
 async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | None = None) -> list[Figure]:
     """The whole scenario on one connected autopilot; figures with ``autopilot=name``."""
     from asv.bench.report import percentile as pct
@@ -524,10 +542,13 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
         rtt = await f.command_rtt_s(args.rtt_count)
         figs += [Figure("command round trip p50", pct(rtt, 50) * 1e3, "ms", base),
                  Figure("command round trip p95", pct(rtt, 95) * 1e3, "ms", base)]
+        saved = await _read_params(system, tuple(table.default.px4_params()) + PX4_DERIVED
+                                   + tuple(PX4_SIH_GAINS) + tuple(PX4_SIH_ESTIMATOR))
         t_to = await f.takeoff(args.alt)
         figs.append(Figure(f"take-off to {args.alt:g} m", t_to, "s", base))
         center = await f.enter_offboard()
         tunings = args.tuning_list if name == "px4" else ["table"]
+        stopped = ""
         for tuning in tunings:
             if tuning == "px4-sih":
                 # the estimator settings first (a height-reference change resets the EKF's height): settle
@@ -560,11 +581,30 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
                 flying = st.mode == "OFFBOARD" and st.armed and st.in_air
                 figs.append(Figure("still flying in OFFBOARD after the flight", float(flying), "", ctx))
                 if not flying:        # a failsafe (PX4 returns to OFFBOARD after landing: check armed too)
-                    raise RuntimeError(f"{name} stopped flying during {name_p}/{tuning}: mode {st.mode}, "
-                                       f"armed {st.armed}, {st.landed_state.name}")
+                    stopped = f"{name_p}/{tuning}: mode {st.mode}, armed {st.armed}, {st.landed_state.name}"
+                    break
+            if stopped:
+                break
+        figs.append(Figure("bridge dead-man trips during the profiles", float(system.offboard.deadman_trips), "",
+                           base))
+        if stopped:
+            # the rest of this autopilot's run would measure a failsafe, not the scenario: say so and land
+            figs.append(Figure("run stopped: the autopilot left the flight", 1.0, "", {**base, "where": stopped}))
+            await _write_params(system, {k: v for k, v in saved.items() if not k.startswith("EKF2_")})
+            try:
+                await f.land()
+            except (asyncio.TimeoutError, TimeoutError):
+                pass
+            await _write_params(system, saved)
+            return figs
+        await _write_params(system, {k: v for k, v in saved.items() if not k.startswith("EKF2_")})
         loss_s, mode = await f.offboard_loss_s()
         figs.append(Figure("offboard loss -> left OFFBOARD", loss_s, "s", {**base, "new_mode": mode}))
-        await f.land()
+        try:
+            await f.land()
+        except (asyncio.TimeoutError, TimeoutError):
+            figs.append(Figure("landed within 90 s after the failsafe", 0.0, "", base))
+        await _write_params(system, saved)
     finally:
         f.close()
     return figs
