@@ -384,14 +384,45 @@ class VehicleVerbs:
             # PX4 keeps OFFBOARD after landing in it and refuses to arm until the mode changes
             await self.system.action.hold()
         if self.motion is not None:
-            out = await self.motion.takeoff(alt)
-            if not out.ok:
-                return rejected(f"take-off failed: {out.reason}")
-            return accepted(f"took off to {alt:g} m", alt_m=alt)
+            return await self._takeoff_through_motion(alt)
         if not self.system.state.armed:
             await self.system.action.arm()
         await self.system.action.takeoff(alt)
         return accepted(f"taking off to {alt:g} m", alt_m=alt)
+
+    TAKEOFF_ANSWER_WALL_S = 8.0     # an operator's query waits 10 s of wall time (zenoh_iface)
+
+    async def _takeoff_through_motion(self, alt: float) -> Reply:
+        """Take off through the motion layer and answer with its outcome - or, when it is still climbing
+        after ``TAKEOFF_ANSWER_WALL_S`` of wall time, answer "taking off" and let it go on: a real PX4
+        climbs 2.5 m in about 10 s, longer than an operator's query waits, and a query that times out
+        cancels its handler (the take-off with it).  A take-off still going when the answer leaves reports
+        its end as an ``operator_takeoff`` event."""
+        async def run():
+            try:
+                return await self.motion.takeoff(alt)
+            except Exception as exc:      # noqa: BLE001 - reported as the take-off's outcome, never lost
+                from companion.executive.runtime import Outcome
+                return Outcome(False, f"{type(exc).__name__}: {exc}")
+
+        create = self._tg.create_task if self._tg is not None else asyncio.get_running_loop().create_task
+        task = create(run(), name="operator-takeoff")
+        await asyncio.wait({task}, timeout=self.TAKEOFF_ANSWER_WALL_S)
+        if task.done():
+            out = task.result()
+            if not out.ok:
+                return rejected(f"take-off failed: {out.reason}")
+            return accepted(f"took off to {alt:g} m", alt_m=alt)
+
+        def report(t: asyncio.Task) -> None:
+            if t.cancelled():
+                return
+            out = t.result()
+            self.bus.publish(Event("operator_takeoff", self.clock.now_s(), "operator",
+                                   {"alt_m": alt, "ok": out.ok, "reason": out.reason}))
+
+        task.add_done_callback(report)
+        return accepted(f"taking off to {alt:g} m", alt_m=alt, in_progress=True)
 
     async def goto(self, north_m: float, east_m: float, down_m: float, yaw_rad: float | None) -> Reply:
         if (why := await self._refusal("goto")) is not None:
