@@ -12,7 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from mavlink_bridge import CommandError, Setpoint
+from asv_common.setpoint import TrajectorySetpoint
+from mavlink_bridge import CommandError
 from mavlink_bridge.offboard import StreamState
 from mavlink_bridge.types import EventKind
 from tests.px4fixture import connect, horizontal_distance, hover, land, px4, run  # noqa: F401
@@ -22,8 +23,16 @@ pytestmark = pytest.mark.px4
 ALT = 2.5
 
 
+def setpoint(*, pos_ned_m=None, vel_ned_m_s=None, yaw_rad=None, yaw_rate_rad_s=None):
+    """A ``TrajectorySetpoint`` of the given fields (the others not controlled)."""
+    nan3 = (math.nan,) * 3
+    return TrajectorySetpoint(time.monotonic(), position_ned_m=pos_ned_m or nan3, velocity_ned_m_s=vel_ned_m_s or nan3,
+                              yaw_rad=math.nan if yaw_rad is None else yaw_rad,
+                              yaw_rate_rad_s=math.nan if yaw_rate_rad_s is None else yaw_rate_rad_s)
+
+
 class Feeder:
-    """The companion's producer: feeds ``target`` (a Setpoint or a function of time) every 20 ms."""
+    """The companion's producer: feeds ``target`` (a setpoint or a function of time) every 20 ms."""
 
     def __init__(self, s):
         self.s = s
@@ -68,7 +77,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             assert s.state.mode == "AUTO.LOITER"
 
             # --- with the stream running (> 2 Hz) first, the switch is accepted
-            hold = Setpoint(pos_ned_m=(p0[0], p0[1], z_hold), yaw_rad=0.0)
+            hold = setpoint(pos_ned_m=(p0[0], p0[1], z_hold), yaw_rad=0.0)
             feeder = Feeder(s)
             feeder.target = hold
             await asyncio.sleep(0.1)
@@ -79,7 +88,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
 
             # --- position (with yaw): 2.5 m north, facing east
             target = (p0[0] + 2.5, p0[1], z_hold)
-            feeder.target = Setpoint(pos_ned_m=target, yaw_rad=math.pi / 2)
+            feeder.target = setpoint(pos_ned_m=target, yaw_rad=math.pi / 2)
             st = await s.wait_for(lambda st: horizontal_distance(st.position_ned_m, target) < 0.4
                                   and abs(st.position_ned_m[2] - target[2]) < 0.3
                                   and abs(math.remainder(st.yaw_rad - math.pi / 2, 2 * math.pi)) < 0.1, 20)
@@ -88,7 +97,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             # --- yaw rate (position held): the heading turns at the commanded 0.4 rad/s (a line fitted
             # through 3 s of headings after 1.5 s to spin up; PX4 SIH flies 0.32-0.38 rad/s)
             here = st.position_ned_m
-            feeder.target = Setpoint(pos_ned_m=(here[0], here[1], z_hold), yaw_rate_rad_s=0.4)
+            feeder.target = setpoint(pos_ned_m=(here[0], here[1], z_hold), yaw_rate_rad_s=0.4)
             await asyncio.sleep(1.5)
             samples = []
             for _ in range(30):
@@ -101,7 +110,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             # --- velocity only (no position): 0.6 m/s west, vz = 0.  PX4 then controls no height, only the
             # climb rate, and the height wanders (0.3-0.7 m in 4 s measured, docs/px4.md): the companion
             # streams positions with velocity feed-forward instead
-            feeder.target = Setpoint(vel_ned_m_s=(0.0, -0.6, 0.0), yaw_rad=s.state.yaw_rad)   # keep the heading
+            feeder.target = setpoint(vel_ned_m_s=(0.0, -0.6, 0.0), yaw_rad=s.state.yaw_rad)   # keep the heading
             p_start = s.state.position_ned_m
             await asyncio.sleep(4.0)
             v = s.state.velocity_ned_m_s
@@ -116,7 +125,7 @@ def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
             from companion.supervisor import setpoint_of
             here = s.state.position_ned_m
             start = (here[0], here[1], z_hold)
-            feeder.target = Setpoint(pos_ned_m=start, yaw_rad=0.0)
+            feeder.target = setpoint(pos_ned_m=start, yaw_rad=0.0)
             await s.wait_for(lambda st: horizontal_distance(st.position_ned_m, start) < 0.3
                              and max(map(abs, st.velocity_ned_m_s)) < 0.2, 20)
             lim = MotionLimits((1.0, 1.0, 0.5), (1.0, 1.0, 1.0), (5.0, 5.0, 5.0), 0.5, 1.0, 5.0, e_max_m=0.5)

@@ -12,7 +12,8 @@ import math
 import pytest
 
 from asv.bench.px4 import px4_sih_params
-from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+from asv_common.profiles import load_profiles
+from companion.control_manager import ControlManager
 from companion.supervisor import PrimitiveStatus, PrimitiveSupervisor
 from planner.primitives import FlyCircular, FlyLinearTo
 from tests.px4fixture import connect, hover, land, px4, run  # noqa: F401
@@ -25,7 +26,7 @@ def test_supervisor_flies_legs_and_a_circle_within_e_max_on_px4(px4):
         from mavlink_bridge.connection import MonotonicClock
         clock = MonotonicClock()
         s = await connect(px4, clock=clock)
-        table = load_control_profiles(default_profiles_path())
+        table = load_profiles()
         cm = ControlManager(table, None, speed_margin=1.0)
         sup = PrimitiveSupervisor(s, clock, cm)
         results = []

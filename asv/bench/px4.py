@@ -1,7 +1,7 @@
 """``asv bench px4``: a real PX4 SITL (SIH quadrotor) and ``asv sim`` flying the same scenario, side by side.
 
 For each autopilot, in one run (PX4 from ``../shared/px4-sitl`` through ``asv.launchers.px4``; ``asv sim`` as a
-process through ``tests/simproc.py``), flown with ``mavlink_bridge`` exactly as the companion flies:
+process through ``asv.launchers.sim``), flown with ``mavlink_bridge`` exactly as the companion flies:
 
 1. command round trip: COMMAND_LONG (REQUEST_MESSAGE) -> COMMAND_ACK, wall time, on the ground;
 2. take-off to ``--alt`` m (arm + NAV_TAKEOFF through MIS_TAKEOFF_ALT): time from the command until the
@@ -20,7 +20,7 @@ process through ``tests/simproc.py``), flown with ``mavlink_bridge`` exactly as 
    to the reference) and the speed ratio at cruise; for PX4 also the estimate against SIH's ground truth
    (HIL_STATE_QUATERNION on the SIH display port, bias removed: how far the estimator wanders); the run stops
    if the autopilot leaves OFFBOARD;
-5. offboard loss: the stream stops (the bridge's dead-man, ``deadman_s`` 0.5) and the time until the
+5. offboard loss: the stream stops (the bridge's dead-man, ``DEADMAN_S``) and the time until the
    autopilot's heartbeat shows another mode, from the last setpoint sent (PX4: COM_OF_LOSS_T, then its
    failsafe, seen in its 1 Hz heartbeat);
 6. land.
@@ -42,17 +42,21 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from asv.bench.report import Figure, percentile
+from asv_common.profiles import px4_params
 
 PROFILES = ("transit", "cont1", "cont2", "cont3")
 DT_S = 0.02
 LEG_TIME_S = 8.0            # a leg lasts this long at cruise speed (its length is speed x this)
 CIRCLE_TIME_S = 15.0        # a whole circle at cruise speed
 JERK_CAP_M_S3 = 10.0        # the Control Manager's airframe cap
+# the bridge's dead-man for the benchmark's own stream: longer than the companion's 0.5 s, because on a
+# shared, loaded machine one stall of this process past 0.5 s ended whole runs in the autopilot's
+# offboard-loss failsafe; the offboard-loss figure is measured from the last setpoint sent either way
+DEADMAN_S = 1.5
 
 # What PX4 SIH needs to keep a profile's e_max, found by experiment with this benchmark (docs/px4.md): the
 # position/velocity gains below (all inside PX4's ranges, configs/px4_defaults.yaml), a horizontal speed
@@ -82,8 +86,8 @@ PX4_SIM_BATTERY = {"SIM_BAT_DRAIN": 600.0, "SIM_BAT_MIN_PCT": 80.0}
 def px4_ranges() -> dict[str, tuple[float | None, float | None]]:
     """PX4's (min, max) per parameter, from configs/px4_defaults.yaml."""
     import yaml
-    path = Path(__file__).resolve().parents[2] / "configs" / "px4_defaults.yaml"
-    data = yaml.safe_load(path.read_text())
+    from asv_common.resources import config_path
+    data = yaml.safe_load(config_path("px4_defaults.yaml").read_text())
     return {k: (v.get("min"), v.get("max")) for k, v in data["params"].items()}
 
 
@@ -106,7 +110,7 @@ def px4_sih_params(profile, speed_m_s: float, ranges: dict | None = None) -> dic
     for at the supervisor's failure threshold; PX4 clips feed-forward plus correction at MPC_XY_VEL_MAX),
     the vertical ones likewise with MPC_Z_P."""
     ranges = px4_ranges() if ranges is None else ranges
-    p = dict(profile.px4_params())
+    p = dict(px4_params(profile))
     p.update(PX4_SIH_GAINS)
     p.update(PX4_SIH_ESTIMATOR)
     p["MPC_XY_VEL_MAX"] = speed_m_s + PX4_SIH_GAINS["MPC_XY_P"] * 2 * profile.e_max_m
@@ -265,6 +269,12 @@ def scenario_items(center_ned_m, speed_m_s: float):
 
 # ----------------------------------------------------------------------------------------------- flight
 
+def hold_setpoint(pos_ned_m, t_s: float = 0.0):
+    """A position hold facing north (``TrajectorySetpoint``)."""
+    from asv_common.setpoint import TrajectorySetpoint
+    return TrajectorySetpoint(t_s, position_ned_m=tuple(float(x) for x in pos_ned_m), yaw_rad=0.0)
+
+
 class SihTruth:
     """SIH's ground truth (HIL_STATE_QUATERNION on the SIH display link, 127.0.0.1:19410+N) -> local NED."""
 
@@ -375,10 +385,9 @@ class Flight:
         return self.clock.now_s() - t0
 
     async def enter_offboard(self) -> tuple[float, float, float]:
-        from mavlink_bridge import Setpoint
         p = self.s.state.position_ned_m
         hold = (float(p[0]), float(p[1]), float(p[2]))
-        self._hold = Setpoint(pos_ned_m=hold, yaw_rad=0.0)
+        self._hold = hold_setpoint(hold)
         self._feeding = True
         self.s.offboard.feed(self._hold)
         self._feeder = asyncio.get_running_loop().create_task(self._feed_hold())
@@ -399,7 +408,7 @@ class Flight:
         ``drag_ff_per_s``: add this times the reference's horizontal velocity to the acceleration
         feed-forward (compensation of a linear drag the autopilot's velocity loop would otherwise
         have to find through its integrator)."""
-        from mavlink_bridge import Setpoint
+        from asv_common.setpoint import TrajectorySetpoint
         from planner.motion_types import TrajectoryState
         from planner.trajectory import TrajectoryGenerator
         from companion.supervisor import setpoint_of
@@ -415,9 +424,10 @@ class Flight:
                 s = gen.update()
                 sp = setpoint_of(s, acceleration=True)
                 if drag_ff_per_s:
-                    a, v = sp.acc_ned_m_s2, sp.vel_ned_m_s
-                    sp = Setpoint(pos_ned_m=sp.pos_ned_m, vel_ned_m_s=v, yaw_rad=sp.yaw_rad,
-                                  acc_ned_m_s2=(a[0] + drag_ff_per_s * v[0], a[1] + drag_ff_per_s * v[1], a[2]))
+                    a, v = sp.acceleration_ned_m_s2, sp.velocity_ned_m_s
+                    sp = TrajectorySetpoint(sp.timestamp_s, position_ned_m=sp.position_ned_m, velocity_ned_m_s=v,
+                                            yaw_rad=sp.yaw_rad, acceleration_ned_m_s2=(
+                                                a[0] + drag_ff_per_s * v[0], a[1] + drag_ff_per_s * v[1], a[2]))
                 self.s.offboard.feed(sp)
                 now = self.clock.now_s()
                 tr.ref_t_s.append(now)
@@ -427,7 +437,7 @@ class Flight:
                 next_t += DT_S
                 await self.clock.sleep(max(0.0, next_t - self.clock.now_s()))
         end = tuple(gen.state.pos_ned_m)
-        self._hold = Setpoint(pos_ned_m=end, yaw_rad=0.0)      # the hold feeder takes over
+        self._hold = hold_setpoint(end)      # the hold feeder takes over
         for _ in range(2):                                       # the end point, recorded as "hold"
             tr.ref_t_s.append(self.clock.now_s())
             tr.ref_p.append(end)
@@ -469,12 +479,13 @@ class Flight:
 
 
 def _profile_table():
-    from companion.control_manager import default_profiles_path, load_control_profiles
-    return load_control_profiles(default_profiles_path())
+    from asv_common.profiles import load_profiles
+    return load_profiles()
 
 
 def profile_limits(profile, speed_fraction: float):
-    return profile.motion_limits(max_jerk_cap_m_s3=JERK_CAP_M_S3, speed_margin=speed_fraction)
+    from planner.motion_types import MotionLimits
+    return MotionLimits.from_profile(profile, None, max_jerk_cap_m_s3=JERK_CAP_M_S3, speed_margin=speed_fraction)
 
 
 def track_figures(tr: Track, leg_lines, ctx: dict, e_max: float, speed: float) -> list[Figure]:
@@ -542,7 +553,7 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
         rtt = await f.command_rtt_s(args.rtt_count)
         figs += [Figure("command round trip p50", pct(rtt, 50) * 1e3, "ms", base),
                  Figure("command round trip p95", pct(rtt, 95) * 1e3, "ms", base)]
-        saved = await _read_params(system, tuple(table.default.px4_params()) + PX4_DERIVED
+        saved = await _read_params(system, tuple(px4_params(table.default)) + PX4_DERIVED
                                    + tuple(PX4_SIH_GAINS) + tuple(PX4_SIH_ESTIMATOR))
         t_to = await f.takeoff(args.alt)
         figs.append(Figure(f"take-off to {args.alt:g} m", t_to, "s", base))
@@ -563,11 +574,11 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
                 if tuning == "table":
                     # what the Control Manager writes today (ASV_CTRL_PROF where the autopilot has it)
                     await ControlManager(table, system.params).apply(prof)
-                    params = prof.px4_params()
+                    params = px4_params(prof)
                 else:
                     params = px4_sih_params(prof, speed, ranges)
                     await _write_params(system, params)
-                outside = sorted(k for k, v in prof.px4_params().items()
+                outside = sorted(k for k, v in px4_params(prof).items()
                                  if clamp_to_px4({k: v}, ranges)[k] != float(v))
                 ctx = {**base, "profile": name_p, "e_max_m": prof.e_max_m, "speed_m_s": round(speed, 3),
                        "tuning": tuning}
@@ -612,8 +623,7 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
 
 async def _hover_figures(f: Flight, clock, center, seconds: float, ctx: dict) -> list[Figure]:
     """Hold ``center`` for ``seconds`` (after 2 s to settle): the error floor of the profile's parameters."""
-    from mavlink_bridge import Setpoint
-    f._hold = Setpoint(pos_ned_m=tuple(center), yaw_rad=0.0)
+    f._hold = hold_setpoint(tuple(center))
     await clock.sleep(2.0)
     tr = Track(ref_t_s=[clock.now_s()], ref_p=[tuple(center)], ref_v=[(0.0, 0.0, 0.0)], ref_kind=["leg"])
     f.track = tr
@@ -637,7 +647,7 @@ def _run_px4(args, workdir: Path) -> list[Figure]:
         async def main() -> list[Figure]:
             from mavlink_bridge.connection import MonotonicClock
             clock = MonotonicClock()
-            s = await System.connect(px4.api_url, clock=clock, timeout_s=30)
+            s = await System.connect(px4.api_url, clock=clock, timeout_s=30, deadman_s=DEADMAN_S)
             truth = SihTruth(19410 + px4.instance)
             truth.open(asyncio.get_running_loop())
             try:
@@ -650,18 +660,14 @@ def _run_px4(args, workdir: Path) -> list[Figure]:
 
 
 def _run_sim(args, workdir: Path) -> list[Figure]:
-    import sys
+    from asv.launchers.sim import start_sim
     from companion.clock import ScaledClock
     from mavlink_bridge import System
-    root = str(Path(__file__).resolve().parents[2])
-    if root not in sys.path:          # tests/simproc.py starts asv sim as the tests do
-        sys.path.insert(0, root)
-    from tests.simproc import start_sim
 
     with start_sim(workdir, speed=args.sim_speed) as sim:
         async def main() -> list[Figure]:
             clock = ScaledClock(args.sim_speed)
-            s = await System.connect(sim.api_url, clock=clock, timeout_s=30)
+            s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=DEADMAN_S)
             try:
                 return await fly_autopilot(s, clock, "sim", args)
             finally:
