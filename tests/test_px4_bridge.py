@@ -143,7 +143,8 @@ def test_mission_upload_fly_progress_and_completion(px4):
             await s.wait_for(lambda st: 2 in reached, 60)
             p = s.state.position_ned_m
             assert math.hypot(p[0] - home.position_ned_m[0] - 4, p[1] - home.position_ned_m[1] - 3) < 1.0
-            assert abs(home.position_ned_m[2] - p[2] - 2.5) < 0.5            # height above home
+            # PX4 calls a waypoint reached within NAV_MC_ALT_RAD (0.8 m) of its height
+            assert abs(home.position_ned_m[2] - p[2] - 2.5) < 0.85           # height above home
             await s.wait_for(lambda st: st.landed_state is LandedState.ON_GROUND and not st.armed, 60)
             assert reached[:3] == [0, 1, 2] or reached[:2] == [1, 2], reached
             assert current == sorted(current) and current[-1] == 3, current
