@@ -198,7 +198,41 @@ def decode_hash_check(value: float) -> int:
     return int(decode_param_value(value, mavlink.MAV_PARAM_TYPE_UINT32))
 
 
+# ---------------------------------------------------------------------------------------------- parameters
+
+#: Parameters PX4 rewrites by itself (and keeps) when a companion lowers MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*
+#: (measured on PX4 SITL, docs/px4.md): a companion that changes those must restore these too.
+SELF_REWRITTEN_PARAMS = ("MPC_XY_CRUISE", "MPC_VEL_MANUAL", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN")
+
+
+def param_ranges(path=None) -> dict[str, tuple[float | None, float | None]]:
+    """PX4's (min, max) per parameter from its own metadata (``configs/px4_defaults.yaml``; None = no bound).
+    PX4 does not check bounds on PARAM_SET, so a companion keeps them."""
+    from asv_common.resources import config_path
+    from asv_common.yamlio import load_yaml
+    data = load_yaml(path if path is not None else config_path("px4_defaults.yaml")) or {}
+    out: dict[str, tuple[float | None, float | None]] = {}
+    for name, meta in (data.get("params") or {}).items():
+        if isinstance(meta, dict):
+            lo, hi = meta.get("min"), meta.get("max")
+            out[str(name)] = (float(lo) if isinstance(lo, (int, float)) else None,
+                              float(hi) if isinstance(hi, (int, float)) else None)
+    return out
+
+
+def clamp_param(name: str, value: float, ranges: dict) -> tuple[float, bool]:
+    """``value`` inside PX4's range for ``name``; and whether it had to be moved."""
+    lo, hi = ranges.get(name, (None, None))
+    v = float(value)
+    if lo is not None and v < lo:
+        return float(lo), True
+    if hi is not None and v > hi:
+        return float(hi), True
+    return v, False
+
+
 __all__ = ["ARM_DISARM_FORCE_MAGIC", "HASH_CHECK_INDEX", "HASH_CHECK_PARAM", "INT_PARAM_TYPES", "PX4_MODES",
            "ParamCodecError", "base_mode", "custom_mode", "custom_mode_of", "decode_hash_check", "decode_param_value",
            "encode_hash_check", "encode_param_value", "is_armed", "is_int_type", "main_sub", "mode_from_custom",
-           "mode_from_main_sub", "mode_name", "set_mode_params"]
+           "mode_from_main_sub", "mode_name", "set_mode_params", "SELF_REWRITTEN_PARAMS", "param_ranges",
+           "clamp_param"]

@@ -299,7 +299,9 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
                              mode_profiles={OperativeMode.FREE_FLIGHT: c.free_flight_profiles,
                                             OperativeMode.APPROACH: c.approach_profiles,
                                             OperativeMode.CONTACT: c.contact_profiles},
-                             airframe_max_jerk_m_s3=c.airframe_max_jerk_m_s3, speed_margin=c.speed_margin)
+                             airframe_max_jerk_m_s3=c.airframe_max_jerk_m_s3, speed_margin=c.speed_margin,
+                             extra_params=c.autopilot_params,
+                             on_event=lambda kind, **d: app.event(kind, **d))
     s = cfg.supervisor
     fence = (tuple(world.bounds_min_ned_m), tuple(world.bounds_max_ned_m))
     supervisor = PrimitiveSupervisor(system, clock, control, SupervisorConfig(

@@ -180,6 +180,11 @@ class ControlSettings:
                                                     doc="profiles allowed in free flight")
     approach_profiles: tuple[str, ...] = setting(("cont2", "cont3"), doc="profiles allowed in proximity")
     contact_profiles: tuple[str, ...] = setting(("cont3",), doc="profiles allowed in contact")
+    autopilot_params: tuple[tuple[str, float], ...] = setting(
+        (), doc="the vehicle's own autopilot settings written once at start and restored at exit, as a mapping "
+                "NAME: value (e.g. position-loop gains tuned for this airframe; kept inside PX4's ranges)")
+    restore_params: bool = setting(True, doc="put the autopilot's parameters back as they were when the companion "
+                                   "exits")
 
 
 @dataclass(frozen=True, slots=True)
@@ -343,6 +348,18 @@ def load_section(cls: type, f: Fields) -> Any:
             else:
                 f._read.discard(fd.name)
                 values[fd.name] = f.str(fd.name, choices=md.get("choices"))
+        elif t == tuple[tuple[str, float], ...]:       # a mapping name -> number (e.g. parameters)
+            raw = f.raw(fd.name)
+            if not isinstance(raw, dict):
+                raise f.error(fd.name, f"expected a mapping of NAME: number, got {type(raw).__name__}")
+            sub = f.sub(fd.name)
+            pairs = []
+            for k in list(raw):
+                if not isinstance(k, str) or not k or len(k) > 16 or not all(c.isalnum() or c == "_" for c in k):
+                    raise sub.error(str(k)[:40], "a parameter name is 1-16 letters, digits or _")
+                pairs.append((k, sub.float(k, min=-1e9, max=1e9)))
+            sub.done()
+            values[fd.name] = tuple(pairs)
         elif typing.get_origin(t) is tuple:
             args = typing.get_args(t)
             items = f.list(fd.name)

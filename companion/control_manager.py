@@ -12,11 +12,14 @@ clearance, error tolerance — the planner's ``SegmentConstraints`` has the same
 mode (free flight, approach, contact), and a parameter client with ``async get(name)`` / ``async
 set(name, value)`` (``mavlink_bridge.System.params``).
 Produces: a ``ProfileChoice`` (profile, ``planner.motion_types.MotionLimits``, reason) and, on
-``apply``, the PX4 parameters of that profile on the autopilot: ``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``,
-``MPC_Z_VEL_MAX_DN``, ``MPC_ACC_HOR``, ``MPC_ACC_UP_MAX``, ``MPC_ACC_DOWN_MAX``, ``MPC_JERK_MAX``,
-``MPC_YAWRAUTO_MAX`` (deg/s), ``MPC_XY_ERR_MAX``, plus ``ASV_CTRL_PROF`` where the autopilot has it
-(``asv sim`` does; a stock PX4 does not, and then only the ``MPC_*`` limits are set — so the same
-companion works against a real PX4).
+``apply``, the PX4 parameters of that profile on the autopilot (``asv_common.profiles.px4_params``:
+MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX, MPC_JERK_MAX,
+MPC_YAWRAUTO_MAX, MPC_XY_ERR_MAX), always inside PX4's ranges (``configs/px4_defaults.yaml``, PX4's own
+metadata: PX4 stores out-of-range values without a word), with speed limits that leave its position loop
+room to correct, plus the vehicle's own settings from the config (``extra_params``, e.g. tuned gains),
+written once.  The autopilot is any PX4: nothing here knows whether it is ``asv sim``.  The user's values of
+everything changed (and of the parameters PX4 rewrites by itself when its limits are lowered) are read
+first and put back by ``restore`` at the companion's exit.
 
 Selection rule (pure, ``select``): among the profiles allowed in the operative mode, fastest first, the
 first whose e_max is within the segment's tolerance and whose stopping distance at its top speed plus
@@ -31,7 +34,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Protocol
 
-from asv_common.profiles import ControllerProfile, ProfileTable, UnknownProfileError, px4_params
+from asv_common.profiles import PX4_PROFILE_PARAMS, ControllerProfile, ProfileTable, UnknownProfileError, px4_params
+from asv_common.px4 import SELF_REWRITTEN_PARAMS, clamp_param, param_ranges
 from planner.motion_types import MotionLimits
 
 log = logging.getLogger("asv.control_manager")
@@ -117,8 +121,9 @@ class ControlManager:
 
     def __init__(self, table: ProfileTable, params: ParamClientLike | None = None, *,
                  mode_profiles: Mapping[OperativeMode, Iterable[str]] | None = None,
-                 profile_param: str = "ASV_CTRL_PROF", airframe_max_jerk_m_s3: float | None = 10.0,
-                 speed_margin: float = 0.7):
+                 airframe_max_jerk_m_s3: float | None = 10.0, speed_margin: float = 0.7,
+                 ranges: Mapping[str, tuple] | None = None, extra_params: Iterable[tuple[str, float]] = (),
+                 on_event: Any = None):
         """``airframe_max_jerk_m_s3``: the jerk the vehicle's attitude loop can follow (the seed's table
         allows 500-2000 m/s^3; an F450-class airframe follows about 10 — the simulator's airframe cap).
         The trajectory's jerk is capped there; None = the table's jerk.  ``speed_margin`` [0.5, 1]
@@ -149,10 +154,16 @@ class ControlManager:
             if not names:
                 names = tuple(table.names)
             self.mode_profiles[mode] = names
-        self.profile_param = profile_param
-        self._has_profile_param: bool | None = None
         self.active: ControllerProfile | None = None
         self.switches: list[SwitchRecord] = []
+        self.ranges = dict(param_ranges() if ranges is None else ranges)
+        self.extra_params: tuple[tuple[str, float], ...] = tuple((str(k), float(v)) for k, v in extra_params)
+        self.on_event = on_event
+        self.notes: list[dict] = []
+        self.missing: set[str] = set()
+        self._originals: dict[str, float] | None = None
+        self._gains: dict[str, float] = {}
+        self._clamped_noted: set[str] = set()
 
     # ------------------------------------------------------------------ choice (pure)
     def _profile(self, name: str, table: ProfileTable | None = None) -> ControllerProfile:
@@ -225,38 +236,127 @@ class ControlManager:
         return ""
 
     # ------------------------------------------------------------------ switching (async)
+    def autopilot_values(self, p: ControllerProfile) -> dict[str, float]:
+        """The autopilot parameters that express ``p``: PX4's map of the profile (``px4_params``) inside
+        PX4's ranges, with speed limits that leave the position loop room to correct — in offboard PX4 clips
+        feed-forward plus correction at MPC_XY_VEL_MAX, so a limit equal to the trajectory's speed leaves the
+        vehicle lagging (docs/px4.md): the limit is the trajectory's speed plus MPC_XY_P x 2 e_max (the
+        correction asked at the supervisor's failure threshold), likewise vertically with MPC_Z_P."""
+        values = dict(px4_params(p))
+        kxy = float(self._gains.get("MPC_XY_P", 0.95))
+        kz = float(self._gains.get("MPC_Z_P", 1.0))
+        scale = self.speed_margin * self.speed_scale.get(p.name, 1.0)
+        vxy = min(p.max_vel_m_s[0], p.max_vel_m_s[1]) * scale
+        vz = p.max_vel_m_s[2] * scale
+        values["MPC_XY_VEL_MAX"] = max(values["MPC_XY_VEL_MAX"], vxy + kxy * 2 * p.e_max_m)
+        values["MPC_Z_VEL_MAX_UP"] = max(values["MPC_Z_VEL_MAX_UP"], vz + kz * 2 * p.e_max_m)
+        values["MPC_Z_VEL_MAX_DN"] = max(values["MPC_Z_VEL_MAX_DN"], vz + kz * 2 * p.e_max_m)
+        out = {}
+        for name, v in values.items():
+            v2, moved = clamp_param(name, v, self.ranges)
+            if moved and name not in self._clamped_noted:
+                self._clamped_noted.add(name)
+                self._note("param_clamped", name=name, wanted=round(v, 6), set=v2,
+                           reason="outside PX4's range for it")
+            out[name] = v2
+        return out
+
+    def _note(self, kind: str, **detail) -> None:
+        self.notes.append({"kind": kind, **detail})
+        if self.on_event is not None:
+            self.on_event(kind, **detail)
+        log.info("%s %s", kind, detail)
+
+    async def _snapshot(self) -> None:
+        """Once, before the first write: the user's values of everything this manager may change (restored
+        by ``restore``), PX4's position gains (for the speed headroom), and which parameters are missing."""
+        if self._originals is not None or self.params is None:
+            return
+        self._originals = {}
+        names = list(PX4_PROFILE_PARAMS) + list(SELF_REWRITTEN_PARAMS) + [k for k, _ in self.extra_params] + \
+            ["MPC_XY_P", "MPC_Z_P"]
+        for name in dict.fromkeys(names):
+            try:
+                self._originals[name] = float(await self.params.get(name))
+            except Exception as exc:      # ParamError / timeout: the autopilot has no such parameter
+                self.missing.add(name)
+                self._note("param_missing", name=name, reason=str(exc)[:120])
+        for k in ("MPC_XY_P", "MPC_Z_P"):
+            if k in self._originals:
+                self._gains[k] = self._originals[k]
+        for name, value in self.extra_params:       # vehicle-specific settings from the config, once
+            if name in self.missing:
+                continue
+            v, _ = clamp_param(name, value, self.ranges)
+            if await self._set(name, v):
+                if name in ("MPC_XY_P", "MPC_Z_P"):
+                    self._gains[name] = v
+
+    async def _set(self, name: str, value: float) -> bool:
+        """Write one parameter; False (and an event) when the autopilot refuses it or keeps another value."""
+        try:
+            got = await self.params.set(name, value)
+        except Exception as exc:
+            self._note("param_refused", name=name, wanted=value, reason=str(exc)[:160])
+            return False
+        if isinstance(got, (int, float)) and math.isfinite(got) and abs(float(got) - value) > 1e-3 * max(1.0, abs(value)):
+            self._note("param_refused", name=name, wanted=value, got=float(got), reason="the autopilot kept another value")
+            return False
+        return True
+
     async def apply(self, profile: ControllerProfile | str) -> SwitchRecord:
-        """Switch the autopilot to ``profile`` through its parameters.  ``ControlError`` if refused."""
+        """Switch the autopilot to ``profile`` through its parameters.
+
+        A parameter the autopilot lacks is skipped (an event); one it refuses or answers with another value
+        keeps the autopilot's own value (an event) and, for a speed limit, the profile is flown slower
+        (its speed scale halves, never below ``min_speed_scale``).  ``ControlError`` only when the link does
+        not answer at all."""
         p = self._profile(profile) if isinstance(profile, str) else profile
         if self.params is None:
             self.active = p
             rec = SwitchRecord(p.name)
             self.switches.append(rec)
             return rec
-        from_param = False
         try:
-            if self._has_profile_param is None:
-                try:
-                    await self.params.get(self.profile_param)
-                    self._has_profile_param = True
-                except Exception as exc:          # a stock PX4 has no such parameter
-                    log.info("autopilot has no %s (%s): switching by MPC_* limits only", self.profile_param, exc)
-                    self._has_profile_param = False
-            if self._has_profile_param:
-                await self.params.set(self.profile_param, int(p.index))
-                from_param = True
-            values = px4_params(p)
+            await self._snapshot()
+            values = self.autopilot_values(p)
+            written: dict[str, float] = {}
             for name, value in values.items():
-                await self.params.set(name, value)
+                if name in self.missing:
+                    continue
+                if await self._set(name, value):
+                    written[name] = value
+                elif name in ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN"):
+                    scale = max(self.min_speed_scale, 0.5 * self.speed_scale.get(p.name, 1.0))
+                    self.speed_scale[p.name] = scale
+                    self._note("profile_derated", profile=p.name, speed_scale=scale,
+                               reason=f"{name} not taken: the autopilot's own limit stays")
         except ControlError:
             raise
         except Exception as exc:
             raise ControlError(f"switch to {p.name} refused: {exc}") from exc
         self.active = p
-        rec = SwitchRecord(p.name, values, from_param)
+        rec = SwitchRecord(p.name, written, False)
         self.switches.append(rec)
         log.info("controller profile %s (index %d)", p.name, p.index)
         return rec
+
+    async def restore(self) -> dict[str, float]:
+        """Put back the user's values of every parameter this manager changed (the companion's exit);
+        returns what was restored.  Never raises: a value that cannot be restored is an event."""
+        if self.params is None or not self._originals:
+            return {}
+        done = {}
+        for name, value in self._originals.items():
+            if name in self.missing:
+                continue
+            try:
+                if await self._set(name, value):
+                    done[name] = value
+            except Exception as exc:   # the link is gone at exit: say it
+                self._note("param_not_restored", name=name, reason=str(exc)[:120])
+        self._note("params_restored", count=len(done))
+        return done
 
 
 __all__ = ["ControlError", "ControlManager", "OperativeMode", "ProfileChoice", "SegmentDemand", "SwitchRecord"]

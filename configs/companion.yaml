@@ -77,6 +77,8 @@ control:
   free_flight_profiles: [transit, cont1, cont2, cont3]
   approach_profiles: [cont2, cont3]
   contact_profiles: [cont3]
+  autopilot_params: {}        # e.g. {MPC_XY_P: 2.0, MPC_XY_VEL_P_ACC: 5.0}: this airframe's tuning
+  restore_params: true
 supervisor:
   error_fail_factor: 2.0
   error_grace_s: 1.0

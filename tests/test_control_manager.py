@@ -87,10 +87,16 @@ def test_bad_profile_files_name_the_line_and_field(text, match):
 
 
 class RecordingParams:
-    """In-memory parameter store standing in for mavlink_bridge's ParamClient (same async API)."""
+    """In-memory parameter store standing in for mavlink_bridge's ParamClient (same async API), booted with a
+    PX4's values (configs/px4_defaults.yaml); ``refuse`` names parameters it keeps at its own value."""
 
-    def __init__(self, has_profile_param: bool):
-        self.values = {"ASV_CTRL_PROF": 1} if has_profile_param else {}
+    def __init__(self, refuse: tuple[str, ...] = (), missing: tuple[str, ...] = ()):
+        import yaml
+        from asv_common.resources import config_path
+        data = yaml.safe_load(config_path("px4_defaults.yaml").read_text())["params"]
+        self.values = {k: float(v["value"]) for k, v in data.items() if k not in missing}
+        self.boot = dict(self.values)
+        self.refuse = set(refuse)
         self.sets: list[tuple[str, float]] = []
 
     async def get(self, name):
@@ -99,23 +105,46 @@ class RecordingParams:
         return self.values[name]
 
     async def set(self, name, value):
+        if name not in self.values:
+            raise LookupError(f"parameter {name}: no answer")
         self.sets.append((name, value))
-        self.values[name] = value
-        return value
+        if name not in self.refuse:
+            self.values[name] = value
+        return self.values[name]
 
 
-@pytest.mark.parametrize("has_prof", [True, False])
-def test_apply_sets_px4_parameters_with_or_without_the_profile_parameter(has_prof):
-    p = RecordingParams(has_prof)
-    cm = ControlManager(TABLE, p)
+def test_apply_writes_the_profile_inside_px4s_ranges_with_speed_headroom_and_restores():
+    from asv_common.px4 import param_ranges
+    p = RecordingParams(missing=("MPC_VEL_MANUAL",))
+    events = []
+    cm = ControlManager(TABLE, p, on_event=lambda kind, **d: events.append((kind, d)),
+                        extra_params=(("MPC_XY_P", 1.5),))
     rec = asyncio.run(cm.apply("cont3"))
-    names = [n for n, _ in p.sets]
-    assert ("ASV_CTRL_PROF" in names) is has_prof and rec.profile_param is has_prof
-    assert p.values["MPC_XY_VEL_MAX"] == 0.1 and p.values["MPC_ACC_HOR"] == pytest.approx(0.4903325)
+    ranges = param_ranges()
+    assert cm.active.name == "cont3" and "ASV_CTRL_PROF" not in [n for n, _ in p.sets]
+    for name, value in rec.params.items():                 # nothing outside PX4's own ranges
+        lo, hi = ranges.get(name, (None, None))
+        assert (lo is None or value >= lo) and (hi is None or value <= hi), (name, value)
+    assert p.values["MPC_ACC_HOR"] == ranges["MPC_ACC_HOR"][0]     # the seed's 0.05 g is below PX4's minimum
+    assert ("param_clamped", "MPC_ACC_HOR") in {(k, d.get("name")) for k, d in events}
+    # the speed limit leaves the position loop room: trajectory speed + MPC_XY_P x 2 e_max
+    assert p.values["MPC_XY_VEL_MAX"] == pytest.approx(0.1 * cm.speed_margin + 1.5 * 2 * 0.1)
     assert p.values["MPC_YAWRAUTO_MAX"] == pytest.approx(math.degrees(0.2))
-    assert p.values["MPC_XY_ERR_MAX"] == 0.1 and cm.active.name == "cont3"
-    if has_prof:
-        assert p.values["ASV_CTRL_PROF"] == 3
+    assert ("param_missing", "MPC_VEL_MANUAL") in {(k, d.get("name")) for k, d in events}
+    p.values["MPC_XY_CRUISE"] = 0.1                        # PX4 rewrites some parameters itself
+    asyncio.run(cm.restore())
+    assert p.values == p.boot                              # the user's values, all of them, back
+
+
+def test_a_refused_speed_limit_keeps_the_autopilots_value_and_derates_the_profile():
+    p = RecordingParams(refuse=("MPC_XY_VEL_MAX",))
+    events = []
+    cm = ControlManager(TABLE, p, on_event=lambda kind, **d: events.append(kind))
+    rec = asyncio.run(cm.apply("cont1"))
+    assert "MPC_XY_VEL_MAX" not in rec.params and p.values["MPC_XY_VEL_MAX"] == p.boot["MPC_XY_VEL_MAX"]
+    assert "param_refused" in events and "profile_derated" in events
+    assert cm.speed_scale["cont1"] == pytest.approx(0.5)
+    assert cm.active.name == "cont1"
 
 
 def test_observed_tracking_slows_a_profile_that_misses_e_max_and_relaxes_back():

@@ -182,6 +182,8 @@ class ExecutiveComponent:
     async def stop(self) -> None:
         await self.runtime.stop()
         await self.supervisor.stop()
+        if self.app.config.control.restore_params and self.app.system.state.link_ok:
+            await self.supervisor.control.restore()
 
 
 __all__ = ["ExecutiveComponent"]

@@ -439,8 +439,13 @@ class PrimitiveSupervisor:
             return PrimitiveResult(PrimitiveStatus.DENIED, "TakeOff", str(exc))
         try:
             # reached and settled (the autopilot's climb has ended), so offboard starts from rest
+            # height above home: PX4's local origin is its estimator's, not the ground (0.1-0.3 m off)
+            def up(s) -> float:
+                home = getattr(s, "home", None)
+                home_d = home.position_ned_m[2] if home is not None else 0.0
+                return home_d - s.position_ned_m[2]
             await self.system.wait_for(lambda s: s.position_ned_m is not None
-                                       and abs(-s.position_ned_m[2] - prim.alt_m) < choice.profile.e_max_m
+                                       and abs(up(s) - prim.alt_m) < choice.profile.e_max_m
                                        and s.velocity_ned_m_s is not None
                                        and max(map(abs, s.velocity_ned_m_s)) < 0.1,
                                        self.cfg.takeoff_timeout_s)
