@@ -214,6 +214,15 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
             print(f"asv companion: zenoh could not open with listen={eps} connect="
                   f"{args.zenoh_connect or list(cfg.zenoh.connect)}: {str(exc)[:300]}", file=sys.stderr)
             return 2
+    from companion.foxglove_view import check_live_access
+    from companion.security import SecurityError as _SecurityError
+    try:
+        check_live_access(cfg.foxglove, access)
+    except _SecurityError as exc:
+        print(f"asv companion: foxglove: {exc}", file=sys.stderr)
+        if session is not None:
+            session.close()
+        return 2
     from companion.compose import prepare_map
     occupancy = await asyncio.to_thread(prepare_map, cfg, world)   # before the link: nothing waits on it
     tlog = TlogWriter(run_dir / "mavlink.tlog")

@@ -16,6 +16,7 @@ the daemon a user deploys is the system the demo flies:
     operator verbs        companion.operator.VehicleVerbs, their motion through ``OperatorMotion`` below
     run recorder          companion.run_record.RunRecorder: track, map, planned paths and figures in the run
                           folder, for ``asv report``
+    Foxglove view         companion.foxglove_view.FoxgloveView: run.mcap and the live Foxglove WebSocket
 
 Consumes: the app (bridge ``System``, zenoh, bus, clock, run folder), the ``CompanionConfig``, the world, the
 plan library and an optional mission.  Produces: ``Composition`` (the parts, for the CLI and tests).
@@ -363,6 +364,12 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
     recorder = app.add(RunRecorder(app, world=world, occupancy=occupancy if mapping is not None else None,
                                    mapping=mapping, executor=executor, flight=flight, supervisor=supervisor,
                                    executive=executive))
+    # ---- the Foxglove view: the run's MCAP recording and, opt-in, the live WebSocket (same channels)
+    if cfg.foxglove.record_mcap or cfg.foxglove.enabled:
+        from companion.foxglove_view import FoxgloveView
+        app.add(FoxgloveView(app, cfg.foxglove, occupancy=occupancy if mapping is not None else None,
+                             executor=executor, supervisor=supervisor, control=control, executive=executive,
+                             world=world, sensor_key=cfg.mapping.sensor_key, access=app.access))
     return Composition(occupancy, mapping, control, supervisor, flight, executor, executive, recorder, motion, teleop)
 
 

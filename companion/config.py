@@ -238,6 +238,33 @@ class MapperSettings:
     summary_period_s: float = setting(1.0, unit="s", min=0.05, max=60, doc="map summary publication period")
 
 
+@dataclass(frozen=True, slots=True)
+class FoxgloveSettings:
+    """The Foxglove view (companion/foxglove_view.py): a live Foxglove WebSocket server (opt-in) and the run's
+    MCAP recording, with the same channels.  The Foxglove WebSocket protocol has no authentication: a client is a
+    viewer that cannot command anything (no client publishing, services or parameters are offered)."""
+
+    enabled: bool = setting(False, doc="serve the live view on a Foxglove WebSocket (ws://host:port)")
+    host: str = setting("127.0.0.1", doc="address to serve on (loopback: viewers on this machine only)")
+    port: int = setting(8765, min=0, max=65535, doc="TCP port of the WebSocket server (0: any free port)")
+    allow_unauthenticated_viewers: bool = setting(False, doc="serve a non-loopback host, or serve while zenoh "
+                                                  "authentication is on: anyone who reaches the port watches, "
+                                                  "unauthenticated (the protocol has no authentication)")
+    record_mcap: bool = setting(True, doc="write run.mcap in the run folder (the same channels)")
+    pose_hz: float = setting(10.0, unit="Hz", min=0.5, max=50, doc="vehicle pose and frame transforms")
+    status_hz: float = setting(2.0, unit="Hz", min=0.1, max=20, doc="track, reference, battery, link, control, "
+                               "the executive's and planner's news")
+    image_hz: float = setting(1.0, unit="Hz", min=0.0, max=30, doc="left camera images, decimated (0: none)")
+    jpeg_quality: int = setting(75, min=10, max=100, doc="JPEG quality of the camera images")
+    map_period_s: float = setting(1.0, unit="s", min=0.1, max=60, doc="changed map regions sent this often")
+    map_full_period_s: float = setting(60.0, unit="s", min=1.0, max=3600,
+                                       doc="the whole map is sent again this often (late viewers, seeking)")
+    map_block_cells: int = setting(20, min=4, max=64, doc="map cells per block edge (a block is one entity)")
+    track_chunk: int = setting(100, min=2, max=10000, doc="flown-track points per line entity")
+    reference_s: float = setting(10.0, unit="s", min=0.5, max=120,
+                                 doc="the reference trajectory shown: the setpoints of the last this-many seconds")
+
+
 # name -> class or "module:Class".  Add a section: one line here.
 SECTIONS: dict[str, Any] = {
     "companion": CompanionSettings,
@@ -254,6 +281,7 @@ SECTIONS: dict[str, Any] = {
     "monitor": MonitorSettings,
     "teleop": TeleopSettings,
     "mapping": MapperSettings,
+    "foxglove": FoxgloveSettings,
     "mapper": "companion.config:MapperSection",
     "planner": "companion.config:PlannerSection",
 }

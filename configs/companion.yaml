@@ -100,6 +100,21 @@ teleop:
   max_speed_m_s: 1.0
   deadman_s: 0.5
   min_clearance_m: 0.8
+foxglove:                      # companion/foxglove_view.py: live Foxglove view (opt-in) and run.mcap
+  enabled: false               # serve ws://host:port (open it in Foxglove: "Foxglove WebSocket")
+  host: 127.0.0.1              # loopback; the protocol has no authentication (a client only watches)
+  port: 8765
+  allow_unauthenticated_viewers: false   # needed for a non-loopback host or with zenoh authentication on
+  record_mcap: true            # run.mcap in the run folder, the same channels
+  pose_hz: 10.0
+  status_hz: 2.0
+  image_hz: 1.0                # left camera, JPEG (0: none)
+  jpeg_quality: 75
+  map_period_s: 1.0            # changed map blocks
+  map_full_period_s: 60.0      # the whole map again (late viewers, seeking in the recording)
+  map_block_cells: 20
+  track_chunk: 100
+  reference_s: 10.0
 mapping:
   enabled: true
   sensor_key: sensors/stereo
