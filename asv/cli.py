@@ -8,7 +8,7 @@ never loads the companion and vice versa:
     asv demo       the default inspection mission       (asv.demo: a launcher of asv sim + asv companion)
     asv report     the report of a companion run folder (companion.cli)
     asv op         operator commands over zenoh         (companion.cli)
-    asv log        .tlog tools                          (mavlink_bridge.tlog_cli)
+    asv log        flight logs: .tlog, MCAP, PX4 ULog   (asv.logs; .tlog figures from mavlink_bridge.tlog_cli)
     asv bench      benchmarks: asv bench <area> [--json] (asv.bench.<area>)
 """
 
@@ -23,7 +23,7 @@ COMMANDS = {
     "demo": ("asv.demo", "main", "fly the default inspection mission in simulation"),
     "report": ("companion.cli", "report_main", "write the report of a companion run folder"),
     "op": ("companion.cli", "op_main", "operator commands and status over zenoh"),
-    "log": ("mavlink_bridge.tlog_cli", "main", "inspect MAVLink .tlog files"),
+    "log": ("asv.logs", "main", "flight logs (.tlog, .mcap, PX4 .ulg): info, convert to MCAP"),
     "bench": ("asv.bench", "main", "benchmarks: asv bench <area> [--json]"),
 }
 

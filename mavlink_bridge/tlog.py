@@ -14,6 +14,7 @@ Consumes: packets (bytes) and a time function.  Produces: .tlog files; ``read_tl
 from __future__ import annotations
 
 import math
+import mmap
 import os
 import struct
 import time
@@ -87,7 +88,17 @@ def read_tlog(path: str | Path, stats: ReadStats | None = None) -> Iterator[Tlog
     place where a plausible timestamp is followed by a MAVLink start byte.
     """
     stats = stats if stats is not None else ReadStats()
-    data = Path(path).read_bytes()
+    with open(path, "rb") as f:                 # mapped, not read: a large log is never all in memory
+        if os.fstat(f.fileno()).st_size == 0:
+            return
+        data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    try:
+        yield from _records(data, stats)
+    finally:
+        data.close()
+
+
+def _records(data, stats: ReadStats) -> Iterator[TlogRecord]:
     mav = mavlink_apm.MAVLink(None)
     mav.robust_parsing = True
     n = len(data)

@@ -5,7 +5,8 @@
 Prints duration, packet count, bad packets, systems, autopilot, modes seen in order, armed time,
 distance flown and per-message counts and rates (``tlog.summarize``).  Reads logs from any MAVLink
 autopilot (common + ardupilotmega dialects); corrupt packets are counted, never fatal.
-Exit 0 on success, 1 when the file cannot be read, 2 on usage errors.
+Exit 0 on success, 1 when the file holds no MAVLink packet, 2 when it cannot be read or on usage errors.
+``asv log`` itself is ``asv.logs`` (which also reads MCAP and PX4 ULog files and hands .tlog files to ``_info``).
 """
 
 from __future__ import annotations
@@ -22,13 +23,13 @@ def _info(path: str, as_json: bool, top: int) -> int:
         s = summarize(path)
     except FileNotFoundError:
         print(f"asv log info: {path}: no such file", file=sys.stderr)
-        return 1
+        return 2
     except IsADirectoryError:
         print(f"asv log info: {path}: is a directory", file=sys.stderr)
-        return 1
+        return 2
     except OSError as exc:
         print(f"asv log info: {path}: cannot read: {exc.strerror or exc}", file=sys.stderr)
-        return 1
+        return 2
     if as_json:
         print(json.dumps(s.as_dict()))
         return 0

@@ -52,7 +52,7 @@ def test_asv_log_info_on_the_corrupt_log_and_on_bad_paths(shared_data, tmp_path)
     assert "bad" in r.stdout and "HEARTBEAT" in r.stdout and "STABILIZE -> LOITER" in r.stdout
     r = subprocess.run([sys.executable, "-m", "asv", "log", "info", str(tmp_path / "none.tlog")], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and "no such file" in r.stderr
+    assert r.returncode == 2 and "no such file" in r.stderr
     junk = tmp_path / "junk.tlog"
     junk.write_bytes(os.urandom(5000))
     r = subprocess.run([sys.executable, "-m", "asv", "log", "info", str(junk)], cwd=ROOT, capture_output=True,
