@@ -6,8 +6,14 @@ files (written by their own components), this component writes:
 
     world.yaml            the world the companion flew in (a copy: the folder stands on its own)
     track.csv             the flown track (vehicle time, local NED), sampled every ``period_s``
+    attitude.csv          the attitude at the same instants (roll, pitch, yaw): where the camera looked, for the
+                          report's inspection coverage (a file of its own: track.csv keeps its four columns)
+    control.csv           the Primitive Supervisor's tracking every ``control_period_s``: the running primitive,
+                          the active profile and its e_max, and the largest tracking error of the cycles in the
+                          interval (a feed listener sees every 50 Hz cycle, so peaks are not lost to sampling)
     planned_paths.json    every path the executor planned or flew ([label, [[n, e, d], ...]])
-    planner_calls.json    one record per planner call (label, status, elapsed time, waypoints)
+    planner_calls.json    one record per planner call (label, status, elapsed time, waypoints, t_s: the vehicle
+                          time the result was seen, within ``control_period_s``)
     primitives.json       one record per primitive the supervisor flew (status, profile, tracking errors)
     map.npz, map.ply      the final occupancy map (when the mapper ran)
     run.json              mission, its status, and the run's figures (max tracking error, replans, frames)
@@ -29,11 +35,13 @@ from mavlink_bridge.aio import cancel_and_wait
 log = logging.getLogger("asv.companion")
 
 TRACK_HEADER = "time_s,north_m,east_m,down_m"
+ATTITUDE_HEADER = "time_s,roll_rad,pitch_rad,yaw_rad"
+CONTROL_HEADER = "time_s,primitive,profile,e_max_m,tracking_error_max_m"
 
 
 class RunRecorder:
     def __init__(self, app, *, world, occupancy=None, mapping=None, executor=None, flight=None, supervisor=None,
-                 executive=None, period_s: float = 0.2):
+                 executive=None, period_s: float = 0.2, control_period_s: float = 0.1):
         self.app = app
         self.world = world
         self.occupancy = occupancy
@@ -43,9 +51,23 @@ class RunRecorder:
         self.supervisor = supervisor
         self.executive = executive
         self.period_s = period_s
+        self.control_period_s = control_period_s
         self.run_dir: Path | None = Path(app.run_dir) if app.run_dir is not None else None
         self._task = None
         self._track = None
+        self._attitude = None
+        self._control = None
+        self._err_max: float | None = None
+        self._call_times: list[float] = []
+
+    def _on_feed(self) -> None:
+        """Every setpoint the supervisor feeds (50 Hz): keep the interval's largest tracking error."""
+        sup = self.supervisor
+        if sup.running is None:
+            return
+        e = float(sup.last_error_m)
+        if self._err_max is None or e > self._err_max:
+            self._err_max = e
 
     async def start(self, tg) -> None:
         if self.run_dir is None:
@@ -54,27 +76,63 @@ class RunRecorder:
         src = Path(self.world.source) if getattr(self.world, "source", "") else None
         if src is not None and src.is_file():
             shutil.copyfile(src, self.run_dir / "world.yaml")
-        new = not (self.run_dir / "track.csv").exists()
-        self._track = open(self.run_dir / "track.csv", "a", encoding="utf-8")
-        if new:
-            self._track.write(TRACK_HEADER + "\n")
+        self._track = self._open_csv("track.csv", TRACK_HEADER)
+        self._attitude = self._open_csv("attitude.csv", ATTITUDE_HEADER)
+        if self.supervisor is not None:
+            self._control = self._open_csv("control.csv", CONTROL_HEADER)
+            self.supervisor.feed_listeners.append(self._on_feed)
         self._task = tg.create_task(self._sample(), name="run-track")
+
+    def _open_csv(self, name: str, header: str):
+        path = self.run_dir / name
+        new = not path.exists()
+        f = open(path, "a", encoding="utf-8")
+        if new:
+            f.write(header + "\n")
+        return f
 
     async def _sample(self) -> None:
         system, clock = self.app.system, self.app.clock
+        every = max(1, int(round(self.period_s / self.control_period_s)))
+        k = 0
         while True:
-            p = system.state.position_ned_m
-            if p is not None and self._track is not None:
-                self._track.write(f"{clock.now_s():.3f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f}\n")
+            now = clock.now_s()
+            st = system.state
+            p = st.position_ned_m
+            if k % every == 0 and p is not None and self._track is not None:
+                self._track.write(f"{now:.3f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f}\n")
                 self._track.flush()
-            await clock.sleep(self.period_s)
+                a = st.attitude
+                if a is not None:
+                    self._attitude.write(f"{now:.3f},{a.roll_rad:.4f},{a.pitch_rad:.4f},{a.yaw_rad:.4f}\n")
+                    self._attitude.flush()
+            if self._control is not None:
+                self._control_row(now)
+            if self.executor is not None:
+                self._call_times += [round(now, 3)] * (len(self.executor.plan_stats) - len(self._call_times))
+            k += 1
+            await clock.sleep(self.control_period_s)
+
+    def _control_row(self, now: float) -> None:
+        sup = self.supervisor
+        err, self._err_max = self._err_max, None
+        if err is None and sup.running is None:
+            return                              # between primitives: nothing is tracked
+        prof = sup.control.active
+        self._control.write(f"{now:.3f},{sup.running or ''},{prof.name if prof else ''},"
+                            f"{'' if prof is None else f'{prof.e_max_m:.4f}'},"
+                            f"{'' if err is None else f'{err:.4f}'}\n")
+        self._control.flush()
 
     async def stop(self) -> None:
         await cancel_and_wait(self._task)
         self._task = None
-        if self._track is not None:
-            self._track.close()
-            self._track = None
+        if self.supervisor is not None and self._on_feed in self.supervisor.feed_listeners:
+            self.supervisor.feed_listeners.remove(self._on_feed)
+        for f in (self._track, self._attitude, self._control):
+            if f is not None:
+                f.close()
+        self._track = self._attitude = self._control = None
         if self.run_dir is None:
             return
         try:
@@ -107,7 +165,9 @@ class RunRecorder:
         if self.executor is not None:
             paths = [[label, [list(map(float, q[:3])) for q in path]] for label, path in self.executor.planned_paths]
             (d / "planned_paths.json").write_text(json.dumps(paths))
-            (d / "planner_calls.json").write_text(json.dumps(self.executor.plan_stats, indent=1))
+            calls = [{**c, "t_s": self._call_times[i] if i < len(self._call_times) else None}
+                     for i, c in enumerate(self.executor.plan_stats)]
+            (d / "planner_calls.json").write_text(json.dumps(calls, indent=1))
         if self.flight is not None:
             prims = [_plain(r) for r in getattr(self.flight, "results", [])]
             (d / "primitives.json").write_text(json.dumps(prims, indent=1, default=str))
@@ -137,4 +197,4 @@ def _plain(o):
     return o
 
 
-__all__ = ["RunRecorder", "TRACK_HEADER"]
+__all__ = ["ATTITUDE_HEADER", "CONTROL_HEADER", "RunRecorder", "TRACK_HEADER"]
