@@ -14,7 +14,10 @@ The report folder (``--out``) is the companion's run folder:
     executive_intentions.jsonl, executive_checkpoint.json
     world.yaml, track.csv, planned_paths.json, planner_calls.json, primitives.json, run.json
     map.ply, map.npz         the final occupancy map
-    summary.json, summary.md, top_view.png, side_view.png   (companion/report.py)
+    run.mcap                 the run's Foxglove channels (companion/foxglove_view.py; configs/foxglove/layout.json)
+    attitude.csv, control.csv, camera.json, viz.json
+    summary.json, summary.md, report.html, top_view.png, side_view.png, timeline.png, tracking.png,
+    coverage.png             (companion/report.py)
     sim.stderr               the simulator's log
 
 Exit code 0 only when the mission succeeded; 1 when it failed; 2 on bad arguments or a bad mission.
@@ -59,12 +62,30 @@ def _parser() -> argparse.ArgumentParser:
 
 
 class _Progress:
-    """Terminal progress from the companion's events on zenoh: one line per task / plan event."""
+    """Terminal progress from the companion's events on zenoh: a progress bar (rich) with the current task, tasks
+    done of the mission's, elapsed time and an ETA (from the pace of the tasks done so far: tasks differ in
+    length, so it firms up as the mission goes), and one line per task / plan event above it.  Without a terminal
+    (a pipe, a log file) only the lines are printed."""
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, total_tasks: int):
+        from rich.console import Console
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                                   TimeRemainingColumn)
         self.quiet = quiet
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
+        self.console = Console(highlight=False, soft_wrap=True)
+        self.bar = Progress(TextColumn("{task.description:<28.28}"), BarColumn(bar_width=30), MofNCompleteColumn(),
+                            TextColumn("tasks"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                            console=self.console, disable=quiet or not self.console.is_terminal)
+        self.task = self.bar.add_task("starting", total=max(1, total_tasks))
+
+    def __enter__(self) -> "_Progress":
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.stop()
 
     def __call__(self, sample) -> None:
         if self.quiet:
@@ -81,8 +102,14 @@ class _Progress:
         t_v = e.get("t_s", e.get("time_s"))
         tv = f"{t_v:6.1f}" if isinstance(t_v, (int, float)) else "     -"
         with self.lock:
-            print(f"[{time.monotonic() - self.t0:6.1f} s | vehicle {tv} s] {kind:<18} {what}"
-                  + (f"  ({extra})" if extra else ""), flush=True)
+            if kind == "task_started":
+                self.bar.update(self.task, description=str(what))
+            elif kind in ("task_done", "task_failed"):
+                self.bar.advance(self.task, 1)
+            elif kind in ("mission_succeeded", "mission_failed"):
+                self.bar.update(self.task, description=kind.replace("_", " "))
+            self.bar.console.print(f"[{time.monotonic() - self.t0:6.1f} s | vehicle {tv} s] {kind:<18} {what}"
+                                   + (f"  ({extra})" if extra else ""), markup=False, highlight=False)
 
 
 def _stop(proc: subprocess.Popen, timeout_s: float = 30.0) -> int:
@@ -166,19 +193,21 @@ def main(argv: list[str]) -> int:
                                     env=child_env())
         finally:
             log.close()
+        progress = _Progress(args.quiet, len(mission.tasks))
         try:
             import zenoh
 
             from companion.zenoh_iface import zenoh_config
             session = zenoh.open(zenoh_config("peer", connect=(op_ep,)))
-            session.declare_subscriber(f"asv/{args.vehicle_id}/events", _Progress(args.quiet))
+            session.declare_subscriber(f"asv/{args.vehicle_id}/events", progress)
         except Exception as exc:         # progress is a courtesy: the flight does not depend on it
             print(f"asv demo: no progress display ({exc})", file=sys.stderr)
-        try:
-            rc_companion = comp.wait(timeout=args.timeout)
-        except subprocess.TimeoutExpired:
-            print(f"asv demo: the mission did not end within {args.timeout:g} s; stopping", file=sys.stderr)
-            rc_companion = _stop(comp)
+        with progress:
+            try:
+                rc_companion = comp.wait(timeout=args.timeout)
+            except subprocess.TimeoutExpired:
+                print(f"asv demo: the mission did not end within {args.timeout:g} s; stopping", file=sys.stderr)
+                rc_companion = _stop(comp)
     except KeyboardInterrupt:
         print("asv demo: interrupted", file=sys.stderr)
         if comp is not None:

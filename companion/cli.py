@@ -464,10 +464,15 @@ def report_main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="asv report", description="write the report of a companion run folder")
     p.add_argument("run_dir", help="the companion's run folder (asv companion --run-dir, or runs/<time>-<id>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--gsd-mm-px", type=float, default=10.0,
+                   help="inspection coverage: the required ground sampling distance (mm per pixel, default 10)")
     args = p.parse_args(argv)
     from companion.report import RunFolderError, report_run_dir
+    if not (0.01 <= args.gsd_mm_px <= 1000):
+        print(f"asv report: --gsd-mm-px must be in [0.01, 1000], got {args.gsd_mm_px}", file=sys.stderr)
+        return 2
     try:
-        s = report_run_dir(args.run_dir)
+        s = report_run_dir(args.run_dir, required_gsd_mm_px=args.gsd_mm_px)
     except RunFolderError as exc:
         print(f"asv report: {exc}", file=sys.stderr)
         return 2

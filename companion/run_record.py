@@ -6,8 +6,9 @@ files (written by their own components), this component writes:
 
     world.yaml            the world the companion flew in (a copy: the folder stands on its own)
     track.csv             the flown track (vehicle time, local NED), sampled every ``period_s``
-    attitude.csv          the attitude at the same instants (roll, pitch, yaw): where the camera looked, for the
-                          report's inspection coverage (a file of its own: track.csv keeps its four columns)
+    motion.csv            the attitude and velocity at the same instants (roll, pitch, yaw; velocity NED): where
+                          the camera looked, for the report's inspection coverage, and the speed as the autopilot
+                          estimated it (a file of its own: track.csv keeps its four columns)
     control.csv           the Primitive Supervisor's tracking every ``control_period_s``: the running primitive,
                           the active profile and its e_max, and the largest tracking error of the cycles in the
                           interval (a feed listener sees every 50 Hz cycle, so peaks are not lost to sampling)
@@ -35,7 +36,7 @@ from mavlink_bridge.aio import cancel_and_wait
 log = logging.getLogger("asv.companion")
 
 TRACK_HEADER = "time_s,north_m,east_m,down_m"
-ATTITUDE_HEADER = "time_s,roll_rad,pitch_rad,yaw_rad"
+MOTION_HEADER = "time_s,roll_rad,pitch_rad,yaw_rad,vel_north_m_s,vel_east_m_s,vel_down_m_s"
 CONTROL_HEADER = "time_s,primitive,profile,e_max_m,tracking_error_max_m"
 
 
@@ -55,7 +56,8 @@ class RunRecorder:
         self.run_dir: Path | None = Path(app.run_dir) if app.run_dir is not None else None
         self._task = None
         self._track = None
-        self._attitude = None
+        self._motion = None
+        self._err_prim = ""
         self._control = None
         self._err_max: float | None = None
         self._call_times: list[float] = []
@@ -68,6 +70,7 @@ class RunRecorder:
         e = float(sup.last_error_m)
         if self._err_max is None or e > self._err_max:
             self._err_max = e
+            self._err_prim = sup.running
 
     async def start(self, tg) -> None:
         if self.run_dir is None:
@@ -77,7 +80,7 @@ class RunRecorder:
         if src is not None and src.is_file():
             shutil.copyfile(src, self.run_dir / "world.yaml")
         self._track = self._open_csv("track.csv", TRACK_HEADER)
-        self._attitude = self._open_csv("attitude.csv", ATTITUDE_HEADER)
+        self._motion = self._open_csv("motion.csv", MOTION_HEADER)
         if self.supervisor is not None:
             self._control = self._open_csv("control.csv", CONTROL_HEADER)
             self.supervisor.feed_listeners.append(self._on_feed)
@@ -102,10 +105,11 @@ class RunRecorder:
             if k % every == 0 and p is not None and self._track is not None:
                 self._track.write(f"{now:.3f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f}\n")
                 self._track.flush()
-                a = st.attitude
-                if a is not None:
-                    self._attitude.write(f"{now:.3f},{a.roll_rad:.4f},{a.pitch_rad:.4f},{a.yaw_rad:.4f}\n")
-                    self._attitude.flush()
+                a, v = st.attitude, st.velocity_ned_m_s
+                if a is not None and v is not None:
+                    self._motion.write(f"{now:.3f},{a.roll_rad:.4f},{a.pitch_rad:.4f},{a.yaw_rad:.4f},"
+                                       f"{v[0]:.3f},{v[1]:.3f},{v[2]:.3f}\n")
+                    self._motion.flush()
             if self._control is not None:
                 self._control_row(now)
             if self.executor is not None:
@@ -116,10 +120,10 @@ class RunRecorder:
     def _control_row(self, now: float) -> None:
         sup = self.supervisor
         err, self._err_max = self._err_max, None
-        if err is None and sup.running is None:
+        if err is None:
             return                              # between primitives: nothing is tracked
         prof = sup.control.active
-        self._control.write(f"{now:.3f},{sup.running or ''},{prof.name if prof else ''},"
+        self._control.write(f"{now:.3f},{self._err_prim or ''},{prof.name if prof else ''},"
                             f"{'' if prof is None else f'{prof.e_max_m:.4f}'},"
                             f"{'' if err is None else f'{err:.4f}'}\n")
         self._control.flush()
@@ -129,10 +133,10 @@ class RunRecorder:
         self._task = None
         if self.supervisor is not None and self._on_feed in self.supervisor.feed_listeners:
             self.supervisor.feed_listeners.remove(self._on_feed)
-        for f in (self._track, self._attitude, self._control):
+        for f in (self._track, self._motion, self._control):
             if f is not None:
                 f.close()
-        self._track = self._attitude = self._control = None
+        self._track = self._motion = self._control = None
         if self.run_dir is None:
             return
         try:
@@ -197,4 +201,4 @@ def _plain(o):
     return o
 
 
-__all__ = ["ATTITUDE_HEADER", "CONTROL_HEADER", "RunRecorder", "TRACK_HEADER"]
+__all__ = ["CONTROL_HEADER", "MOTION_HEADER", "RunRecorder", "TRACK_HEADER"]

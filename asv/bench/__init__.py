@@ -1,7 +1,8 @@
 """``asv bench <area>``: benchmarks that print figures (a table, or one JSON object per figure).
 
 Areas are modules of this package with a ``run(args) -> list[Figure]`` function and an optional
-``add_arguments(parser)``.  Benchmarks compare against a baseline measured in the same run.
+``add_arguments(parser)``.  On a terminal a spinner on stderr says the area is running; an area that takes long
+shows its own progress bar (``report.progress``: step, steps done, ETA) and sets ``SHOWS_PROGRESS = True``.  Benchmarks compare against a baseline measured in the same run.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ AREAS = {
     "executive": "asv.bench.executive",
     "teleop": "asv.bench.teleop",
     "px4": "asv.bench.px4",
+    "viz": "asv.bench.viz",
 }
 
 
@@ -38,6 +40,12 @@ def main(argv: list[str]) -> int:
     if hasattr(mod, "add_arguments"):
         mod.add_arguments(sub)
     args = sub.parse_args(argv)
-    figures = mod.run(args)
+    from rich.console import Console
+    err = Console(stderr=True)
+    if err.is_terminal and not getattr(mod, "SHOWS_PROGRESS", False):   # an area with its own bar shows that
+        with err.status(f"asv bench {known.area}: measuring (figures follow on stdout)"):
+            figures = mod.run(args)
+    else:
+        figures = mod.run(args)
     print_figures(figures, as_json=known.json, title=f"asv bench {known.area}", stream=sys.stdout)
     return 0

@@ -1,4 +1,4 @@
-"""Figures printed by benchmarks: a table for people, JSON lines for machines."""
+"""Figures printed by benchmarks: a table for people, JSON lines for machines; ``progress`` for the long ones."""
 
 from __future__ import annotations
 
@@ -6,8 +6,9 @@ import json
 import math
 import platform
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import Any, Iterator, TextIO
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,3 +74,31 @@ def _fmt(v: float) -> str:
     if a >= 0.01:
         return f"{v:.3f}"
     return f"{v:.2e}"
+
+
+class _Bar:
+    def __init__(self, bar, task):
+        self._bar = bar
+        self._task = task
+
+    def describe(self, text: str) -> None:
+        self._bar.update(self._task, description=text)
+
+    def advance(self, n: int = 1) -> None:
+        self._bar.advance(self._task, n)
+
+
+@contextmanager
+def progress(total: int, what: str) -> Iterator[_Bar]:
+    """A progress bar on stderr (the figures go to stdout) with the current step, steps done, elapsed time and
+    an ETA, for benchmarks that take minutes; nothing when stderr is not a terminal."""
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+    console = Console(stderr=True)
+    bar = Progress(TextColumn("{task.description:<32.32}"), BarColumn(bar_width=30), MofNCompleteColumn(),
+                   TextColumn(what), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                   console=console, disable=not console.is_terminal)
+    task = bar.add_task("starting", total=max(1, total))
+    with bar:
+        yield _Bar(bar, task)
