@@ -23,7 +23,8 @@ SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 class FoxgloveClient:
     def __init__(self, url: str, *, open_timeout_s: float = 10.0):
         from websockets.sync.client import connect
-        self.ws = connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=open_timeout_s)
+        self._conn = connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=open_timeout_s)
+        self.ws = self._conn.__enter__()
         self.server_info: dict = {}
         self.channels: dict[int, dict] = {}          # channel id -> advertisement
         self._subs: dict[int, int] = {}              # subscription id -> channel id
@@ -32,7 +33,7 @@ class FoxgloveClient:
         self.bytes_received = 0
 
     def close(self) -> None:
-        self.ws.close()
+        self._conn.__exit__(None, None, None)
 
     def __enter__(self) -> "FoxgloveClient":
         return self

@@ -250,11 +250,14 @@ def ulog_info(path: str | Path) -> UlogInfo:
         if len(head) < 16 or not head.startswith(ULOG_MAGIC):
             raise LogFileError(f"{p}: not a ULog file (bad magic)")
         info.version = head[7]
+        info.start_us = struct.unpack_from("<Q", head, 8)[0]       # the log's start (pyulog's start_timestamp)
     try:
         from pyulog import ULog
         u = ULog(str(p), parse_header_only=True)
     except Exception as exc:        # pyulog raises plain Exceptions of many kinds on corrupt definitions
         raise LogFileError(f"{p}: corrupt ULog definitions ({type(exc).__name__}: {str(exc)[:120]})") from None
+    if not u.message_formats:
+        raise LogFileError(f"{p}: no topic definitions: a corrupt or empty ULog")
     info.system = {k: v for k, v in u.msg_info_dict.items() if isinstance(v, (str, int, float))}
     info.parameters = len(u.initial_parameters)
     ids: dict[int, str] = {}
@@ -271,9 +274,7 @@ def ulog_info(path: str | Path) -> UlogInfo:
                 elif typ == ord("D") and len(body) >= 10:
                     mid, ts = struct.unpack_from("<HQ", body, 0)
                     counts[mid] += 1
-                    if ts > 0:
-                        info.start_us = ts if info.start_us is None else min(info.start_us, ts)
-                        info.end_us = ts if info.end_us is None else max(info.end_us, ts)
+                    info.end_us = ts if info.end_us is None else max(info.end_us, ts)
                 elif typ in (ord("L"), ord("C")):
                     info.logged_messages += 1
                 elif typ == ord("O") and len(body) >= 2:
