@@ -69,14 +69,15 @@ class _Progress:
 
     def __init__(self, quiet: bool, total_tasks: int):
         from rich.console import Console
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                   TimeRemainingColumn)
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from asv.bench.report import MeanPaceEta
         self.quiet = quiet
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
         self.console = Console(highlight=False, soft_wrap=True)
         self.bar = Progress(TextColumn("{task.description:<28.28}"), BarColumn(bar_width=30), MofNCompleteColumn(),
-                            TextColumn("tasks"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                            TextColumn("tasks"), TimeElapsedColumn(), MeanPaceEta(),
                             console=self.console, disable=quiet or not self.console.is_terminal)
         self.task = self.bar.add_task("starting", total=max(1, total_tasks))
 

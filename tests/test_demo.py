@@ -57,6 +57,21 @@ def test_asv_demo_flies_the_default_mission_and_writes_the_report(tmp_path):
     assert n_vertices > 1000
     md = (out / "summary.md").read_text()
     assert "**Result: succeeded**" in md and "top_view.png" in md
+    # the inspection report: the new plots, the coverage table (the scanned face of wall_a seen at 10 mm/px)
+    for p in ("timeline.png", "tracking.png", "coverage.png", "report.html"):
+        assert (out / p).stat().st_size > 5000, p
+    assert "## Inspection coverage" in md and "## Tracking per segment" in md
+    wall = next(c for c in s["coverage"] if c["surface"] == "wall_a")
+    assert next(f for f in wall["faces"] if f["face"] == "side facing south")["covered_pct"] > 60.0
+    # the run's MCAP reads back with every channel the companion logged and counts that match the run
+    from mcap.reader import make_reader
+    viz = json.loads((out / "viz.json").read_text())
+    with open(out / viz["mcap"], "rb") as f:
+        summ = make_reader(f).get_summary()
+    counts = {ch.topic: summ.statistics.channel_message_counts.get(cid, 0) for cid, ch in summ.channels.items()}
+    assert counts == viz["counts"] and counts["/map/occupied"] > 10 and counts["/camera/left/compressed"] > 10
+    assert counts["/planner/path"] == len(json.loads((out / "planned_paths.json").read_text()))
+    assert counts["/executive/events"] == len((out / "executive_events.jsonl").read_text().splitlines())
 
 
 def test_asv_demo_refuses_a_bad_mission_before_starting_anything(tmp_path):

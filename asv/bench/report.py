@@ -76,6 +76,28 @@ def _fmt(v: float) -> str:
     return f"{v:.2e}"
 
 
+def _eta_column():
+    from rich.progress import ProgressColumn
+    from rich.text import Text
+
+    class MeanPaceEta(ProgressColumn):
+        """Time left at the mean pace of the steps done so far (rich's own ETA needs several steps within 30 s;
+        a flight or a mission task takes longer)."""
+
+        def render(self, task) -> Text:
+            if not task.completed or task.elapsed is None or task.finished:
+                return Text("ETA -:--")
+            left = task.elapsed / task.completed * (task.total - task.completed)
+            return Text(f"ETA {int(left // 60)}:{int(left % 60):02d}")
+    return MeanPaceEta
+
+
+def __getattr__(name: str):
+    if name == "MeanPaceEta":          # rich is imported only when a progress bar is shown
+        return _eta_column()
+    raise AttributeError(name)
+
+
 class _Bar:
     def __init__(self, bar, task):
         self._bar = bar
@@ -93,11 +115,10 @@ def progress(total: int, what: str) -> Iterator[_Bar]:
     """A progress bar on stderr (the figures go to stdout) with the current step, steps done, elapsed time and
     an ETA, for benchmarks that take minutes; nothing when stderr is not a terminal."""
     from rich.console import Console
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     console = Console(stderr=True)
     bar = Progress(TextColumn("{task.description:<32.32}"), BarColumn(bar_width=30), MofNCompleteColumn(),
-                   TextColumn(what), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                   TextColumn(what), TimeElapsedColumn(), _eta_column()(),
                    console=console, disable=not console.is_terminal)
     task = bar.add_task("starting", total=max(1, total))
     with bar:
