@@ -31,8 +31,8 @@ def test_a_foxglove_client_watches_a_flight_and_the_run_mcap_matches_the_run(tmp
                              extra=("--zenoh-connect", sim.zenoh_endpoint, "--set", "foxglove.enabled=true",
                                     "--set", f"foxglove.port={port}")) as cp:
             with FoxgloveClient(f"ws://127.0.0.1:{port}") as fc:
-                assert fc.server_info.get("name", "").startswith("asv ") or fc.wait_for_topics(["/tf"])
-                assert "time" in fc.server_info.get("capabilities", [])
+                fc.wait_for_topics(["/tf"])
+                assert fc.server_info["name"] == "asv asv1" and "time" in fc.server_info["capabilities"]
                 assert not {"clientPublish", "services", "parameters"} & set(fc.server_info["capabilities"])
                 fc.subscribe(TOPICS)
                 op = OpClient.open((cp.zenoh_endpoint,), cp.vehicle_id, timeout_s=60.0, settle_s=0.5)

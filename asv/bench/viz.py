@@ -10,6 +10,8 @@ the machine's load drifts across all of them alike):
     mcap+live    the recording and the live WebSocket server, with one client subscribed to every channel
                  (``asv.foxglove_client``), reading as fast as it can
 
+Context: ``streamed_s`` (wall seconds of setpoint stream measured), ``faults`` (dead-man, link-lost and
+component-failed events in the companion's events.jsonl: a flight that went wrong).
 Figures from the companion's own ``mavlink.tlog`` (every packet it sent, stamped at the send): the interval
 between consecutive SET_POSITION_TARGET_LOCAL_NED while the stream runs, against the nominal period (20 ms / speed
 of wall time): p50 and p99 of the interval and the p99 of the tick's lateness (interval - period, the setpoint
@@ -81,19 +83,25 @@ def _one(work: Path, cond: str, speed: float, camera_rate: float) -> dict:
                 th = threading.Thread(target=_client, args=(f"ws://127.0.0.1:{port}", stop, got), daemon=True)
                 th.start()
             c = OpClient.open((cp.zenoh_endpoint,), cp.vehicle_id, timeout_s=60.0, settle_s=0.5)
+
+            def call(verb: str, args: dict) -> None:
+                for _ in range(3):          # a loaded machine may miss a decision deadline: ask again
+                    r = c.call(verb, args)
+                    if r["accepted"]:
+                        return
+                raise RuntimeError(f"{verb} refused: {r}")
             try:
-                if not c.call("takeoff", {"alt_m": 3})["accepted"]:
-                    raise RuntimeError("takeoff refused")
+                call("takeoff", {"alt_m": 3})
                 for goal in ((14.0, -3.0), (0.0, 0.0)):
-                    r = c.call("goto", {"north_m": goal[0], "east_m": goal[1], "down_m": -3})
-                    if not r["accepted"]:
-                        raise RuntimeError(f"goto refused: {r}")
+                    call("goto", {"north_m": goal[0], "east_m": goal[1], "down_m": -3})
                     t_end = time.monotonic() + 120
                     while time.monotonic() < t_end:
                         p = c.status()["pose"]
                         if abs(p["north_m"] - goal[0]) < 0.3 and abs(p["east_m"] - goal[1]) < 0.3:
                             break
                         time.sleep(0.2)
+            except RuntimeError as exc:     # the round still measured the stream it had; say it went wrong
+                got["failed"] = str(exc)
             finally:
                 c.close()
                 stop.set()
@@ -101,6 +109,9 @@ def _one(work: Path, cond: str, speed: float, camera_rate: float) -> dict:
                     th.join(15)
             run_dir = cp.run_dir
     got["intervals"] = _setpoint_intervals(run_dir / "mavlink.tlog")
+    import json
+    kinds = [json.loads(x).get("kind") for x in (run_dir / "events.jsonl").read_text().splitlines() if x.strip()]
+    got["faults"] = sum(1 for k in kinds if k in ("deadman", "link_lost", "component_failed"))
     mc = sorted(run_dir.glob("run*.mcap"))
     got["mcap_bytes"] = mc[0].stat().st_size if mc else 0
     return got
@@ -121,6 +132,8 @@ def run(args) -> list[Figure]:
         iv = [x * 1e3 for r in res[cond] for x in r["intervals"]]
         late = [max(0.0, x - period_ms) for x in iv]
         ctx = {"condition": cond, "speed": args.speed, "period_ms": round(period_ms, 2), "samples": len(iv),
+               "streamed_s": round(sum(iv) / 1e3, 1), "faults": sum(r["faults"] for r in res[cond]),
+               "rounds_failed": sum(1 for r in res[cond] if "failed" in r),
                "loadavg_1m": round(os.getloadavg()[0], 2)}
         figs += [Figure("setpoint interval p50", percentile(iv, 50), "ms", ctx),
                  Figure("setpoint interval p99", percentile(iv, 99), "ms", ctx),
