@@ -94,9 +94,10 @@ def test_a_foxglove_client_watches_a_flight_and_the_run_mcap_matches_the_run(tmp
     events = [json.loads(x) for x in (run_dir / "events.jsonl").read_text().splitlines()]
     n = counts["/events"]
     assert 10 < n <= len(events)
-    # the recording holds the run's events in order, up to where it closed (the companion's last stop events)
+    # the recording holds the run's events in order, up to where it closed during the shutdown: only events of
+    # the shutdown (after "stopping": components stopping after the recorder, the final "stopped") are not in it
     with open(run_dir / viz["mcap"], "rb") as f:
         rec_kinds = [json.loads(m.data)["kind"] for _, ch, m in make_reader(f).iter_messages(topics=["/events"])]
     assert rec_kinds == [e["kind"] for e in events[:n]]
-    assert {e["kind"] for e in events[n:]} <= {"stopped"}
+    assert "stopping" in rec_kinds and events[-1]["kind"] == "stopped"
     assert counts["/vehicle/pose"] >= len(poses)
