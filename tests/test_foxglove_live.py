@@ -38,6 +38,9 @@ def test_a_foxglove_client_watches_a_flight_and_the_run_mcap_matches_the_run(tmp
                 op = OpClient.open((cp.zenoh_endpoint,), cp.vehicle_id, timeout_s=60.0, settle_s=0.5)
                 try:
                     assert op.call("takeoff", {"alt_m": 3})["accepted"]
+                    t_up = time.monotonic() + 60          # the answer may come while it still climbs
+                    while op.status()["pose"]["down_m"] > -2.7 and time.monotonic() < t_up:
+                        time.sleep(0.2)
                     r = op.call("goto", {"north_m": 9.0, "east_m": -3.0, "down_m": -3.0})
                     assert r["accepted"], r
                     t_end = time.monotonic() + 90

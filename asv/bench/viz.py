@@ -92,6 +92,9 @@ def _one(work: Path, cond: str, speed: float, camera_rate: float) -> dict:
                 raise RuntimeError(f"{verb} refused: {r}")
             try:
                 call("takeoff", {"alt_m": 3})
+                t_up = time.monotonic() + 60              # the answer may come while it still climbs
+                while c.status()["pose"]["down_m"] > -2.7 and time.monotonic() < t_up:
+                    time.sleep(0.2)
                 for goal in ((14.0, -3.0), (0.0, 0.0)):
                     call("goto", {"north_m": goal[0], "east_m": goal[1], "down_m": -3})
                     t_end = time.monotonic() + 120
