@@ -407,6 +407,7 @@ class VehicleVerbs:
 
         create = self._tg.create_task if self._tg is not None else asyncio.get_running_loop().create_task
         task = create(run(), name="operator-takeoff")
+        self._takeoff_task = task
         await asyncio.wait({task}, timeout=self.TAKEOFF_ANSWER_WALL_S)
         if task.done():
             out = task.result()
@@ -427,6 +428,12 @@ class VehicleVerbs:
     async def goto(self, north_m: float, east_m: float, down_m: float, yaw_rad: float | None) -> Reply:
         if (why := await self._refusal("goto")) is not None:
             return rejected(why)
+        t = getattr(self, "_takeoff_task", None)
+        if t is not None and not t.done():
+            # right after "taking off": let the climb finish first (within this command's answer time)
+            await asyncio.wait({t}, timeout=self.TAKEOFF_ANSWER_WALL_S)
+            if not t.done():
+                return rejected("still taking off: send the goto again in a moment")
         st = self.system.state
         if not self._flying():
             return rejected("not flying: take off first")
