@@ -272,15 +272,20 @@ class ControlManager:
         by ``restore``), PX4's position gains (for the speed headroom), and which parameters are missing."""
         if self._originals is not None or self.params is None:
             return
+        import asyncio
         self._originals = {}
-        names = list(PX4_PROFILE_PARAMS) + list(SELF_REWRITTEN_PARAMS) + [k for k, _ in self.extra_params] + \
-            ["MPC_XY_P", "MPC_Z_P"]
-        for name in dict.fromkeys(names):
-            try:
-                self._originals[name] = float(await self.params.get(name))
-            except Exception as exc:      # ParamError / timeout: the autopilot has no such parameter
+        names = list(dict.fromkeys(list(PX4_PROFILE_PARAMS) + list(SELF_REWRITTEN_PARAMS)
+                                   + [k for k, _ in self.extra_params] + ["MPC_XY_P", "MPC_Z_P"]))
+        # all at once: a parameter the autopilot lacks costs its retries' time, in parallel, not in a row
+        got = await asyncio.gather(*(self.params.get(n) for n in names), return_exceptions=True)
+        for name, value in zip(names, got):
+            if isinstance(value, BaseException):   # ParamError / timeout: the autopilot has no such parameter
+                if isinstance(value, asyncio.CancelledError):
+                    raise value
                 self.missing.add(name)
-                self._note("param_missing", name=name, reason=str(exc)[:120])
+                self._note("param_missing", name=name, reason=str(value)[:120])
+            else:
+                self._originals[name] = float(value)
         for k in ("MPC_XY_P", "MPC_Z_P"):
             if k in self._originals:
                 self._gains[k] = self._originals[k]
