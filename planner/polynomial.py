@@ -1,5 +1,5 @@
-"""Concatenated fifth-order polynomial trajectories: the seed's motion-planning method, as an alternative
-engine of ``planner.trajectory.TrajectoryGenerator`` (``engine="quintic"``).
+"""The quintic trajectory engine: concatenated fifth-order polynomials, the seed's motion-planning method, as
+the alternative engine of ``planner.trajectory.TrajectoryGenerator`` (``engine="quintic"``).
 
 For: comparing with the ruckig engine (``asv bench motion``: tracking error, time, smoothness) and as a
 fallback.  Each segment is, per axis and for yaw, a quintic with position, velocity and acceleration
@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.motion_types import MotionError, MotionLimits, SegmentKind, TrajectoryState
+from planner.segments import brake_limits
 
 
 def quintic_coeffs(p0, v0, a0, p1, v1, a1, T) -> np.ndarray:
@@ -168,7 +169,6 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
 
 def quintic_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> QuinticSegment:
     """Each DoF to rest as soon as its limits allow, at the free end position that makes it a quartic."""
-    from planner.trajectory import brake_limits
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
     lims = _lims(brake_limits(start, limits), start)
     coeffs, durs = [], []
@@ -203,3 +203,19 @@ class Quintic1D:
         t = min(max(t_s, 0.0), self.duration_s)
         pv = np.polynomial.polynomial.polyval
         return float(pv(t, self.c)), float(pv(t, self.dc)), float(pv(t, self.ddc))
+
+
+class QuinticEngine:
+    """``planner.segments.TrajectoryEngine`` on quintic polynomials."""
+
+    name = "quintic"
+
+    def linear(self, start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
+               limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> QuinticSegment:
+        return quintic_linear(start, target_p4, target_v4, limits, dt_s, xy_split=xy_split)
+
+    def brake(self, start: TrajectoryState, limits: MotionLimits, dt_s: float) -> QuinticSegment:
+        return quintic_brake(start, limits, dt_s)
+
+    def profile_1d(self, length_m: float, v: float, a: float, j: float, dt_s: float) -> Quintic1D:
+        return Quintic1D(length_m, v, a, j, dt_s)

@@ -35,7 +35,7 @@ import ompl.geometric as og
 import ompl.util as ou
 
 from planner.config import PlannerConfig, PlannerConfigError, validate
-from planner.cost import ClearanceGrid, densify, path_cost, segment_limits_ok, verify_path
+from planner.cost import ClearanceGrid, densify, path_cost, verify_path
 from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
 
 ou.setLogLevel(ou.LOG_NONE)

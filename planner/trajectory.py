@@ -1,4 +1,4 @@
-"""Jerk-limited, online and incremental trajectories for the Primitive Supervisor (ruckig engine).
+"""Jerk-limited, online and incremental trajectories for the Primitive Supervisor: the generator.
 
 For: turning motion primitives (waypoints to fly through, circular arcs, brake) into a reference that is
 continuous up to acceleration and bounded in |v|, |a|, |j| per NED axis and for yaw by the active
@@ -30,257 +30,31 @@ How (the seed's "Motion Planning": smooth to acceleration, bounded, online and i
   moving, accelerating state keeps the per-axis limits exactly and the norms within sqrt(2) during the
   jerk-limited transient.
 
-The quintic-polynomial alternative of the seed lives in ``planner.polynomial`` with the same generator
-(``TrajectoryGenerator(..., engine="quintic")``); ``asv bench motion`` compares the two.
+Rooms: this module chains segments (the generator); the engines that compute one segment live beside
+it: ``planner.engine_ruckig`` (the default) and the seed's quintic polynomials in ``planner.polynomial``
+(``TrajectoryGenerator(..., engine="quintic")``; ``asv bench motion`` compares the two); what both share
+(arcs, brake limits and the analytic brake bound, checks) is in ``planner.segments``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Sequence
 
 import numpy as np
-from ruckig import (ControlInterface, DurationDiscretization, InputParameter, Result, Ruckig,
-                    RuckigError, Synchronization, Trajectory)
 
+from planner.engine_ruckig import RuckigEngine
 from planner.motion_types import (ArcPath, BrakeBound, GeneratorStatus, MotionError, MotionLimits,
                                   SegmentInfo, SegmentKind, TrajectorySample, TrajectoryState, Waypoint)
+from planner.polynomial import QuinticEngine
+from planner.segments import (ArcSegment, Segment, TrajectoryEngine, arc_speed_limits, brake_bound,
+                              deviation_from_leg, horizontal_norm_ok, wrap_pi)
 
-ENGINES = ("ruckig", "quintic")
-_EPS = 1e-9
+__all__ = ["ENGINES", "TrajectoryGenerator", "brake_bound", "pass_through_speed_candidate"]
 
+ENGINES: dict[str, type] = {"ruckig": RuckigEngine, "quintic": QuinticEngine}
 
-def wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-class Profile1D(Protocol):
-    duration_s: float
-
-    def at(self, t_s: float) -> tuple[float, float, float]: ...
-
-
-class Segment(Protocol):
-    kind: SegmentKind
-    duration_s: float
-
-    def at(self, t_s: float) -> tuple[list[float], list[float], list[float]]:
-        """(p4, v4, a4) at local time ``t_s`` in [0, duration] (n, e, d, yaw)."""
-
-
-# ----------------------------------------------------------------------------------------------- ruckig
-
-class RuckigSegment:
-    """A 4-DoF ruckig trajectory from a state to a target (position control) or to rest (velocity)."""
-
-    def __init__(self, traj: Trajectory, kind: SegmentKind):
-        self.traj = traj
-        self.kind = kind
-        self.duration_s = float(traj.duration)
-
-    def at(self, t_s: float):
-        p, v, a = self.traj.at_time(min(max(t_s, 0.0), self.duration_s))
-        return list(p), list(v), list(a)
-
-
-def _input(start: TrajectoryState, limits: MotionLimits) -> InputParameter:
-    inp = InputParameter(4)
-    inp.current_position = start.p4()
-    inp.current_velocity = start.v4()
-    inp.current_acceleration = start.a4()
-    inp.max_velocity = limits.vel4
-    inp.max_acceleration = limits.acc4
-    inp.max_jerk = limits.jerk4
-    inp.duration_discretization = DurationDiscretization.Discrete
-    return inp
-
-
-def _calc(inp: InputParameter, dt_s: float) -> Trajectory:
-    traj = Trajectory(4)
-    try:
-        res = Ruckig(4, dt_s).calculate(inp, traj)
-    except RuckigError as exc:
-        raise MotionError(f"trajectory calculation failed: {str(exc).splitlines()[0]}") from None
-    if res not in (Result.Working, Result.Finished):
-        raise MotionError(f"trajectory calculation failed: {res}")
-    return traj
-
-
-def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
-                  limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> RuckigSegment:
-    """A segment from ``start`` to the target state.  Rest to rest: the straight line, within the
-    per-axis limits and the horizontal norms.  Otherwise per-axis limits (horizontal ones capped at the
-    norms, or at norm/sqrt(2) with ``xy_split``, which guarantees the norms)."""
-    inp = _input(start, limits)
-    inp.target_position = list(target_p4)
-    inp.target_velocity = list(target_v4)
-    inp.target_acceleration = [0.0] * 4
-    inp.synchronization = Synchronization.Phase
-    vxy, axy = limits.horizontal_norm_caps()
-    # (a measured start state that is only jittering, mm/s, counts as at rest)
-    at_rest = (max(map(abs, start.vel_ned_m_s + start.acc_ned_m_s2)) < 1e-3
-               and max(abs(x) for x in target_v4[:3]) < 1e-12)
-    d = np.asarray(target_p4[:3]) - np.asarray(start.pos_ned_m)
-    if at_rest and np.linalg.norm(d) > 1e-9:
-        # rest to rest: limits proportional to the displacement, so phase synchronization is always
-        # possible and the path is the straight line (each axis within its own limit, and the
-        # horizontal speed and acceleration within their norms)
-        ad = np.abs(d)
-        dxy = math.hypot(d[0], d[1])
-        mv = ad > 1e-9 * np.linalg.norm(d)
-        for name, lim, norm in (("max_velocity", limits.max_vel_ned_m_s, vxy),
-                                ("max_acceleration", limits.max_acc_ned_m_s2, axy),
-                                ("max_jerk", limits.max_jerk_ned_m_s3, math.inf)):
-            k = min(lim[i] / ad[i] for i in range(3) if mv[i])
-            if dxy > 1e-12 and math.isfinite(norm):
-                k = min(k, norm / dxy)
-            cur = getattr(inp, name)
-            setattr(inp, name, [k * ad[i] if mv[i] else lim[i] for i in range(3)] + [cur[3]])
-    elif math.isfinite(vxy) or math.isfinite(axy):
-        f = 1.0 / math.sqrt(2.0) if xy_split else 0.99     # 1 % under the norm: room for peaks between samples
-        v = list(inp.max_velocity)
-        a = list(inp.max_acceleration)
-        for i in (0, 1):
-            v[i] = min(v[i], vxy * f)
-            a[i] = min(a[i], axy * f)
-        inp.max_velocity, inp.max_acceleration = v, a
-    return RuckigSegment(_calc(inp, dt_s), SegmentKind.LINEAR)
-
-
-def horizontal_norm_ok(seg: Segment, limits: MotionLimits, dt_s: float = 0.02, max_n: int = 400) -> bool:
-    """Whether the segment's horizontal speed and acceleration stay within the norms, checked on the
-    control grid (at most ``max_n`` samples)."""
-    vxy, axy = limits.horizontal_norm_caps()
-    if not (math.isfinite(vxy) or math.isfinite(axy)):
-        return True
-    T = seg.duration_s
-    n = max(8, min(max_n, int(math.ceil(T / dt_s))))
-    vlim, alim = vxy * (1 + 1e-9) + 1e-12, axy * (1 + 1e-9) + 1e-12
-    for i in range(n + 1):
-        _p, v, a = seg.at(T * i / n)
-        if math.hypot(v[0], v[1]) > vlim or math.hypot(a[0], a[1]) > alim:
-            return False
-    return True
-
-
-def brake_limits(state: TrajectoryState, limits: MotionLimits) -> MotionLimits:
-    """Per-axis limits of a brake: with a horizontal acceleration norm, each horizontal axis gets the
-    share of it along the current horizontal velocity, so the stop is straight and within the norm."""
-    vxy, axy = limits.horizontal_norm_caps()
-    if not math.isfinite(axy):
-        return limits
-    vn, ve = state.vel_ned_m_s[0], state.vel_ned_m_s[1]
-    sp = math.hypot(vn, ve)
-    acc = list(limits.max_acc_ned_m_s2)
-    if sp > 1e-9:
-        for i, c in ((0, vn), (1, ve)):
-            acc[i] = min(acc[i], max(axy * abs(c) / sp, 1e-3 * axy))
-    else:
-        acc[0], acc[1] = min(acc[0], axy / math.sqrt(2)), min(acc[1], axy / math.sqrt(2))
-    return MotionLimits(limits.max_vel_ned_m_s, tuple(acc), limits.max_jerk_ned_m_s3, limits.yaw_max_rate_rad_s,
-                        limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3, limits.e_max_m,
-                        limits.path_tolerance_m, limits.profile_name, yaw_e_max_rad=limits.yaw_e_max_rad)
-
-
-def ruckig_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> RuckigSegment:
-    inp = _input(start, brake_limits(start, limits))
-    inp.control_interface = ControlInterface.Velocity
-    inp.target_velocity = [0.0] * 4
-    inp.target_acceleration = [0.0] * 4
-    inp.synchronization = Synchronization.No   # each axis stops as fast as it can
-    inp.duration_discretization = DurationDiscretization.Continuous   # (discrete would re-synchronize)
-    return RuckigSegment(_calc(inp, dt_s), SegmentKind.BRAKE)
-
-
-class Ruckig1D:
-    """Rest-to-rest 1-D jerk-limited profile of arc length (0 → length)."""
-
-    def __init__(self, length_m: float, v: float, a: float, j: float, dt_s: float):
-        inp = InputParameter(1)
-        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
-        inp.target_position, inp.target_velocity, inp.target_acceleration = [length_m], [0.0], [0.0]
-        inp.max_velocity, inp.max_acceleration, inp.max_jerk = [v], [a], [j]
-        inp.duration_discretization = DurationDiscretization.Discrete
-        self.traj = Trajectory(1)
-        try:
-            res = Ruckig(1, dt_s).calculate(inp, self.traj)
-        except RuckigError as exc:
-            raise MotionError(f"arc profile failed: {str(exc).splitlines()[0]}") from None
-        if res not in (Result.Working, Result.Finished):
-            raise MotionError(f"arc profile failed: {res}")
-        self.duration_s = float(self.traj.duration)
-
-    def at(self, t_s: float):
-        p, v, a = self.traj.at_time(min(max(t_s, 0.0), self.duration_s))
-        return p[0], v[0], a[0]
-
-
-# ------------------------------------------------------------------------------------------------- arcs
-
-def arc_speed_limits(arc: ArcPath, limits: MotionLimits) -> tuple[float, float, float]:
-    """(v, a_t, j_t) of the arc-length profile so every axis stays within the limits.
-
-    The acceleration budget is split between tangential and centripetal (0.7 each: |a| <= 0.99 a_min);
-    the jerk budget leaves room for the terms the curvature adds (3 a_t v / R + v^3 / R^2).  Limits are
-    taken per axis through the share of the circle's plane on that axis, sqrt(u_k^2 + w_k^2).
-    """
-    r = arc.circle.radius_m
-    # the largest share of the in-plane motion that falls on each axis: sqrt(u_k^2 + w_k^2)
-    ext = [math.hypot(arc.circle.u_ned[k], arc.circle.w_ned[k]) for k in range(3)]
-    v_min = min(limits.max_vel_ned_m_s[k] / e for k, e in enumerate(ext) if e > 1e-9)
-    a_min = min(limits.max_acc_ned_m_s2[k] / e for k, e in enumerate(ext) if e > 1e-9)
-    j_min = min(limits.max_jerk_ned_m_s3[k] / e for k, e in enumerate(ext) if e > 1e-9)
-    vxy, axy = limits.horizontal_norm_caps()
-    if math.hypot(ext[0], ext[1]) > 1e-9:          # the circle has horizontal extent
-        v_min = min(v_min, vxy)
-        a_min = min(a_min, axy)
-    v = min(v_min * 0.999, math.sqrt(0.7 * a_min * r))
-    dyaw = abs(arc.yaw_end_rad - arc.yaw_start_rad)
-    if dyaw > 1e-9:
-        ratio = dyaw / arc.length_m                       # yaw rad per metre of arc
-        v = min(v, 0.999 * limits.yaw_max_rate_rad_s / ratio)
-        at_yaw = 0.999 * limits.yaw_max_acc_rad_s2 / ratio
-        jt_yaw = 0.999 * limits.yaw_max_jerk_rad_s3 / ratio
-    else:
-        at_yaw = jt_yaw = math.inf
-    # jerk along a circle: |j| <= j_t + 3 a_t v / R + v^3 / R^2; give each curvature term a quarter
-    v = min(v, (0.25 * j_min * r * r) ** (1.0 / 3.0))
-    a_t = min(0.7 * a_min, at_yaw, 0.25 * j_min * r / (3.0 * v))
-    j_t = min(0.5 * j_min, jt_yaw)
-    return v, a_t, j_t
-
-
-class ArcSegment:
-    """Motion along a circle: a jerk-limited profile of arc length mapped onto the circle."""
-
-    kind = SegmentKind.ARC
-
-    def __init__(self, arc: ArcPath, profile: Profile1D):
-        self.arc = arc
-        self.profile = profile
-        self.duration_s = float(profile.duration_s)
-        c = arc.circle
-        self._c = np.asarray(c.center_ned_m)
-        self._u = np.asarray(c.u_ned)
-        self._w = np.asarray(c.w_ned)
-        self._r = c.radius_m
-
-    def at(self, t_s: float):
-        s, sd, sdd = self.profile.at(t_s)
-        th = s / self._r
-        ct, st = math.cos(th), math.sin(th)
-        radial = ct * self._u + st * self._w
-        tangent = -st * self._u + ct * self._w
-        p = self._c + self._r * radial
-        v = sd * tangent
-        a = sdd * tangent - (sd * sd / self._r) * radial
-        k = (self.arc.yaw_end_rad - self.arc.yaw_start_rad) / self.arc.length_m
-        return ([p[0], p[1], p[2], self.arc.yaw_start_rad + k * s],
-                [v[0], v[1], v[2], k * sd], [a[0], a[1], a[2], k * sdd])
-
-
-# ---------------------------------------------------------------------------------------------- helpers
 
 def _unit(v: np.ndarray) -> np.ndarray | None:
     n = float(np.linalg.norm(v))
@@ -313,50 +87,6 @@ def pass_through_speed_candidate(prev: np.ndarray, wp: np.ndarray, nxt: np.ndarr
         return np.zeros(3)
     return s * b
 
-
-def deviation_from_leg(seg: Segment, a: np.ndarray, b: np.ndarray, n: int = 64) -> float:
-    """Largest distance (m) of the segment's path from the straight leg a→b (segment, not line),
-    on ``n`` + 1 samples."""
-    ab = b - a
-    L2 = float(np.dot(ab, ab))
-    T = seg.duration_s
-    P = np.array([seg.at(T * i / n)[0][:3] for i in range(n + 1)])
-    if L2 < 1e-12:
-        return float(np.max(np.linalg.norm(P - a, axis=1)))
-    u = np.clip((P - a) @ ab / L2, 0.0, 1.0)
-    return float(np.max(np.linalg.norm(P - (a + u[:, None] * ab), axis=1)))
-
-
-def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
-    """Analytic upper bound on the time and per-axis distance of the fastest stop within the limits.
-
-    Per axis, a feasible (not optimal) stop: ramp the acceleration to zero (|a0|/j), during which speed
-    grows to at most v1 = |v0| + a0^2/(2j); then stop from v1 with a trapezoidal deceleration:
-    T = v1/a + a/j, distance v1*T/2 (exact when a0 = 0).  The time-optimal stop takes no longer.
-    When a0 opposes v0 the optimal stop may reverse; its speed stays below v1, so distance <= v1*T.
-    """
-    limits = brake_limits(state, limits)
-    t_worst = 0.0
-    dist = []
-    for k in range(3):
-        v0, a0 = abs(state.vel_ned_m_s[k]), state.acc_ned_m_s2[k]
-        a, j = limits.max_acc_ned_m_s2[k], limits.max_jerk_ned_m_s3[k]
-        a0m = min(abs(a0), a)
-        t1 = a0m / j
-        v1 = v0 + a0m * a0m / (2 * j)
-        if v1 >= a * a / j:
-            t2 = v1 / a + a / j
-        else:                                   # never reaches full deceleration
-            t2 = 2.0 * math.sqrt(v1 / j)
-        t_worst = max(t_worst, t1 + t2)
-        if state.vel_ned_m_s[k] * a0 >= 0.0:
-            dist.append(v1 * t1 + v1 * t2 / 2.0)
-        else:   # already decelerating harder than needed: the stop may overshoot and come back
-            dist.append(v1 * (t1 + t2))
-    vy = abs(state.yaw_rate_rad_s)
-    ay, jy = limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3
-    ty = (min(abs(state.yaw_acc_rad_s2), ay) / jy) + (vy + state.yaw_acc_rad_s2 ** 2 / (2 * jy)) / ay + ay / jy
-    return BrakeBound(max(t_worst, ty if vy > 0 or state.yaw_acc_rad_s2 else 0.0), (dist[0], dist[1], dist[2]))
 
 
 # ----------------------------------------------------------------------------------------------- specs
@@ -403,6 +133,7 @@ class TrajectoryGenerator:
         self.limits = limits
         self.dt_s = dt_s
         self.engine = engine
+        self._engine: TrajectoryEngine = ENGINES[engine]()
         self._fence = None
         if geofence_ned_m is not None:
             lo = np.asarray(geofence_ned_m[0], dtype=float)
@@ -504,25 +235,14 @@ class TrajectoryGenerator:
     # ------------------------------------------------------------------ building
     def _make_linear(self, start: TrajectoryState, target_p4, target_v4, limits: MotionLimits, *,
                      xy_split: bool = False) -> Segment:
-        if self.engine == "ruckig":
-            return ruckig_linear(start, target_p4, target_v4, limits, self.dt_s, xy_split=xy_split)
-        from planner.polynomial import quintic_linear
-        return quintic_linear(start, target_p4, target_v4, limits, self.dt_s, xy_split=xy_split)
+        return self._engine.linear(start, target_p4, target_v4, limits, self.dt_s, xy_split=xy_split)
 
     def _make_brake(self, start: TrajectoryState) -> Segment:
-        if self.engine == "ruckig":
-            return ruckig_brake(start, self.limits, self.dt_s)
-        from planner.polynomial import quintic_brake
-        return quintic_brake(start, self.limits, self.dt_s)
+        return self._engine.brake(start, self.limits, self.dt_s)
 
     def _make_arc(self, arc: ArcPath) -> Segment:
         v, a, j = arc_speed_limits(arc, self.limits)
-        if self.engine == "ruckig":
-            prof: Profile1D = Ruckig1D(arc.length_m, v, a, j, self.dt_s)
-        else:
-            from planner.polynomial import Quintic1D
-            prof = Quintic1D(arc.length_m, v, a, j, self.dt_s)
-        return ArcSegment(arc, prof)
+        return ArcSegment(arc, self._engine.profile_1d(arc.length_m, v, a, j, self.dt_s))
 
     def _build(self, start: TrajectoryState, t0: float, specs: list) -> list[_Committed]:
         """Segments for ``specs`` from ``start`` at time ``t0``."""
