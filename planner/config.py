@@ -77,6 +77,8 @@ class PlannerConfig:
     solve_steps: int = 1000                # an RRT solve restarts after this many planner steps, the next
                                            # failed one gets twice as many (cuts heavy tails, deterministic)
     goal_tolerance_m: float = 0.05         # accepted distance of the path's end to the goal
+    guide_max_expansions: int = 200000     # refine_rrt: cells the A* guide (planner/guide.py) may expand
+                                           # before the RRT solves take over (0 = no guide)
     speed_bands: tuple[SpeedBand, ...] = field(default_factory=_default_bands)
     # path monitor (companion/monitor.py) and replanning (planner/replan.py)
     monitor_latency_s: float = 0.2         # detection + command latency added to the time to brake
@@ -128,7 +130,7 @@ def validate(c: PlannerConfig) -> None:
     _num("obstacle_range_m", c.obstacle_range_m, lo=0.0, strict_lo=True)
     _num("range_m", c.range_m, lo=0.0)
     _num("goal_tolerance_m", c.goal_tolerance_m, lo=0.0, strict_lo=True)
-    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations"):
+    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations", "guide_max_expansions"):
         v = getattr(c, n)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(n, f"must be an integer >= 0, got {v!r}")

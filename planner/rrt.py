@@ -34,8 +34,11 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
+from planner import fastcheck as fc
 from planner.config import PlannerConfig, PlannerConfigError, validate
 from planner.cost import ClearanceGrid, densify, path_cost, verify_path
+from planner.guide import guide_path
+from planner.horizon import Horizon
 from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
 
 ou.setLogLevel(ou.LOG_NONE)
@@ -49,19 +52,35 @@ def wrap_pi(a: float) -> float:
 
 
 class _Checker:
-    """State and motion validity on a ClearanceGrid, with exact map checks close to start and goal."""
+    """State and motion validity on a ClearanceGrid (compiled, ``planner.fastcheck``), with exact map checks
+    close to start and goal, and an optional local mask that keeps unknown space away within the braking
+    horizon (``planner.horizon``)."""
 
     def __init__(self, grid: ClearanceGrid, cmap: ClearanceMap, config: PlannerConfig,
-                 special: list[tuple[float, float, float]]):
-        self.grid, self.map, self.cfg = grid, cmap, config
-        self.special = special
-        self.rho2 = (2.0 * (grid.half_diag + config.check_step_m) + grid.res) ** 2
-        self.r_near = config.min_clearance_m + config.check_step_m / 2.0
+                 special: list[tuple[float, float, float]], horizon: Horizon | None = None):
+        self.map, self.cfg = cmap, config
         self.w = config.yaw_weight_m_per_rad
         self.max_yaw = config.max_yaw_change_rad + 1e-9
         self.tan2_climb = math.tan(min(config.max_climb_angle_rad, math.pi / 2 - 1e-9)) ** 2 * (1 + 1e-9)
-        self.inv_step = 1.0 / config.check_step_m
+        self.horizon = horizon
         self.checks = 0
+        self.use(grid, special)
+
+    def use(self, grid: ClearanceGrid, special: list[tuple[float, float, float]]) -> None:
+        """Check on ``grid`` from now on (Refine_RRT alternates between variant grids)."""
+        cfg = self.cfg
+        self.grid, self.special = grid, special
+        self.rho2 = (2.0 * (grid.half_diag + cfg.check_step_m) + grid.res) ** 2
+        self.r_near = grid.r_pt                            # near start / goal: what a checked point needs
+        self.r_exact = grid.r_pt - cfg.check_step_m / 2.0  # start and goal themselves: the clearance itself
+        hz = self.horizon
+        self.mask = hz.mask if hz is not None else fc.EMPTY_MASK
+        self.P = fc.make_params(grid.lo, grid.hi, grid.res, (grid.nx, grid.ny, grid.nz), grid.r_pt,
+                                cfg.check_step_m, self.max_yaw, self.tan2_climb,
+                                hz.origin if hz is not None else (0, 0, 0),
+                                hz.mask.shape if hz is not None else (0, 0, 0),
+                                hz.need_m if hz is not None else 0.0)
+        self.valid, self.clear = grid.valid_np, grid.clear_flat
 
     def exact_ok(self, x: float, y: float, z: float, need: float) -> bool:
         p = np.array([[x, y, z]])
@@ -69,7 +88,7 @@ class _Checker:
             return False
         if self.cfg.unknown == "forbid" and bool(self.map.unknown_mask(p)[0]):
             return False
-        return True
+        return bool(fc.mask_ok(self.P, self.mask, x, y, z))
 
     def near_special(self, x: float, y: float, z: float) -> bool:
         for (a, b, c) in self.special:
@@ -78,27 +97,17 @@ class _Checker:
         return False
 
     def point_ok(self, x: float, y: float, z: float) -> bool:
-        g = self.grid
-        lo = g.lo
-        if not (lo[0] <= x <= g.hi[0] and lo[1] <= y <= g.hi[1] and lo[2] <= z <= g.hi[2]):
-            return False
-        i, j, k = int((x - lo[0]) * g.inv), int((y - lo[1]) * g.inv), int((z - lo[2]) * g.inv)
-        idx = i * g.sx + j * g.sy + k
-        v = g.valid[idx]
-        if v == 2:
-            g.fill_at_index(idx)
-            v = g.valid[idx]
-        if v == 1:
-            return True
-        if v == 3:   # marginal cell: clearance at its centre minus the distance to it
-            f = g.res
-            dx, dy, dz = x - (lo[0] + (i + 0.5) * f), y - (lo[1] + (j + 0.5) * f), z - (lo[2] + (k + 0.5) * f)
-            if g.clear_mv[idx] - math.sqrt(dx * dx + dy * dy + dz * dz) >= g.r_pt:
+        while True:
+            c = fc.point_code(self.valid, self.clear, self.P, self.mask, x, y, z)
+            if c == fc.OK:
                 return True
+            if c == fc.BLOCKED:
+                break
+            self.grid.fill_at_index(-c - 1)
         if self.special and self.near_special(x, y, z):
             for (a, b, c) in self.special:
                 if a == x and b == y and c == z:
-                    return self.exact_ok(x, y, z, self.cfg.min_clearance_m)
+                    return self.exact_ok(x, y, z, self.r_exact)
             return self.exact_ok(x, y, z, self.r_near)
         return False
 
@@ -113,30 +122,29 @@ class _Checker:
 
     def motion_ok8(self, ax: float, ay: float, az: float, ayaw: float,
                    bx: float, by: float, bz: float, byaw: float) -> bool:
+        while True:
+            c = fc.motion_code(self.valid, self.clear, self.P, self.mask, ax, ay, az, ayaw, bx, by, bz, byaw)
+            if c == fc.OK:
+                return True
+            if c == fc.BLOCKED:
+                break
+            self.grid.fill_at_index(-c - 1)
+        if not self.special:
+            return False
+        return self._motion_slow(ax, ay, az, ayaw, bx, by, bz, byaw)
+
+    def _motion_slow(self, ax, ay, az, ayaw, bx, by, bz, byaw) -> bool:
+        """Point by point, with the exact checks near start and goal."""
         if abs(byaw - ayaw) > self.max_yaw:
             return False
         dx, dy, dz = bx - ax, by - ay, bz - az
         h2 = dx * dx + dy * dy
         if dz * dz > self.tan2_climb * h2 and dz * dz > 1e-18:
             return False
-        L = math.sqrt(h2 + dz * dz)
-        n = int(L * self.inv_step) + 1
-        point_ok = self.point_ok
-        if n <= 64:
-            for t in range(1, n + 1):
-                u = t / n
-                if not point_ok(ax + dx * u, ay + dy * u, az + dz * u):
-                    return False
-            return True
-        u = (np.arange(1, n + 1) / n)[:, None]
-        pts = np.array([ax, ay, az]) + np.array([dx, dy, dz]) * u
-        ok = self.grid.valid_points(pts)
-        if ok.all():
-            return True
-        if not self.special:
-            return False
-        for p in pts[~ok]:
-            if not point_ok(float(p[0]), float(p[1]), float(p[2])):
+        n = int(math.sqrt(h2 + dz * dz) / self.cfg.check_step_m) + 1
+        for t in range(1, n + 1):
+            u = t / n
+            if not self.point_ok(ax + dx * u, ay + dy * u, az + dz * u):
                 return False
         return True
 
@@ -148,8 +156,8 @@ class _MotionValidator(ob.MotionValidator):
         self._iw = 1.0 / checker.w
 
     def checkMotion(self, s1, s2, *rest) -> bool:  # noqa: N802 (OMPL's name)
-        iw = self._iw
-        return self._c.motion_ok8(s1[0], s1[1], s1[2], s1[3] * iw, s2[0], s2[1], s2[2], s2[3] * iw)
+        iw, c = self._iw, self._c
+        return c.motion_ok8(s1[0], s1[1], s1[2], s1[3] * iw, s2[0], s2[1], s2[2], s2[3] * iw)
 
 
 class _SeedObjective(ob.OptimizationObjective):
@@ -441,6 +449,16 @@ class RefineRRT:
 
         for arr in candidates:
             consider(arr)
+        if best is None and algo == "refine_rrt" and cfg.guide_max_expansions > 0 and not stop():
+            # a grid search on the seed's cost: one more candidate, found in milliseconds where uniform
+            # sampling must find a narrow passage by chance (planner.guide)
+            gr = guide_path(grid, checker, s4, g4, w_length=cfg.weights.length, w_obstacle=cfg.weights.obstacle,
+                            obstacle_range_m=cfg.obstacle_range_m, max_climb_rad=cfg.max_climb_angle_rad,
+                            max_expansions=cfg.guide_max_expansions, stop=lambda: stop() or clock() >= deadline)
+            if gr.path is not None:
+                consider(gr.path)
+                if best is not None and not (best_cost.total < threshold):
+                    consider(self._refine(best, checker, grid, rng, deadline, clock, stop))
 
         while not (best is not None and (best_cost.total < threshold or single)):
             if terminate() or (max_it and iterations >= max_it):
@@ -479,7 +497,7 @@ class RefineRRT:
                 if vgrids[vi] is None:
                     vgrids[vi] = self.grid(variants[vi])
                     vspecial[vi] = special_for(vgrids[vi])
-                checker.grid, checker.special = vgrids[vi], vspecial[vi]
+                checker.use(vgrids[vi], vspecial[vi])
                 steps[0], steps[1] = 0, vcaps[vi]
                 status = planner.solve(ptc_solve)
                 found = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
