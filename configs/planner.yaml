@@ -2,7 +2,8 @@
 # The seed's cost c(path) = p_lng*length + p_ang*angular + p_way*waypoints + p_obs*obstacle + p_unk*unknown.
 planner:
   algorithm: refine_rrt          # refine_rrt | rrtconnect | rrtstar | informed_rrtstar | bitstar (see asv bench planner)
-  min_clearance_m: 0.5           # every point of a path keeps at least this distance to obstacles
+  min_clearance_m: 0.5           # every point of a path keeps at least this distance to obstacles, from the body
+  body_radius_m: 0.3             # the vehicle's size (F450 centre to arm tip; configs/vehicle.yaml contact.body_radius_m)
   grid_resolution_m: 0.2         # clearance lookup grid (never finer than the map)
   block_cells: 8                 # lazy fine blocks of 8^3 cells
   check_step_m: 0.05             # motion validation step along segments

@@ -56,7 +56,10 @@ class PlannerConfig:
     """All planner settings.  Lengths in metres, angles in radians, times in seconds."""
 
     algorithm: str = "refine_rrt"          # refine_rrt | rrtconnect | rrtstar | informed_rrtstar | bitstar
-    min_clearance_m: float = 0.5           # minimum obstacle distance of every point of the path
+    min_clearance_m: float = 0.5           # minimum obstacle distance of every point of the path, measured
+                                           # from the vehicle's body (its centre keeps body_radius_m more)
+    body_radius_m: float = 0.3             # the vehicle's size: centre to the tip of its arms or guards (the
+                                           # F450: ~0.30 m; configs/vehicle.yaml contact.body_radius_m), 0..5 m
     grid_resolution_m: float = 0.2         # clearance lookup grid (at least the map's resolution)
     block_cells: int = 8                   # fine cells per lazy block edge (coarse cell = block_cells·res)
     check_step_m: float = 0.05             # motion validation step along segments
@@ -94,6 +97,12 @@ class PlannerConfig:
     def with_(self, **changes: Any) -> "PlannerConfig":
         return replace(self, **changes)
 
+    @property
+    def centre_clearance_m(self) -> float:
+        """The distance the vehicle's centre keeps from obstacles: body radius + minimum clearance (m).
+        The map's ``clearance_m`` is a point's distance, so this is what it is compared with."""
+        return self.body_radius_m + self.min_clearance_m
+
 
 def _bad(field_name: str, msg: str, source: str = "") -> PlannerConfigError:
     where = f"{source}: " if source else ""
@@ -120,6 +129,7 @@ def validate(c: PlannerConfig) -> None:
     if c.unknown not in UNKNOWN_MODES:
         raise _bad("unknown", f"must be one of {', '.join(UNKNOWN_MODES)}, got {c.unknown!r}")
     _num("min_clearance_m", c.min_clearance_m, lo=0.0)
+    _num("body_radius_m", c.body_radius_m, lo=0.0, hi=5.0)
     _num("grid_resolution_m", c.grid_resolution_m, lo=0.01, hi=5.0)
     if not isinstance(c.block_cells, int) or isinstance(c.block_cells, bool) or not 2 <= c.block_cells <= 32:
         raise _bad("block_cells", f"must be an integer in 2..32, got {c.block_cells!r}")

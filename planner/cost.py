@@ -50,7 +50,7 @@ class ClearanceGrid:
             raise ValueError(f"map resolution must be > 0, got {res}")
         self.lo, self.hi = lo, hi
         self.res = f = max(config.grid_resolution_m, res)
-        r_eff = config.min_clearance_m + math.sqrt(3.0) / 2.0 * f + config.check_step_m / 2.0
+        r_eff = config.centre_clearance_m + math.sqrt(3.0) / 2.0 * f + config.check_step_m / 2.0
         # maps that cap their clearance (an EDT up to max_clearance_m) need blocks small enough that a
         # block can still be proven free from its centre's capped value
         cap = float(getattr(cmap, "max_clearance_m", math.inf))
@@ -63,7 +63,7 @@ class ClearanceGrid:
         self.nx, self.ny, self.nz = (int(v) for v in n)
         self.inv = 1.0 / f
         self.half_diag = math.sqrt(3.0) / 2.0 * f
-        r = config.min_clearance_m
+        r = config.centre_clearance_m          # what the vehicle's centre keeps (body + margin)
         self.r_pt = r + config.check_step_m / 2.0          # what a checked point needs
         self.r_eff = self.r_pt + self.half_diag             # what a cell centre needs for the whole cell
         self.forbid_unknown = config.unknown == "forbid"
@@ -100,7 +100,7 @@ class ClearanceGrid:
             # no sample of a block can prove it free of unknown pockets: free blocks get the fine check
             cls[cls == 1] = UNFILLED
         # blocks whose validity is settled but whose clearance matters to the proximity cost
-        cost_far = cclear - hdc >= cfg.obstacle_range_m + self.half_diag
+        cost_far = cclear - hdc >= cfg.body_radius_m + cfg.obstacle_range_m + self.half_diag
         filled = (cls == 0) | ((cls == 1) & cost_far)
         if not self.with_clearance:
             filled |= cls == 1   # validity only: blocks need filling only where validity is unsettled
@@ -295,7 +295,7 @@ def path_cost(path4: np.ndarray, clearance_fn, unknown_fn, config: PlannerConfig
     nway = max(0, len(p) - 2)
     d, ds = densify(p[:, :3], step_m)
     clr = clearance_fn(d)
-    obs = float((np.clip(1.0 - clr / config.obstacle_range_m, 0.0, 1.0) * ds).sum())
+    obs = float((np.clip(1.0 - (clr - config.body_radius_m) / config.obstacle_range_m, 0.0, 1.0) * ds).sum())
     unk = float((np.asarray(unknown_fn(d), dtype=bool) * ds).sum())
     total = w.length * length + w.angular * ang + w.waypoints * nway + w.obstacle * obs + w.unknown * unk
     return CostBreakdown(length_m=length, angular_rad=ang, waypoints=nway, obstacle_m=obs, unknown_m=unk,
@@ -322,9 +322,10 @@ def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) ->
         return False, "path leaves the map bounds", math.nan
     clr = np.asarray(cmap.clearance_m(d), dtype=float)
     mc = float(clr.min()) if len(clr) else math.nan
-    if mc < config.min_clearance_m - 1e-9:
+    if mc < config.centre_clearance_m - 1e-9:
         i = int(np.argmin(clr))
-        return False, f"clearance {mc:.3f} m < {config.min_clearance_m} m at {np.round(d[i], 2).tolist()}", mc
+        return False, (f"clearance {mc - config.body_radius_m:.3f} m from the body < {config.min_clearance_m} m "
+                       f"at {np.round(d[i], 2).tolist()}"), mc
     if config.unknown == "forbid":
         unk = np.asarray(cmap.unknown_mask(d), dtype=bool)
         if unk.any():

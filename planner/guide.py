@@ -19,7 +19,9 @@ free cells is valid: the straight segment between their centres lies in the unio
 cells.  Edge cost = length·(p_lng + p_obs·max(0, 1 − clearance/obstacle_range)), the seed's length and
 proximity terms; heuristic = p_lng·distance·``GUIDE_HEURISTIC_WEIGHT`` (weighted A*: at most that factor
 above the grid optimum, many fewer expansions).  Cells of blocks not filled yet stop the search, the
-caller fills the block, and the search resumes where it stopped (its state lives in reusable arrays).
+caller fills the block, and the search resumes where it stopped.  The search covers the start–goal
+bounding box grown by a margin (its arrays cost ~11 bytes per cell): a path that must leave it is left to
+the RRT solves.
 
 Reference: Hart, Nilsson & Raphael 1968 (A*); Pohl 1970 (weighted heuristic).
 """
@@ -34,7 +36,7 @@ from typing import Callable
 import numpy as np
 from numba import njit
 
-GUIDE_HEURISTIC_WEIGHT = 2.5
+GUIDE_HEURISTIC_WEIGHT = 4.0
 
 FOUND = 1
 NO_PATH = 0
@@ -44,7 +46,7 @@ HEAP_FULL = 3
 
 class GuideStatus(enum.Enum):
     FOUND = "found"
-    NO_PATH = "no_path"            # every cell reachable from the start was expanded
+    NO_PATH = "no_path"            # every cell of the box reachable from the start was expanded
     BUDGET = "budget"              # the expansion budget ran out (or the caller stopped it)
     NO_ENTRY = "no_entry"          # no free cell next to the start or the goal can be reached straight
 
@@ -97,55 +99,38 @@ def _pop(hk, hv, meta):
 
 
 @njit(cache=True, nogil=True)
-def _free_cell(valid, clear, mask, Q, ci, cj, ck, F, sx, sy):
-    """Whether the search cell (ci, cj, ck) of F³ fine cells is entirely free: 1 free, 0 not, or
-    -(fine index + 1) of a cell whose block is not filled yet.  ``out[0]`` gets its smallest clearance."""
-    with_clear = Q[12] > 0.0
-    i0, j0, k0 = ci * F, cj * F, ck * F
-    cmin = np.inf
-    for a in range(F):
-        for b in range(F):
-            for c in range(F):
-                i, j, k = i0 + a, j0 + b, k0 + c
-                idx = i * sx + j * sy + k
-                v = valid[idx]
-                if v == 2:
-                    return -(idx + 1), 0.0
-                if v != 1:
-                    return 0, 0.0
-                if with_clear:
-                    cl = clear[idx]
-                    if cl != cl:               # NaN: clearance not computed yet
-                        return -(idx + 1), 0.0
-                    if cl < cmin:
-                        cmin = cl
-                if Q[13] > 0:
-                    mi, mj, mk = i - int(Q[16]), j - int(Q[17]), k - int(Q[18])
-                    if 0 <= mi < Q[13] and 0 <= mj < Q[14] and 0 <= mk < Q[15]:
-                        if mask[mi, mj, mk] - Q[20] < Q[19]:
-                            return 0, 0.0
-    return 1, cmin
+def _mask_free(mask, Q, i, j, k):
+    """Whether the whole fine cell (i, j, k) keeps the horizon's distance to unknown space."""
+    mi, mj, mk = i - int(Q[16]), j - int(Q[17]), k - int(Q[18])
+    if 0 <= mi < Q[13] and 0 <= mj < Q[14] and 0 <= mk < Q[15]:
+        return mask[mi, mj, mk] - Q[20] >= Q[19]
+    return True
 
 
 @njit(cache=True, nogil=True)
-def astar(valid, clear, mask, Q, offs, offl, stamp, g, parent, closed, goal_mark, goal_cost, hk, hv, meta,
-          cur, max_expansions):
-    """Resumable weighted A* over search cells of F³ fine cells (see the module docstring).  ``Q``: search
-    cells inside the map (0..2), fine strides (3, 4), fine cell size (5), F (6), whether the proximity cost
-    applies (12), horizon mask shape (13..15), origin (16..18), the distance to unknown space it asks for
-    (19), the fine cell half-diagonal (20), grid lower corner (21..23), goal (24..26), p_lng (27), p_obs
-    (28), obstacle range (29), heuristic weight (30).  Search cells are numbered i·ny·nz + j·nz + k in
-    their own grid.  ``cur`` stamps this search's entries in the reusable arrays.  Returns FOUND
-    (``meta[2]`` = the goal-side cell), NO_PATH, BUDGET, HEAP_FULL, or -(fine index + 1) of a cell whose
-    block must be filled first."""
+def astar(valid, clear, mask, Q, offs, offl, g, parent, closed, goal_idx, goal_cost, hk, hv, meta,
+          max_expansions):
+    """Resumable weighted A* over the fine cells of a box (see the module docstring).
+
+    ``Q``: box shape (0..2), fine strides (3, 4), fine cell size (5), box origin in fine cells (6..8),
+    whether the proximity cost applies (12), horizon mask shape (13..15) and origin (16..18), the distance
+    to unknown space it asks for (19), the fine cell half-diagonal (20), grid lower corner (21..23), goal
+    (24..26), p_lng (27), p_obs (28), obstacle range (29), heuristic weight (30), body radius (31).  Box
+    cells are numbered (i·ny + j)·nz + k.  ``goal_idx`` > 0 marks goal cells (``goal_cost[goal_idx - 1]``
+    is their straight motion's cost to the goal).  Returns FOUND (``meta[2]`` = the goal-side cell),
+    NO_PATH, BUDGET, HEAP_FULL, or -(fine index + 1) of a cell whose block must be filled first (then call
+    again: the search resumes with the expansion it was in, relaxing is idempotent)."""
     nx, ny, nz = int(Q[0]), int(Q[1]), int(Q[2])
     sx, sy = int(Q[3]), int(Q[4])
-    F = int(Q[6])
-    size = Q[5] * F
+    size = Q[5]
+    o0, o1, o2 = int(Q[6]), int(Q[7]), int(Q[8])
     csx, csy = ny * nz, nz
     lox, loy, loz = Q[21], Q[22], Q[23]
     gx, gy, gz = Q[24], Q[25], Q[26]
     wl, wo, orng, hw = Q[27], Q[28], Q[29], Q[30]
+    with_clear = Q[12] > 0.0
+    has_mask = Q[13] > 0
+    body = Q[31]
     while True:
         c = meta[3]
         if c < 0:                      # not in the middle of an expansion: take the next cell
@@ -153,14 +138,14 @@ def astar(valid, clear, mask, Q, offs, offl, stamp, g, parent, closed, goal_mark
                 return NO_PATH
             c = hv[0]
             _pop(hk, hv, meta)
-            if closed[c] == cur:
+            if closed[c] != 0:
                 continue
-            if goal_mark[c] == cur:
+            if goal_idx[c] > 0:
                 meta[2] = c
                 return FOUND
             if meta[1] >= max_expansions:
                 return BUDGET
-            closed[c] = cur
+            closed[c] = 1
             meta[1] += 1
             meta[3] = c
         ci = c // csx
@@ -173,45 +158,37 @@ def astar(valid, clear, mask, Q, offs, offl, stamp, g, parent, closed, goal_mark
             if ni < 0 or nj < 0 or nk < 0 or ni >= nx or nj >= ny or nk >= nz:
                 continue
             nidx = ni * csx + nj * csy + nk
-            if closed[nidx] == cur:
+            if closed[nidx] != 0:
                 continue
-            f, cl = _free_cell(valid, clear, mask, Q, ni, nj, nk, F, sx, sy)
-            if f < 0:
-                return f                # resumed later with this cell's expansion (relaxing is idempotent)
-            if f == 0:
+            fi = (ni + o0) * sx + (nj + o1) * sy + (nk + o2)
+            v = valid[fi]
+            if v != 1:
+                if v == 2:
+                    return -(fi + 1)
                 continue
-            prox = 1.0 - cl / orng if cl < orng else 0.0
+            cl = clear[fi]
+            if with_clear and cl != cl:   # NaN: clearance not computed yet
+                return -(fi + 1)
+            if has_mask and not _mask_free(mask, Q, ni + o0, nj + o1, nk + o2):
+                continue
+            cl -= body
+            prox = 1.0 - cl / orng if (with_clear and cl < orng) else 0.0
             ng = gc + offl[o] * (wl + wo * prox)
-            if stamp[nidx] == cur and g[nidx] <= ng:
+            if g[nidx] <= ng:
                 continue
-            stamp[nidx] = cur
             g[nidx] = ng
             parent[nidx] = c
-            if goal_mark[nidx] == cur:
-                key = ng + goal_cost[nidx]
+            gi = goal_idx[nidx]
+            if gi > 0:
+                key = ng + goal_cost[gi - 1]
             else:
-                px = lox + (ni + 0.5) * size - gx
-                py = loy + (nj + 0.5) * size - gy
-                pz = loz + (nk + 0.5) * size - gz
+                px = lox + (ni + o0 + 0.5) * size - gx
+                py = loy + (nj + o1 + 0.5) * size - gy
+                pz = loz + (nk + o2 + 0.5) * size - gz
                 key = ng + wl * hw * math.sqrt(px * px + py * py + pz * pz)
             if not _push(hk, hv, meta, key, nidx):
                 return HEAP_FULL
         meta[3] = -1
-
-
-class _Workspace:
-    """Search arrays kept with a grid between plans (stamped, so they need no reset)."""
-
-    def __init__(self, n: int, heap: int):
-        self.stamp = np.zeros(n, dtype=np.int32)
-        self.closed = np.zeros(n, dtype=np.int32)
-        self.goal_mark = np.zeros(n, dtype=np.int32)
-        self.goal_cost = np.zeros(n, dtype=np.float64)
-        self.g = np.zeros(n, dtype=np.float64)
-        self.parent = np.zeros(n, dtype=np.int64)
-        self.hk = np.empty(heap, dtype=np.float64)
-        self.hv = np.empty(heap, dtype=np.int64)
-        self.cur = 0
 
 
 def _offsets(max_climb_rad: float) -> tuple[np.ndarray, np.ndarray]:
@@ -229,33 +206,41 @@ def _offsets(max_climb_rad: float) -> tuple[np.ndarray, np.ndarray]:
     return np.array(offs, dtype=np.int64), np.array(lens, dtype=np.float64)
 
 
-class _Search:
-    """One level of the search: cells of F³ fine cells of ``grid``."""
+class _Box:
+    """The fine cells the search may use: the start–goal bounding box grown by a margin, inside the map."""
 
-    def __init__(self, grid, F: int):
-        self.grid, self.F = grid, F
-        n_in = np.floor((grid.hi - grid.lo) / grid.res + 1e-9).astype(int)
-        self.shape = tuple(int(v) for v in np.minimum(n_in, (grid.nx, grid.ny, grid.nz)) // F)
-        self.size = grid.res * F
-        n = int(np.prod(self.shape))
-        self.ws = _Workspace(max(n, 1), 1 << 19)
+    def __init__(self, grid, s4: np.ndarray, g4: np.ndarray, margin_m: float):
+        self.grid = grid
+        n_in = np.minimum(np.floor((grid.hi - grid.lo) / grid.res + 1e-9).astype(int), (grid.nx, grid.ny, grid.nz))
+        lo = np.minimum(s4[:3], g4[:3]) - margin_m
+        hi = np.maximum(s4[:3], g4[:3]) + margin_m
+        self.o = np.clip(np.floor((lo - grid.lo) / grid.res).astype(int), 0, n_in)
+        e = np.clip(np.ceil((hi - grid.lo) / grid.res).astype(int), 0, n_in)
+        self.shape = tuple(int(v) for v in np.maximum(e - self.o, 1))
+        self.n = int(np.prod(self.shape))
 
     def centre(self, idx: int) -> np.ndarray:
         i, rem = divmod(int(idx), self.shape[1] * self.shape[2])
         j, k = divmod(rem, self.shape[2])
-        return self.grid.lo + (np.array([i, j, k]) + 0.5) * self.size
+        return self.grid.lo + (np.array([i, j, k]) + self.o + 0.5) * self.grid.res
+
+    def centres(self, idx: np.ndarray) -> np.ndarray:
+        i, rem = np.divmod(idx, self.shape[1] * self.shape[2])
+        j, k = np.divmod(rem, self.shape[2])
+        return self.grid.lo + (np.stack([i, j, k], axis=1) + self.o + 0.5) * self.grid.res
 
     def free(self, i: int, j: int, k: int, Q: np.ndarray, mask: np.ndarray) -> bool:
+        """Box cell (i, j, k) entirely free (filling its block first if needed)."""
         g = self.grid
-        while True:
-            f, _ = _free_cell(g.valid_np, g.clear_flat, mask, Q, i, j, k, self.F, g.sx, g.sy)
-            if f >= 0:
-                return f == 1
-            g.fill_at_index(-f - 1)
+        fi, fj, fk = i + int(self.o[0]), j + int(self.o[1]), k + int(self.o[2])
+        idx = fi * g.sx + fj * g.sy + fk
+        if g.valid[idx] == 2:
+            g.fill_at_index(idx)
+        return g.valid[idx] == 1 and (Q[13] <= 0 or bool(_mask_free(mask, Q, fi, fj, fk)))
 
     def entries(self, checker, p4: np.ndarray, Q, mask, reach: int, toward: bool) -> list[tuple[int, float]]:
-        """Free cells near ``p`` joined to it by a valid straight motion: (cell index, motion length)."""
-        i0 = np.floor((p4[:3] - self.grid.lo) / self.size).astype(int)
+        """Free cells near ``p`` joined to it by a valid straight motion: (box index, motion length)."""
+        i0 = np.floor((p4[:3] - self.grid.lo) / self.grid.res).astype(int) - self.o
         nx, ny, nz = self.shape
         cand = []
         for di in range(-reach, reach + 1):
@@ -269,50 +254,31 @@ class _Search:
         for _d, i, j, k in sorted(cand):
             if not self.free(i, j, k, Q, mask):
                 continue
-            c = self.grid.lo + (np.array([i, j, k]) + 0.5) * self.size
-            cx, cy, cz = float(c[0]), float(c[1]), float(c[2])
+            idx = (i * ny + j) * nz + k
+            cx, cy, cz = (float(v) for v in self.centre(idx))
             ok = (checker.motion_ok8(cx, cy, cz, yaw, x, y, z, yaw) if toward
                   else checker.motion_ok8(x, y, z, yaw, cx, cy, cz, yaw))
             if ok:
-                out.append(((i * ny + j) * nz + k, math.dist((cx, cy, cz), (x, y, z))))
+                out.append((idx, math.dist((cx, cy, cz), (x, y, z))))
         return out
 
 
 def guide_path(grid, checker, s4: np.ndarray, g4: np.ndarray, *, w_length: float, w_obstacle: float,
-               obstacle_range_m: float, max_climb_rad: float, max_expansions: int = 60000,
-               stop: Callable[[], bool] = lambda: False) -> GuideResult:
-    """The guide from ``s4`` to ``g4`` (see the module docstring): first over cells of 2³ fine cells, then,
-    if that finds nothing (a passage narrower than two cells), over the fine cells."""
-    out = GuideResult(GuideStatus.NO_ENTRY)
-    spent = 0
-    for F in COARSE_FACTORS:
-        r = _search(grid, checker, s4, g4, F, w_length, w_obstacle, obstacle_range_m, max_climb_rad,
-                    max_expansions - spent, stop)
-        spent += r.expansions
-        out = GuideResult(r.status, r.path, spent, out.fills + r.fills)
-        if r.status is GuideStatus.FOUND or spent >= max_expansions or stop():
-            break
-    return out
-
-
-COARSE_FACTORS = (2, 1)
-
-
-def _search(grid, checker, s4, g4, F, w_length, w_obstacle, obstacle_range_m, max_climb_rad, max_expansions,
-            stop) -> GuideResult:
-    cache = grid.__dict__.setdefault("_guide_search", {})
-    sr = cache.get(F)
-    if sr is None:
-        sr = cache[F] = _Search(grid, F)
-    ws = sr.ws
-    ws.cur += 1
-    cur = ws.cur
+               obstacle_range_m: float, max_climb_rad: float, max_expansions: int = 200000,
+               margin_m: float | None = None, stop: Callable[[], bool] = lambda: False) -> GuideResult:
+    """The guide from ``s4`` to ``g4`` (see the module docstring).  The search stays in the start–goal
+    bounding box grown by ``margin_m`` (default: max(4 m, half the distance)); a path that must leave it
+    is left to the RRT solves."""
+    if margin_m is None:
+        margin_m = max(4.0, 0.5 * float(np.linalg.norm(g4[:3] - s4[:3])))
+    box = _Box(grid, s4, g4, margin_m)
     hz = checker.horizon
     mask = hz.mask if hz is not None else _NO_MASK
     wl = max(w_length, 1e-6)
-    Q = np.zeros(31)
-    Q[0:3] = sr.shape
-    Q[3], Q[4], Q[5], Q[6] = grid.sx, grid.sy, grid.res, F
+    Q = np.zeros(32)
+    Q[0:3] = box.shape
+    Q[3], Q[4], Q[5] = grid.sx, grid.sy, grid.res
+    Q[6:9] = box.o
     Q[12] = 1.0 if grid.with_clearance and w_obstacle > 0 else 0.0
     if hz is not None:
         Q[13:16] = hz.mask.shape
@@ -322,36 +288,44 @@ def _search(grid, checker, s4, g4, F, w_length, w_obstacle, obstacle_range_m, ma
     Q[21:24] = grid.lo
     Q[24:27] = g4[:3]
     Q[27], Q[28], Q[29], Q[30] = wl, w_obstacle, obstacle_range_m, GUIDE_HEURISTIC_WEIGHT
+    Q[31] = checker.cfg.body_radius_m
     fills0 = grid.block_fills
-    starts = sr.entries(checker, s4, Q, mask, 1, False) or sr.entries(checker, s4, Q, mask, 2, False)
-    goals = sr.entries(checker, g4, Q, mask, 1, True) or sr.entries(checker, g4, Q, mask, 2, True)
+    starts = box.entries(checker, s4, Q, mask, 1, False) or box.entries(checker, s4, Q, mask, 2, False)
+    goals = box.entries(checker, g4, Q, mask, 1, True) or box.entries(checker, g4, Q, mask, 2, True)
     if not starts or not goals:
         return GuideResult(GuideStatus.NO_ENTRY, fills=grid.block_fills - fills0)
-    for idx, L in goals:
-        ws.goal_mark[idx] = cur
-        ws.goal_cost[idx] = wl * L
+    n = box.n
+    g = np.full(n, np.inf, dtype=np.float64)
+    parent = np.empty(n, dtype=np.int32)
+    closed = np.zeros(n, dtype=np.uint8)
+    goal_idx = np.zeros(n, dtype=np.int32)
+    goal_cost = np.array([wl * L for _, L in goals], dtype=np.float64)
+    for m, (idx, _L) in enumerate(goals):
+        goal_idx[idx] = m + 1
+    cap = int(min(1 << 20, max(1024, 4 * n)))
+    hk = np.empty(cap, dtype=np.float64)
+    hv = np.empty(cap, dtype=np.int64)
     meta = np.zeros(4, dtype=np.int64)
     meta[3] = -1
     for idx, L in starts:
-        ws.stamp[idx] = cur
-        ws.g[idx] = wl * L
-        ws.parent[idx] = -1
-        h = wl * GUIDE_HEURISTIC_WEIGHT * float(np.linalg.norm(sr.centre(idx) - g4[:3]))
-        _push(ws.hk, ws.hv, meta, wl * L + h, idx)
+        if wl * L < g[idx]:
+            g[idx] = wl * L
+            parent[idx] = -1
+            h = wl * GUIDE_HEURISTIC_WEIGHT * float(np.linalg.norm(box.centre(idx) - g4[:3]))
+            _push(hk, hv, meta, wl * L + h, idx)
     offs, offl = _offsets(max_climb_rad)
-    offl = offl * sr.size
+    offl = offl * grid.res
     n_fill = 0
     while True:
-        code = astar(grid.valid_np, grid.clear_flat, mask, Q, offs, offl, ws.stamp, ws.g, ws.parent, ws.closed,
-                     ws.goal_mark, ws.goal_cost, ws.hk, ws.hv, meta, cur, max_expansions)
-        if code < 0:
-            grid.fill_at_index(-code - 1)
-            n_fill += 1
-            if n_fill % 8 == 0 and stop():
-                code = BUDGET
-                break
-            continue
-        break
+        code = astar(grid.valid_np, grid.clear_flat, mask, Q, offs, offl, g, parent, closed, goal_idx, goal_cost,
+                     hk, hv, meta, max_expansions)
+        if code >= 0:
+            break
+        grid.fill_at_index(-code - 1)
+        n_fill += 1
+        if n_fill % 8 == 0 and stop():
+            code = BUDGET
+            break
     fills = grid.block_fills - fills0
     if code != FOUND:
         st = GuideStatus.NO_PATH if code == NO_PATH else GuideStatus.BUDGET
@@ -360,9 +334,9 @@ def _search(grid, checker, s4, g4, F, w_length, w_obstacle, obstacle_range_m, ma
     c = int(meta[2])
     while c >= 0:
         cells.append(c)
-        c = int(ws.parent[c])
+        c = int(parent[c])
     cells.reverse()
-    xyz = np.vstack([s4[:3]] + [sr.centre(c) for c in cells] + [g4[:3]])
+    xyz = np.vstack([s4[:3], box.centres(np.array(cells)), g4[:3]])
     xyz = _pull_tight(xyz, checker, float(s4[3]))
     path = _with_yaw(xyz, float(s4[3]), float(g4[3]), checker.cfg.max_yaw_change_rad)
     return GuideResult(GuideStatus.FOUND, path, int(meta[1]), fills)

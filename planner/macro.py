@@ -2,7 +2,7 @@
 
 For: the executive's task decomposition ("The Path Planner expands each macro-action into
 micro-actions", AIRobots seed).  Each expansion checks every waypoint against the map with the same
-constraints the planner uses (bounds, ``min_clearance_m``, unknown space when forbidden); a waypoint that
+constraints the planner uses (bounds, ``min_clearance_m`` from the body, unknown space when forbidden); a waypoint that
 fails is shifted (away from the surface, or to another radius) or dropped, and the result says which
 and why.  Straight legs between consecutive waypoints are checked too (``leg_clear``): the caller flies a
 clear leg directly and asks ``RefineRRT`` for the others.
@@ -77,8 +77,9 @@ class MacroExpander:
                 out[i] = "not finite"
             elif not inb[i]:
                 out[i] = "outside the map bounds"
-            elif clr[i] < self.config.min_clearance_m:
-                out[i] = f"clearance {clr[i]:.2f} m < {self.config.min_clearance_m} m"
+            elif clr[i] < self.config.centre_clearance_m:
+                out[i] = (f"clearance {clr[i] - self.config.body_radius_m:.2f} m from the body "
+                          f"< {self.config.min_clearance_m} m")
             elif unk[i]:
                 out[i] = "in unknown space"
         return out

@@ -184,7 +184,8 @@ class _SeedObjective(ob.OptimizationObjective):
         if L > 0 and (c.weights.obstacle > 0 or c.weights.unknown > 0):
             d, ds = densify(np.stack([a, b]), max(0.1, L / 20))
             clr = self._g.clearance_points(d)
-            cost += c.weights.obstacle * float((np.clip(1 - clr / c.obstacle_range_m, 0, 1) * ds).sum())
+            cost += c.weights.obstacle * float((np.clip(1 - (clr - c.body_radius_m) / c.obstacle_range_m, 0, 1)
+                                                * ds).sum())
             if c.weights.unknown > 0 and c.unknown == "penalise":
                 cost += c.weights.unknown * float((self._m.unknown_mask(d) * ds).sum())
         return ob.Cost(cost)
@@ -219,8 +220,8 @@ class RefineRRT:
                 self._grids.clear()
             self._grids["map"] = mkey
         base = config is None or config == self.config
-        key = (cfg.min_clearance_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m, cfg.unknown,
-               cfg.obstacle_range_m, base)
+        key = (cfg.centre_clearance_m, cfg.body_radius_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m,
+               cfg.unknown, cfg.obstacle_range_m, base)
         g = self._grids.get(key)
         if g is None:
             g = self._grids[key] = ClearanceGrid(self.map, cfg, with_clearance=base)
@@ -283,9 +284,10 @@ class RefineRRT:
         x = np.array([p.pos_ned_m])
         if not np.all((x >= lo) & (x <= hi)):
             return f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
-        c = float(self.map.clearance_m(x)[0])
+        c = float(self.map.clearance_m(x)[0]) - self.config.body_radius_m
         if c < self.config.min_clearance_m:
-            return f"{p.pos_ned_m} has clearance {c:.2f} m < min_clearance_m {self.config.min_clearance_m} m"
+            return (f"{p.pos_ned_m} has clearance {c:.2f} m from the body (radius {self.config.body_radius_m} m) "
+                    f"< min_clearance_m {self.config.min_clearance_m} m")
         if self.config.unknown == "forbid" and bool(self.map.unknown_mask(x)[0]):
             return f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
         return ""
@@ -623,7 +625,7 @@ class RefineRRT:
         return best
 
     def _segments(self, arr: np.ndarray) -> tuple[np.ndarray, tuple[SegmentConstraints, ...], float]:
-        """Per-segment constraints from the dense clearance, splitting a segment where its band changes
+        """Per-segment constraints from the dense clearance (from the vehicle's body), splitting a segment where its band changes
         (so the controller can fly faster away from surfaces).  Split points lie on the segment: the
         geometry, and so the cost, do not change."""
         cfg = self.config
@@ -637,7 +639,7 @@ class RefineRRT:
         pieces = [densify(np.stack([a[:3], b[:3]]), step) for a, b in zip(arr[:-1], arr[1:])]
         if pieces:
             allp = np.concatenate([pc[0] for pc in pieces])
-            all_c = np.asarray(self.map.clearance_m(allp), dtype=float)
+            all_c = np.asarray(self.map.clearance_m(allp), dtype=float) - cfg.body_radius_m   # from the body
             all_u = np.asarray(self.map.unknown_mask(allp), dtype=bool)
         off = 0
         for (a, b), (d, ds) in zip(zip(arr[:-1], arr[1:]), pieces):
@@ -678,5 +680,5 @@ class RefineRRT:
                                               e_max_m=band_k.e_max_m, in_unknown_m=piece_unk))
                 out_pts.append(np.asarray(end, dtype=float))
         if len(arr) == 1:
-            min_all = float(self.map.clearance_m(arr[:1, :3])[0])
+            min_all = float(self.map.clearance_m(arr[:1, :3])[0]) - cfg.body_radius_m
         return np.array(out_pts), tuple(out), min_all

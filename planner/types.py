@@ -80,12 +80,13 @@ class PlanStatus(_enum.Enum):
 class SegmentConstraints:
     """Constraints of one path segment (path[i] → path[i+1]) for the control manager.
 
-    Derived from the clearance along the segment: tighter near obstacles, so a finer controller profile
+    Derived from the clearance along the segment (from the vehicle's body, as ``min_clearance_m`` in the
+    config): tighter near obstacles, so a finer controller profile
     (the seed's Cont.1/2/3 e_max 0.25 / 0.15 / 0.1 m) is chosen near surfaces.
     """
 
     max_speed_m_s: float       # cruise speed bound along the segment
-    min_clearance_m: float     # smallest obstacle distance found along the segment (dense check)
+    min_clearance_m: float     # smallest obstacle distance from the vehicle's body along the segment (dense)
     e_max_m: float             # position error tolerance the controller must guarantee
     in_unknown_m: float = 0.0  # length of the segment that crosses never-observed space
 
@@ -120,7 +121,7 @@ class PlanResult:
     iterations: int = 0                    # RRT solves run
     time_to_first_s: float = _math.nan     # clock time from the call to the first valid path
     elapsed_s: float = 0.0                 # clock time of the whole call
-    min_clearance_m: float = _math.nan     # smallest clearance on the dense re-check of ``path``
+    min_clearance_m: float = _math.nan     # smallest clearance from the body on the dense re-check of ``path``
     cost_history: tuple[float, ...] = ()   # best total cost after each improvement (non-increasing)
     message: str = ""                      # why, in words (for logs and the operator)
 

@@ -126,14 +126,15 @@ def test_segment_constraints_tighten_near_surfaces():
     wall = WorldObject("wall", "box", (10.0, 10.0, -4.0), (0.4, 20.0, 8.0))
     w = World("wall", GeoOrigin(0, 0, 0), (0.0, 0.0, -8.0), (20.0, 20.0, 0.0), (wall,))
     planner = RefineRRT(sdf_map(w), CFG)
-    # along the wall at 0.8 m from its face, then away into the open
+    # along the wall with the vehicle's centre 0.8 m from its face, then away into the open
     s, m_, g = Pose4D(9.0, 2.0, -4.0, 0.0), Pose4D(9.0, 8.0, -4.0, 0.0), Pose4D(4.0, 8.0, -4.0, 0.0)
     near = planner.plan(s, m_, timeout_s=10.0, seed=0, threshold=math.inf)
     far = planner.plan(m_, g, timeout_s=10.0, seed=0, threshold=math.inf)
     assert near.status is PlanStatus.SOLVED and far.status is PlanStatus.SOLVED
     assert near.segments[0].e_max_m == pytest.approx(0.1) and near.segments[0].max_speed_m_s == pytest.approx(0.1)
     assert far.segments[-1].e_max_m == pytest.approx(0.25)
-    assert near.segments[0].min_clearance_m == pytest.approx(0.8, abs=0.02)
+    # clearance is reported from the vehicle's body, as min_clearance_m is set
+    assert near.segments[0].min_clearance_m == pytest.approx(0.8 - CFG.body_radius_m, abs=0.02)
 
 
 def test_unknown_forbidden_is_never_entered_and_penalised_is_avoided():
