@@ -302,8 +302,10 @@ def path_cost(path4: np.ndarray, clearance_fn, unknown_fn, config: PlannerConfig
                          total=float(total))
 
 
-def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) -> tuple[bool, str, float]:
-    """Dense re-check against the map itself: bounds, clearance, unknown (forbid), yaw and climb limits.
+def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig,
+                horizon=None) -> tuple[bool, str, float]:
+    """Dense re-check against the map itself: bounds, clearance, unknown (forbid, or within the braking
+    ``horizon``, a ``planner.horizon.Horizon``), yaw and climb limits.
 
     Returns (ok, reason, min clearance in m).
     """
@@ -331,6 +333,12 @@ def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) ->
         if unk.any():
             i = int(np.argmax(unk))
             return False, f"path enters unknown space at {np.round(d[i], 2).tolist()}", mc
+    if horizon is not None:
+        ok = horizon.points_ok(d)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            return False, (f"path comes within {horizon.need_m:.2f} m of unknown space inside the braking "
+                           f"horizon at {np.round(d[i], 2).tolist()}"), mc
     return True, "", mc
 
 

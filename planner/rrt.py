@@ -38,7 +38,8 @@ from planner import fastcheck as fc
 from planner.config import PlannerConfig, PlannerConfigError, validate
 from planner.cost import ClearanceGrid, densify, path_cost, verify_path
 from planner.guide import guide_path
-from planner.horizon import Horizon
+from planner.escape import escape_from
+from planner.horizon import Horizon, StartState, build_horizon
 from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
 
 ou.setLogLevel(ou.LOG_NONE)
@@ -195,9 +196,15 @@ class _SeedObjective(ob.OptimizationObjective):
         return ob.Cost(self._c.weights.length * d)
 
 
+MAX_CACHED_GRIDS = 8   # lookup grids kept per planner (per config and variant); the oldest go first
+
+
 class RefineRRT:
-    """The planner.  Build once per map; ``plan`` may be called many times (the grid is cached and is
-    rebuilt when the map's ``version`` attribute, if any, changes)."""
+    """The planner.  Keep one for as long as the map lives and call ``plan`` as often as needed: its
+    lookup grids are cached per config and kept while the map's ``version`` is unchanged (an
+    ``OccupancyMap``'s change record updates them in place where the map changed).  ``set_map`` hands
+    it another map object; ``plan(..., config=...)`` plans one call with another config (e.g. a task's
+    clearance) on the same cached grids."""
 
     def __init__(self, cmap: ClearanceMap, config: PlannerConfig | None = None,
                  grid_cache: dict | None = None):
@@ -208,6 +215,14 @@ class RefineRRT:
         self._grids: dict = grid_cache if grid_cache is not None else {}
         self._lock = threading.RLock()
 
+    def set_map(self, cmap: ClearanceMap) -> None:
+        """Plan on ``cmap`` from now on.  The same object again (a newer version of it) keeps the grids
+        (updated where it changed); another object drops them."""
+        with self._lock:
+            if cmap is not self.map:
+                self.map = cmap
+                self._grids.clear()
+
     # ---- map preparation -------------------------------------------------------------------------
     def grid(self, config: PlannerConfig | None = None) -> ClearanceGrid:
         """The cached lookup grid for ``config`` (default: the planner's own); rebuilt when the map's
@@ -215,16 +230,21 @@ class RefineRRT:
         cfg = config if config is not None else self.config
         mkey = (id(self.map), getattr(self.map, "version", None))
         old = self._grids.get("map")
-        if old != mkey:
-            if not self._update_grids(old, mkey):
+        if old != mkey or self._grids.get("map_ref") is not self.map:
+            if self._grids.get("map_ref") is not self.map or not self._update_grids(old, mkey):
                 self._grids.clear()
             self._grids["map"] = mkey
+            self._grids["map_ref"] = self.map     # held, so that its id cannot be reused by another map
         base = config is None or config == self.config
         key = (cfg.centre_clearance_m, cfg.body_radius_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m,
                cfg.unknown, cfg.obstacle_range_m, base)
-        g = self._grids.get(key)
+        g = self._grids.pop(key, None)
         if g is None:
-            g = self._grids[key] = ClearanceGrid(self.map, cfg, with_clearance=base)
+            g = ClearanceGrid(self.map, cfg, with_clearance=base)
+        self._grids[key] = g                      # (re)inserted last: the dict's order is the LRU order
+        keys = [k for k in self._grids if isinstance(k, tuple)]
+        for k in keys[:max(0, len(keys) - MAX_CACHED_GRIDS)]:
+            del self._grids[k]
         return g
 
     def _update_grids(self, old, new) -> bool:
@@ -295,16 +315,24 @@ class RefineRRT:
     # ---- planning ----------------------------------------------------------------------------------
     def plan(self, start: Pose4D, goal: Pose4D, *, threshold: float = 0.0, timeout_s: float = 1.0,
              stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] = time.monotonic,
-             seed: int | None = None, max_iterations: int | None = None) -> PlanResult:
-        """Refine_RRT(start, goal, threshold, timeout).  Calls on one planner from several threads run one
-        after the other (the lookup grids are shared state); OMPL's seed is process-wide, so seeded
-        determinism needs one planning thread at a time."""
+             seed: int | None = None, max_iterations: int | None = None, config: PlannerConfig | None = None,
+             start_state: StartState | None = None) -> PlanResult:
+        """Refine_RRT(start, goal, threshold, timeout).
+
+        ``config``: this call only, instead of the planner's own (the grids are shared through the cache).
+        ``start_state``: the vehicle's velocity and braking ability at the start: within its braking
+        distance unknown space is an obstacle (``planner.horizon``; only when unknown space is penalised).
+        Calls on one planner from several threads run one after the other (the lookup grids are shared
+        state); OMPL's seed is process-wide, so seeded determinism needs one planning thread at a time."""
         with self._lock:
-            return self._plan(start, goal, threshold=threshold, timeout_s=timeout_s, stop=stop, clock=clock,
-                              seed=seed, max_iterations=max_iterations)
+            me = self
+            if config is not None and config != self.config:
+                me = RefineRRT(self.map, config, grid_cache=self._grids)
+            return me._plan(start, goal, threshold=threshold, timeout_s=timeout_s, stop=stop, clock=clock,
+                            seed=seed, max_iterations=max_iterations, start_state=start_state)
 
     def _plan(self, start: Pose4D, goal: Pose4D, *, threshold: float, timeout_s: float, stop, clock,
-              seed: int | None, max_iterations: int | None) -> PlanResult:
+              seed: int | None, max_iterations: int | None, start_state: StartState | None = None) -> PlanResult:
         t0 = clock()
         cfg = self.config
 
@@ -324,16 +352,34 @@ class RefineRRT:
         for name, p in (("start", start), ("goal", goal)):
             if not isinstance(p, Pose4D) or not p.is_finite():
                 return fail(PlanStatus.INVALID_INPUT, f"{name} must be a finite Pose4D, got {p!r}")
+        if start_state is not None:
+            if not isinstance(start_state, StartState):
+                return fail(PlanStatus.INVALID_INPUT, f"start_state must be a StartState, got {start_state!r}")
+            why = start_state.problems()
+            if why:
+                return fail(PlanStatus.INVALID_INPUT, f"start_state: {why}")
         try:
             grid = self.grid()
         except (ValueError, TypeError) as exc:
             return fail(PlanStatus.INVALID_INPUT, f"map: {exc}")
         why = self.check_pose(start)
         if why:
-            return fail(PlanStatus.START_INVALID, f"start: {why}")
+            # not a planner failure: the way out is the seed's Escape, then plan again from there
+            esc = escape_from(self.map, start, cfg)
+            return PlanResult(status=PlanStatus.START_INVALID, elapsed_s=clock() - t0, escape=esc.waypoints,
+                              message=f"start: {why}; escape: {esc.message}")
         why = self.check_pose(goal)
         if why:
             return fail(PlanStatus.GOAL_INVALID, f"goal: {why}")
+        horizon: Horizon | None = None
+        horizon_m = 0.0
+        if start_state is not None and cfg.unknown == "penalise":
+            horizon_m = start_state.braking_distance_m
+            horizon = build_horizon(grid, self.map, start.pos_ned_m, horizon_m, cfg.centre_clearance_m,
+                                    cfg.body_radius_m)
+            if horizon is not None and not horizon.points_ok(np.array([goal.pos_ned_m]))[0]:
+                return fail(PlanStatus.GOAL_INVALID, f"goal: within the braking horizon ({horizon_m:.2f} m) and "
+                                                     f"closer than {horizon.need_m:.2f} m to unknown space")
         if stop():
             return fail(PlanStatus.PREEMPTED, "stopped before planning")
 
@@ -344,7 +390,7 @@ class RefineRRT:
         def special_for(g: ClearanceGrid) -> list:
             return [tuple(float(v) for v in q[:3]) for q in (s4, g4) if not g.valid_points(q[None, :3])[0]]
 
-        checker = _Checker(grid, self.map, cfg, special_for(grid))
+        checker = _Checker(grid, self.map, cfg, special_for(grid), horizon)
         rng = np.random.default_rng(seed)
         max_it = max_iterations if max_iterations is not None else cfg.max_iterations
 
@@ -438,7 +484,7 @@ class RefineRRT:
             c = self._cost(arr, grid)
             if best is not None and not c.total < best_cost.total:
                 return   # no better: not worth the dense re-check
-            ok, why, _ = verify_path(arr, self.map, cfg)
+            ok, why, _ = verify_path(arr, self.map, cfg, horizon)
             if not ok:
                 rejected += 1
                 last_reason = why
@@ -482,7 +528,7 @@ class RefineRRT:
                     planner.setStopOnSolnImprovement(False)
                 if status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION:
                     arr0 = self._to_array(pdef.getSolutionPath(), w)
-                    good = verify_path(arr0, self.map, cfg)[0]
+                    good = verify_path(arr0, self.map, cfg, horizon)[0]
                     if math.isnan(time_to_first) and good:
                         time_to_first = clock() - t0
                     if not terminate() and not (good and self._cost(arr0, grid).total < threshold):
@@ -527,7 +573,7 @@ class RefineRRT:
                     consider(arr)
                     if algo == "refine_rrt":
                         consider(self._refine(arr, checker, grid, rng, deadline, clock, stop))
-                elif approx is None and verify_path(arr, self.map, cfg)[0]:
+                elif approx is None and verify_path(arr, self.map, cfg, horizon)[0]:
                     approx = arr
             elif st in (ob.PlannerStatus.INVALID_START, ob.PlannerStatus.INVALID_GOAL):
                 if single or vi == 0:
@@ -553,7 +599,8 @@ class RefineRRT:
                 status_out, msg = PlanStatus.NO_PATH, f"no path in {iterations} RRT solves"
             else:
                 status_out, msg = PlanStatus.TIMEOUT, f"no path within {timeout_s:.3f} s ({iterations} solves)"
-            return PlanResult(status=status_out, iterations=iterations, elapsed_s=elapsed, message=msg)
+            return PlanResult(status=status_out, iterations=iterations, elapsed_s=elapsed, message=msg,
+                              horizon_m=horizon_m)
         else:
             status_out = PlanStatus.SOLVED
             msg = (f"cost {best_cost.total:.2f} after {iterations} solves"
@@ -563,7 +610,8 @@ class RefineRRT:
         path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in pts)
         return PlanResult(status=status_out, path=path, segments=segs, cost=best_cost, iterations=iterations,
                           time_to_first_s=time_to_first if not math.isnan(time_to_first) else elapsed,
-                          elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg)
+                          elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg,
+                          horizon_m=horizon_m)
 
     # ---- helpers -------------------------------------------------------------------------------------
     @staticmethod

@@ -200,3 +200,18 @@ def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
     ay, jy = limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3
     ty = (min(abs(state.yaw_acc_rad_s2), ay) / jy) + (vy + state.yaw_acc_rad_s2 ** 2 / (2 * jy)) / ay + ay / jy
     return BrakeBound(max(t_worst, ty if vy > 0 or state.yaw_acc_rad_s2 else 0.0), (dist[0], dist[1], dist[2]))
+
+
+def stopping_distance_m(speed_m_s: float, max_decel_m_s2: float, max_jerk_m_s3: float = math.inf,
+                        latency_s: float = 0.0) -> float:
+    """Distance to stop from ``speed_m_s`` at zero acceleration with a jerk-limited deceleration, after
+    ``latency_s`` at that speed: v·latency + v²/2a + v·a/2j (v >= a²/j: the trapezoid), or
+    v·latency + v·sqrt(v/j) (a slower start never reaches full deceleration)."""
+    v, a, j = abs(float(speed_m_s)), float(max_decel_m_s2), float(max_jerk_m_s3)
+    if v == 0.0:
+        return 0.0
+    if not math.isfinite(j):
+        return v * latency_s + v * v / (2.0 * a)
+    if v >= a * a / j:
+        return v * latency_s + v * v / (2.0 * a) + v * a / (2.0 * j)
+    return v * latency_s + v * math.sqrt(v / j)

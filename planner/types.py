@@ -65,7 +65,8 @@ class PlanStatus(_enum.Enum):
     SOLVED = "solved"                # a valid path to the goal, refined until threshold/timeout/stop
     APPROXIMATE = "approximate"      # a valid path that ends short of the goal (closest reachable)
     TIMEOUT = "timeout"              # no path within the time budget
-    START_INVALID = "start_invalid"  # start out of bounds, in an obstacle, or in forbidden unknown space
+    START_INVALID = "start_invalid"  # start out of bounds, within the clearance or in forbidden unknown space
+                                     # (``PlanResult.escape``: the way out, when there is one)
     GOAL_INVALID = "goal_invalid"    # goal out of bounds, in an obstacle, or in forbidden unknown space
     NO_PATH = "no_path"              # the planner proved or concluded there is no path
     PREEMPTED = "preempted"          # the caller's stop condition fired before any path was found
@@ -124,6 +125,9 @@ class PlanResult:
     min_clearance_m: float = _math.nan     # smallest clearance from the body on the dense re-check of ``path``
     cost_history: tuple[float, ...] = ()   # best total cost after each improvement (non-increasing)
     message: str = ""                      # why, in words (for logs and the operator)
+    escape: tuple["Pose4D", ...] = ()      # START_INVALID: the seed's Escape, waypoints from the start out of
+                                           # the clearance margin (planner.escape); empty if none was found
+    horizon_m: float = 0.0                 # braking horizon within which unknown space was an obstacle (m)
 
     @property
     def ok(self) -> bool:
