@@ -54,6 +54,8 @@ def _calc(inp: InputParameter, dt_s: float) -> Trajectory:
         res = Ruckig(4, dt_s).calculate(inp, traj)
     except RuckigError as exc:
         raise MotionError(f"trajectory calculation failed: {str(exc).splitlines()[0]}") from None
+    except ValueError as exc:   # a result code the binding has no name for (e.g. -101: duration too long)
+        raise MotionError(f"trajectory calculation failed: ruckig result {exc}") from None
     if res not in (Result.Working, Result.Finished):
         raise MotionError(f"trajectory calculation failed: {res}")
     return traj

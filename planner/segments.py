@@ -76,24 +76,37 @@ def horizontal_norm_ok(seg: Segment, limits: MotionLimits, dt_s: float = 0.02, m
 
 def brake_limits(state: TrajectoryState, limits: MotionLimits) -> MotionLimits:
     """Per-axis limits of a brake: with a horizontal acceleration norm, each horizontal axis gets the
-    share of it along the current horizontal velocity, so the stop is straight and within the norm."""
+    share of it (and of the horizontal jerk) along the current horizontal velocity, so the stop is straight,
+    within the norm, and from a steady speed as long as the one-dimensional jerk-limited stop along the way
+    it was going (v²/2a + v·a/2j; without the jerk share a diagonal stop braked with √2 times the jerk and
+    came up to 16 % short of it)."""
     vxy, axy = limits.horizontal_norm_caps()
     if not math.isfinite(axy):
         return limits
     vn, ve = state.vel_ned_m_s[0], state.vel_ned_m_s[1]
     sp = math.hypot(vn, ve)
     acc = list(limits.max_acc_ned_m_s2)
+    jerk = list(limits.max_jerk_ned_m_s3)
+    jxy = min(jerk[0], jerk[1])
     if sp > 1e-9:
         for i, c in ((0, vn), (1, ve)):
-            acc[i] = min(acc[i], max(axy * abs(c) / sp, 1e-3 * axy))
+            share = max(abs(c) / sp, 1e-3)
+            acc[i] = min(acc[i], axy * share)
+            # the jerk share, but enough to ramp an acceleration along the velocity down before that axis
+            # passes its speed limit (the speed grows by a0²/2j meanwhile)
+            a0 = state.acc_ned_m_s2[i]
+            need = 0.0
+            if a0 * c > 0.0:
+                room = max(limits.max_vel_ned_m_s[i] - abs(c), 1e-6)
+                need = 1.01 * a0 * a0 / (2.0 * room)
+            jerk[i] = min(jerk[i], max(jxy * share, need))
     else:
         acc[0], acc[1] = min(acc[0], axy / math.sqrt(2)), min(acc[1], axy / math.sqrt(2))
-    return MotionLimits(limits.max_vel_ned_m_s, tuple(acc), limits.max_jerk_ned_m_s3, limits.yaw_max_rate_rad_s,
+        jerk[0], jerk[1] = min(jerk[0], jxy / math.sqrt(2)), min(jerk[1], jxy / math.sqrt(2))
+    return MotionLimits(limits.max_vel_ned_m_s, tuple(acc), tuple(jerk), limits.yaw_max_rate_rad_s,
                         limits.yaw_max_acc_rad_s2, limits.yaw_max_jerk_rad_s3, limits.e_max_m,
                         limits.path_tolerance_m, limits.profile_name, yaw_e_max_rad=limits.yaw_e_max_rad)
 
-
-# ------------------------------------------------------------------------------------------------- arcs
 
 def arc_speed_limits(arc: ArcPath, limits: MotionLimits) -> tuple[float, float, float]:
     """(v, a_t, j_t) of the arc-length profile so every axis stays within the limits.
