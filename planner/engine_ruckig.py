@@ -20,7 +20,7 @@ from ruckig import (ControlInterface, DurationDiscretization, InputParameter, Re
                     RuckigError, Synchronization, Trajectory)
 
 from planner.motion_types import MotionError, MotionLimits, SegmentKind, TrajectoryState
-from planner.segments import brake_limits
+from planner.segments import brake_limits, split_shares
 
 
 class RuckigSegment:
@@ -65,7 +65,8 @@ def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4:
                   limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> RuckigSegment:
     """A segment from ``start`` to the target state.  Rest to rest: the straight line, within the
     per-axis limits and the horizontal norms.  Otherwise per-axis limits (horizontal ones capped at the
-    norms, or at norm/sqrt(2) with ``xy_split``, which guarantees the norms)."""
+    norms, or with ``xy_split`` at shares of them along the leg, ``planner.segments.split_shares``, which
+    guarantees the norms)."""
     inp = _input(start, limits)
     inp.target_position = list(target_p4)
     inp.target_velocity = list(target_v4)
@@ -92,12 +93,13 @@ def ruckig_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4:
             cur = getattr(inp, name)
             setattr(inp, name, [k * ad[i] if mv[i] else lim[i] for i in range(3)] + [cur[3]])
     elif math.isfinite(vxy) or math.isfinite(axy):
-        f = 1.0 / math.sqrt(2.0) if xy_split else 0.99     # 1 % under the norm: room for peaks between samples
+        # 1 % under the norm: room for peaks between samples; or the norm split along the leg
+        f = split_shares(float(d[0]), float(d[1])) if xy_split else (0.99, 0.99)
         v = list(inp.max_velocity)
         a = list(inp.max_acceleration)
         for i in (0, 1):
-            v[i] = min(v[i], vxy * f)
-            a[i] = min(a[i], axy * f)
+            v[i] = min(v[i], vxy * f[i])
+            a[i] = min(a[i], axy * f[i])
         inp.max_velocity, inp.max_acceleration = v, a
     return RuckigSegment(_calc(inp, dt_s), SegmentKind.LINEAR)
 

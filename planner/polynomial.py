@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.motion_types import MotionError, MotionLimits, SegmentKind, TrajectoryState
-from planner.segments import brake_limits
+from planner.segments import brake_limits, split_shares
 
 
 def quintic_coeffs(p0, v0, a0, p1, v1, a1, T) -> np.ndarray:
@@ -133,7 +133,7 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
                    limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> QuinticSegment:
     """One quintic per DoF over a common duration.  Rest to rest, the horizontal norms are checked on
     the (straight) horizontal distance; otherwise the horizontal per-axis limits are capped at the
-    norms (at norm/sqrt(2) with ``xy_split``)."""
+    norms (at shares of them along the leg with ``xy_split``, ``planner.segments.split_shares``)."""
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
     lims = _lims(limits, start, target_v4)
     vxy, axy = limits.horizontal_norm_caps()
@@ -141,10 +141,11 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
     dxy = math.hypot(target_p4[0] - p0[0], target_p4[1] - p0[1])
     extra = at_rest and dxy > 1e-12 and (math.isfinite(vxy) or math.isfinite(axy))
     if not at_rest and (math.isfinite(vxy) or math.isfinite(axy)):
-        f = 1.0 / math.sqrt(2.0) if xy_split else 1.0
+        f = split_shares(target_p4[0] - p0[0], target_p4[1] - p0[1]) if xy_split else (1.0, 1.0)
         for i in (0, 1):
             vl, al, jl = lims[i]
-            lims[i] = (max(min(vl, vxy * f), abs(v0[i]), abs(target_v4[i])), max(min(al, axy * f), abs(a0[i])), jl)
+            lims[i] = (max(min(vl, vxy * f[i]), abs(v0[i]), abs(target_v4[i])), max(min(al, axy * f[i]), abs(a0[i])),
+                       jl)
 
     def make(T: float):
         cs = [quintic_coeffs(p0[k], v0[k], a0[k], target_p4[k], target_v4[k], 0.0, T) for k in range(4)]

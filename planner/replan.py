@@ -9,10 +9,23 @@
 The deviation waypoint lies on the old path "far enough from q_c to replan from wp_rp, but not too close
 to the obstacle": the vehicle keeps flying the old path while the planner works, and switches to the new
 path at wp_rp.  For: the companion's path monitor (companion/monitor.py) and executive.
-Consumes: a ``RefineRRT`` on the current map, the old path (``Pose4D``), the obstacle point, the time to
-collision, the vehicle's position and speed, the caller's clock and stop condition.
+Consumes: a ``RefineRRT`` on the current map (keep one: its grids are cached), the old path (``Pose4D``),
+the obstacle point, the time to collision, the vehicle's position and velocity (and how hard it brakes,
+``planner.horizon.StartState``), recent planning times, the caller's clock and stop condition.
 Produces: ``ReplanResult`` (the kept prefix of the old path, the deviation waypoint, the new plan, and
-the figures used to choose them).
+the figures used to choose them) and, when the new path arrives, ``join``: the waypoints to hand the
+trajectory generator from wherever its reference is then.
+
+Choices from the estimated replanning time t_rp (``estimated_rep_time``): the budget Refine_RRT gets; the
+deviation waypoint, where the vehicle will be after t_rp + latency at its speed (so the new path is ready
+before it gets there); the cost threshold, looser as t_rp approaches the time to collision.  t_rp is the
+measured planning time of recent plans when there are some (three times their p95), else a budget that
+grows with the distance to go; always within [replan_time_min_s, replan_time_max_s].
+
+The join: ``TrajectoryGenerator.set_waypoints`` recomputes from the reference's own state (position,
+velocity and acceleration), so handing it the rest of the old path up to wp_rp and then the new path
+switches without a stop and without a jump in position, velocity or acceleration (tests/test_planner_replan.py
+checks this over random moving states).
 """
 
 from __future__ import annotations
@@ -25,6 +38,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from planner.config import PlannerConfig
+from planner.horizon import StartState
+from planner.motion_types import Waypoint
 from planner.rrt import RefineRRT
 from planner.types import PlanResult, PlanStatus, Pose4D
 
@@ -100,25 +115,34 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+REP_TIME_SAFETY = 3.0     # estimatedRepTime from measurements: this many times the p95 of recent plans
+
+
 def estimated_rep_time(q_c: Pose4D, q_goal: Pose4D, path_old: Sequence[Pose4D], q_obs,
-                       config: PlannerConfig) -> float:
-    """estimatedRepTime: a budget that grows with the distance still to go (the search volume), clamped
-    to [replan_time_min_s, replan_time_max_s]."""
-    d = q_c.distance_m(q_goal)
-    t = config.replan_time_min_s + config.replan_time_per_m_s * d
+                       config: PlannerConfig, history_s: Sequence[float] = ()) -> float:
+    """estimatedRepTime, clamped to [replan_time_min_s, replan_time_max_s]: ``REP_TIME_SAFETY`` × the p95
+    of ``history_s`` (recent planning times on this map, e.g. ``PlanResult.elapsed_s`` of the last plans)
+    when given, else a budget that grows with the distance still to go (the search volume)."""
+    h = [float(x) for x in history_s if isinstance(x, (int, float)) and math.isfinite(x) and x >= 0]
+    if h:
+        t = REP_TIME_SAFETY * float(np.percentile(h, 95))
+    else:
+        t = config.replan_time_min_s + config.replan_time_per_m_s * q_c.distance_m(q_goal)
     return float(min(config.replan_time_max_s, max(config.replan_time_min_s, t)))
 
 
 def select_deviation_wp(q_c: Pose4D, q_obs, path_old: Sequence[Pose4D], t_rp: float, *, speed_m_s: float,
                         config: PlannerConfig, brake_distance_m: float = 0.0, clearance_fn=None) -> Deviation:
     """selectDeviationWP: the point of the old path the vehicle reaches after t_rp (+ latency) at its
-    speed — far enough to replan from — but at least the braking distance plus the clearance (and an
-    escape distance) short of the obstacle.  ``clearance_fn`` (the new map's clearance) rejects a
+    speed, plus the braking distance (the room the running trajectory needs to turn onto the new path
+    there: without it the reference would overshoot the waypoint and come back) — far enough to replan
+    from — but at least the braking distance plus the clearance (and an escape distance) short of the
+    obstacle.  ``clearance_fn`` (the new map's clearance) rejects a
     candidate that is itself too close to something."""
     rem = remaining_path(path_old, q_c.pos_ned_m)
     total = path_length_m(rem)
     v = max(0.0, float(speed_m_s))
-    s_min = v * (t_rp + config.monitor_latency_s)
+    s_min = v * (t_rp + config.monitor_latency_s) + max(0.0, float(brake_distance_m))
     if q_obs is not None:
         # arc position of the obstacle's nearest point on the path
         dense = _dense(rem, 0.05)
@@ -158,18 +182,57 @@ def set_threshold(wp_rp: Pose4D, q_goal: Pose4D, t_rp: float, t_ttc: float, conf
 def replan(planner: RefineRRT, q_goal: Pose4D, path_old: Sequence[Pose4D], q_obs, t_ttc: float, *,
            q_c: Pose4D, speed_m_s: float, brake_distance_m: float = 0.0,
            stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] = time.monotonic,
-           seed: int | None = None) -> ReplanResult:
-    """Algorithm 3: Replan(q_goal, path_old, q_obs, t_ttc) from the vehicle's position q_c."""
-    cfg = planner.config
-    t_rp = estimated_rep_time(q_c, q_goal, path_old, q_obs, cfg)
+           seed: int | None = None, start_state: StartState | None = None, history_s: Sequence[float] = (),
+           config: PlannerConfig | None = None) -> ReplanResult:
+    """Algorithm 3: Replan(q_goal, path_old, q_obs, t_ttc) from the vehicle's position q_c.
+
+    ``start_state`` (the vehicle's velocity and braking): the new path keeps unknown space away within the
+    braking distance of the deviation waypoint, where the vehicle will still be moving.  ``history_s``:
+    recent planning times for ``estimated_rep_time``.  ``config``: for this call (else the planner's)."""
+    cfg = config if config is not None else planner.config
+    t_rp = estimated_rep_time(q_c, q_goal, path_old, q_obs, cfg, history_s)
     dev = select_deviation_wp(q_c, q_obs, path_old, t_rp, speed_m_s=speed_m_s, config=cfg,
                               brake_distance_m=brake_distance_m, clearance_fn=planner.map.clearance_m)
     threshold = set_threshold(dev.waypoint, q_goal, t_rp, t_ttc, cfg)
-    res = planner.plan(dev.waypoint, q_goal, threshold=threshold, timeout_s=t_rp, stop=stop, clock=clock, seed=seed)
+    res = planner.plan(dev.waypoint, q_goal, threshold=threshold, timeout_s=t_rp, stop=stop, clock=clock, seed=seed,
+                       config=cfg, start_state=start_state)
     path = dev.prefix + res.path[1:] if res.ok else ()
     msg = res.message if dev.feasible else f"{dev.reason}; {res.message}"
     return ReplanResult(status=res.status, deviation=dev, plan=res, path=tuple(path), t_rp_s=t_rp,
                         threshold=threshold, message=msg)
+
+
+@dataclass(frozen=True, slots=True)
+class Join:
+    """What to hand ``TrajectoryGenerator.set_waypoints`` when the new path arrives."""
+
+    waypoints: tuple[Waypoint, ...]   # the rest of the old path up to the deviation waypoint, then the new path
+    late: bool                        # the reference had already passed the deviation waypoint
+    message: str = ""
+
+
+def join(result: ReplanResult, reference_pos_ned_m, *, tolerance_m: float = 0.05) -> Join:
+    """The waypoints that switch the running trajectory onto ``result``'s path from where the reference
+    is now (see the module docstring): the prefix waypoints still ahead of it, the deviation waypoint,
+    then the new path.  A reference already past the deviation waypoint (the plan took longer than
+    t_rp) is ``late``: the generator then flies from where it is to the new path's next waypoint."""
+    if not result.path:
+        return Join((), False, f"no new path: {result.message}")
+    prefix = result.deviation.prefix
+    p = np.asarray(reference_pos_ned_m, dtype=float).reshape(3)
+    new = list(result.path[len(prefix):])
+    if len(prefix) >= 2:
+        i, t, q = project_on_path(prefix, p)
+        at_end = i == len(prefix) - 2 and t >= 1.0 - 1e-9
+        late = at_end and float(np.linalg.norm(p - np.asarray(prefix[-1].pos_ned_m))) > tolerance_m
+        ahead = [] if late else list(prefix[i + 1:])
+    else:
+        late, ahead = False, list(prefix)
+    poses = ahead + new if (ahead + new) else [result.path[-1]]
+    wps = tuple(Waypoint(q.pos_ned_m, q.yaw_rad) for q in poses)
+    msg = (f"late: the reference passed the deviation waypoint; {len(wps)} waypoints" if late
+           else f"{len(ahead)} old-path waypoints to the deviation waypoint, then {len(new)} new")
+    return Join(wps, late, msg)
 
 
 def _dense(path: Sequence[Pose4D], step: float) -> tuple[np.ndarray, np.ndarray]:

@@ -74,6 +74,22 @@ def horizontal_norm_ok(seg: Segment, limits: MotionLimits, dt_s: float = 0.02, m
 
 
 
+SPLIT_FLOOR = 0.3   # smallest share of a horizontal norm an axis keeps when the norms are split
+
+
+def split_shares(dx: float, dy: float) -> tuple[float, float]:
+    """Shares of a horizontal norm for the north and east axes when per-axis limits must guarantee it
+    (|v_n| <= s_n·norm and |v_e| <= s_e·norm give |v_xy| <= norm, as s_n² + s_e² = 1): along the leg
+    (dx, dy), each axis at least ``SPLIT_FLOOR`` before normalising, so that a leg along one axis keeps
+    ~96 % of the norm on it (an even split, 1/√2 each, cost a straight leg 30 % of its speed)."""
+    h = math.hypot(dx, dy)
+    if h < 1e-12:
+        return 1.0 / math.sqrt(2.0), 1.0 / math.sqrt(2.0)
+    sx, sy = max(abs(dx) / h, SPLIT_FLOOR), max(abs(dy) / h, SPLIT_FLOOR)
+    n = math.hypot(sx, sy)
+    return sx / n, sy / n
+
+
 def brake_limits(state: TrajectoryState, limits: MotionLimits) -> MotionLimits:
     """Per-axis limits of a brake: with a horizontal acceleration norm, each horizontal axis gets the
     share of it (and of the horizontal jerk) along the current horizontal velocity, so the stop is straight,
@@ -183,6 +199,20 @@ def deviation_from_leg(seg: Segment, a: np.ndarray, b: np.ndarray, n: int = 64) 
     return float(np.max(np.linalg.norm(P - (a + u[:, None] * ab), axis=1)))
 
 
+def backtrack_from_leg(seg: Segment, a: np.ndarray, b: np.ndarray, n: int = 64) -> float:
+    """How far (m) the segment moves back along the leg a→b after having got further along it, on ``n`` + 1
+    samples: 0 for a segment that only ever advances.  (A segment can keep near the leg and still go to
+    and fro along it; ``deviation_from_leg`` does not see that.)"""
+    ab = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    L = float(np.linalg.norm(ab))
+    if L < 1e-12:
+        return 0.0
+    T = seg.duration_s
+    P = np.array([seg.at(T * i / n)[0][:3] for i in range(n + 1)])
+    s_ = (P - a) @ (ab / L)
+    return float(np.max(np.maximum.accumulate(s_) - s_))
+
+
 def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
     """Analytic upper bound on the time and per-axis distance of the fastest stop within the limits.
 
@@ -197,7 +227,7 @@ def brake_bound(state: TrajectoryState, limits: MotionLimits) -> BrakeBound:
     for k in range(3):
         v0, a0 = abs(state.vel_ned_m_s[k]), state.acc_ned_m_s2[k]
         a, j = limits.max_acc_ned_m_s2[k], limits.max_jerk_ned_m_s3[k]
-        a0m = min(abs(a0), a)
+        a0m = abs(a0)             # (may exceed a: a brake shares the horizontal limits along the velocity)
         t1 = a0m / j
         v1 = v0 + a0m * a0m / (2 * j)
         if v1 >= a * a / j:

@@ -48,8 +48,8 @@ from planner.engine_ruckig import RuckigEngine
 from planner.motion_types import (ArcPath, BrakeBound, GeneratorStatus, MotionError, MotionLimits,
                                   SegmentInfo, SegmentKind, TrajectorySample, TrajectoryState, Waypoint)
 from planner.polynomial import QuinticEngine
-from planner.segments import (ArcSegment, Segment, TrajectoryEngine, arc_speed_limits, brake_bound,
-                              deviation_from_leg, horizontal_norm_ok, wrap_pi)
+from planner.segments import (ArcSegment, Segment, TrajectoryEngine, arc_speed_limits, backtrack_from_leg,
+                              brake_bound, deviation_from_leg, horizontal_norm_ok, wrap_pi)
 
 __all__ = ["ENGINES", "TrajectoryGenerator", "brake_bound", "pass_through_speed_candidate"]
 
@@ -287,31 +287,50 @@ class TrajectoryGenerator:
         return out
 
     def _linear_within_tolerance(self, cur: TrajectoryState, spec: _LinearSpec, nxt, v_end: np.ndarray):
+        """The segment to ``spec``: passing through with the largest fraction of ``v_end`` for which the
+        path stays within tolerance of the leg (and does not go to and fro along it) and within the
+        horizontal norms, and the next leg can still stop within tolerance.  Each fraction is tried with the horizontal per-axis caps at the norms, then (diagonal
+        legs from a moving state, where those caps let the norm grow) with the norms split over the axes."""
         lim = self.limits
         here = np.asarray(cur.pos_ned_m)
         wp = np.asarray(spec.target_p4[:3])
+        nxt_p = np.asarray(nxt.target_p4[:3]) if isinstance(nxt, _LinearSpec) else None
         tol = 0.9 * lim.path_tolerance_m      # margin for the path between the checked samples
-        scale = 1.0
         best = None
+        scale = 1.0
         for _ in range(8):
-            v4 = [*(scale * v_end), 0.0]
-            seg = self._make_linear(cur, spec.target_p4, v4, lim)
-            dev = deviation_from_leg(seg, here, wp)
-            ok = dev <= tol and horizontal_norm_ok(seg, lim, self.dt_s)
-            if ok and scale > 0 and isinstance(nxt, _LinearSpec):
-                # the next leg must still be able to stop within tolerance from this velocity
-                st = TrajectoryState(tuple(wp), tuple(scale * v_end), yaw_rad=spec.target_p4[3])
-                trial = self._make_linear(st, nxt.target_p4, [0.0] * 4, lim)
-                ok = (deviation_from_leg(trial, wp, np.asarray(nxt.target_p4[:3])) <= tol
-                      and horizontal_norm_ok(trial, lim, self.dt_s))
-            if horizontal_norm_ok(seg, lim, self.dt_s) and (best is None or dev < best[1]):
-                best = (seg, dev)
-            if ok:
-                return seg, dev
-            if scale == 0.0:
+            done = False
+            for split in (False, True):
+                v4 = [*(scale * v_end), 0.0]
+                try:
+                    seg = self._make_linear(cur, spec.target_p4, v4, lim, xy_split=split)
+                except MotionError:       # e.g. a target velocity beyond the split caps
+                    continue
+                dev = deviation_from_leg(seg, here, wp)
+                norm_ok = horizontal_norm_ok(seg, lim, self.dt_s)
+                ok = dev <= tol and norm_ok and backtrack_from_leg(seg, here, wp) <= tol
+                if ok and scale > 0 and nxt_p is not None:
+                    # the next leg must still be able to stop within tolerance from this velocity
+                    st = TrajectoryState(tuple(wp), tuple(scale * v_end), yaw_rad=spec.target_p4[3])
+                    ok = False
+                    for nsplit in (False, True):
+                        try:
+                            trial = self._make_linear(st, nxt.target_p4, [0.0] * 4, lim, xy_split=nsplit)
+                        except MotionError:
+                            continue
+                        if (deviation_from_leg(trial, wp, nxt_p) <= tol
+                                and horizontal_norm_ok(trial, lim, self.dt_s)):
+                            ok = True
+                            break
+                if norm_ok and (best is None or dev < best[1]):
+                    best = (seg, dev)
+                if ok:
+                    return seg, dev
+                done = scale == 0.0
+            if done or scale == 0.0:
                 break
             scale = scale * 0.5 if scale > 0.1 else 0.0
-        if best is None:      # no candidate kept the horizontal norms: split them over the axes
+        if best is None:      # no candidate kept the horizontal norms: split them over the axes, to rest
             seg = self._make_linear(cur, spec.target_p4, [0.0] * 4, lim, xy_split=True)
             best = (seg, deviation_from_leg(seg, here, wp))
         return best
