@@ -32,4 +32,5 @@ planner:
   escape_speed_m_s: 0.5
   replan_time_min_s: 0.05
   replan_time_max_s: 1.0
-  replan_time_per_m_s: 0.01
+  replan_time_per_m_s: 0.01      # budget per metre to go, until planning times have been measured
+  replan_time_factor: 2.0        # then: this many times the p95 of recent first-solution times

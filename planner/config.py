@@ -89,7 +89,9 @@ class PlannerConfig:
     escape_speed_m_s: float = 0.5          # speed assumed for the time to escape
     replan_time_min_s: float = 0.05        # smallest budget given to a replan
     replan_time_max_s: float = 1.0         # largest budget given to a replan
-    replan_time_per_m_s: float = 0.01      # estimatedRepTime: extra budget per metre to the goal
+    replan_time_per_m_s: float = 0.01      # estimatedRepTime without measurements: extra budget per metre to go
+    replan_time_factor: float = 2.0        # estimatedRepTime from measurements: this many times the p95 of
+                                           # recent first-solution times (1..20)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -169,6 +171,7 @@ def validate(c: PlannerConfig) -> None:
     _num("replan_time_min_s", c.replan_time_min_s, lo=0.0, strict_lo=True)
     _num("replan_time_max_s", c.replan_time_max_s, lo=c.replan_time_min_s)
     _num("replan_time_per_m_s", c.replan_time_per_m_s, lo=0.0)
+    _num("replan_time_factor", c.replan_time_factor, lo=1.0, hi=20.0)
 
 
 def config_from_dict(data: Any, source: str = "<planner config>") -> PlannerConfig:

@@ -19,8 +19,8 @@ trajectory generator from wherever its reference is then.
 Choices from the estimated replanning time t_rp (``estimated_rep_time``): the budget Refine_RRT gets; the
 deviation waypoint, where the vehicle will be after t_rp + latency at its speed (so the new path is ready
 before it gets there); the cost threshold, looser as t_rp approaches the time to collision.  t_rp is the
-measured planning time of recent plans when there are some (three times their p95), else a budget that
-grows with the distance to go; always within [replan_time_min_s, replan_time_max_s].
+measured first-solution time of recent plans when there are some (``replan_time_factor`` times their p95),
+else a budget that grows with the distance to go; always within [replan_time_min_s, replan_time_max_s].
 
 The join: ``TrajectoryGenerator.set_waypoints`` recomputes from the reference's own state (position,
 velocity and acceleration), so handing it the rest of the old path up to wp_rp and then the new path
@@ -115,17 +115,15 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-REP_TIME_SAFETY = 3.0     # estimatedRepTime from measurements: this many times the p95 of recent plans
-
-
 def estimated_rep_time(q_c: Pose4D, q_goal: Pose4D, path_old: Sequence[Pose4D], q_obs,
                        config: PlannerConfig, history_s: Sequence[float] = ()) -> float:
-    """estimatedRepTime, clamped to [replan_time_min_s, replan_time_max_s]: ``REP_TIME_SAFETY`` × the p95
-    of ``history_s`` (recent planning times on this map, e.g. ``PlanResult.elapsed_s`` of the last plans)
-    when given, else a budget that grows with the distance still to go (the search volume)."""
+    """estimatedRepTime, clamped to [replan_time_min_s, replan_time_max_s]: ``replan_time_factor`` × the
+    p95 of ``history_s`` (recent first-solution times, ``PlanResult.time_to_first_s``, of plans with the
+    planner kept for this map) when given, else a budget that grows with the distance still to go (the
+    search volume)."""
     h = [float(x) for x in history_s if isinstance(x, (int, float)) and math.isfinite(x) and x >= 0]
     if h:
-        t = REP_TIME_SAFETY * float(np.percentile(h, 95))
+        t = config.replan_time_factor * float(np.percentile(h, 95))
     else:
         t = config.replan_time_min_s + config.replan_time_per_m_s * q_c.distance_m(q_goal)
     return float(min(config.replan_time_max_s, max(config.replan_time_min_s, t)))

@@ -14,7 +14,7 @@ from hypothesis import given, settings, strategies as st
 from asv.bench.planner import random_world
 from planner.config import PlannerConfig
 from planner.cost import ClearanceGrid, angular_variation_rad, densify, path_cost
-from planner.rrt import RefineRRT, _Checker
+from planner.rrt import _Checker
 from planner.worldmap import SdfMap, box_unknown
 
 CFG = PlannerConfig()

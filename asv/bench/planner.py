@@ -1,12 +1,16 @@
-"""``asv bench planner``: Refine_RRT against OMPL's plain RRTConnect + simplify and an OMPL optimal planner.
+"""``asv bench planner``: Refine_RRT against OMPL's plain RRTConnect + simplify and an OMPL optimal planner,
+and the replan stage against a naive stop-and-plan.
 
-For: choosing the planner's default algorithm and showing the issue-5 targets (first-solution p95 <= 30 ms,
-success >= 99 % where a path exists, our cost at 200 ms no worse than either baseline at 1000 ms).
-Consumes: fixed, seeded worlds built here (random boxes and pillars at three densities, a narrow passage,
-the plant world, each also with a block of unknown space), planned on with ``planner.worldmap.SdfMap``
-over the world's exact signed distance.
+For: choosing the planner's default algorithm and showing the targets (first-solution p95 <= 30 ms in every
+world, the narrow passage included; success >= 99 % where a path exists; our cost at 200 ms no worse than
+either baseline at 1000 ms; the replan stage's time).
+Consumes: fixed, seeded worlds built here (random boxes and pillars at three densities, two narrow
+passages, the plant world, two with a block of unknown space), planned on with ``planner.worldmap.SdfMap``
+over the world's exact signed distance; for the replan stage the plant's prior in the mapper's
+``OccupancyMap``, into which pillars appear on the path being flown.
 Produces: ``Figure`` rows per method and world: success rate, time to first solution p50/p95 (warm
-clearance grid), cost after 50 / 200 / 1000 ms, min clearance; plus the one-off grid preparation time.
+clearance grid), cost after 50 / 200 / 1000 ms, min clearance; the one-off grid preparation time; and
+``replan_*`` / ``naive_*`` p50 / p95 / max: from the obstacle in the map to a new path.
 """
 
 from __future__ import annotations
@@ -99,6 +103,10 @@ def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
         worlds.append(BenchWorld(f"boxes_{label}", w, _queries(w, rng, n_queries, r)))
     nw = narrow_passage_world()
     worlds.append(BenchWorld("narrow_passage", nw, _queries(nw, rng, n_queries, r)))
+    # the same wall with a wider window: the free tube for the vehicle's centre (window - 2 x (body radius
+    # + clearance)) is 1.2 m wide, as the 2.2 m window's was before clearance counted the body
+    nw2 = narrow_passage_world(2.8)
+    worlds.append(BenchWorld("narrow_passage_2.8", nw2, _queries(nw2, rng, n_queries, r)))
     plant = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
     pq = (
         (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(18.0, 2.0, -3.0, 0.0)),         # to the wall, past the pallets
@@ -115,11 +123,12 @@ def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
 
 METHODS = {
     "refine_rrt": dict(algorithm="refine_rrt"),
+    "refine_rrt(no guide)": dict(algorithm="refine_rrt", guide_max_expansions=0),   # the RRT solves alone
     "rrtconnect+simplify": dict(algorithm="rrtconnect", range_m=0.0),   # plain: OMPL's own defaults
     "bitstar": dict(algorithm="bitstar"),
     "bitstar(length)": dict(algorithm="bitstar", ompl_objective="length"),
 }
-DEFAULT_METHODS = ("refine_rrt", "rrtconnect+simplify", "bitstar")
+DEFAULT_METHODS = ("refine_rrt", "refine_rrt(no guide)", "rrtconnect+simplify", "bitstar")
 
 
 def add_arguments(parser) -> None:
@@ -133,6 +142,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--clock", default="wall", choices=("wall", "cpu"),
                         help="clock for budgets and timings: wall (default) or this process's CPU time "
                              "(steadier on a shared machine)")
+    parser.add_argument("--replan-trials", type=int, default=12,
+                        help="pop-up obstacles for the replan stage (default 12; 0 = skip it)")
 
 
 def run(args) -> list[Figure]:
@@ -203,6 +214,8 @@ def run(args) -> list[Figure]:
         figs.append(Figure("first_solution_p95", percentile(a["first"], 95) * 1e3, "ms", ctx))
     if "refine_rrt" in methods and worlds:
         figs += _loop_lateness(worlds[min(2, len(worlds) - 1)], base)
+    if args.replan_trials > 0:
+        figs += replan_stage(base, clock, args.replan_trials)
     # our cost at 200 ms vs each baseline at 1000 ms, query by query (median ratio; < 1 = we are cheaper)
     if "refine_rrt" in agg:
         ours = np.array(agg["refine_rrt"]["c200"])
@@ -216,6 +229,110 @@ def run(args) -> list[Figure]:
             figs.append(Figure("cost_ratio_ours200_vs_1000", ratio, "x",
                                {"world": "ALL", "method": f"refine_rrt vs {m}", "worse_runs": f"{worse}/{int(both.sum())}"}))
     return figs
+
+
+def replan_stage(cfg: PlannerConfig, clock, trials: int, seed: int = 5) -> list[Figure]:
+    """From an obstacle in the map to a new path, for a vehicle flying a planned path through the plant.
+
+    Each trial: the path from a start to a goal planned on the plant's prior (the mapper's OccupancyMap,
+    free space known); the vehicle part-way along it at 1 m/s (cont1-like braking 1.96 m/s², jerk 10 m/s³,
+    latency 0.2 s); a pillar appears on the path 4–8 m ahead (cells set occupied: a new map version).
+    Timed from that moment:
+    - ours: the decision (the first point of the remaining path that lost its clearance, on the map), then
+      Algorithm 3 (``planner.replan.replan``) from the deviation waypoint with the planner kept for the map
+      (its grids brought up to date from the map's change record), the budget t_rp from the measured
+      first-solution times of the replans before (the vehicle flies on meanwhile: the new path is
+      committed when Refine_RRT returns, below the threshold or at t_rp; ``replan_first_path`` is when
+      the first valid one existed).
+    - naive: stop, then plan from scratch: a new planner (no cached grids) from the stopping point to the
+      goal, the first valid path; its total adds the time the stop takes (v/a + a/j + latency).
+    """
+    from mapper.config import MapperConfig
+    from mapper.prior import map_from_world
+    from mapper.types import PriorFreeSpace
+    from planner.horizon import StartState
+    from planner.replan import dense_path, remaining_path, replan
+    from planner.segments import stopping_distance_m
+
+    world = load_world(ROOT / "configs" / "worlds" / "plant.yaml").known_only()
+    mcfg = MapperConfig(prior_free_space=PriorFreeSpace.FREE)
+    rng = np.random.default_rng(seed)
+    speed, decel, jerk, latency = 1.0, 1.96133, 10.0, cfg.monitor_latency_s
+    d_b = stopping_distance_m(speed, decel, jerk, latency)
+    t_stop = latency + speed / decel + decel / jerk
+    queries = ((Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(18.0, 2.0, -3.0, 0.0)),
+               (Pose4D(0.0, -8.0, -2.0, 0.0), Pose4D(22.0, -8.0, -4.0, math.pi)),
+               (Pose4D(-5.0, 15.0, -5.0, 0.0), Pose4D(30.0, 15.0, -5.0, 0.0)))
+    ours, ours_first, naive_plan, naive_total, history = [], [], [], [], []
+    ok_ours = ok_naive = n = 0
+    for t in range(trials):
+        s, g = queries[t % len(queries)]
+        cmap = map_from_world(world, mcfg)
+        planner = RefineRRT(cmap, cfg)
+        base = planner.plan(s, g, timeout_s=2.0, seed=100 + t, threshold=math.inf, clock=clock)
+        if not base.ok:
+            continue
+        if not history:   # planning times seen so far: a plan on the kept planner (warm grids)
+            history.append(planner.plan(s, g, timeout_s=2.0, seed=150 + t, threshold=math.inf,
+                                        clock=clock).time_to_first_s)
+        path = list(base.path)
+        pts, arc = dense_path(path, 0.05)
+        L = float(arc[-1])
+        s_vehicle = float(rng.uniform(0.15, 0.35)) * L
+        s_obs = min(L - 2.0, s_vehicle + float(rng.uniform(4.0, 8.0)))
+        if s_obs - s_vehicle < 3.0:
+            continue
+        here_p = pts[int(np.searchsorted(arc, s_vehicle))]
+        obs_p = pts[int(np.searchsorted(arc, s_obs))]
+        seg = pts[min(len(pts) - 1, int(np.searchsorted(arc, s_vehicle)) + 1)] - here_p
+        u = seg / max(float(np.linalg.norm(seg)), 1e-9)
+        here = Pose4D(*here_p, 0.0)
+        planner.grid()                                # the planner was planning on this map version
+        # the pillar appears (a new map version); the clock starts
+        r = 0.4
+        g3 = np.stack(np.meshgrid(*[np.arange(c - r - 0.1, c + r + 0.1, 0.05) for c in obs_p[:2]],
+                                  np.arange(-8.0, 0.0, 0.05), indexing="ij"), -1).reshape(-1, 3)
+        g3 = g3[np.hypot(g3[:, 0] - obs_p[0], g3[:, 1] - obs_p[1]) <= r]
+        flat, inside = cmap._flat_index(g3)
+        cmap.set_values(np.unique(flat[inside]), 3.0)
+        n += 1
+        t0 = clock()
+        rem = remaining_path(path, here.pos_ned_m)
+        dp, ds = dense_path(rem, 0.1)
+        blocked = np.asarray(cmap.clearance_m(dp)) < cfg.centre_clearance_m
+        if not blocked.any():
+            continue
+        k = int(np.argmax(blocked))
+        t_ttc = float(ds[k]) / speed
+        res = replan(planner, g, path, tuple(dp[k]), t_ttc, q_c=here, speed_m_s=speed, brake_distance_m=d_b,
+                     clock=clock, seed=200 + t, start_state=StartState(tuple(u * speed), decel, jerk, latency),
+                     history_s=history[-8:])
+        if res.status.has_path:
+            ok_ours += 1
+            ours.append(clock() - t0)
+            ours_first.append(res.plan.time_to_first_s)
+            history.append(res.plan.time_to_first_s)
+        # naive: stop, then plan from scratch from where the vehicle stops
+        t1 = clock()
+        stop_p = here_p + u * d_b
+        fresh = RefineRRT(cmap, cfg).plan(Pose4D(*stop_p, 0.0), g, timeout_s=2.0, seed=300 + t,
+                                          threshold=math.inf, clock=clock)
+        dt_plan = clock() - t1
+        if fresh.ok:
+            ok_naive += 1
+            naive_plan.append(dt_plan)
+            naive_total.append(t_stop + dt_plan)
+    out = []
+    ctx = {"world": "plant+pillar", "runs": n}
+    for name, vals, method in (("replan_total", ours, "algorithm3 (kept planner)"),
+                               ("replan_first_path", ours_first, "algorithm3 (kept planner)"),
+                               ("naive_plan", naive_plan, "stop + plan from scratch"),
+                               ("naive_total", naive_total, "stop + plan from scratch (with the stop)")):
+        for q, tag in ((50, "p50"), (95, "p95"), (100, "max")):
+            out.append(Figure(f"{name}_{tag}", percentile(vals, q) * 1e3, "ms", {**ctx, "method": method}))
+    out.append(Figure("replan_success", 100.0 * ok_ours / max(n, 1), "%", {**ctx, "method": "algorithm3"}))
+    out.append(Figure("naive_success", 100.0 * ok_naive / max(n, 1), "%", {**ctx, "method": "naive"}))
+    return out
 
 
 def _loop_lateness(bw: BenchWorld, cfg: PlannerConfig) -> list[Figure]:
