@@ -17,8 +17,8 @@ the figures used to choose them) and, when the new path arrives, ``join``: the w
 trajectory generator from wherever its reference is then.
 
 Choices from the estimated replanning time t_rp (``estimated_rep_time``): the budget Refine_RRT gets; the
-deviation waypoint, where the vehicle will be after t_rp + latency at its speed (so the new path is ready
-before it gets there); the cost threshold, looser as t_rp approaches the time to collision.  t_rp is the
+deviation waypoint, where the vehicle will be after t_rp + latency at its speed, plus its braking distance
+(so the new path is ready before it gets there, with room to turn onto it); the cost threshold, looser as t_rp approaches the time to collision.  t_rp is the
 measured first-solution time of recent plans when there are some (``replan_time_factor`` times their p95),
 else a budget that grows with the distance to go; always within [replan_time_min_s, replan_time_max_s].
 
