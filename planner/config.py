@@ -82,6 +82,8 @@ class PlannerConfig:
     goal_tolerance_m: float = 0.05         # accepted distance of the path's end to the goal
     guide_max_expansions: int = 200000     # refine_rrt: cells the A* guide (planner/guide.py) may expand
                                            # before the RRT solves take over (0 = no guide)
+    guide_after_steps: int = 300           # refine_rrt: the guide runs when a first RRT solve of this many
+                                           # planner steps found nothing (0 = the guide first)
     speed_bands: tuple[SpeedBand, ...] = field(default_factory=_default_bands)
     # path monitor (companion/monitor.py) and replanning (planner/replan.py)
     monitor_latency_s: float = 0.2         # detection + command latency added to the time to brake
@@ -142,7 +144,8 @@ def validate(c: PlannerConfig) -> None:
     _num("obstacle_range_m", c.obstacle_range_m, lo=0.0, strict_lo=True)
     _num("range_m", c.range_m, lo=0.0)
     _num("goal_tolerance_m", c.goal_tolerance_m, lo=0.0, strict_lo=True)
-    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations", "guide_max_expansions"):
+    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations", "guide_max_expansions",
+              "guide_after_steps"):
         v = getattr(c, n)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(n, f"must be an integer >= 0, got {v!r}")

@@ -304,8 +304,9 @@ def path_cost(path4: np.ndarray, clearance_fn, unknown_fn, config: PlannerConfig
 
 def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig,
                 horizon=None) -> tuple[bool, str, float]:
-    """Dense re-check against the map itself: bounds, clearance, unknown (forbid, or within the braking
-    ``horizon``, a ``planner.horizon.Horizon``), yaw and climb limits.
+    """Dense re-check against the map itself: bounds, clearance (every min(5 cm, resolution/4, check step),
+    except between samples 8 steps apart whose clearance leaves room to spare), unknown (forbid, or within
+    the braking ``horizon``, a ``planner.horizon.Horizon``), yaw and climb limits.
 
     Returns (ok, reason, min clearance in m).
     """
@@ -319,15 +320,33 @@ def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig,
         if not ok:
             return False, why, math.nan
     step = min(0.05, float(cmap.resolution_m) / 4.0, config.check_step_m)
-    d, _ = densify(p[:, :3], step)
-    if not np.all((d >= lo - 1e-9) & (d <= hi + 1e-9)):
+    need = config.centre_clearance_m
+    # two passes: every H m first; an interval whose ends both have clearance to spare (H/2, plus twice
+    # the error of a map that stores one value per cell) cannot come closer in between; only the others are
+    # checked every ``step``
+    H = 8.0 * step
+    coarse, _ = densify(p[:, :3], H)
+    if not np.all((coarse >= lo - 1e-9) & (coarse <= hi + 1e-9)):
         return False, "path leaves the map bounds", math.nan
-    clr = np.asarray(cmap.clearance_m(d), dtype=float)
+    cc = np.asarray(cmap.clearance_m(coarse), dtype=float)
+    delta = math.sqrt(3.0) / 2.0 * float(cmap.resolution_m)
+    doubt = np.minimum(cc[:-1], cc[1:]) < need + H / 2.0 + 2.0 * delta
+    pts, clr = [coarse], [cc]
+    if doubt.any():
+        a, b = coarse[:-1][doubt], coarse[1:][doubt]
+        m = int(math.ceil(H / step)) + 1
+        t = np.linspace(0.0, 1.0, m)[1:-1]
+        fine = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
+        pts.append(fine)
+        clr.append(np.asarray(cmap.clearance_m(fine), dtype=float))
+    d, clr = np.concatenate(pts), np.concatenate(clr)
     mc = float(clr.min()) if len(clr) else math.nan
-    if mc < config.centre_clearance_m - 1e-9:
+    if mc < need - 1e-9:
         i = int(np.argmin(clr))
         return False, (f"clearance {mc - config.body_radius_m:.3f} m from the body < {config.min_clearance_m} m "
                        f"at {np.round(d[i], 2).tolist()}"), mc
+    if config.unknown == "forbid" or horizon is not None:
+        d, _ = densify(p[:, :3], step)       # unknown space has no distance to spare: every step
     if config.unknown == "forbid":
         unk = np.asarray(cmap.unknown_mask(d), dtype=bool)
         if unk.any():

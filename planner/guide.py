@@ -20,7 +20,7 @@ cells.  Edge cost = length·(p_lng + p_obs·max(0, 1 − clearance/obstacle_rang
 proximity terms; heuristic = p_lng·distance·``GUIDE_HEURISTIC_WEIGHT`` (weighted A*: at most that factor
 above the grid optimum, many fewer expansions).  Cells of blocks not filled yet stop the search, the
 caller fills the block, and the search resumes where it stopped.  The search covers the start–goal
-bounding box grown by a margin (its arrays cost ~11 bytes per cell): a path that must leave it is left to
+bounding box grown by a margin (its arrays cost 11 bytes per cell): a path that must leave it is left to
 the RRT solves.
 
 Reference: Hart, Nilsson & Raphael 1968 (A*); Pohl 1970 (weighted heuristic).
@@ -295,10 +295,10 @@ def guide_path(grid, checker, s4: np.ndarray, g4: np.ndarray, *, w_length: float
     if not starts or not goals:
         return GuideResult(GuideStatus.NO_ENTRY, fills=grid.block_fills - fills0)
     n = box.n
-    g = np.full(n, np.inf, dtype=np.float64)
+    g = np.full(n, np.inf, dtype=np.float32)
     parent = np.empty(n, dtype=np.int32)
     closed = np.zeros(n, dtype=np.uint8)
-    goal_idx = np.zeros(n, dtype=np.int32)
+    goal_idx = np.zeros(n, dtype=np.int16)
     goal_cost = np.array([wl * L for _, L in goals], dtype=np.float64)
     for m, (idx, _L) in enumerate(goals):
         goal_idx[idx] = m + 1

@@ -2,14 +2,17 @@
 
 For: the path planner of the companion (macro-action expansion, replanning in flight).
 Consumes: a ``ClearanceMap`` (the mapper's occupancy map or ``planner.worldmap.SdfMap``), a
-``PlannerConfig``, start and goal ``Pose4D``, a cost threshold, a time budget, and the caller's stop
-condition, clock and seed.
+``PlannerConfig``, start and goal ``Pose4D``, a cost threshold, a time budget, the caller's stop
+condition, clock and seed, and optionally the vehicle's motion at the start (``StartState``).
 Produces: a ``PlanResult`` (status, path of ``Pose4D``, per-segment ``SegmentConstraints``, the cost broken
-down by term, iterations, time to the first solution).
+down by term, iterations, time to the first solution; for a start inside the clearance margin the seed's
+Escape, ``planner.escape``).
 
 Algorithm 1 of the AIRobots seed ("Path Planner", Refine_RRT(q_init, q_goal, threshold, timeout)):
-repeat RRT solves (OMPL RRTConnect, LaValle & Kuffner 2000) each followed by OMPL's PathSimplifier
-(shortcutting) and a cost-aware local refinement, keep the best path by c(path), stop when the cost
+candidates first (the straight line; a grid search on the seed's cost over the lookup grid,
+``planner.guide``, which finds narrow passages that uniform sampling only finds by chance), then repeated
+RRT solves (OMPL RRTConnect, LaValle & Kuffner 2000) each followed by OMPL's PathSimplifier (shortcutting)
+and a cost-aware local refinement; the best path by c(path) is kept, and the search stops when the cost
 falls below the threshold, at the timeout, or when the caller preempts.  ``algorithm`` in the config
 selects instead plain RRTConnect + simplify (one solve), or an OMPL asymptotically optimal planner
 (RRT*, Informed RRT*, BIT*) run on the seed's cost as an OMPL ``OptimizationObjective``.
@@ -17,9 +20,16 @@ selects instead plain RRTConnect + simplify (one solve), or an OMPL asymptotical
 State space: OMPL ``RealVectorStateSpace(4)``: north, east, down within the map bounds, and the yaw
 *unwrapped* around the start yaw and scaled by ``yaw_weight_m_per_rad`` (so that informed samplers,
 which need a real-vector space, work, and the metric weighs heading against distance).  Validity is a
-lookup in ``planner.cost.ClearanceGrid`` (sound by the Lipschitz margin); motions are checked by our own
-``MotionValidator`` at ``check_step_m`` with the yaw-change and climb-angle limits of every segment.
-Every returned path is re-checked densely against the map itself (``planner.cost.verify_path``).
+lookup in ``planner.cost.ClearanceGrid`` (sound by the Lipschitz margin) done by compiled kernels
+(``planner.fastcheck``: one call per OMPL state or motion; in pure Python these checks were ~80 % of the
+planning time); motions are checked at ``check_step_m`` with the yaw-change and climb-angle limits of
+every segment.  Clearance is kept from the vehicle's body (``body_radius_m`` + ``min_clearance_m`` from
+its centre).  With a ``StartState``, unknown space within the braking distance is an obstacle
+(``planner.horizon``).  Every returned path is re-checked densely against the map itself
+(``planner.cost.verify_path``).
+
+Keep one ``RefineRRT`` per map: the grids are built lazily and kept per config while the map's version is
+unchanged (and brought up to date from an ``OccupancyMap``'s change record when it changes).
 """
 
 from __future__ import annotations
@@ -297,20 +307,31 @@ class RefineRRT:
     # ---- checks ------------------------------------------------------------------------------------
     def check_pose(self, p: Pose4D) -> str:
         """Why ``p`` cannot be a start or goal ('' when it can)."""
-        if not isinstance(p, Pose4D) or not p.is_finite():
-            return "pose is not a finite Pose4D"
+        return self.check_poses([p])[0]
+
+    def check_poses(self, poses: list[Pose4D]) -> list[str]:
+        """``check_pose`` for several poses with one map query (a map's queries cost most per call)."""
+        out = ["" if isinstance(p, Pose4D) and p.is_finite() else "pose is not a finite Pose4D" for p in poses]
+        idx = [i for i, w in enumerate(out) if not w]
+        if not idx:
+            return out
         lo = np.asarray(self.map.bounds_min_ned_m, dtype=float)
         hi = np.asarray(self.map.bounds_max_ned_m, dtype=float)
-        x = np.array([p.pos_ned_m])
-        if not np.all((x >= lo) & (x <= hi)):
-            return f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
-        c = float(self.map.clearance_m(x)[0]) - self.config.body_radius_m
-        if c < self.config.min_clearance_m:
-            return (f"{p.pos_ned_m} has clearance {c:.2f} m from the body (radius {self.config.body_radius_m} m) "
-                    f"< min_clearance_m {self.config.min_clearance_m} m")
-        if self.config.unknown == "forbid" and bool(self.map.unknown_mask(x)[0]):
-            return f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
-        return ""
+        x = np.array([poses[i].pos_ned_m for i in idx], dtype=float)
+        inside = np.all((x >= lo) & (x <= hi), axis=1)
+        c = np.asarray(self.map.clearance_m(x), dtype=float) - self.config.body_radius_m
+        unk = (np.asarray(self.map.unknown_mask(x), dtype=bool) if self.config.unknown == "forbid"
+               else np.zeros(len(x), dtype=bool))
+        for n, i in enumerate(idx):
+            p = poses[i]
+            if not inside[n]:
+                out[i] = f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
+            elif c[n] < self.config.min_clearance_m:
+                out[i] = (f"{p.pos_ned_m} has clearance {c[n]:.2f} m from the body (radius "
+                          f"{self.config.body_radius_m} m) < min_clearance_m {self.config.min_clearance_m} m")
+            elif unk[n]:
+                out[i] = f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
+        return out
 
     # ---- planning ----------------------------------------------------------------------------------
     def plan(self, start: Pose4D, goal: Pose4D, *, threshold: float = 0.0, timeout_s: float = 1.0,
@@ -362,15 +383,14 @@ class RefineRRT:
             grid = self.grid()
         except (ValueError, TypeError) as exc:
             return fail(PlanStatus.INVALID_INPUT, f"map: {exc}")
-        why = self.check_pose(start)
+        why, why_goal = self.check_poses([start, goal])
         if why:
             # not a planner failure: the way out is the seed's Escape, then plan again from there
             esc = escape_from(self.map, start, cfg)
             return PlanResult(status=PlanStatus.START_INVALID, elapsed_s=clock() - t0, escape=esc.waypoints,
                               message=f"start: {why}; escape: {esc.message}")
-        why = self.check_pose(goal)
-        if why:
-            return fail(PlanStatus.GOAL_INVALID, f"goal: {why}")
+        if why_goal:
+            return fail(PlanStatus.GOAL_INVALID, f"goal: {why_goal}")
         horizon: Horizon | None = None
         horizon_m = 0.0
         if start_state is not None and cfg.unknown == "penalise":
@@ -497,9 +517,15 @@ class RefineRRT:
 
         for arr in candidates:
             consider(arr)
-        if best is None and algo == "refine_rrt" and cfg.guide_max_expansions > 0 and not stop():
+        guide_pending = [algo == "refine_rrt" and cfg.guide_max_expansions > 0]
+
+        def run_guide() -> None:
             # a grid search on the seed's cost: one more candidate, found in milliseconds where uniform
             # sampling must find a narrow passage by chance (planner.guide)
+            guide_pending[0] = False
+            if best is not None or stop():
+                return
+            checker.use(grid, vspecial[0])
             gr = guide_path(grid, checker, s4, g4, w_length=cfg.weights.length, w_obstacle=cfg.weights.obstacle,
                             obstacle_range_m=cfg.obstacle_range_m, max_climb_rad=cfg.max_climb_angle_rad,
                             max_expansions=cfg.guide_max_expansions, stop=lambda: stop() or clock() >= deadline)
@@ -507,6 +533,9 @@ class RefineRRT:
                 consider(gr.path)
                 if best is not None and not (best_cost.total < threshold):
                     consider(self._refine(best, checker, grid, rng, deadline, clock, stop))
+
+        if guide_pending[0] and cfg.guide_after_steps == 0:
+            run_guide()
 
         while not (best is not None and (best_cost.total < threshold or single)):
             if terminate() or (max_it and iterations >= max_it):
@@ -546,11 +575,17 @@ class RefineRRT:
                     vgrids[vi] = self.grid(variants[vi])
                     vspecial[vi] = special_for(vgrids[vi])
                 checker.use(vgrids[vi], vspecial[vi])
-                steps[0], steps[1] = 0, vcaps[vi]
+                first_try = guide_pending[0] and best is None
+                steps[0], steps[1] = 0, (min(vcaps[vi], cfg.guide_after_steps) if first_try else vcaps[vi])
                 status = planner.solve(ptc_solve)
                 found = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
-                vcaps[vi] = cfg.solve_steps if found else vcaps[vi] * 2
+                if not first_try:
+                    vcaps[vi] = cfg.solve_steps if found else vcaps[vi] * 2
                 vfails[vi] = 0 if found else vfails[vi] + 1
+                if first_try and not found:
+                    iterations += 1
+                    run_guide()     # a short RRT solve found nothing: search the grid
+                    continue
                 if vi > 0 and vfails[vi] >= 3 and len(active) > 1:
                     active.remove(vi)   # an extra search that keeps failing (e.g. a narrow start) is dropped
             iterations += 1
