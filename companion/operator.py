@@ -8,10 +8,9 @@ to the vehicle.
 
 ``Operator.register(verb, handler, args=(Arg(...), ...), doc=...)`` is the one call that adds a verb
 (the executive adds pause, resume, mission upload, takeover/teleop/handback the same way);
-``replace=True`` swaps an existing verb's handler (e.g. the executive routing ``goto`` through the
-planner).  ``VehicleVerbs`` registers the basic verbs on a ``mavlink_bridge.System``: arm, disarm,
-takeoff, goto (a direct offboard position hold at the target: the baseline until the Primitive
-Supervisor flies planned trajectories), hold, land, rtl.  ``cmd/help`` lists the verbs and their arguments.
+``replace=True`` swaps an existing verb's handler.  ``VehicleVerbs`` registers the basic verbs on a
+``mavlink_bridge.System``: arm, disarm, takeoff, goto (planned, through the Primitive Supervisor), hold,
+land, rtl.  ``cmd/help`` lists the verbs and their arguments.
 Mixed initiative / sliding autonomy in the seed: the operator's verbs are one input to the executive.
 """
 
@@ -24,9 +23,8 @@ from typing import Any, Awaitable, Callable
 
 from companion.bus import Bus, Event, OperatorCommand
 from companion.clock import Clock
-from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError, Setpoint
+from mavlink_bridge import BridgeError, CommandError, CommandTimeout, OffboardError
 from mavlink_bridge.types import LandedState
-from mavlink_bridge.aio import cancel_and_wait
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,15 +150,26 @@ def parse_args(args: tuple[Arg, ...], payload: Any) -> dict[str, Any]:
 
 
 class Operator:
-    """The command registry and its zenoh queryables.  A component: ``await start(tg)`` / ``await stop()``."""
+    """The command registry and its zenoh queryables.  A component: ``await start(tg)`` / ``await stop()``.
 
-    def __init__(self, zenoh=None, *, clock: Clock, bus: Bus | None = None):
+    With ``access`` (``companion.security.Access``) the queryables are ``asv/<id>/cmd/*`` for this machine's
+    anonymous peers, or ``asv/<id>/cmd/*/@<user>`` per user when authentication is on (zenoh's access control lets
+    each user query only her own); the verb and the sender come from the key, the sender's role must allow the
+    verb, and the payload is parsed off the event loop within ``limits`` (size, depth, no duplicate keys)."""
+
+    def __init__(self, zenoh=None, *, clock: Clock, bus: Bus | None = None, access=None, limits=None):
+        from companion.config import SecuritySettings
+        from companion.security import Access
         self.zenoh = zenoh
         self.clock = clock
         self.bus = bus or Bus()
+        self.access = access or Access(False, {}, {}, "operator", None)
+        self.limits = limits or SecuritySettings()
         self.verbs: dict[str, Verb] = {}
         self._started = False
+        self.refused = 0
         self.register("help", self._help, (), doc="list the verbs and their arguments")
+        self.register("who", self._who, (), doc="who you are to the companion (user and role)")
 
     def register(self, verb: str, handler: Handler, args: tuple[Arg, ...] = (), *, doc: str = "",
                  replace: bool = False) -> None:
@@ -170,28 +179,60 @@ class Operator:
         if verb in self.verbs and not replace:
             raise ValueError(f"verb {verb!r} is already registered (replace=True to swap its handler)")
         self.verbs[verb] = Verb(verb, handler, tuple(args), doc)
-        if self._started and self.zenoh is not None:
-            self._offer(verb)
 
-    def _offer(self, verb: str) -> None:
-        async def on_query(payload, _raw, verb=verb):
-            return (await self.handle(verb, payload)).as_dict()
+    def command_keys(self) -> list[str]:
+        """The key expressions the commands are offered on."""
+        prefix = self.zenoh.prefix if self.zenoh is not None else "asv/<id>"
+        if not self.access.authenticated:
+            return [f"{prefix}/cmd/*"]
+        return [f"{prefix}/cmd/*/@{u}" for u, r in sorted(self.access.roles.items()) if r != "sensor"]
 
-        self.zenoh.queryable(f"cmd/{verb}", on_query)
+    async def handle_key(self, key: str, raw: bytes) -> Reply:
+        """One command from zenoh: identity from the key, the role's right to the verb, the payload parsed
+        off the event loop within the limits, then ``handle``."""
+        import asyncio as _asyncio
 
-    async def handle(self, verb: str, payload: Any) -> Reply:
-        """Validate and run one command (the zenoh path calls this; tests may call it directly)."""
+        from companion.security import CommandKeyError, PayloadError, allowed, excerpt, identify, parse_payload
+        prefix = self.zenoh.prefix if self.zenoh is not None else ""
+        try:
+            ident = identify(key, prefix, self.access)
+        except CommandKeyError as exc:
+            return self._refuse("?", "?", "?", str(exc))
+        if ident.verb not in self.verbs:
+            return self._refuse(ident.verb, ident.user, ident.role,
+                                f"unknown verb {excerpt(ident.verb, 40)} (known: {', '.join(sorted(self.verbs))})")
+        if not allowed(ident.role, ident.verb):
+            from companion.security import VERB_ROLE
+            return self._refuse(ident.verb, ident.user, ident.role,
+                                f"{ident.user} ({ident.role}) may not {ident.verb}: it needs the "
+                                f"{VERB_ROLE.get(ident.verb, 'operator')} role")
+        try:
+            payload = await _asyncio.to_thread(parse_payload, raw, max_bytes=self.limits.max_payload_bytes,
+                                               max_depth=self.limits.max_json_depth)
+        except PayloadError as exc:
+            return self._refuse(ident.verb, ident.user, ident.role, str(exc))
+        return await self.handle(ident.verb, payload, sender=ident.user, role=ident.role)
+
+    def _refuse(self, verb: str, user: str, role: str, reason: str) -> Reply:
+        self.refused += 1
+        reply = rejected(reason)
+        self._record(verb, {}, reply, sender=user, role=role)
+        return reply
+
+    async def handle(self, verb: str, payload: Any, *, sender: str = "local", role: str = "admin") -> Reply:
+        """Validate and run one command (``handle_key`` calls this; tests and components may call it directly)."""
         v = self.verbs.get(verb)
         if v is None:
             reply = rejected(f"unknown verb {verb!r} (known: {', '.join(sorted(self.verbs))})")
-            self._record(verb, {}, reply)
+            self._record(verb, {}, reply, sender=sender, role=role)
             return reply
         try:
             kwargs = parse_args(v.args, payload)
         except ArgError as exc:
             reply = rejected(str(exc))
-            self._record(verb, payload if isinstance(payload, dict) else {}, reply)
+            self._record(verb, payload if isinstance(payload, dict) else {}, reply, sender=sender, role=role)
             return reply
+        self._sender = (sender, role)
         try:
             reply = await v.handler(**kwargs)
         except CommandError as exc:
@@ -199,29 +240,49 @@ class Operator:
         except CommandTimeout as exc:
             reply = rejected(f"vehicle did not answer: {exc}")
         except (OffboardError, ValueError) as exc:
-            reply = rejected(str(exc))
+            reply = rejected(str(exc)[:500])
         except BridgeError as exc:          # params, missions, link: a typed failure, said plainly
-            reply = rejected(f"{type(exc).__name__}: {exc}")
+            reply = rejected(f"{type(exc).__name__}: {str(exc)[:500]}")
         if not isinstance(reply, Reply):
             reply = rejected(f"internal error: handler for {verb!r} returned {type(reply).__name__}")
-        self._record(verb, kwargs, reply)
+        self._record(verb, kwargs, reply, sender=sender, role=role)
         return reply
 
-    def _record(self, verb: str, args: dict, reply: Reply) -> None:
+    @property
+    def sender(self) -> tuple[str, str]:
+        """(user, role) of the command being handled (handlers that care about who asks read it first)."""
+        return getattr(self, "_sender", ("local", "admin"))
+
+    def _record(self, verb: str, args: dict, reply: Reply, *, sender: str = "local", role: str = "") -> None:
+        from companion.security import excerpt
         now = self.clock.now_s()
-        self.bus.publish(OperatorCommand(verb, tuple(sorted(args.items())), now, reply.accepted, reply.reason))
+        cap = self.limits.audit_excerpt_chars
+        shown = {str(k)[:40]: (v if isinstance(v, (int, float, bool)) or v is None else excerpt(v, cap))
+                 for k, v in list(args.items())[:16]}
+        self.bus.publish(OperatorCommand(verb, tuple(sorted(shown.items())), now, reply.accepted,
+                                         reply.reason[:cap * 2], sender))
         self.bus.publish(Event("operator_command", now, "operator",
-                               {"verb": verb, "args": args, "accepted": reply.accepted, "reason": reply.reason}))
+                               {"verb": excerpt(verb, 40), "sender": sender, "role": role, "args": shown,
+                                "accepted": reply.accepted, "reason": reply.reason[:cap * 2]}))
 
     async def _help(self) -> Reply:
-        return accepted("verbs", verbs={n: {"doc": v.doc, "args": [a.describe() for a in v.args]}
+        from companion.security import VERB_ROLE
+        return accepted("verbs", verbs={n: {"doc": v.doc, "role": VERB_ROLE.get(n, "operator"),
+                                            "args": [a.describe() for a in v.args]}
                                         for n, v in sorted(self.verbs.items())})
+
+    async def _who(self) -> Reply:
+        user, role = self.sender
+        return accepted(f"{user} ({role})", user=user, role=role, authenticated=self.access.authenticated)
 
     async def start(self, tg: asyncio.TaskGroup) -> None:
         self._started = True
         if self.zenoh is not None:
-            for verb in self.verbs:
-                self._offer(verb)
+            for key in self.command_keys():
+                self.zenoh.raw_queryable(key, lambda k, raw: self._reply_dict(k, raw))
+
+    async def _reply_dict(self, key: str, raw: bytes) -> dict:
+        return (await self.handle_key(key, raw)).as_dict()
 
     async def stop(self) -> None:
         self._started = False
@@ -233,8 +294,10 @@ class Operator:
 class VehicleVerbs:
     """arm, disarm, takeoff, goto, hold, land, rtl on a ``mavlink_bridge.System``.  A component.
 
-    ``goto`` holds an offboard position setpoint at the target (fed at the streamer's rate by this
-    component: if this task stalls, the streamer's dead-man stops the stream and PX4's failsafe acts).
+    Motion goes through ``motion`` (``companion.compose.OperatorMotion``: the same path planner, path monitor
+    and Primitive Supervisor as a mission, and the arbitration with the executive): goto is planned around
+    what the map holds and refused when unreachable.  Without a motion layer (a bare ``CompanionApp``) goto is
+    refused and hold / land / return are the autopilot's own modes.
     """
 
     def __init__(self, operator: Operator, system, settings, *, clock: Clock, bus: Bus | None = None):
@@ -243,8 +306,7 @@ class VehicleVerbs:
         self.s = settings
         self.clock = clock
         self.bus = bus or operator.bus
-        self.target: Setpoint | None = None
-        self._producer: asyncio.Task | None = None
+        self.motion = None          # set by the composition root (companion/compose.py)
         self._tg: asyncio.TaskGroup | None = None
         r = operator.register
         r("arm", self.arm, (), doc="arm the motors")
@@ -257,7 +319,7 @@ class VehicleVerbs:
                               Arg("down_m", aliases=("z", "d"), doc="local NED down, m (negative = up)"),
                               Arg("yaw_rad", required=False, default=None, min=-2 * math.pi, max=2 * math.pi,
                                   aliases=("yaw",), doc="heading, rad (default: keep the current one)")),
-          doc="fly to a local NED position and hold there (offboard)")
+          doc="fly to a local NED position along a planned path and hold there")
         r("hold", self.hold, (), doc="stop and hold position (AUTO.LOITER)")
         r("land", self.land, (), doc="land where it is")
         r("rtl", self.rtl, (), doc="return to launch and land")
@@ -266,7 +328,8 @@ class VehicleVerbs:
         self._tg = tg
 
     async def stop(self) -> None:
-        await self._stop_producer()
+        if self.motion is not None:
+            await self.motion.cancel()
 
     # ------------------------------------------------------------------ helpers
 
@@ -284,22 +347,18 @@ class VehicleVerbs:
             return True
         return st.landed_state == LandedState.UNKNOWN and st.position_ned_m is not None and st.position_ned_m[2] < -0.3
 
-    async def _stop_producer(self) -> None:
-        task, self._producer = self._producer, None
-        self.target = None
-        await cancel_and_wait(task)
-
-    async def _produce(self) -> None:
-        streamer = self.system.offboard
-        while True:
-            if self.target is not None:
-                streamer.feed(self.target)
-            await self.clock.sleep(1.0 / streamer.rate_hz)
+    async def _refusal(self, verb: str) -> str | None:
+        if (why := self._link_reason()) is not None:
+            return why
+        if self.motion is not None:
+            user, role = self.op.sender
+            return await self.motion.authorize(verb, user, role)
+        return None
 
     # ------------------------------------------------------------------ verbs
 
     async def arm(self) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("arm")) is not None:
             return rejected(why)
         await self.system.action.arm()
         return accepted("armed")
@@ -313,29 +372,37 @@ class VehicleVerbs:
         return accepted("disarmed")
 
     async def takeoff(self, alt_m: float | None) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("takeoff")) is not None:
             return rejected(why)
         if self._flying():
             return rejected("already flying")
         alt = self.s.takeoff_alt_m if alt_m is None else alt_m
+        if alt < self.s.min_goto_altitude_m or alt > self.s.max_goto_altitude_m:
+            return rejected(f"take-off height {alt:g} m is outside [{self.s.min_goto_altitude_m:g}, "
+                            f"{self.s.max_goto_altitude_m:g}] m")
         if self.system.state.mode == "OFFBOARD":
             # PX4 keeps OFFBOARD after landing in it and refuses to arm until the mode changes
-            await self._stop_producer()
-            await self.system.offboard.stop()
             await self.system.action.hold()
+        if self.motion is not None:
+            out = await self.motion.takeoff(alt)
+            if not out.ok:
+                return rejected(f"take-off failed: {out.reason}")
+            return accepted(f"took off to {alt:g} m", alt_m=alt)
         if not self.system.state.armed:
             await self.system.action.arm()
         await self.system.action.takeoff(alt)
         return accepted(f"taking off to {alt:g} m", alt_m=alt)
 
     async def goto(self, north_m: float, east_m: float, down_m: float, yaw_rad: float | None) -> Reply:
-        if (why := self._link_reason()) is not None:
+        if (why := await self._refusal("goto")) is not None:
             return rejected(why)
         st = self.system.state
         if not self._flying():
             return rejected("not flying: take off first")
         if st.position_ned_m is None:
             return rejected("no position estimate")
+        if self.motion is None:
+            return rejected("no planner in this companion: goto needs the composed service")
         height = -down_m
         if height < self.s.min_goto_altitude_m:
             return rejected(f"target height {height:g} m is below the minimum {self.s.min_goto_altitude_m:g} m")
@@ -344,42 +411,27 @@ class VehicleVerbs:
         dist = math.dist(st.position_ned_m, (north_m, east_m, down_m))
         if dist > self.s.max_goto_distance_m:
             return rejected(f"target is {dist:.1f} m away, more than max_goto_distance_m {self.s.max_goto_distance_m:g}")
-        yaw = st.yaw_rad if yaw_rad is None else yaw_rad
-        sp = Setpoint(pos_ned_m=(north_m, east_m, down_m), yaw_rad=yaw)
-        self.target = sp
-        streamer = self.system.offboard
-        streamer.feed(sp)
-        if self._producer is None or self._producer.done():
-            creator = self._tg.create_task if self._tg is not None else asyncio.get_running_loop().create_task
-            self._producer = creator(self._produce(), name="operator-goto-producer")
-        if not streamer.streaming or st.mode != "OFFBOARD":
-            try:
-                await streamer.start(set_mode=True)
-            except Exception:
-                await self._stop_producer()
-                raise
-        return accepted(f"going to ({north_m:g}, {east_m:g}, {down_m:g})", distance_m=round(dist, 3))
+        yaw = (st.yaw_rad or 0.0) if yaw_rad is None else yaw_rad
+        out = await self.motion.goto((north_m, east_m, down_m), yaw, tg=self._tg)
+        if not out.ok:
+            return rejected(f"goto refused: {out.reason}")
+        return accepted(f"going to ({north_m:g}, {east_m:g}, {down_m:g}) along a planned path",
+                        distance_m=round(dist, 3), **(out.data or {}))
 
-    async def _leave_offboard(self, action: Callable[[], Awaitable[Any]]) -> None:
-        """Command the new mode first, then stop streaming (no window where PX4 sees offboard loss)."""
-        await action()
-        await self._stop_producer()
-        await self.system.offboard.stop()
+    async def _mode(self, verb: str, what: str) -> Reply:
+        if (why := await self._refusal(verb)) is not None:
+            return rejected(why)
+        if self.motion is not None:
+            await getattr(self.motion, verb)()
+        else:
+            await getattr(self.system.action, {"hold": "hold", "land": "land", "rtl": "rtl"}[verb])()
+        return accepted(what)
 
     async def hold(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.hold)
-        return accepted("holding")
+        return await self._mode("hold", "holding")
 
     async def land(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.land)
-        return accepted("landing")
+        return await self._mode("land", "landing")
 
     async def rtl(self) -> Reply:
-        if (why := self._link_reason()) is not None:
-            return rejected(why)
-        await self._leave_offboard(self.system.action.rtl)
-        return accepted("returning to launch")
+        return await self._mode("rtl", "returning to launch")

@@ -73,6 +73,13 @@ class TelemetryPublisher:
         self.periods = {t: 1.0 / hz for t, hz in rates.items() if hz > 0}
         self._task: asyncio.Task | None = None
         self._last_change: tuple | None = None
+        self.extra: dict[str, Any] = {}       # topic -> () -> dict, published with the others (add_topic)
+
+    def add_topic(self, topic: str, source, hz: float) -> None:
+        """Another ``telemetry/<topic>`` from another component (e.g. the active controller and primitive)."""
+        if hz > 0:
+            self.extra[topic] = source
+            self.periods[topic] = 1.0 / hz
 
     async def start(self, tg: asyncio.TaskGroup) -> None:
         self.z.queryable("status", self._status)
@@ -83,6 +90,8 @@ class TelemetryPublisher:
 
     async def _status(self, _payload, _raw) -> dict:
         snap = snapshot(self.system, self.clock, self.vehicle_id)
+        for t, fn in self.extra.items():
+            snap[t] = fn()
         return {"accepted": True, "reason": "status", "vehicle_id": self.vehicle_id, **snap}
 
     async def _run(self) -> None:
@@ -101,7 +110,7 @@ class TelemetryPublisher:
                 if now >= due[t] or (changed and t in ("mode", "armed", "landed")):
                     snap = snap or snapshot(self.system, self.clock, self.vehicle_id)
                     try:
-                        self.z.publish(f"telemetry/{t}", snap[t])
+                        self.z.publish(f"telemetry/{t}", self.extra[t]() if t in self.extra else snap[t])
                     except Exception as exc:   # zenoh closed under us at shutdown
                         log.debug("telemetry publish failed: %s", exc)
                     due[t] = max(due[t] + period, now)
@@ -109,8 +118,9 @@ class TelemetryPublisher:
 
 
 class SpeedCheck:
-    """Warn once when the vehicle's clock runs at another rate than the companion's ``--speed``
-    (e.g. ``asv sim --speed 4`` with a companion at speed 1): timeouts and rates would all be off."""
+    """Report once when the vehicle's clock runs at another rate than the companion's ``--speed`` (e.g.
+    ``asv sim --speed 4`` with a companion at speed 1).  A companion on a ``VehicleClock`` follows the
+    vehicle anyway (its rate comes from TIMESYNC); then the event says so, and only ``--speed`` was off."""
 
     def __init__(self, system, bus: Bus, *, clock: Clock, expected_speed: float, tolerance: float = 0.25):
         self.system = system
@@ -127,17 +137,31 @@ class SpeedCheck:
     async def stop(self) -> None:
         await cancel_and_wait(self._task)
 
+    def _rate(self) -> float | None:
+        fitted = getattr(self.clock, "fitted_rate", None)     # VehicleClock: the TIMESYNC fit
+        if fitted is not None:
+            return fitted
+        return self.system.telemetry.vehicle_time_rate
+
     async def _run(self) -> None:
+        seen = 0
         while True:
             await asyncio.sleep(1.0)
-            rate = self.system.telemetry.vehicle_time_rate
+            rate = self._rate()
             if rate is None:
                 continue
+            seen += 1
+            if seen < 3:              # a few seconds of readings first (start-up is noisy)
+                continue
             self.measured = rate
+            follows = getattr(self.clock, "synced", False)
             if abs(rate / self.expected - 1.0) > self.tolerance:
                 self.bus.publish(Event("speed_mismatch", self.clock.now_s(), "app", {
                     "vehicle_time_rate": round(rate, 2), "companion_speed": self.expected,
-                    "hint": "run the companion with the same --speed as the vehicle"}))
+                    "following_vehicle_clock": bool(follows),
+                    "hint": "the companion follows the vehicle's clock; give it the vehicle's --speed so it "
+                            "starts at the right pace" if follows else
+                            "run the companion with the same --speed as the vehicle"}))
             return
 
 

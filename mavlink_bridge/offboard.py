@@ -1,7 +1,8 @@
 """Offboard setpoint streaming with a dead-man.
 
-Consumes: ``Setpoint`` values fed by a producer (trajectory follower, operator goto) and a clock.
-Produces: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask from which fields are set) at
+Consumes: ``asv_common.setpoint.TrajectorySetpoint`` values fed by a producer (trajectory follower,
+operator goto) and a clock.  Produces: SET_POSITION_TARGET_LOCAL_NED encoded by the shared codec
+(``asv_common.setpoint.encode_set_position_target``: MAV_FRAME_LOCAL_NED, a type_mask bit per NaN) at
 ``rate_hz`` (50 Hz default, in the clock's time base, so a simulation at ``--speed X`` gets the same
 setpoints per simulated second), and events.
 
@@ -13,7 +14,13 @@ forever - the flaw users report in MAVSDK's offboard plugin.  Only ``start()`` r
 wall time (``asv sim --speed X``), 0.5 s of vehicle time is only 0.5/X s of wall time, and on a loaded
 machine a process can go unscheduled that long without its producer having failed.  At speed 1 the
 floor is below ``deadman_s`` and changes nothing.
-Bad setpoints (NaN, inf, wrong shape) are refused at ``feed()`` with ValueError; nothing is sent.
+Bad setpoints (inf, wrong shape, nothing controlled) are refused at ``feed()`` with ValueError
+(``SetpointError``); nothing is sent.  NaN is an axis that is not controlled, as in PX4.
+
+One producer at a time: ``lease(owner)`` gives a component the stream (``StreamLease.feed``, ``start``,
+``stop``); while a lease is held nobody else may feed, start or stop it (``OffboardError`` names the
+holder), and ``release()`` hands it back.  A client with a single producer (a script, a test) may feed
+without a lease while nobody holds one.
 
 Two timing engines, same behaviour: an asyncio task with absolute deadlines (the default), or, with
 ``threaded=True`` (UDP/serial links and a clock that can convert to wall time, e.g. ``ScaledClock``),
@@ -33,16 +40,47 @@ import threading
 import time
 from typing import Callable
 
+from asv_common.setpoint import TrajectorySetpoint, encode_set_position_target
+from mavlink_bridge.aio import cancel_and_wait
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock
 from mavlink_bridge.errors import OffboardError
-from mavlink_bridge.types import EventKind, Setpoint, mavlink
-from mavlink_bridge.aio import cancel_and_wait
+from mavlink_bridge.types import EventKind
 
 
 class StreamState(enum.Enum):
     IDLE = "idle"            # not streaming (never started, or stopped by the caller)
     STREAMING = "streaming"
     DEADMAN = "deadman"      # stopped because the producer went silent
+
+
+class StreamLease:
+    """The right to produce the setpoint stream: ``feed``, ``start`` and ``stop`` go through it."""
+
+    def __init__(self, streamer: "SetpointStreamer", owner: str):
+        self._streamer = streamer
+        self.owner = owner
+
+    @property
+    def held(self) -> bool:
+        return self._streamer._lease is self
+
+    def _check(self) -> "SetpointStreamer":
+        if not self.held:
+            raise OffboardError(f"the setpoint stream lease of {self.owner!r} was released")
+        return self._streamer
+
+    def feed(self, sp: TrajectorySetpoint) -> None:
+        self._check()._feed(sp)
+
+    async def start(self, **kw) -> None:
+        await self._check()._start(**kw)
+
+    async def stop(self, **kw) -> None:
+        await self._check()._stop(**kw)
+
+    def release(self) -> None:
+        if self.held:
+            self._streamer._lease = None
 
 
 class SetpointStreamer:
@@ -58,7 +96,7 @@ class SetpointStreamer:
         self._set_mode = set_mode            # async fn(name) -> ack; given by System (Action.set_mode)
         self.min_wall_interval_s = min_wall_interval_s
         self.deadman_min_wall_s = float(deadman_min_wall_s)
-        self._sp: Setpoint | None = None
+        self._sp: TrajectorySetpoint | None = None
         self._fed_s: float | None = None
         self._fed_wall: float | None = None
         self.state = StreamState.IDLE
@@ -69,6 +107,28 @@ class SetpointStreamer:
         self._t0_s = self.clock.now_s()
         self._thread: threading.Thread | None = None
         self._thread_stop = threading.Event()
+        self._lease: StreamLease | None = None
+        self._last_send_s = -1e18
+
+    # ------------------------------------------------------------------ ownership
+
+    def lease(self, owner: str) -> StreamLease:
+        """The stream for ``owner`` alone; ``OffboardError`` while another holds it."""
+        if not owner:
+            raise ValueError("a lease needs an owner name")
+        if self._lease is not None:
+            raise OffboardError(f"the setpoint stream is held by {self._lease.owner!r}")
+        self._lease = StreamLease(self, owner)
+        return self._lease
+
+    @property
+    def holder(self) -> str | None:
+        """Who holds the stream's lease (None: nobody)."""
+        return None if self._lease is None else self._lease.owner
+
+    def _unleased(self, what: str) -> None:
+        if self._lease is not None:
+            raise OffboardError(f"cannot {what}: the setpoint stream is held by {self._lease.owner!r}")
 
     @property
     def threaded(self) -> bool:
@@ -97,23 +157,30 @@ class SetpointStreamer:
 
     # ------------------------------------------------------------------ producer side
 
-    def feed(self, sp: Setpoint) -> None:
-        """Give the next setpoint.  ValueError if it is not a valid ``Setpoint`` (nothing changes)."""
-        if not isinstance(sp, Setpoint):
-            raise ValueError(f"feed() takes a Setpoint, got {type(sp).__name__}")
-        # Setpoint validates at construction; re-check in case someone bypassed it with object.__setattr__
-        for v in (sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2):
-            if v is not None and not all(math.isfinite(x) for x in v):
-                raise ValueError(f"setpoint has a non-finite value: {sp}")
-        for v in (sp.yaw_rad, sp.yaw_rate_rad_s):
-            if v is not None and not math.isfinite(v):
-                raise ValueError(f"setpoint has a non-finite value: {sp}")
+    def feed(self, sp: TrajectorySetpoint) -> None:
+        """Give the next setpoint (only while nobody holds a lease).  ValueError if it is not a valid
+        ``TrajectorySetpoint`` (nothing changes)."""
+        self._unleased("feed")
+        self._feed(sp)
+
+    def _feed(self, sp: TrajectorySetpoint) -> None:
+        if not isinstance(sp, TrajectorySetpoint):
+            raise ValueError(f"feed() takes a TrajectorySetpoint, got {type(sp).__name__}")
+        sp.check()      # validated at construction; again in case someone bypassed it with object.__setattr__
         self._sp = sp
         self._fed_s = self.clock.now_s()
         self._fed_wall = time.monotonic()
+        # a producer's setpoint goes out at once (one clock drives the stream: the producer's); the stream's
+        # own loop only keeps it alive when the producer is slower than the rate, and runs the dead-man
+        if self.state == StreamState.STREAMING and self.conn.link.can_send and \
+                self._fed_s - self._last_send_s >= 0.5 / self.rate_hz:      # at most twice the stream's rate
+            try:
+                self._send(sp)
+            except Exception:             # a send error must not reach the producer: count it
+                self.send_failures += 1
 
     @property
-    def last_setpoint(self) -> Setpoint | None:
+    def last_setpoint(self) -> TrajectorySetpoint | None:
         return self._sp
 
     @property
@@ -133,6 +200,21 @@ class SetpointStreamer:
     # ------------------------------------------------------------------ control
 
     async def start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
+        """``_start`` for a client without a lease (refused while a lease is held)."""
+        self._unleased("start the stream")
+        await self._start(set_mode=set_mode, warmup_s=warmup_s)
+
+    async def stop(self, *, mode: str | None = None) -> None:
+        """``_stop`` for a client without a lease (refused while a lease is held)."""
+        self._unleased("stop the stream")
+        await self._stop(mode=mode)
+
+    async def shutdown(self) -> None:
+        """Stop streaming whoever holds it (the service is closing); the lease is released."""
+        self._lease = None
+        await self._stop()
+
+    async def _start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
         """Start streaming the fed setpoint; with ``set_mode`` switch to OFFBOARD after ``warmup_s``
         of streaming (PX4 refuses OFFBOARD without a stream).  Raises ``OffboardError`` without a
         fresh setpoint, and ``CommandError``/``CommandTimeout`` if the mode change is refused (streaming
@@ -161,10 +243,10 @@ class SetpointStreamer:
             try:
                 await self._set_mode("OFFBOARD")
             except Exception:
-                await self.stop(mode=None)
+                await self._stop(mode=None)
                 raise
 
-    async def stop(self, *, mode: str | None = None) -> None:
+    async def _stop(self, *, mode: str | None = None) -> None:
         """Stop streaming; optionally switch mode first (e.g. ``"AUTO.LOITER"`` to hold)."""
         if mode is not None and self._set_mode is not None:
             await self._set_mode(mode)
@@ -180,16 +262,12 @@ class SetpointStreamer:
 
     # ------------------------------------------------------------------ stream loop
 
-    def _send(self, sp: Setpoint) -> None:
+    def _send(self, sp: TrajectorySetpoint) -> None:
+        self._last_send_s = self.clock.now_s()
         c = self.conn
-        p = sp.pos_ned_m or (0.0, 0.0, 0.0)
-        v = sp.vel_ned_m_s or (0.0, 0.0, 0.0)
-        a = sp.acc_ned_m_s2 or (0.0, 0.0, 0.0)
-        t_ms = int((self.clock.now_s() - self._t0_s) * 1000) & 0xFFFFFFFF
-        c.send(c.mav.set_position_target_local_ned_encode(
-            t_ms, c.target_system, c.target_component, mavlink.MAV_FRAME_LOCAL_NED, sp.type_mask,
-            p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2],
-            sp.yaw_rad or 0.0, sp.yaw_rate_rad_s or 0.0))
+        t_ms = int((self.clock.now_s() - self._t0_s) * 1000)
+        c.send(encode_set_position_target(c.mav, sp, time_boot_ms=t_ms, target_system=c.target_system,
+                                          target_component=c.target_component))
         self.sent += 1
 
     def _trip(self, age: float | None) -> None:
@@ -232,9 +310,10 @@ class SetpointStreamer:
                 self._trip(age)
                 self._task = None
                 return
-            if self._sp is not None and self.conn.link.can_send:
-                self._send(self._sp)
             period = 1.0 / self.rate_hz
+            if self._sp is not None and self.conn.link.can_send and \
+                    now - self._last_send_s >= 0.9 * period:          # the producer did not send this period
+                self._send(self._sp)
             next_s += period
             delay = next_s - self.clock.now_s()
             if delay < -period:           # fell behind (a stall of the loop): do not burst, resync

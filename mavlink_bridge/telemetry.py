@@ -15,9 +15,11 @@ import time
 from dataclasses import replace
 from typing import Callable
 
+from asv_common.mavlink import mavlink
+from asv_common.px4 import mode_name
 from mavlink_bridge.connection import MavConnection
 from mavlink_bridge.types import (Attitude, Battery, EventKind, GlobalPosition, Health, Home, LandedState,
-                                  StatusText, VehicleStateView, mavlink, px4_mode_name)
+                                  StatusText, VehicleStateView)
 from mavlink_bridge.aio import cancel_and_wait
 
 _S = mavlink  # sensor bit names
@@ -41,6 +43,8 @@ class Telemetry:
         self._boot_ref: tuple[float, int] | None = None      # (wall monotonic, time_boot_ms) first seen
         self._boot_last: tuple[float, int] | None = None
         self._boot_first_wall: float | None = None
+        #: autopilot time - our clock, seconds (``System`` wires it to TIMESYNC); None until known
+        self.autopilot_offset_s: Callable[[], float | None] = lambda: None
 
     def start(self) -> None:
         self._task = asyncio.get_running_loop().create_task(self._housekeeping(), name="telemetry-housekeeping")
@@ -133,7 +137,7 @@ class Telemetry:
         now = self.conn.clock.now_s()
         armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if m.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            mode = px4_mode_name(m.custom_mode) if m.autopilot == mavlink.MAV_AUTOPILOT_PX4 else \
+            mode = mode_name(m.custom_mode) if m.autopilot == mavlink.MAV_AUTOPILOT_PX4 else \
                 f"custom_mode {m.custom_mode}"
         else:
             mode = "UNKNOWN"
@@ -149,8 +153,11 @@ class Telemetry:
     def _on_local_position_ned(self, m) -> None:
         if not self._from_autopilot(m):
             return
+        now = self.conn.clock.now_s()
+        off = self.autopilot_offset_s()
+        sample = now if off is None else min(now, m.time_boot_ms * 1e-3 - off)
         self._set(position_ned_m=(m.x, m.y, m.z), velocity_ned_m_s=(m.vx, m.vy, m.vz),
-                  position_time_s=self.conn.clock.now_s())
+                  position_time_s=now, position_sample_time_s=sample)
 
     def _on_attitude(self, m) -> None:
         if not self._from_autopilot(m):

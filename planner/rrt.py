@@ -44,6 +44,7 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
+from asv_common.mathx import wrap_pi
 from planner import fastcheck as fc
 from planner.config import PlannerConfig, PlannerConfigError, validate
 from planner.cost import ClearanceGrid, densify, path_cost, verify_path
@@ -55,11 +56,6 @@ from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, P
 ou.setLogLevel(ou.LOG_NONE)
 
 TWO_PI = 2.0 * math.pi
-
-
-def wrap_pi(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 class _Checker:

@@ -22,11 +22,6 @@ import numpy as np
 from planner.motion_types import ArcPath, BrakeBound, MotionLimits, SegmentKind, TrajectoryState
 
 
-def wrap_pi(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Profile1D(Protocol):
     duration_s: float
 

@@ -44,12 +44,13 @@ from typing import Sequence
 
 import numpy as np
 
+from asv_common.mathx import wrap_pi
 from planner.engine_ruckig import RuckigEngine
 from planner.motion_types import (ArcPath, BrakeBound, GeneratorStatus, MotionError, MotionLimits,
                                   SegmentInfo, SegmentKind, TrajectorySample, TrajectoryState, Waypoint)
 from planner.polynomial import QuinticEngine
 from planner.segments import (ArcSegment, Segment, TrajectoryEngine, arc_speed_limits, backtrack_from_leg,
-                              brake_bound, deviation_from_leg, horizontal_norm_ok, wrap_pi)
+                              brake_bound, deviation_from_leg, horizontal_norm_ok)
 
 __all__ = ["ENGINES", "TrajectoryGenerator", "brake_bound", "pass_through_speed_candidate"]
 

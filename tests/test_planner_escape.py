@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mapper.world import GeoOrigin, World, WorldObject
+from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import PlannerConfig
 from planner.cost import densify
 from planner.escape import escape_from

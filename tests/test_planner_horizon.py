@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from mapper.config import MapperConfig
 from mapper.occupancy import OccupancyMap
-from mapper.world import GeoOrigin, World, WorldObject
+from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import PlannerConfig
 from planner.cost import densify
 from planner.horizon import StartState

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from mapper.world import GeoOrigin, World, WorldObject
+from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import PlannerConfig
 from planner.horizon import StartState
 from planner.motion_types import MotionLimits, TrajectoryState, Waypoint

@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.control_manager import ControlManager, default_profiles_path, load_control_profiles
+from asv_common.profiles import load_profiles
+from companion.control_manager import ControlManager
 from companion.supervisor import Execution, Preemption, PrimitiveStatus, SupervisorConfig
 from planner.motion_types import TrajectoryState
 from planner.trajectory import TrajectoryGenerator
 
-CM = ControlManager(load_control_profiles(default_profiles_path()))
+CM = ControlManager(load_profiles())
 CFG = SupervisorConfig(dt_s=0.02, error_grace_s=0.5, settle_timeout_s=3.0)
 
 
@@ -161,9 +162,19 @@ def test_yaw_error_beyond_the_tables_yaw_bound_fails():
 # stand-in for mavlink_bridge.System (state, offboard.feed/start/stop, params) and the ManualClock.
 
 class _Offboard:
+    """A stand-in for the bridge's setpoint streamer (and the lease it hands out: itself)."""
+
+    held = True
+
     def __init__(self):
         self.fed = []
         self.streaming = False
+
+    def lease(self, owner):
+        return self
+
+    def release(self):
+        pass
 
     def feed(self, sp):
         self.fed.append(sp)

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-import yaml
 
+from asv_common.profiles import load_profiles
 from planner.motion_types import MotionLimits, TrajectoryState, Waypoint
 from planner.segments import stopping_distance_m
 from planner.trajectory import TrajectoryGenerator, brake_bound
@@ -19,20 +19,11 @@ DT = 0.02
 
 
 def profile_limits(jerk_cap: float | None) -> dict[str, MotionLimits]:
-    """The table's rows as trajectory limits (horizontal speed and acceleration as PX4's norms), with the
-    jerk optionally capped at what the airframe follows (the control manager caps it at 10 m/s³ for
-    ``asv sim``)."""
-    doc = yaml.safe_load((CONFIGS / "profiles.yaml").read_text())
-    yaw = doc["yaw"]
-    out = {}
-    for p in doc["profiles"]:
-        jerk = tuple(min(j, jerk_cap) if jerk_cap else j for j in p["max_jerk_m_s3"])
-        v, a = tuple(p["max_vel_m_s"]), tuple(p["max_acc_m_s2"])
-        out[p["name"]] = MotionLimits(v, a, jerk, p.get("yaw_max_rate_rad_s", yaw["max_rate_rad_s"]),
-                                      p.get("yaw_max_acc_rad_s2", yaw["max_acc_rad_s2"]), yaw["max_jerk_rad_s3"],
-                                      e_max_m=p["e_max_m"], profile_name=p["name"],
-                                      max_speed_xy_m_s=min(v[0], v[1]), max_acc_xy_m_s2=min(a[0], a[1]))
-    return out
+    """The table's rows as the trajectory's limits (``MotionLimits.from_profile``: horizontal speed and
+    acceleration also as PX4's norms), with the jerk optionally capped at what the airframe follows (the
+    control manager caps it at 10 m/s³ for ``asv sim``)."""
+    table = load_profiles(CONFIGS / "profiles.yaml")
+    return {p.name: MotionLimits.from_profile(p, max_jerk_cap_m_s3=jerk_cap) for p in table.profiles}
 
 
 PROFILES = {cap: profile_limits(cap) for cap in (None, 10.0)}

@@ -18,18 +18,17 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from asv.bench.report import Figure, percentile
-from mapper.world import GeoOrigin, World, WorldObject, load_world
+from asv_common.resources import config_path
+from asv_common.world import GeoOrigin, World, WorldObject, load_world
 from planner.config import PlannerConfig, load_planner_config
 from planner.rrt import RefineRRT
 from planner.types import Pose4D
 from planner.worldmap import SdfMap, box_unknown
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +106,7 @@ def bench_worlds(n_queries: int = 3, r: float = 0.5) -> list[BenchWorld]:
     # + clearance)) is 1.2 m wide, as the 2.2 m window's was before clearance counted the body
     nw2 = narrow_passage_world(2.8)
     worlds.append(BenchWorld("narrow_passage_2.8", nw2, _queries(nw2, rng, n_queries, r)))
-    plant = load_world(ROOT / "configs" / "worlds" / "plant.yaml")
+    plant = load_world(config_path("worlds", "plant.yaml"))
     pq = (
         (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(18.0, 2.0, -3.0, 0.0)),         # to the wall, past the pallets
         (Pose4D(0.0, -8.0, -2.0, 0.0), Pose4D(22.0, -8.0, -4.0, math.pi)),   # under/through the pipe rack
@@ -147,7 +146,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> list[Figure]:
-    base = load_planner_config(ROOT / "configs" / "planner.yaml")
+    base = load_planner_config(config_path("planner.yaml"))
     worlds = bench_worlds(args.queries, base.min_clearance_m)
     if args.worlds:
         keep = set(args.worlds.split(","))
@@ -254,7 +253,7 @@ def replan_stage(cfg: PlannerConfig, clock, trials: int, seed: int = 5) -> list[
     from planner.replan import dense_path, remaining_path, replan
     from planner.segments import stopping_distance_m
 
-    world = load_world(ROOT / "configs" / "worlds" / "plant.yaml").known_only()
+    world = load_world(config_path("worlds", "plant.yaml")).known_only()
     mcfg = MapperConfig(prior_free_space=PriorFreeSpace.FREE)
     rng = np.random.default_rng(seed)
     speed, decel, jerk, latency = 1.0, 1.96133, 10.0, cfg.monitor_latency_s

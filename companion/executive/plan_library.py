@@ -7,7 +7,7 @@ one or more plans say how it decomposes into sub-tasks and motion primitives (Fl
 FlyArc, Brake, Approach, …) that the runtime executes through the path planner and the Primitive
 Supervisor.  The C (constraints) of a task is inherited by everything it decomposes into.
 
-Consumes: the YAML file (read with ``mapper.yamlio`` so every error names ``file:line: field``).
+Consumes: the YAML file (read with ``asv_common.yamlio`` so every error names ``file:line: field``).
 Produces: a ``PlanLibrary``.  Rejected at load: unknown keys, unknown tasks or motion primitives,
 missing or unknown arguments, names in expressions that are neither parameters, ``for_each`` variables
 nor beliefs, expression syntax outside the safe language (expr.py), tasks without plans, and cycles in
@@ -25,7 +25,8 @@ from pathlib import Path
 from companion.executive.beliefs import BELIEFS
 from companion.executive.expr import ExprError, parse_expr
 from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Step, TaskSpec
-from mapper.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.resources import config_path
+from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
 
 PARAM_TYPES = ("number", "bool", "string", "pose", "poses", "interval", "surface", "object", "target")
 
@@ -140,7 +141,7 @@ def parse_plan_library(data, source: str = "<plan library>") -> PlanLibrary:
     tf = top.sub("tasks")
     tasks: dict[str, TaskSpec] = {}
     for tname in list(tf.data):
-        if not tname[:1].isupper():
+        if not isinstance(tname, str) or not tname[:1].isupper():
             raise tf.error(tname, "task names start with a capital letter (e.g. TakeOff)")
         tasks[tname] = _parse_task(tname, tf.data[tname], source, tf.data.line_of(tname)
                                    if hasattr(tf.data, "line_of") else None)
@@ -242,7 +243,7 @@ def load_plan_library_text(text: str, source: str = "<plan library>") -> PlanLib
 
 
 def default_plan_library_path() -> Path:
-    return Path(__file__).resolve().parents[2] / "configs" / "plan_library.yaml"
+    return config_path("plan_library.yaml")
 
 
 __all__ = ["PARAM_TYPES", "PRIMITIVES", "default_plan_library_path", "load_plan_library",

@@ -92,6 +92,9 @@ class ExecutiveRuntime:
         self._done: asyncio.Event | None = None
         self.notes: list[Notify] = []
         self.resumed = False
+        # supervised autonomy: ``approve(kind, reason, detail) -> bool`` is asked before a plan repair (an
+        # alternative plan after a failure); None = autonomous (companion.compose.OperatorMotion sets it)
+        self.approve: Callable[..., Any] | None = None
         if resume and self.run_dir is not None:
             self._restore()
 
@@ -208,13 +211,16 @@ class ExecutiveRuntime:
                     fut.set_result((False, f"internal error: {exc}"))
                 continue
             refusal = ""
+            repair = next((a for a in actions if isinstance(a, Notify) and a.kind == "plan_failed"), None)
             for a in actions:
                 if isinstance(a, Notify):
                     if a.kind in ("refused", "mission_refused") and not refusal:
                         refusal = a.data.get("reason", a.kind)
                     self._emit(a)
                 elif isinstance(a, Execute):
-                    self._tasks[a.action_id] = self._tg.create_task(self._execute(a), name=f"primitive-{a.action_id}")
+                    run = self._execute(a) if repair is None or self.approve is None else \
+                        self._execute_approved(a, repair)
+                    self._tasks[a.action_id] = self._tg.create_task(run, name=f"primitive-{a.action_id}")
                 elif isinstance(a, Cancel):
                     await self._cancel(a)
             if isinstance(event, LoadMission) and not refusal:
@@ -223,7 +229,7 @@ class ExecutiveRuntime:
                 fut.set_result((not refusal, refusal))
             if self.base is not before:
                 self._changed()
-            if self.base.mission_status in ("succeeded", "failed") and self._done is not None:
+            if self.base.mission_status in ("succeeded", "failed", "aborted") and self._done is not None:
                 self._done.set()
 
     async def _execute(self, a: Execute) -> None:
@@ -242,6 +248,22 @@ class ExecutiveRuntime:
         if diff:
             await self._queue.put((BeliefUpdate(diff), None))
         await self._queue.put((PrimitiveResult(a.action_id, out.ok, out.reason, dict(out.data or {})), None))
+
+    async def _execute_approved(self, a: Execute, failed: Notify) -> None:
+        """Supervised: the alternative plan runs only once the operator approves it; else the mission pauses
+        (the vehicle holds) until the operator decides."""
+        d = failed.data
+        goal = d.get("goal")
+        it = self.base.intention(goal) if isinstance(goal, int) else None
+        ok = await self.approve("alternative", f"{d.get('task', '')}: {d.get('reason', 'plan failed')}",
+                                {"goal": goal, "label": it.label if it is not None else None,
+                                 "failed_plan": d.get("plan"), "next_primitive": a.primitive,
+                                 "args": {k: v for k, v in a.args.items() if isinstance(v, (int, float, str))}})
+        if ok:
+            await self._execute(a)
+            return
+        self._tasks.pop(a.action_id, None)
+        await self._queue.put((OperatorCommand("pause", None), None))
 
     async def _cancel(self, c: Cancel) -> None:
         t = self._tasks.pop(c.action_id, None)
