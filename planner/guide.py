@@ -383,3 +383,22 @@ def _with_yaw(xyz: np.ndarray, yaw0: float, yaw1: float, max_yaw_change_rad: flo
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
     yaw = yaw0 + (yaw1 - yaw0) * s / s[-1]
     return np.column_stack([pts, yaw])
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the search kernel."""
+    Q = np.zeros(32)
+    Q[0:3] = (1, 1, 2)
+    Q[3], Q[4], Q[5] = 2, 2, 1.0
+    valid = np.ones(2, dtype=np.uint8)
+    clear = np.ones(2, dtype=np.float32)
+    offs, offl = _offsets(1.0)
+    g = np.full(2, np.inf, dtype=np.float32)
+    g[0] = 0.0
+    meta = np.zeros(4, dtype=np.int64)
+    meta[3] = -1
+    hk, hv = np.empty(64), np.empty(64, dtype=np.int64)
+    _push(hk, hv, meta, 0.0, 0)
+    goal_idx = np.array([0, 1], dtype=np.int16)
+    astar(valid, clear, _NO_MASK, Q, offs, offl, g, np.zeros(2, dtype=np.int32), np.zeros(2, dtype=np.uint8),
+          goal_idx, np.zeros(1), hk, hv, meta, 10)

@@ -48,7 +48,7 @@ from asv_common.mathx import wrap_pi
 from planner import fastcheck as fc
 from planner.config import PlannerConfig, PlannerConfigError, validate
 from planner.cost import ClearanceGrid, densify, path_cost, verify_path
-from planner.guide import guide_path
+from planner.guide import guide_path, warm_up as guide_warm_up
 from planner.escape import escape_from
 from planner.horizon import Horizon, StartState, build_horizon
 from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
@@ -70,7 +70,6 @@ class _Checker:
         self.max_yaw = config.max_yaw_change_rad + 1e-9
         self.tan2_climb = math.tan(min(config.max_climb_angle_rad, math.pi / 2 - 1e-9)) ** 2 * (1 + 1e-9)
         self.horizon = horizon
-        self.checks = 0
         self.use(grid, special)
 
     def use(self, grid: ClearanceGrid, special: list[tuple[float, float, float]]) -> None:
@@ -119,7 +118,6 @@ class _Checker:
         return False
 
     def state_ok(self, s) -> bool:
-        self.checks += 1
         return self.point_ok(s[0], s[1], s[2])
 
     def motion_ok(self, a, b) -> bool:
@@ -200,6 +198,13 @@ class _SeedObjective(ob.OptimizationObjective):
     def motionCostHeuristic(self, s1, s2):  # noqa: N802
         d = math.dist((s1[0], s1[1], s1[2]), (s2[0], s2[1], s2[2]))
         return ob.Cost(self._c.weights.length * d)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the planner's kernels now, not inside the first plan (the
+    first compile on a machine takes a few seconds; loading the cache, tens of milliseconds)."""
+    fc.warm_up()
+    guide_warm_up()
 
 
 MAX_CACHED_GRIDS = 8   # lookup grids kept per planner (per config and variant); the oldest go first

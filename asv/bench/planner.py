@@ -141,12 +141,17 @@ def add_arguments(parser) -> None:
     parser.add_argument("--clock", default="wall", choices=("wall", "cpu"),
                         help="clock for budgets and timings: wall (default) or this process's CPU time "
                              "(steadier on a shared machine)")
+    parser.add_argument("--body-radius-m", type=float, default=None,
+                        help="the vehicle's body radius for the planner (default: configs/planner.yaml's; 0 = a "
+                             "point keeping min_clearance_m, as clearance was counted before the body was)")
     parser.add_argument("--replan-trials", type=int, default=12,
                         help="pop-up obstacles for the replan stage (default 12; 0 = skip it)")
 
 
 def run(args) -> list[Figure]:
     base = load_planner_config(config_path("planner.yaml"))
+    if getattr(args, "body_radius_m", None) is not None:
+        base = base.with_(body_radius_m=float(args.body_radius_m))
     worlds = bench_worlds(args.queries, base.min_clearance_m)
     if args.worlds:
         keep = set(args.worlds.split(","))
