@@ -137,14 +137,14 @@ def astar(valid, clear, mask, Q, offs, offl, g, parent, closed, goal_idx, goal_c
             if meta[0] == 0:
                 return NO_PATH
             c = hv[0]
+            if closed[c] == 0 and goal_idx[c] == 0 and meta[1] >= max_expansions:
+                return BUDGET          # (before the pop: a resumed search takes this cell again)
             _pop(hk, hv, meta)
             if closed[c] != 0:
                 continue
             if goal_idx[c] > 0:
                 meta[2] = c
                 return FOUND
-            if meta[1] >= max_expansions:
-                return BUDGET
             closed[c] = 1
             meta[1] += 1
             meta[3] = c
@@ -316,16 +316,21 @@ def guide_path(grid, checker, s4: np.ndarray, g4: np.ndarray, *, w_length: float
     offs, offl = _offsets(max_climb_rad)
     offl = offl * grid.res
     n_fill = 0
+    chunk = 4000                        # expansions between looks at the caller's stop condition (~4 ms)
     while True:
+        limit = min(max_expansions, int(meta[1]) + chunk)
         code = astar(grid.valid_np, grid.clear_flat, mask, Q, offs, offl, g, parent, closed, goal_idx, goal_cost,
-                     hk, hv, meta, max_expansions)
-        if code >= 0:
-            break
-        grid.fill_at_index(-code - 1)
-        n_fill += 1
-        if n_fill % 8 == 0 and stop():
-            code = BUDGET
-            break
+                     hk, hv, meta, limit)
+        if code < 0:
+            grid.fill_at_index(-code - 1)
+            n_fill += 1
+            if n_fill % 8 == 0 and stop():
+                code = BUDGET
+                break
+            continue
+        if code == BUDGET and limit < max_expansions and not stop():
+            continue
+        break
     fills = grid.block_fills - fills0
     if code != FOUND:
         st = GuideStatus.NO_PATH if code == NO_PATH else GuideStatus.BUDGET
