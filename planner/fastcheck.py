@@ -12,6 +12,10 @@ Produces: result codes.  ``OK`` (1) valid; ``BLOCKED`` (0) some checked point is
 ``-(index + 1)``: the point's fine cell lies in a block that has not been filled yet (the caller fills the
 block, ``ClearanceGrid.fill_at_index(index)``, and calls again).
 
+The kernels keep the GIL: each call is about a microsecond, and releasing and retaking the GIL that
+often starved the other threads of the process (the companion's event loop, when planning runs in a
+worker thread: 20 ms ticks were late by p99 ~100 ms instead of ~35 ms on the loaded 2-core machine).
+
 Soundness is the grid's (see ``planner.cost``): a point is valid in a free cell, or in a marginal cell when
 ``clearance(centre) - |point - centre| >= r_pt``; points along a motion are ``check_step_m`` apart.
 """
@@ -65,7 +69,7 @@ def make_params(lo, hi, res: float, shape, r_pt: float, check_step_m: float, max
     return p
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _mask_ok(P, mask, x, y, z, i, j, k):
     mi, mj, mk = i - int(P[14]), j - int(P[15]), k - int(P[16])
     if 0 <= mi < P[17] and 0 <= mj < P[18] and 0 <= mk < P[19]:
@@ -80,7 +84,7 @@ def _mask_ok(P, mask, x, y, z, i, j, k):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def mask_ok(P, mask, x, y, z):
     """Whether a point keeps the distance to unknown space the local mask asks for."""
     if P[17] <= 0 or not (P[0] <= x <= P[3] and P[1] <= y <= P[4] and P[2] <= z <= P[5]):
@@ -90,7 +94,7 @@ def mask_ok(P, mask, x, y, z):
                     min(int((y - P[1]) * inv), int(P[22]) - 1), min(int((z - P[2]) * inv), int(P[23]) - 1))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _point(valid, clear, P, mask, x, y, z):
     if not (P[0] <= x <= P[3] and P[1] <= y <= P[4] and P[2] <= z <= P[5]):
         return BLOCKED
@@ -117,13 +121,13 @@ def _point(valid, clear, P, mask, x, y, z):
     return BLOCKED
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def point_code(valid, clear, P, mask, x, y, z):
     """The code of one state (position only)."""
     return _point(valid, clear, P, mask, x, y, z)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def motion_code(valid, clear, P, mask, ax, ay, az, ayaw, bx, by, bz, byaw):
     """The code of the straight motion a → b (yaw in radians, unwrapped): the yaw-change and climb-angle
     limits, then the points b, and every ``check_step_m`` from a (excluded) to b."""
@@ -147,7 +151,7 @@ def motion_code(valid, clear, P, mask, ax, ay, az, ayaw, bx, by, bz, byaw):
     return OK
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def points_code(valid, clear, P, mask, pts, out):
     """Codes of many points at once (``out`` int64, one per point)."""
     for m in range(pts.shape[0]):

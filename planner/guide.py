@@ -23,6 +23,8 @@ caller fills the block, and the search resumes where it stopped.  The search cov
 bounding box grown by a margin (its arrays cost 11 bytes per cell): a path that must leave it is left to
 the RRT solves.
 
+The search releases the GIL while it runs (chunks of up to 4000 expansions, a few milliseconds).
+
 Reference: Hart, Nilsson & Raphael 1968 (A*); Pohl 1970 (weighted heuristic).
 """
 
@@ -59,7 +61,7 @@ class GuideResult:
     fills: int = 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _push(hk, hv, meta, key, val):
     n = meta[0]
     if n >= hk.shape[0]:
@@ -78,7 +80,7 @@ def _push(hk, hv, meta, key, val):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _pop(hk, hv, meta):
     n = meta[0] - 1
     meta[0] = n
@@ -98,7 +100,7 @@ def _pop(hk, hv, meta):
         i = c
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _mask_free(mask, Q, i, j, k):
     """Whether the whole fine cell (i, j, k) keeps the horizon's distance to unknown space."""
     mi, mj, mk = i - int(Q[16]), j - int(Q[17]), k - int(Q[18])
