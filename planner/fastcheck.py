@@ -13,8 +13,8 @@ Produces: result codes.  ``OK`` (1) valid; ``BLOCKED`` (0) some checked point is
 block, ``ClearanceGrid.fill_at_index(index)``, and calls again).
 
 The kernels keep the GIL: each call is about a microsecond, and releasing and retaking the GIL that
-often starved the other threads of the process (the companion's event loop, when planning runs in a
-worker thread: 20 ms ticks were late by p99 ~100 ms instead of ~35 ms on the loaded 2-core machine).
+often can starve the other threads of the process (the companion's event loop, when planning runs in
+a worker thread: 20 ms ticks late by p99 33–142 ms against 34–47 ms keeping it, on the loaded machine).
 
 Soundness is the grid's (see ``planner.cost``): a point is valid in a free cell, or in a marginal cell when
 ``clearance(centre) - |point - centre| >= r_pt``; points along a motion are ``check_step_m`` apart.
