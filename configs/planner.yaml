@@ -21,7 +21,9 @@ planner:
   stall_iterations: 12           # and stop after this many solves without a better path (0 = off)
   solve_steps: 1000              # an RRT solve restarts after this many steps, each failed one doubles it
   goal_tolerance_m: 0.05
-  # per-segment constraints from the segment's minimum clearance (the seed's Cont.3 / Cont.2 / Cont.1)
+  guide_max_expansions: 200000   # the A* guide (planner/guide.py): cells it may expand (0 = no guide)
+  guide_after_steps: 300         # it runs when a first RRT solve of this many steps found nothing (0 = first)
+  # per-segment constraints from the segment's minimum clearance from the body (the seed's Cont.3 / 2 / 1)
   speed_bands:
     - {below_clearance_m: 1.0, max_speed_m_s: 0.1, e_max_m: 0.1}
     - {below_clearance_m: 2.0, max_speed_m_s: 0.25, e_max_m: 0.15}
