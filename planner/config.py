@@ -56,7 +56,10 @@ class PlannerConfig:
     """All planner settings.  Lengths in metres, angles in radians, times in seconds."""
 
     algorithm: str = "refine_rrt"          # refine_rrt | rrtconnect | rrtstar | informed_rrtstar | bitstar
-    min_clearance_m: float = 0.5           # minimum obstacle distance of every point of the path
+    min_clearance_m: float = 0.5           # minimum obstacle distance of every point of the path, measured
+                                           # from the vehicle's body (its centre keeps body_radius_m more)
+    body_radius_m: float = 0.3             # the vehicle's size: centre to the tip of its arms or guards (the
+                                           # F450: ~0.30 m; configs/vehicle.yaml contact.body_radius_m), 0..5 m
     grid_resolution_m: float = 0.2         # clearance lookup grid (at least the map's resolution)
     block_cells: int = 8                   # fine cells per lazy block edge (coarse cell = block_cells·res)
     check_step_m: float = 0.05             # motion validation step along segments
@@ -77,6 +80,10 @@ class PlannerConfig:
     solve_steps: int = 1000                # an RRT solve restarts after this many planner steps, the next
                                            # failed one gets twice as many (cuts heavy tails, deterministic)
     goal_tolerance_m: float = 0.05         # accepted distance of the path's end to the goal
+    guide_max_expansions: int = 200000     # refine_rrt: cells the A* guide (planner/guide.py) may expand
+                                           # before the RRT solves take over (0 = no guide)
+    guide_after_steps: int = 300           # refine_rrt: the guide runs when a first RRT solve of this many
+                                           # planner steps found nothing (0 = the guide first)
     speed_bands: tuple[SpeedBand, ...] = field(default_factory=_default_bands)
     # path monitor (companion/monitor.py) and replanning (planner/replan.py)
     monitor_latency_s: float = 0.2         # detection + command latency added to the time to brake
@@ -84,13 +91,21 @@ class PlannerConfig:
     escape_speed_m_s: float = 0.5          # speed assumed for the time to escape
     replan_time_min_s: float = 0.05        # smallest budget given to a replan
     replan_time_max_s: float = 1.0         # largest budget given to a replan
-    replan_time_per_m_s: float = 0.01      # estimatedRepTime: extra budget per metre to the goal
+    replan_time_per_m_s: float = 0.01      # estimatedRepTime without measurements: extra budget per metre to go
+    replan_time_factor: float = 2.0        # estimatedRepTime from measurements: this many times the p95 of
+                                           # recent first-solution times (1..20)
 
     def __post_init__(self) -> None:
         validate(self)
 
     def with_(self, **changes: Any) -> "PlannerConfig":
         return replace(self, **changes)
+
+    @property
+    def centre_clearance_m(self) -> float:
+        """The distance the vehicle's centre keeps from obstacles: body radius + minimum clearance (m).
+        The map's ``clearance_m`` is a point's distance, so this is what it is compared with."""
+        return self.body_radius_m + self.min_clearance_m
 
 
 def _bad(field_name: str, msg: str, source: str = "") -> PlannerConfigError:
@@ -118,6 +133,7 @@ def validate(c: PlannerConfig) -> None:
     if c.unknown not in UNKNOWN_MODES:
         raise _bad("unknown", f"must be one of {', '.join(UNKNOWN_MODES)}, got {c.unknown!r}")
     _num("min_clearance_m", c.min_clearance_m, lo=0.0)
+    _num("body_radius_m", c.body_radius_m, lo=0.0, hi=5.0)
     _num("grid_resolution_m", c.grid_resolution_m, lo=0.01, hi=5.0)
     if not isinstance(c.block_cells, int) or isinstance(c.block_cells, bool) or not 2 <= c.block_cells <= 32:
         raise _bad("block_cells", f"must be an integer in 2..32, got {c.block_cells!r}")
@@ -128,7 +144,8 @@ def validate(c: PlannerConfig) -> None:
     _num("obstacle_range_m", c.obstacle_range_m, lo=0.0, strict_lo=True)
     _num("range_m", c.range_m, lo=0.0)
     _num("goal_tolerance_m", c.goal_tolerance_m, lo=0.0, strict_lo=True)
-    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations"):
+    for n in ("refine_passes", "max_iterations", "solve_steps", "stall_iterations", "guide_max_expansions",
+              "guide_after_steps"):
         v = getattr(c, n)
         if not isinstance(v, int) or isinstance(v, bool) or v < 0:
             raise _bad(n, f"must be an integer >= 0, got {v!r}")
@@ -157,6 +174,7 @@ def validate(c: PlannerConfig) -> None:
     _num("replan_time_min_s", c.replan_time_min_s, lo=0.0, strict_lo=True)
     _num("replan_time_max_s", c.replan_time_max_s, lo=c.replan_time_min_s)
     _num("replan_time_per_m_s", c.replan_time_per_m_s, lo=0.0)
+    _num("replan_time_factor", c.replan_time_factor, lo=1.0, hi=20.0)
 
 
 def config_from_dict(data: Any, source: str = "<planner config>") -> PlannerConfig:

@@ -50,7 +50,7 @@ class ClearanceGrid:
             raise ValueError(f"map resolution must be > 0, got {res}")
         self.lo, self.hi = lo, hi
         self.res = f = max(config.grid_resolution_m, res)
-        r_eff = config.min_clearance_m + math.sqrt(3.0) / 2.0 * f + config.check_step_m / 2.0
+        r_eff = config.centre_clearance_m + math.sqrt(3.0) / 2.0 * f + config.check_step_m / 2.0
         # maps that cap their clearance (an EDT up to max_clearance_m) need blocks small enough that a
         # block can still be proven free from its centre's capped value
         cap = float(getattr(cmap, "max_clearance_m", math.inf))
@@ -63,7 +63,7 @@ class ClearanceGrid:
         self.nx, self.ny, self.nz = (int(v) for v in n)
         self.inv = 1.0 / f
         self.half_diag = math.sqrt(3.0) / 2.0 * f
-        r = config.min_clearance_m
+        r = config.centre_clearance_m          # what the vehicle's centre keeps (body + margin)
         self.r_pt = r + config.check_step_m / 2.0          # what a checked point needs
         self.r_eff = self.r_pt + self.half_diag             # what a cell centre needs for the whole cell
         self.forbid_unknown = config.unknown == "forbid"
@@ -100,7 +100,7 @@ class ClearanceGrid:
             # no sample of a block can prove it free of unknown pockets: free blocks get the fine check
             cls[cls == 1] = UNFILLED
         # blocks whose validity is settled but whose clearance matters to the proximity cost
-        cost_far = cclear - hdc >= cfg.obstacle_range_m + self.half_diag
+        cost_far = cclear - hdc >= cfg.body_radius_m + cfg.obstacle_range_m + self.half_diag
         filled = (cls == 0) | ((cls == 1) & cost_far)
         if not self.with_clearance:
             filled |= cls == 1   # validity only: blocks need filling only where validity is unsettled
@@ -295,15 +295,18 @@ def path_cost(path4: np.ndarray, clearance_fn, unknown_fn, config: PlannerConfig
     nway = max(0, len(p) - 2)
     d, ds = densify(p[:, :3], step_m)
     clr = clearance_fn(d)
-    obs = float((np.clip(1.0 - clr / config.obstacle_range_m, 0.0, 1.0) * ds).sum())
+    obs = float((np.clip(1.0 - (clr - config.body_radius_m) / config.obstacle_range_m, 0.0, 1.0) * ds).sum())
     unk = float((np.asarray(unknown_fn(d), dtype=bool) * ds).sum())
     total = w.length * length + w.angular * ang + w.waypoints * nway + w.obstacle * obs + w.unknown * unk
     return CostBreakdown(length_m=length, angular_rad=ang, waypoints=nway, obstacle_m=obs, unknown_m=unk,
                          total=float(total))
 
 
-def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) -> tuple[bool, str, float]:
-    """Dense re-check against the map itself: bounds, clearance, unknown (forbid), yaw and climb limits.
+def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig,
+                horizon=None) -> tuple[bool, str, float]:
+    """Dense re-check against the map itself: bounds, clearance (every min(5 cm, resolution/4, check step),
+    except between samples 8 steps apart whose clearance leaves room to spare), unknown (forbid, or within
+    the braking ``horizon``, a ``planner.horizon.Horizon``), yaw and climb limits.
 
     Returns (ok, reason, min clearance in m).
     """
@@ -317,19 +320,44 @@ def verify_path(path4: np.ndarray, cmap: ClearanceMap, config: PlannerConfig) ->
         if not ok:
             return False, why, math.nan
     step = min(0.05, float(cmap.resolution_m) / 4.0, config.check_step_m)
-    d, _ = densify(p[:, :3], step)
-    if not np.all((d >= lo - 1e-9) & (d <= hi + 1e-9)):
+    need = config.centre_clearance_m
+    # two passes: every H m first; an interval whose ends both have clearance to spare (H/2, plus twice
+    # the error of a map that stores one value per cell) cannot come closer in between; only the others are
+    # checked every ``step``
+    H = 8.0 * step
+    coarse, _ = densify(p[:, :3], H)
+    if not np.all((coarse >= lo - 1e-9) & (coarse <= hi + 1e-9)):
         return False, "path leaves the map bounds", math.nan
-    clr = np.asarray(cmap.clearance_m(d), dtype=float)
+    cc = np.asarray(cmap.clearance_m(coarse), dtype=float)
+    delta = math.sqrt(3.0) / 2.0 * float(cmap.resolution_m)
+    doubt = np.minimum(cc[:-1], cc[1:]) < need + H / 2.0 + 2.0 * delta
+    pts, clr = [coarse], [cc]
+    if doubt.any():
+        a, b = coarse[:-1][doubt], coarse[1:][doubt]
+        m = int(math.ceil(H / step)) + 1
+        t = np.linspace(0.0, 1.0, m)[1:-1]
+        fine = (a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]).reshape(-1, 3)
+        pts.append(fine)
+        clr.append(np.asarray(cmap.clearance_m(fine), dtype=float))
+    d, clr = np.concatenate(pts), np.concatenate(clr)
     mc = float(clr.min()) if len(clr) else math.nan
-    if mc < config.min_clearance_m - 1e-9:
+    if mc < need - 1e-9:
         i = int(np.argmin(clr))
-        return False, f"clearance {mc:.3f} m < {config.min_clearance_m} m at {np.round(d[i], 2).tolist()}", mc
+        return False, (f"clearance {mc - config.body_radius_m:.3f} m from the body < {config.min_clearance_m} m "
+                       f"at {np.round(d[i], 2).tolist()}"), mc
+    if config.unknown == "forbid" or horizon is not None:
+        d, _ = densify(p[:, :3], step)       # unknown space has no distance to spare: every step
     if config.unknown == "forbid":
         unk = np.asarray(cmap.unknown_mask(d), dtype=bool)
         if unk.any():
             i = int(np.argmax(unk))
             return False, f"path enters unknown space at {np.round(d[i], 2).tolist()}", mc
+    if horizon is not None:
+        ok = horizon.points_ok(d)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            return False, (f"path comes within {horizon.need_m:.2f} m of unknown space inside the braking "
+                           f"horizon at {np.round(d[i], 2).tolist()}"), mc
     return True, "", mc
 
 

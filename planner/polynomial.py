@@ -1,5 +1,5 @@
-"""Concatenated fifth-order polynomial trajectories: the seed's motion-planning method, as an alternative
-engine of ``planner.trajectory.TrajectoryGenerator`` (``engine="quintic"``).
+"""The quintic trajectory engine: concatenated fifth-order polynomials, the seed's motion-planning method, as
+the alternative engine of ``planner.trajectory.TrajectoryGenerator`` (``engine="quintic"``).
 
 For: comparing with the ruckig engine (``asv bench motion``: tracking error, time, smoothness) and as a
 fallback.  Each segment is, per axis and for yaw, a quintic with position, velocity and acceleration
@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from planner.motion_types import MotionError, MotionLimits, SegmentKind, TrajectoryState
+from planner.segments import brake_limits, split_shares
 
 
 def quintic_coeffs(p0, v0, a0, p1, v1, a1, T) -> np.ndarray:
@@ -132,7 +133,7 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
                    limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> QuinticSegment:
     """One quintic per DoF over a common duration.  Rest to rest, the horizontal norms are checked on
     the (straight) horizontal distance; otherwise the horizontal per-axis limits are capped at the
-    norms (at norm/sqrt(2) with ``xy_split``)."""
+    norms (at shares of them along the leg with ``xy_split``, ``planner.segments.split_shares``)."""
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
     lims = _lims(limits, start, target_v4)
     vxy, axy = limits.horizontal_norm_caps()
@@ -140,10 +141,11 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
     dxy = math.hypot(target_p4[0] - p0[0], target_p4[1] - p0[1])
     extra = at_rest and dxy > 1e-12 and (math.isfinite(vxy) or math.isfinite(axy))
     if not at_rest and (math.isfinite(vxy) or math.isfinite(axy)):
-        f = 1.0 / math.sqrt(2.0) if xy_split else 1.0
+        f = split_shares(target_p4[0] - p0[0], target_p4[1] - p0[1]) if xy_split else (1.0, 1.0)
         for i in (0, 1):
             vl, al, jl = lims[i]
-            lims[i] = (max(min(vl, vxy * f), abs(v0[i]), abs(target_v4[i])), max(min(al, axy * f), abs(a0[i])), jl)
+            lims[i] = (max(min(vl, vxy * f[i]), abs(v0[i]), abs(target_v4[i])), max(min(al, axy * f[i]), abs(a0[i])),
+                       jl)
 
     def make(T: float):
         cs = [quintic_coeffs(p0[k], v0[k], a0[k], target_p4[k], target_v4[k], 0.0, T) for k in range(4)]
@@ -168,7 +170,6 @@ def quintic_linear(start: TrajectoryState, target_p4: Sequence[float], target_v4
 
 def quintic_brake(start: TrajectoryState, limits: MotionLimits, dt_s: float) -> QuinticSegment:
     """Each DoF to rest as soon as its limits allow, at the free end position that makes it a quartic."""
-    from planner.trajectory import brake_limits
     p0, v0, a0 = start.p4(), start.v4(), start.a4()
     lims = _lims(brake_limits(start, limits), start)
     coeffs, durs = [], []
@@ -203,3 +204,19 @@ class Quintic1D:
         t = min(max(t_s, 0.0), self.duration_s)
         pv = np.polynomial.polynomial.polyval
         return float(pv(t, self.c)), float(pv(t, self.dc)), float(pv(t, self.ddc))
+
+
+class QuinticEngine:
+    """``planner.segments.TrajectoryEngine`` on quintic polynomials."""
+
+    name = "quintic"
+
+    def linear(self, start: TrajectoryState, target_p4: Sequence[float], target_v4: Sequence[float],
+               limits: MotionLimits, dt_s: float, *, xy_split: bool = False) -> QuinticSegment:
+        return quintic_linear(start, target_p4, target_v4, limits, dt_s, xy_split=xy_split)
+
+    def brake(self, start: TrajectoryState, limits: MotionLimits, dt_s: float) -> QuinticSegment:
+        return quintic_brake(start, limits, dt_s)
+
+    def profile_1d(self, length_m: float, v: float, a: float, j: float, dt_s: float) -> Quintic1D:
+        return Quintic1D(length_m, v, a, j, dt_s)

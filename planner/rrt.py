@@ -2,14 +2,17 @@
 
 For: the path planner of the companion (macro-action expansion, replanning in flight).
 Consumes: a ``ClearanceMap`` (the mapper's occupancy map or ``planner.worldmap.SdfMap``), a
-``PlannerConfig``, start and goal ``Pose4D``, a cost threshold, a time budget, and the caller's stop
-condition, clock and seed.
+``PlannerConfig``, start and goal ``Pose4D``, a cost threshold, a time budget, the caller's stop
+condition, clock and seed, and optionally the vehicle's motion at the start (``StartState``).
 Produces: a ``PlanResult`` (status, path of ``Pose4D``, per-segment ``SegmentConstraints``, the cost broken
-down by term, iterations, time to the first solution).
+down by term, iterations, time to the first solution; for a start inside the clearance margin the seed's
+Escape, ``planner.escape``).
 
 Algorithm 1 of the AIRobots seed ("Path Planner", Refine_RRT(q_init, q_goal, threshold, timeout)):
-repeat RRT solves (OMPL RRTConnect, LaValle & Kuffner 2000) each followed by OMPL's PathSimplifier
-(shortcutting) and a cost-aware local refinement, keep the best path by c(path), stop when the cost
+candidates first (the straight line; a grid search on the seed's cost over the lookup grid,
+``planner.guide``, which finds narrow passages that uniform sampling only finds by chance), then repeated
+RRT solves (OMPL RRTConnect, LaValle & Kuffner 2000) each followed by OMPL's PathSimplifier (shortcutting)
+and a cost-aware local refinement; the best path by c(path) is kept, and the search stops when the cost
 falls below the threshold, at the timeout, or when the caller preempts.  ``algorithm`` in the config
 selects instead plain RRTConnect + simplify (one solve), or an OMPL asymptotically optimal planner
 (RRT*, Informed RRT*, BIT*) run on the seed's cost as an OMPL ``OptimizationObjective``.
@@ -17,9 +20,16 @@ selects instead plain RRTConnect + simplify (one solve), or an OMPL asymptotical
 State space: OMPL ``RealVectorStateSpace(4)``: north, east, down within the map bounds, and the yaw
 *unwrapped* around the start yaw and scaled by ``yaw_weight_m_per_rad`` (so that informed samplers,
 which need a real-vector space, work, and the metric weighs heading against distance).  Validity is a
-lookup in ``planner.cost.ClearanceGrid`` (sound by the Lipschitz margin); motions are checked by our own
-``MotionValidator`` at ``check_step_m`` with the yaw-change and climb-angle limits of every segment.
-Every returned path is re-checked densely against the map itself (``planner.cost.verify_path``).
+lookup in ``planner.cost.ClearanceGrid`` (sound by the Lipschitz margin) done by compiled kernels
+(``planner.fastcheck``: one call per OMPL state or motion; in pure Python these checks were ~80 % of the
+planning time); motions are checked at ``check_step_m`` with the yaw-change and climb-angle limits of
+every segment.  Clearance is kept from the vehicle's body (``body_radius_m`` + ``min_clearance_m`` from
+its centre).  With a ``StartState``, unknown space within the braking distance is an obstacle
+(``planner.horizon``).  Every returned path is re-checked densely against the map itself
+(``planner.cost.verify_path``).
+
+Keep one ``RefineRRT`` per map: the grids are built lazily and kept per config while the map's version is
+unchanged (and brought up to date from an ``OccupancyMap``'s change record when it changes).
 """
 
 from __future__ import annotations
@@ -34,8 +44,13 @@ import ompl.base as ob
 import ompl.geometric as og
 import ompl.util as ou
 
+from asv_common.mathx import wrap_pi
+from planner import fastcheck as fc
 from planner.config import PlannerConfig, PlannerConfigError, validate
-from planner.cost import ClearanceGrid, densify, path_cost, segment_limits_ok, verify_path
+from planner.cost import ClearanceGrid, densify, path_cost, verify_path
+from planner.guide import guide_path, warm_up as guide_warm_up
+from planner.escape import escape_from
+from planner.horizon import Horizon, StartState, build_horizon
 from planner.types import ClearanceMap, CostBreakdown, PlanResult, PlanStatus, Pose4D, SegmentConstraints
 
 ou.setLogLevel(ou.LOG_NONE)
@@ -43,25 +58,35 @@ ou.setLogLevel(ou.LOG_NONE)
 TWO_PI = 2.0 * math.pi
 
 
-def wrap_pi(a: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % TWO_PI - math.pi
-
-
 class _Checker:
-    """State and motion validity on a ClearanceGrid, with exact map checks close to start and goal."""
+    """State and motion validity on a ClearanceGrid (compiled, ``planner.fastcheck``), with exact map checks
+    close to start and goal, and an optional local mask that keeps unknown space away within the braking
+    horizon (``planner.horizon``)."""
 
     def __init__(self, grid: ClearanceGrid, cmap: ClearanceMap, config: PlannerConfig,
-                 special: list[tuple[float, float, float]]):
-        self.grid, self.map, self.cfg = grid, cmap, config
-        self.special = special
-        self.rho2 = (2.0 * (grid.half_diag + config.check_step_m) + grid.res) ** 2
-        self.r_near = config.min_clearance_m + config.check_step_m / 2.0
+                 special: list[tuple[float, float, float]], horizon: Horizon | None = None):
+        self.map, self.cfg = cmap, config
         self.w = config.yaw_weight_m_per_rad
         self.max_yaw = config.max_yaw_change_rad + 1e-9
         self.tan2_climb = math.tan(min(config.max_climb_angle_rad, math.pi / 2 - 1e-9)) ** 2 * (1 + 1e-9)
-        self.inv_step = 1.0 / config.check_step_m
-        self.checks = 0
+        self.horizon = horizon
+        self.use(grid, special)
+
+    def use(self, grid: ClearanceGrid, special: list[tuple[float, float, float]]) -> None:
+        """Check on ``grid`` from now on (Refine_RRT alternates between variant grids)."""
+        cfg = self.cfg
+        self.grid, self.special = grid, special
+        self.rho2 = (2.0 * (grid.half_diag + cfg.check_step_m) + grid.res) ** 2
+        self.r_near = grid.r_pt                            # near start / goal: what a checked point needs
+        self.r_exact = grid.r_pt - cfg.check_step_m / 2.0  # start and goal themselves: the clearance itself
+        hz = self.horizon
+        self.mask = hz.mask if hz is not None else fc.EMPTY_MASK
+        self.P = fc.make_params(grid.lo, grid.hi, grid.res, (grid.nx, grid.ny, grid.nz), grid.r_pt,
+                                cfg.check_step_m, self.max_yaw, self.tan2_climb,
+                                hz.origin if hz is not None else (0, 0, 0),
+                                hz.mask.shape if hz is not None else (0, 0, 0),
+                                hz.need_m if hz is not None else 0.0)
+        self.valid, self.clear = grid.valid_np, grid.clear_flat
 
     def exact_ok(self, x: float, y: float, z: float, need: float) -> bool:
         p = np.array([[x, y, z]])
@@ -69,7 +94,7 @@ class _Checker:
             return False
         if self.cfg.unknown == "forbid" and bool(self.map.unknown_mask(p)[0]):
             return False
-        return True
+        return bool(fc.mask_ok(self.P, self.mask, x, y, z))
 
     def near_special(self, x: float, y: float, z: float) -> bool:
         for (a, b, c) in self.special:
@@ -78,32 +103,21 @@ class _Checker:
         return False
 
     def point_ok(self, x: float, y: float, z: float) -> bool:
-        g = self.grid
-        lo = g.lo
-        if not (lo[0] <= x <= g.hi[0] and lo[1] <= y <= g.hi[1] and lo[2] <= z <= g.hi[2]):
-            return False
-        i, j, k = int((x - lo[0]) * g.inv), int((y - lo[1]) * g.inv), int((z - lo[2]) * g.inv)
-        idx = i * g.sx + j * g.sy + k
-        v = g.valid[idx]
-        if v == 2:
-            g.fill_at_index(idx)
-            v = g.valid[idx]
-        if v == 1:
-            return True
-        if v == 3:   # marginal cell: clearance at its centre minus the distance to it
-            f = g.res
-            dx, dy, dz = x - (lo[0] + (i + 0.5) * f), y - (lo[1] + (j + 0.5) * f), z - (lo[2] + (k + 0.5) * f)
-            if g.clear_mv[idx] - math.sqrt(dx * dx + dy * dy + dz * dz) >= g.r_pt:
+        while True:
+            c = fc.point_code(self.valid, self.clear, self.P, self.mask, x, y, z)
+            if c == fc.OK:
                 return True
+            if c == fc.BLOCKED:
+                break
+            self.grid.fill_at_index(-c - 1)
         if self.special and self.near_special(x, y, z):
             for (a, b, c) in self.special:
                 if a == x and b == y and c == z:
-                    return self.exact_ok(x, y, z, self.cfg.min_clearance_m)
+                    return self.exact_ok(x, y, z, self.r_exact)
             return self.exact_ok(x, y, z, self.r_near)
         return False
 
     def state_ok(self, s) -> bool:
-        self.checks += 1
         return self.point_ok(s[0], s[1], s[2])
 
     def motion_ok(self, a, b) -> bool:
@@ -113,30 +127,29 @@ class _Checker:
 
     def motion_ok8(self, ax: float, ay: float, az: float, ayaw: float,
                    bx: float, by: float, bz: float, byaw: float) -> bool:
+        while True:
+            c = fc.motion_code(self.valid, self.clear, self.P, self.mask, ax, ay, az, ayaw, bx, by, bz, byaw)
+            if c == fc.OK:
+                return True
+            if c == fc.BLOCKED:
+                break
+            self.grid.fill_at_index(-c - 1)
+        if not self.special:
+            return False
+        return self._motion_slow(ax, ay, az, ayaw, bx, by, bz, byaw)
+
+    def _motion_slow(self, ax, ay, az, ayaw, bx, by, bz, byaw) -> bool:
+        """Point by point, with the exact checks near start and goal."""
         if abs(byaw - ayaw) > self.max_yaw:
             return False
         dx, dy, dz = bx - ax, by - ay, bz - az
         h2 = dx * dx + dy * dy
         if dz * dz > self.tan2_climb * h2 and dz * dz > 1e-18:
             return False
-        L = math.sqrt(h2 + dz * dz)
-        n = int(L * self.inv_step) + 1
-        point_ok = self.point_ok
-        if n <= 64:
-            for t in range(1, n + 1):
-                u = t / n
-                if not point_ok(ax + dx * u, ay + dy * u, az + dz * u):
-                    return False
-            return True
-        u = (np.arange(1, n + 1) / n)[:, None]
-        pts = np.array([ax, ay, az]) + np.array([dx, dy, dz]) * u
-        ok = self.grid.valid_points(pts)
-        if ok.all():
-            return True
-        if not self.special:
-            return False
-        for p in pts[~ok]:
-            if not point_ok(float(p[0]), float(p[1]), float(p[2])):
+        n = int(math.sqrt(h2 + dz * dz) / self.cfg.check_step_m) + 1
+        for t in range(1, n + 1):
+            u = t / n
+            if not self.point_ok(ax + dx * u, ay + dy * u, az + dz * u):
                 return False
         return True
 
@@ -148,8 +161,8 @@ class _MotionValidator(ob.MotionValidator):
         self._iw = 1.0 / checker.w
 
     def checkMotion(self, s1, s2, *rest) -> bool:  # noqa: N802 (OMPL's name)
-        iw = self._iw
-        return self._c.motion_ok8(s1[0], s1[1], s1[2], s1[3] * iw, s2[0], s2[1], s2[2], s2[3] * iw)
+        iw, c = self._iw, self._c
+        return c.motion_ok8(s1[0], s1[1], s1[2], s1[3] * iw, s2[0], s2[1], s2[2], s2[3] * iw)
 
 
 class _SeedObjective(ob.OptimizationObjective):
@@ -176,7 +189,8 @@ class _SeedObjective(ob.OptimizationObjective):
         if L > 0 and (c.weights.obstacle > 0 or c.weights.unknown > 0):
             d, ds = densify(np.stack([a, b]), max(0.1, L / 20))
             clr = self._g.clearance_points(d)
-            cost += c.weights.obstacle * float((np.clip(1 - clr / c.obstacle_range_m, 0, 1) * ds).sum())
+            cost += c.weights.obstacle * float((np.clip(1 - (clr - c.body_radius_m) / c.obstacle_range_m, 0, 1)
+                                                * ds).sum())
             if c.weights.unknown > 0 and c.unknown == "penalise":
                 cost += c.weights.unknown * float((self._m.unknown_mask(d) * ds).sum())
         return ob.Cost(cost)
@@ -186,9 +200,22 @@ class _SeedObjective(ob.OptimizationObjective):
         return ob.Cost(self._c.weights.length * d)
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the planner's kernels now, not inside the first plan (the
+    first compile on a machine takes a few seconds; loading the cache, tens of milliseconds)."""
+    fc.warm_up()
+    guide_warm_up()
+
+
+MAX_CACHED_GRIDS = 8   # lookup grids kept per planner (per config and variant); the oldest go first
+
+
 class RefineRRT:
-    """The planner.  Build once per map; ``plan`` may be called many times (the grid is cached and is
-    rebuilt when the map's ``version`` attribute, if any, changes)."""
+    """The planner.  Keep one for as long as the map lives and call ``plan`` as often as needed: its
+    lookup grids are cached per config and kept while the map's ``version`` is unchanged (an
+    ``OccupancyMap``'s change record updates them in place where the map changed).  ``set_map`` hands
+    it another map object; ``plan(..., config=...)`` plans one call with another config (e.g. a task's
+    clearance) on the same cached grids."""
 
     def __init__(self, cmap: ClearanceMap, config: PlannerConfig | None = None,
                  grid_cache: dict | None = None):
@@ -199,6 +226,14 @@ class RefineRRT:
         self._grids: dict = grid_cache if grid_cache is not None else {}
         self._lock = threading.RLock()
 
+    def set_map(self, cmap: ClearanceMap) -> None:
+        """Plan on ``cmap`` from now on.  The same object again (a newer version of it) keeps the grids
+        (updated where it changed); another object drops them."""
+        with self._lock:
+            if cmap is not self.map:
+                self.map = cmap
+                self._grids.clear()
+
     # ---- map preparation -------------------------------------------------------------------------
     def grid(self, config: PlannerConfig | None = None) -> ClearanceGrid:
         """The cached lookup grid for ``config`` (default: the planner's own); rebuilt when the map's
@@ -206,16 +241,21 @@ class RefineRRT:
         cfg = config if config is not None else self.config
         mkey = (id(self.map), getattr(self.map, "version", None))
         old = self._grids.get("map")
-        if old != mkey:
-            if not self._update_grids(old, mkey):
+        if old != mkey or self._grids.get("map_ref") is not self.map:
+            if self._grids.get("map_ref") is not self.map or not self._update_grids(old, mkey):
                 self._grids.clear()
             self._grids["map"] = mkey
+            self._grids["map_ref"] = self.map     # held, so that its id cannot be reused by another map
         base = config is None or config == self.config
-        key = (cfg.min_clearance_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m, cfg.unknown,
-               cfg.obstacle_range_m, base)
-        g = self._grids.get(key)
+        key = (cfg.centre_clearance_m, cfg.body_radius_m, cfg.grid_resolution_m, cfg.block_cells, cfg.check_step_m,
+               cfg.unknown, cfg.obstacle_range_m, base)
+        g = self._grids.pop(key, None)
         if g is None:
-            g = self._grids[key] = ClearanceGrid(self.map, cfg, with_clearance=base)
+            g = ClearanceGrid(self.map, cfg, with_clearance=base)
+        self._grids[key] = g                      # (re)inserted last: the dict's order is the LRU order
+        keys = [k for k in self._grids if isinstance(k, tuple)]
+        for k in keys[:max(0, len(keys) - MAX_CACHED_GRIDS)]:
+            del self._grids[k]
         return g
 
     def _update_grids(self, old, new) -> bool:
@@ -268,33 +308,53 @@ class RefineRRT:
     # ---- checks ------------------------------------------------------------------------------------
     def check_pose(self, p: Pose4D) -> str:
         """Why ``p`` cannot be a start or goal ('' when it can)."""
-        if not isinstance(p, Pose4D) or not p.is_finite():
-            return "pose is not a finite Pose4D"
+        return self.check_poses([p])[0]
+
+    def check_poses(self, poses: list[Pose4D]) -> list[str]:
+        """``check_pose`` for several poses with one map query (a map's queries cost most per call)."""
+        out = ["" if isinstance(p, Pose4D) and p.is_finite() else "pose is not a finite Pose4D" for p in poses]
+        idx = [i for i, w in enumerate(out) if not w]
+        if not idx:
+            return out
         lo = np.asarray(self.map.bounds_min_ned_m, dtype=float)
         hi = np.asarray(self.map.bounds_max_ned_m, dtype=float)
-        x = np.array([p.pos_ned_m])
-        if not np.all((x >= lo) & (x <= hi)):
-            return f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
-        c = float(self.map.clearance_m(x)[0])
-        if c < self.config.min_clearance_m:
-            return f"{p.pos_ned_m} has clearance {c:.2f} m < min_clearance_m {self.config.min_clearance_m} m"
-        if self.config.unknown == "forbid" and bool(self.map.unknown_mask(x)[0]):
-            return f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
-        return ""
+        x = np.array([poses[i].pos_ned_m for i in idx], dtype=float)
+        inside = np.all((x >= lo) & (x <= hi), axis=1)
+        c = np.asarray(self.map.clearance_m(x), dtype=float) - self.config.body_radius_m
+        unk = (np.asarray(self.map.unknown_mask(x), dtype=bool) if self.config.unknown == "forbid"
+               else np.zeros(len(x), dtype=bool))
+        for n, i in enumerate(idx):
+            p = poses[i]
+            if not inside[n]:
+                out[i] = f"{p.pos_ned_m} is outside the map bounds {lo.tolist()} .. {hi.tolist()}"
+            elif c[n] < self.config.min_clearance_m:
+                out[i] = (f"{p.pos_ned_m} has clearance {c[n]:.2f} m from the body (radius "
+                          f"{self.config.body_radius_m} m) < min_clearance_m {self.config.min_clearance_m} m")
+            elif unk[n]:
+                out[i] = f"{p.pos_ned_m} is in unknown space (unknown: forbid)"
+        return out
 
     # ---- planning ----------------------------------------------------------------------------------
     def plan(self, start: Pose4D, goal: Pose4D, *, threshold: float = 0.0, timeout_s: float = 1.0,
              stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] = time.monotonic,
-             seed: int | None = None, max_iterations: int | None = None) -> PlanResult:
-        """Refine_RRT(start, goal, threshold, timeout).  Calls on one planner from several threads run one
-        after the other (the lookup grids are shared state); OMPL's seed is process-wide, so seeded
-        determinism needs one planning thread at a time."""
+             seed: int | None = None, max_iterations: int | None = None, config: PlannerConfig | None = None,
+             start_state: StartState | None = None) -> PlanResult:
+        """Refine_RRT(start, goal, threshold, timeout).
+
+        ``config``: this call only, instead of the planner's own (the grids are shared through the cache).
+        ``start_state``: the vehicle's velocity and braking ability at the start: within its braking
+        distance unknown space is an obstacle (``planner.horizon``; only when unknown space is penalised).
+        Calls on one planner from several threads run one after the other (the lookup grids are shared
+        state); OMPL's seed is process-wide, so seeded determinism needs one planning thread at a time."""
         with self._lock:
-            return self._plan(start, goal, threshold=threshold, timeout_s=timeout_s, stop=stop, clock=clock,
-                              seed=seed, max_iterations=max_iterations)
+            me = self
+            if config is not None and config != self.config:
+                me = RefineRRT(self.map, config, grid_cache=self._grids)
+            return me._plan(start, goal, threshold=threshold, timeout_s=timeout_s, stop=stop, clock=clock,
+                            seed=seed, max_iterations=max_iterations, start_state=start_state)
 
     def _plan(self, start: Pose4D, goal: Pose4D, *, threshold: float, timeout_s: float, stop, clock,
-              seed: int | None, max_iterations: int | None) -> PlanResult:
+              seed: int | None, max_iterations: int | None, start_state: StartState | None = None) -> PlanResult:
         t0 = clock()
         cfg = self.config
 
@@ -314,16 +374,33 @@ class RefineRRT:
         for name, p in (("start", start), ("goal", goal)):
             if not isinstance(p, Pose4D) or not p.is_finite():
                 return fail(PlanStatus.INVALID_INPUT, f"{name} must be a finite Pose4D, got {p!r}")
+        if start_state is not None:
+            if not isinstance(start_state, StartState):
+                return fail(PlanStatus.INVALID_INPUT, f"start_state must be a StartState, got {start_state!r}")
+            why = start_state.problems()
+            if why:
+                return fail(PlanStatus.INVALID_INPUT, f"start_state: {why}")
         try:
             grid = self.grid()
         except (ValueError, TypeError) as exc:
             return fail(PlanStatus.INVALID_INPUT, f"map: {exc}")
-        why = self.check_pose(start)
+        why, why_goal = self.check_poses([start, goal])
         if why:
-            return fail(PlanStatus.START_INVALID, f"start: {why}")
-        why = self.check_pose(goal)
-        if why:
-            return fail(PlanStatus.GOAL_INVALID, f"goal: {why}")
+            # not a planner failure: the way out is the seed's Escape, then plan again from there
+            esc = escape_from(self.map, start, cfg)
+            return PlanResult(status=PlanStatus.START_INVALID, elapsed_s=clock() - t0, escape=esc.waypoints,
+                              message=f"start: {why}; escape: {esc.message}")
+        if why_goal:
+            return fail(PlanStatus.GOAL_INVALID, f"goal: {why_goal}")
+        horizon: Horizon | None = None
+        horizon_m = 0.0
+        if start_state is not None and cfg.unknown == "penalise":
+            horizon_m = start_state.braking_distance_m
+            horizon = build_horizon(grid, self.map, start.pos_ned_m, horizon_m, cfg.centre_clearance_m,
+                                    cfg.body_radius_m)
+            if horizon is not None and not horizon.points_ok(np.array([goal.pos_ned_m]))[0]:
+                return fail(PlanStatus.GOAL_INVALID, f"goal: within the braking horizon ({horizon_m:.2f} m) and "
+                                                     f"closer than {horizon.need_m:.2f} m to unknown space")
         if stop():
             return fail(PlanStatus.PREEMPTED, "stopped before planning")
 
@@ -334,7 +411,7 @@ class RefineRRT:
         def special_for(g: ClearanceGrid) -> list:
             return [tuple(float(v) for v in q[:3]) for q in (s4, g4) if not g.valid_points(q[None, :3])[0]]
 
-        checker = _Checker(grid, self.map, cfg, special_for(grid))
+        checker = _Checker(grid, self.map, cfg, special_for(grid), horizon)
         rng = np.random.default_rng(seed)
         max_it = max_iterations if max_iterations is not None else cfg.max_iterations
 
@@ -428,7 +505,7 @@ class RefineRRT:
             c = self._cost(arr, grid)
             if best is not None and not c.total < best_cost.total:
                 return   # no better: not worth the dense re-check
-            ok, why, _ = verify_path(arr, self.map, cfg)
+            ok, why, _ = verify_path(arr, self.map, cfg, horizon)
             if not ok:
                 rejected += 1
                 last_reason = why
@@ -441,6 +518,25 @@ class RefineRRT:
 
         for arr in candidates:
             consider(arr)
+        guide_pending = [algo == "refine_rrt" and cfg.guide_max_expansions > 0]
+
+        def run_guide() -> None:
+            # a grid search on the seed's cost: one more candidate, found in milliseconds where uniform
+            # sampling must find a narrow passage by chance (planner.guide)
+            guide_pending[0] = False
+            if best is not None or stop():
+                return
+            checker.use(grid, vspecial[0])
+            gr = guide_path(grid, checker, s4, g4, w_length=cfg.weights.length, w_obstacle=cfg.weights.obstacle,
+                            obstacle_range_m=cfg.obstacle_range_m, max_climb_rad=cfg.max_climb_angle_rad,
+                            max_expansions=cfg.guide_max_expansions, stop=lambda: stop() or clock() >= deadline)
+            if gr.path is not None:
+                consider(gr.path)
+                if best is not None and not (best_cost.total < threshold):
+                    consider(self._refine(best, checker, grid, rng, deadline, clock, stop))
+
+        if guide_pending[0] and cfg.guide_after_steps == 0:
+            run_guide()
 
         while not (best is not None and (best_cost.total < threshold or single)):
             if terminate() or (max_it and iterations >= max_it):
@@ -462,7 +558,7 @@ class RefineRRT:
                     planner.setStopOnSolnImprovement(False)
                 if status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION:
                     arr0 = self._to_array(pdef.getSolutionPath(), w)
-                    good = verify_path(arr0, self.map, cfg)[0]
+                    good = verify_path(arr0, self.map, cfg, horizon)[0]
                     if math.isnan(time_to_first) and good:
                         time_to_first = clock() - t0
                     if not terminate() and not (good and self._cost(arr0, grid).total < threshold):
@@ -479,12 +575,18 @@ class RefineRRT:
                 if vgrids[vi] is None:
                     vgrids[vi] = self.grid(variants[vi])
                     vspecial[vi] = special_for(vgrids[vi])
-                checker.grid, checker.special = vgrids[vi], vspecial[vi]
-                steps[0], steps[1] = 0, vcaps[vi]
+                checker.use(vgrids[vi], vspecial[vi])
+                first_try = guide_pending[0] and best is None
+                steps[0], steps[1] = 0, (min(vcaps[vi], cfg.guide_after_steps) if first_try else vcaps[vi])
                 status = planner.solve(ptc_solve)
                 found = status.getStatus() == ob.PlannerStatus.EXACT_SOLUTION
-                vcaps[vi] = cfg.solve_steps if found else vcaps[vi] * 2
+                if not first_try:
+                    vcaps[vi] = cfg.solve_steps if found else vcaps[vi] * 2
                 vfails[vi] = 0 if found else vfails[vi] + 1
+                if first_try and not found:
+                    iterations += 1
+                    run_guide()     # a short RRT solve found nothing: search the grid
+                    continue
                 if vi > 0 and vfails[vi] >= 3 and len(active) > 1:
                     active.remove(vi)   # an extra search that keeps failing (e.g. a narrow start) is dropped
             iterations += 1
@@ -507,7 +609,7 @@ class RefineRRT:
                     consider(arr)
                     if algo == "refine_rrt":
                         consider(self._refine(arr, checker, grid, rng, deadline, clock, stop))
-                elif approx is None and verify_path(arr, self.map, cfg)[0]:
+                elif approx is None and verify_path(arr, self.map, cfg, horizon)[0]:
                     approx = arr
             elif st in (ob.PlannerStatus.INVALID_START, ob.PlannerStatus.INVALID_GOAL):
                 if single or vi == 0:
@@ -533,7 +635,8 @@ class RefineRRT:
                 status_out, msg = PlanStatus.NO_PATH, f"no path in {iterations} RRT solves"
             else:
                 status_out, msg = PlanStatus.TIMEOUT, f"no path within {timeout_s:.3f} s ({iterations} solves)"
-            return PlanResult(status=status_out, iterations=iterations, elapsed_s=elapsed, message=msg)
+            return PlanResult(status=status_out, iterations=iterations, elapsed_s=elapsed, message=msg,
+                              horizon_m=horizon_m)
         else:
             status_out = PlanStatus.SOLVED
             msg = (f"cost {best_cost.total:.2f} after {iterations} solves"
@@ -543,7 +646,8 @@ class RefineRRT:
         path = tuple(Pose4D(float(p[0]), float(p[1]), float(p[2]), wrap_pi(float(p[3]))) for p in pts)
         return PlanResult(status=status_out, path=path, segments=segs, cost=best_cost, iterations=iterations,
                           time_to_first_s=time_to_first if not math.isnan(time_to_first) else elapsed,
-                          elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg)
+                          elapsed_s=elapsed, min_clearance_m=min_c, cost_history=tuple(history), message=msg,
+                          horizon_m=horizon_m)
 
     # ---- helpers -------------------------------------------------------------------------------------
     @staticmethod
@@ -605,7 +709,7 @@ class RefineRRT:
         return best
 
     def _segments(self, arr: np.ndarray) -> tuple[np.ndarray, tuple[SegmentConstraints, ...], float]:
-        """Per-segment constraints from the dense clearance, splitting a segment where its band changes
+        """Per-segment constraints from the dense clearance (from the vehicle's body), splitting a segment where its band changes
         (so the controller can fly faster away from surfaces).  Split points lie on the segment: the
         geometry, and so the cost, do not change."""
         cfg = self.config
@@ -619,7 +723,7 @@ class RefineRRT:
         pieces = [densify(np.stack([a[:3], b[:3]]), step) for a, b in zip(arr[:-1], arr[1:])]
         if pieces:
             allp = np.concatenate([pc[0] for pc in pieces])
-            all_c = np.asarray(self.map.clearance_m(allp), dtype=float)
+            all_c = np.asarray(self.map.clearance_m(allp), dtype=float) - cfg.body_radius_m   # from the body
             all_u = np.asarray(self.map.unknown_mask(allp), dtype=bool)
         off = 0
         for (a, b), (d, ds) in zip(zip(arr[:-1], arr[1:]), pieces):
@@ -660,5 +764,5 @@ class RefineRRT:
                                               e_max_m=band_k.e_max_m, in_unknown_m=piece_unk))
                 out_pts.append(np.asarray(end, dtype=float))
         if len(arr) == 1:
-            min_all = float(self.map.clearance_m(arr[:1, :3])[0])
+            min_all = float(self.map.clearance_m(arr[:1, :3])[0]) - cfg.body_radius_m
         return np.array(out_pts), tuple(out), min_all

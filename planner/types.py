@@ -65,7 +65,8 @@ class PlanStatus(_enum.Enum):
     SOLVED = "solved"                # a valid path to the goal, refined until threshold/timeout/stop
     APPROXIMATE = "approximate"      # a valid path that ends short of the goal (closest reachable)
     TIMEOUT = "timeout"              # no path within the time budget
-    START_INVALID = "start_invalid"  # start out of bounds, in an obstacle, or in forbidden unknown space
+    START_INVALID = "start_invalid"  # start out of bounds, within the clearance or in forbidden unknown space
+                                     # (``PlanResult.escape``: the way out, when there is one)
     GOAL_INVALID = "goal_invalid"    # goal out of bounds, in an obstacle, or in forbidden unknown space
     NO_PATH = "no_path"              # the planner proved or concluded there is no path
     PREEMPTED = "preempted"          # the caller's stop condition fired before any path was found
@@ -80,12 +81,13 @@ class PlanStatus(_enum.Enum):
 class SegmentConstraints:
     """Constraints of one path segment (path[i] → path[i+1]) for the control manager.
 
-    Derived from the clearance along the segment: tighter near obstacles, so a finer controller profile
+    Derived from the clearance along the segment (from the vehicle's body, as ``min_clearance_m`` in the
+    config): tighter near obstacles, so a finer controller profile
     (the seed's Cont.1/2/3 e_max 0.25 / 0.15 / 0.1 m) is chosen near surfaces.
     """
 
     max_speed_m_s: float       # cruise speed bound along the segment
-    min_clearance_m: float     # smallest obstacle distance found along the segment (dense check)
+    min_clearance_m: float     # smallest obstacle distance from the vehicle's body along the segment (dense)
     e_max_m: float             # position error tolerance the controller must guarantee
     in_unknown_m: float = 0.0  # length of the segment that crosses never-observed space
 
@@ -120,9 +122,12 @@ class PlanResult:
     iterations: int = 0                    # RRT solves run
     time_to_first_s: float = _math.nan     # clock time from the call to the first valid path
     elapsed_s: float = 0.0                 # clock time of the whole call
-    min_clearance_m: float = _math.nan     # smallest clearance on the dense re-check of ``path``
+    min_clearance_m: float = _math.nan     # smallest clearance from the body on the dense re-check of ``path``
     cost_history: tuple[float, ...] = ()   # best total cost after each improvement (non-increasing)
     message: str = ""                      # why, in words (for logs and the operator)
+    escape: tuple["Pose4D", ...] = ()      # START_INVALID: the seed's Escape, waypoints from the start out of
+                                           # the clearance margin (planner.escape); empty if none was found
+    horizon_m: float = 0.0                 # braking horizon within which unknown space was an obstacle (m)
 
     @property
     def ok(self) -> bool:
