@@ -135,8 +135,9 @@ mapper:                        # the occupancy map (OctoMap's probabilities), lo
   rolling_window: false
   recenter_distance_m: 4.0
 planner:                       # the seed's cost c(path) and the search (planner/config.py documents each field)
-  algorithm: refine_rrt
-  min_clearance_m: 0.5
+  algorithm: refine_rrt          # refine_rrt | rrtconnect | rrtstar | informed_rrtstar | bitstar (asv bench planner)
+  min_clearance_m: 0.5           # every point of a path keeps at least this distance to obstacles, from the body
+  body_radius_m: 0.3             # the vehicle's size (F450 centre to arm tip; configs/vehicle.yaml contact.body_radius_m)
   grid_resolution_m: 0.2
   block_cells: 8
   check_step_m: 0.05
@@ -154,6 +155,9 @@ planner:                       # the seed's cost c(path) and the search (planner
   stall_iterations: 12
   solve_steps: 1000
   goal_tolerance_m: 0.05
+  guide_max_expansions: 200000   # the A* guide (planner/guide.py): cells it may expand (0 = no guide)
+  guide_after_steps: 300         # it runs when a first RRT solve of this many steps found nothing (0 = first)
+  # per-segment constraints from the segment's minimum clearance from the body (the seed's Cont.3 / 2 / 1)
   speed_bands:
     - {below_clearance_m: 1.0, max_speed_m_s: 0.1, e_max_m: 0.1}
     - {below_clearance_m: 2.0, max_speed_m_s: 0.25, e_max_m: 0.15}
@@ -163,4 +167,5 @@ planner:                       # the seed's cost c(path) and the search (planner
   escape_speed_m_s: 0.5
   replan_time_min_s: 0.05
   replan_time_max_s: 1.0
-  replan_time_per_m_s: 0.01
+  replan_time_per_m_s: 0.01      # budget per metre to go, until planning times have been measured
+  replan_time_factor: 2.0        # then: this many times the p95 of recent first-solution times

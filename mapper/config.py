@@ -1,4 +1,4 @@
-"""The mapper's configuration schema (``configs/mapper.yaml``), validated with errors naming the field.
+"""The mapper's configuration schema (the ``mapper:`` section of ``configs/companion.yaml``), validated with errors naming the field.
 
 Consumes: the ``mapper:`` YAML mapping (or nothing: every field has a default).  Produces a frozen
 ``MapperConfig``.  Probabilities follow OctoMap's defaults (Hornung et al. 2013, "OctoMap: an efficient
@@ -158,7 +158,7 @@ def parse_mapper_config(data, source: str = "<mapper config>") -> MapperConfig:
 
 
 def load_mapper_config(path: str | Path) -> MapperConfig:
-    """Load ``configs/mapper.yaml`` (top-level key ``mapper``)."""
+    """Load a mapper config file (top-level key ``mapper``)."""
     data = load_yaml(path)
     top = Fields(data if data is not None else {}, str(path))
     inner = top.raw("mapper", {})

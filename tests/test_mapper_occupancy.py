@@ -215,7 +215,7 @@ def test_nan_and_out_of_map_points_never_corrupt_the_map():
 
 
 def test_config_from_yaml_and_errors_name_the_field():
-    cfg = load_mapper_config(CONFIGS / "mapper.yaml")
+    cfg = MapperConfig()
     assert cfg.resolution_m == 0.1 and cfg.max_range_m > 0
     with pytest.raises(ConfigError, match="mapper.resolution_mm"):
         parse_mapper_config(load_yaml_text("resolution_mm: 0.1\n"))

@@ -15,14 +15,14 @@ import pytest
 
 from companion.monitor import MonitorAction, MonitorLimits, PathMonitor, assess
 from asv_common.world import GeoOrigin, World, WorldObject
-from planner.config import load_planner_config
+from planner.config import PlannerConfig, load_planner_config
 from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
 from planner.rrt import RefineRRT
 from planner.types import PlanStatus, Pose4D
 from planner.worldmap import SdfMap
 from tests.conftest import CONFIGS
 
-CFG = load_planner_config(CONFIGS / "planner.yaml")
+CFG = PlannerConfig()          # the planner's defaults (= the shipped companion.yaml's planner section)
 G = 9.80665
 LIMITS = MonitorLimits.from_config(CFG, max_decel_m_s2=0.2 * G)   # Cont.1: 0.2 g
 PATH = (Pose4D(0.0, 0.0, -3.0, 0.0), Pose4D(10.0, 0.0, -3.0, 0.0), Pose4D(20.0, 0.0, -3.0, 0.0))

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from asv_common.world import WorldObject, load_world
-from planner.config import load_planner_config
+from planner.config import PlannerConfig, load_planner_config
 from planner.macro import MacroExpander
 from planner.rrt import RefineRRT, wrap_pi
 from planner.types import PlanStatus, Pose4D
 from planner.worldmap import SdfMap
 from tests.conftest import CONFIGS
 
-CFG = load_planner_config(CONFIGS / "planner.yaml")
+CFG = PlannerConfig()          # the planner's defaults (= the shipped companion.yaml's planner section)
 PLANT = load_world(CONFIGS / "worlds" / "plant.yaml").known_only()
 
 

@@ -20,7 +20,7 @@ from planner.types import ClearanceMap, PlanStatus, Pose4D
 from planner.worldmap import SdfMap, box_unknown
 from tests.conftest import CONFIGS
 
-CFG = load_planner_config(CONFIGS / "planner.yaml")
+CFG = PlannerConfig()          # the planner's defaults (= the shipped companion.yaml's planner section)
 
 
 def sdf_map(world: World, unknown=None) -> SdfMap:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from asv.bench.report import Figure, percentile
+from companion.config import load_config
 from asv_common.resources import config_path
 from asv_common.world import GeoOrigin, World, WorldObject, load_world
 from planner.config import PlannerConfig, load_planner_config
@@ -142,14 +143,14 @@ def add_arguments(parser) -> None:
                         help="clock for budgets and timings: wall (default) or this process's CPU time "
                              "(steadier on a shared machine)")
     parser.add_argument("--body-radius-m", type=float, default=None,
-                        help="the vehicle's body radius for the planner (default: configs/planner.yaml's; 0 = a "
+                        help="the vehicle's body radius for the planner (default: configs/companion.yaml's; 0 = a "
                              "point keeping min_clearance_m, as clearance was counted before the body was)")
     parser.add_argument("--replan-trials", type=int, default=12,
                         help="pop-up obstacles for the replan stage (default 12; 0 = skip it)")
 
 
 def run(args) -> list[Figure]:
-    base = load_planner_config(config_path("planner.yaml"))
+    base = load_config(None).planner          # the companion's shipped planner settings
     if getattr(args, "body_radius_m", None) is not None:
         base = base.with_(body_radius_m=float(args.body_radius_m))
     worlds = bench_worlds(args.queries, base.min_clearance_m)
