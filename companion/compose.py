@@ -274,6 +274,8 @@ def prepare_map(cfg: CompanionConfig, world: World):
     rasterize_prior(occupancy, world.known_only())
     warm_up()
     occupancy.refresh_clearance()
+    from planner.rrt import warm_up as planner_warm_up
+    planner_warm_up()                        # the planner's compiled checks, not inside the first plan
     return occupancy
 
 

@@ -259,3 +259,22 @@ objects: []
     q = np.abs(flown - box_c) - 0.5
     d_box = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
     assert d_box.min() > 0.3                                 # it never went through where the box is
+
+
+def test_a_start_inside_the_clearance_margin_escapes_then_plans_and_arrives():
+    """The vehicle finds itself 0.55 m from wall_a's face (inside body + margin): not a planner failure —
+    the seed's Escape moves it out along the clearance gradient, then the transit is planned and flown."""
+    st = State()
+    st.position_ned_m = (19.8 - 0.55, 0.0, -3.0)          # wall_a's near face is at north 19.8
+    st.armed, st.landed_state = True, "IN_AIR"
+    st.velocity_ned_m_s = (0.0, 0.0, 0.0)
+    fl = Teleport(st)
+    events = []
+    ex = MotionExecutor(fl, WORLD, state_source=lambda: st, planner_timeout_s=1.0,
+                        on_event=lambda kind, **d: events.append((kind, d)))
+    out = asyncio.run(ex.goto((10.0, 2.0, -3.0), 0.0, {"min_clearance_m": 0.5}, "away"))
+    assert out.ok, out
+    assert [k for k, _ in events][:1] == ["escape"] and ex.escapes == 1
+    esc_end = np.asarray(fl.flown[1])
+    assert WORLD.known_only().signed_distance_m(esc_end[None, :])[0] >= 0.3 + 0.5      # out of the margin
+    assert np.allclose(fl.flown[-1], [10.0, 2.0, -3.0], atol=1e-6)

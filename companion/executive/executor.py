@@ -143,7 +143,10 @@ class MotionExecutor:
         self.max_replans = max_replans
         self.on_event = on_event or (lambda kind, **detail: None)
         self.replans = 0
+        self.escapes = 0
         self.monitor_decisions: list[dict] = []
+        self._planner = None                     # one Refine_RRT for the executor's life (planner.rrt)
+        self.first_solution_s: list[float] = []  # recent first-solution times (Algorithm 3's estimate)
         # the path monitor's figures (braking deceleration and jerk of the active profile, measured latency):
         # ``monitor_limits(constraints) -> companion.monitor.MonitorLimits``; the composition root supplies it
         self.monitor_limits = monitor_limits or self._default_monitor_limits
@@ -183,35 +186,63 @@ class MotionExecutor:
             cfg = replace(cfg, min_clearance_m=float(constraints["min_clearance_m"]))
         return cfg
 
-    async def _plan(self, goal_xyz, goal_yaw: float, constraints: dict, label: str) -> tuple[list | None, str, tuple]:
-        """Refine_RRT from the current pose to the goal, in a worker thread (cancellable)."""
+    def _planner_on(self, cmap):
+        """The one planner, on ``cmap`` (its lookup grids are kept while the map is the same object)."""
         from planner.rrt import RefineRRT
+        if self._planner is None:
+            self._planner = RefineRRT(cmap, self.base_config)
+        else:
+            self._planner.set_map(cmap)
+        return self._planner
+
+    def _start_state(self, cons: dict):
+        """The vehicle's velocity and braking (the active profile, the measured latency) for the planner's
+        braking horizon: unknown space within it is an obstacle."""
+        from planner.horizon import StartState
+        st = self.state_source()
+        v = getattr(st, "velocity_ned_m_s", None)
+        if v is None:
+            return None
+        lim = self.monitor_limits(cons)
+        return StartState(tuple(float(x) for x in v), lim.max_decel_m_s2, lim.max_jerk_m_s3, lim.latency_s)
+
+    async def _plan(self, goal_xyz, goal_yaw: float, constraints: dict, label: str):
+        """Refine_RRT from the current pose to the goal, in a worker thread (cancellable).  Returns
+        ``(path or None, failure reason, segments, escape waypoints)``."""
         from planner.types import PlanStatus, Pose4D
         p, yaw = self._pose()
         goal = np.asarray(goal_xyz, dtype=float)
         if np.linalg.norm(goal - p) < 0.15:
-            return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], "", ()
+            return [(float(goal[0]), float(goal[1]), float(goal[2]), goal_yaw)], "", (), ()
         stop = threading.Event()
         budget = float(constraints.get("planner_timeout_s", self.planner_timeout_s))
         self.seed += 1
         seed, cfg = self.seed, self._config(constraints)
+        start_state = self._start_state(constraints)
+        t_call = self.clock.now_s() if self.clock is not None else None
 
         def work():           # the map snapshot and the search both run off the event loop
-            planner = RefineRRT(self._map(), cfg)
+            planner = self._planner_on(self._map())
             return planner.plan(Pose4D(*p, yaw), Pose4D(*goal, goal_yaw), threshold=0.0, timeout_s=budget,
-                                stop=stop.is_set, seed=seed)
+                                stop=stop.is_set, seed=seed, config=cfg, start_state=start_state)
         try:
             res = await asyncio.to_thread(work)
         except asyncio.CancelledError:
             stop.set()
             raise
-        self.plan_stats.append({"label": label, "status": res.status.value, "elapsed_s": round(res.elapsed_s, 3),
-                                "waypoints": len(res.path)})
+        if math.isfinite(res.time_to_first_s):
+            self.first_solution_s.append(res.time_to_first_s)
+            del self.first_solution_s[:-50]
+        rec = {"label": label, "status": res.status.value, "elapsed_s": round(res.elapsed_s, 3),
+               "waypoints": len(res.path)}
+        if t_call is not None:
+            rec["t_s"] = round(t_call, 3)
+        self.plan_stats.append(rec)
         if res.status is not PlanStatus.SOLVED:
-            return None, res.status.value, ()
+            return None, res.status.value, (), tuple(getattr(res, "escape", ()) or ())
         path = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path]
         self.planned_paths.append((label, [q[:3] for q in path]))
-        return (path[1:] if len(path) > 1 else path), "", tuple(res.segments)
+        return (path[1:] if len(path) > 1 else path), "", tuple(res.segments), ()
 
     async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str, *,
                        on_planned: Callable[[list], None] | None = None) -> Outcome:
@@ -219,8 +250,14 @@ class MotionExecutor:
         again from where the vehicle stopped (at most ``max_replans`` times)."""
         out = Outcome(False, "no_path")
         for attempt in range(self.max_replans + 1):
-            path, why, segments = await self._plan(goal_xyz, goal_yaw, constraints,
-                                                   label if attempt == 0 else f"{label} (replan {attempt})")
+            path, why, segments, escape = await self._plan(goal_xyz, goal_yaw, constraints,
+                                                           label if attempt == 0 else f"{label} (replan {attempt})")
+            if path is None and why == "start_invalid" and escape:
+                # too close to something (a surprise, a gust): the seed's Escape out of the margin, then plan
+                moved = await self._escape(escape, constraints, label)
+                if not moved.ok:
+                    return Outcome(False, f"start_invalid: escape failed: {moved.reason}")
+                continue
             if path is None:
                 return Outcome(False, why)
             if on_planned is not None:
@@ -245,6 +282,17 @@ class MotionExecutor:
         """A planned, monitored transit to ``goal_xyz`` (the operator's goto flies this way too);
         ``on_planned(path)`` once the first path is planned, before it is flown."""
         return await self._transit(goal_xyz, goal_yaw, constraints, label, on_planned=on_planned)
+
+    async def _escape(self, waypoints, cons: dict, label: str) -> Outcome:
+        """Fly the planner's Escape (out along the clearance gradient) and say so."""
+        pts = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in waypoints]
+        p, _ = self._pose()
+        self.escapes += 1
+        self.on_event("escape", label=label, reason="start inside the clearance margin",
+                      from_ned_m=[round(float(x), 3) for x in p], to_ned_m=[round(x, 3) for x in pts[-1][:3]],
+                      waypoints=len(pts))
+        self.planned_paths.append((f"escape ({label})", [list(p)] + [q[:3] for q in pts]))
+        return await self.flight.fly_path(pts, cons, None)
 
     async def _fly_monitored(self, path: list, cons: dict, segments, goal) -> Outcome:
         """``fly_path`` with the seed's path monitor alongside (companion.monitor.assess, time to
@@ -335,7 +383,6 @@ class MotionExecutor:
     async def _replan(self, poses, st, d, cons, goal):
         """Algorithm 3 (planner.replan.replan) from the vehicle's position; the new path or None."""
         from planner.replan import replan
-        from planner.rrt import RefineRRT
         from planner.types import PlanStatus, Pose4D
         p = np.asarray(st.position_ned_m, dtype=float)
         v = np.asarray(st.velocity_ned_m_s, dtype=float)
@@ -344,10 +391,14 @@ class MotionExecutor:
         self.seed += 1
         seed, cfg = self.seed, self._config(cons)
 
+        start_state = self._start_state(cons)
+        history = list(self.first_solution_s)
+
         def work():
-            planner = RefineRRT(self._map(), cfg)
+            planner = self._planner_on(self._map())
             return replan(planner, q_goal, poses, d.collision_ned_m, d.t_c_s, q_c=here,
-                          speed_m_s=float(np.linalg.norm(v)), brake_distance_m=d.brake_distance_m, seed=seed)
+                          speed_m_s=float(np.linalg.norm(v)), brake_distance_m=d.brake_distance_m, seed=seed,
+                          start_state=start_state, history_s=history, config=cfg)
         try:
             res = await asyncio.to_thread(work)
         except Exception as exc:            # a planner fault: fall back to brake-and-plan, said out loud
@@ -357,11 +408,18 @@ class MotionExecutor:
         if res.status is not PlanStatus.SOLVED or not res.path:
             self.on_event("replan_failed", reason=res.status.value)
             return None
-        try:
-            await self.flight.replan_path([(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path])
+        from planner.replan import join
+        ref = self.flight.reference_pos_ned_m() if hasattr(self.flight, "reference_pos_ned_m") else None
+        j = join(res, ref if ref is not None else p)
+        try:       # the running trajectory turns onto the new path without stopping (continuous to acceleration)
+            await self.flight.replan_path([(*w.pos_ned_m, w.yaw_rad) for w in j.waypoints])
         except Exception as exc:            # MotionError (bad join) or no running primitive: brake and plan
             self.on_event("replan_failed", reason=f"{type(exc).__name__}: {exc}")
             return None
+        dev = res.deviation.waypoint
+        self.on_event("replan_joined", deviation_ned_m=[round(x, 3) for x in dev.pos_ned_m],
+                      t_rp_s=round(res.t_rp_s, 3), threshold=round(res.threshold, 3), late=j.late,
+                      message=j.message, plan_s=round(res.plan.elapsed_s, 3))
         self.planned_paths.append(("replan", [q.pos_ned_m for q in res.path]))
         return [here] + list(res.path)
 

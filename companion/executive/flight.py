@@ -124,6 +124,11 @@ class SupervisorFlight:
     async def brake(self) -> Outcome:
         return self._outcome(await self.sup.brake())
 
+    def reference_pos_ned_m(self):
+        """Where the streamed reference is now (the join of a replan starts there), or None."""
+        r = self.sup.reference
+        return None if r is None else tuple(r.pos_ned_m)
+
     async def replan_path(self, poses) -> None:
         """Fly ``poses`` instead of the running path, from the current reference (no stop, no jump)."""
         from planner.motion_types import Waypoint

@@ -420,6 +420,11 @@ class PrimitiveSupervisor:
         r.execution.append(list(waypoints))
 
     @property
+    def reference(self) -> TrajectoryState | None:
+        """The reference state last handed to the autopilot (None before the first)."""
+        return self._ref
+
+    @property
     def running(self) -> str | None:
         return None if self._running is None else self._running.execution.name
 
