@@ -326,7 +326,8 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
                               planner_config=cfg.planner, planner_timeout_s=ex.planner_timeout_s,
                               approach_lead_m=ex.approach_lead_m, monitor_period_s=cfg.monitor.period_s,
                               max_replans=ex.max_replans, on_event=executor_event, clock=clock,
-                              monitor_limits=make_monitor_limits(cfg, control, system))
+                              monitor_limits=make_monitor_limits(cfg, control, system),
+                              unknown_fn=occupancy.unknown_mask if mapping is not None else None)
     # ---- the executive
     executive = ExecutiveComponent(
         app, world, library=library, supervisor=supervisor, flight=flight, executor=executor,

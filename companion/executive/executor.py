@@ -125,7 +125,8 @@ class MotionExecutor:
                  map_source: Callable[[], Any] | None = None, planner_config=None, seed: int = 1,
                  planner_timeout_s: float = 3.0, approach_lead_m: float = 1.5, monitor_period_s: float = 0.5,
                  max_replans: int = 3, on_event: Callable[..., None] | None = None, clock=None,
-                 monitor_limits: Callable[[dict], Any] | None = None):
+                 monitor_limits: Callable[[dict], Any] | None = None,
+                 unknown_fn: Callable[[np.ndarray], np.ndarray] | None = None):
         from planner.config import PlannerConfig
         self.flight = flight
         self.world = world.known_only()
@@ -146,6 +147,8 @@ class MotionExecutor:
         self.escapes = 0
         self.monitor_decisions: list[dict] = []
         self._planner = None                     # one Refine_RRT for the executor's life (planner.rrt)
+        # the mapper's never-observed space: legs through it are flown facing the way (lookahead.py)
+        self.unknown_fn = unknown_fn
         self.first_solution_s: list[float] = []  # recent first-solution times (Algorithm 3's estimate)
         # the path monitor's figures (braking deceleration and jerk of the active profile, measured latency):
         # ``monitor_limits(constraints) -> companion.monitor.MonitorLimits``; the composition root supplies it
@@ -242,7 +245,11 @@ class MotionExecutor:
             return None, res.status.value, (), tuple(getattr(res, "escape", ()) or ())
         path = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path]
         self.planned_paths.append((label, [q[:3] for q in path]))
-        return (path[1:] if len(path) > 1 else path), "", tuple(res.segments), ()
+        rest = path[1:] if len(path) > 1 else path
+        if self.unknown_fn is not None:
+            from companion.executive.lookahead import look_where_you_go
+            rest = look_where_you_go(p, yaw, rest, self.unknown_fn)
+        return rest, "", tuple(res.segments), ()
 
     async def _transit(self, goal_xyz, goal_yaw: float, constraints: dict, label: str, *,
                        on_planned: Callable[[list], None] | None = None) -> Outcome:
