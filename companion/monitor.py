@@ -97,8 +97,11 @@ def _vec(v, name: str) -> np.ndarray:
 
 
 def assess(path: Sequence[Pose4D], vehicle_state, cmap: ClearanceMap, limits: MonitorLimits,
-           config: PlannerConfig | None = None, goal: Pose4D | None = None) -> MonitorDecision:
-    """One decision of the path monitor (pure).  ``goal`` defaults to the path's last pose."""
+           config: PlannerConfig | None = None, goal: Pose4D | None = None,
+           unknown_fn=None) -> MonitorDecision:
+    """One decision of the path monitor (pure).  ``goal`` defaults to the path's last pose.  ``unknown_fn``
+    (the mapper's never-observed space): within the braking distance unknown space is an obstacle — the
+    vehicle never moves into space it has not seen free — and beyond it the planner's cost."""
     cfg = config if config is not None else PlannerConfig()
     try:
         p = _vec(vehicle_state.position_ned_m, "position_ned_m")
@@ -124,6 +127,13 @@ def assess(path: Sequence[Pose4D], vehicle_state, cmap: ClearanceMap, limits: Mo
     deviation_m = float(np.linalg.norm(pts[0] - p))
     clr = np.asarray(cmap.clearance_m(pts), dtype=float)
     blocked = clr < limits.min_clearance_m
+    if unknown_fn is not None:
+        near = s <= d_b + limits.min_clearance_m
+        near[0] = False                          # where the vehicle is, it is
+        if near.any():
+            unk = np.zeros(len(pts), dtype=bool)
+            unk[near] = np.asarray(unknown_fn(pts[near]), dtype=bool)
+            blocked = blocked | unk
     base = dict(t_b_s=t_b, t_e_s=t_e, brake_distance_m=d_b)
     if not blocked.any():
         if deviation_m > limits.max_deviation_m:

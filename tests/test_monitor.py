@@ -17,10 +17,17 @@ from companion.monitor import MonitorAction, MonitorLimits, PathMonitor, assess
 from asv_common.world import GeoOrigin, World, WorldObject
 from planner.config import PlannerConfig, load_planner_config
 from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
-from planner.rrt import RefineRRT
+from planner.rrt import RefineRRT, warm_up
 from planner.types import PlanStatus, Pose4D
 from planner.worldmap import SdfMap
 from tests.conftest import CONFIGS
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _compiled_planner():
+    # the companion compiles the planner's kernels before it links to the autopilot; a replan under a
+    # 0.24 s budget must not spend it compiling on a fresh checkout either
+    warm_up()
 
 CFG = PlannerConfig()          # the planner's defaults (= the shipped companion.yaml's planner section)
 G = 9.80665
@@ -203,3 +210,30 @@ def test_faster_or_closer_is_never_less_urgent():
         col = [table[(x, v)] for x in norths]
         assert col == sorted(col), (v, col)
     assert set(table.values()) >= {1, 2, 3}
+
+
+def test_unseen_space_within_the_stopping_distance_is_an_obstacle_beyond_it_is_not():
+    """The vehicle never moves into space it has not seen free: unknown space inside the braking distance
+    stops it; the same unknown space farther ahead leaves the flight alone (the planner pays c_unk for it)."""
+    from companion.monitor import braking_distance_m
+
+    class Open:
+        bounds_min_ned_m = np.array([-50.0, -50.0, -20.0])
+        bounds_max_ned_m = np.array([50.0, 50.0, 0.0])
+        resolution_m = 0.1
+
+        def clearance_m(self, pts):
+            return np.full(len(pts), 10.0)
+
+    class St:
+        position_ned_m = (0.0, 0.0, -3.0)
+        velocity_ned_m_s = (1.0, 0.0, 0.0)
+        yaw_rad = 0.0
+
+    lim = MonitorLimits(max_decel_m_s2=1.0, latency_s=0.2, min_clearance_m=0.5)
+    path = [Pose4D(0, 0, -3, 0), Pose4D(20, 0, -3, 0)]
+    d_b = braking_distance_m(1.0, lim)
+    near = assess(path, St(), Open(), lim, CFG, unknown_fn=lambda p: np.asarray(p)[:, 0] > 0.3)
+    assert near.action is MonitorAction.BRAKE and near.collision_along_m <= d_b + 0.5
+    far = assess(path, St(), Open(), lim, CFG, unknown_fn=lambda p: np.asarray(p)[:, 0] > d_b + 2.0)
+    assert far.action is MonitorAction.CONTINUE

@@ -326,7 +326,8 @@ class MotionExecutor:
                     continue
                 cfg = self._config(cons)
                 limits = self.monitor_limits(cons)
-                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
+                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg,
+                                                           unknown_fn=self.unknown_fn))
                 if d.action is MonitorAction.CONTINUE:
                     continue
                 if d.action is MonitorAction.REPLAN and d.collision_ned_m is None:
