@@ -21,7 +21,7 @@ profiles:
     max_acc_m_s2: [2.941995, 2.941995, 2.941995]   # 0.3 g
     max_jerk_m_s3: [6.0, 6.0, 6.0]
     yaw_max_rate_rad_s: 0.5
-    yaw_max_acc_rad_s2: 1.0
+    yaw_max_acc_rad_s2: 0.5
   # --- the seed's table (Cont.1 / Cont.2 / Cont.3)
   - name: cont1
     index: 1
@@ -47,6 +47,7 @@ profiles:
 yaw:
   max_step_rad: 0.1
   max_rate_rad_s: 0.2
-  max_acc_rad_s2: 1.96133
+  max_acc_rad_s2: 0.5      # what the F450 airframe's yaw torque follows (asv sim: 1.96 left it trailing by
+                            # 0.3-0.9 rad in transits and circles); PX4's MPC_YAWRAUTO_ACC default is 1.05
   max_jerk_rad_s3: 2000
 default: cont1

@@ -88,7 +88,10 @@ def test_linear_circle_and_arc_within_e_max(tmp_path, profile):
             s2 = math.sqrt(0.5)
             results.append(await sup.execute(FlyArc((0, 0, -ALT), (2 * k, 0, -ALT), (k - k * s2, -k * s2, -ALT)),
                                              profile=profile))
-            assert await s.params.get("ASV_CTRL_PROF") == TABLE.by_name(profile).index
+            # the autopilot flies the profile through PX4's own parameters (no asv-only one)
+            want = [r for r in cm.switches if r.profile == profile][-1].params     # the last switch's writes
+            for name in ("MPC_XY_VEL_MAX", "MPC_ACC_HOR", "MPC_YAWRAUTO_MAX", "MPC_XY_ERR_MAX"):
+                assert await s.params.get(name) == pytest.approx(want[name], rel=1e-4), name
             await sup.stop()
             print(f"{profile}: calibration p95 {calibration.p95_tracking_error_m:.3f} m, speed scale "
                   f"{cm.speed_scale.get(profile, 1.0):.2f}; "
@@ -123,8 +126,9 @@ def test_profile_change_in_flight_gives_no_setpoint_jump_and_brake_preempts(tmp_
             switch = sup.switch_profile("cont3")
             switched = await fly
             await switch
-            prof = await s.params.get("ASV_CTRL_PROF")
+            prof = await s.params.get("MPC_XY_ERR_MAX")
             vmax = await s.params.get("MPC_XY_VEL_MAX")
+            vmax_want = [r for r in cm.switches if r.profile == "cont3"][-1].params["MPC_XY_VEL_MAX"]
             sps = list(sup.setpoints)
             # 2. back with cont1, braked after 3 s
             fly = asyncio.ensure_future(sup.execute(FlyLinearTo([(-1, 1, -ALT)]), profile="cont1"))
@@ -135,7 +139,7 @@ def test_profile_change_in_flight_gives_no_setpoint_jump_and_brake_preempts(tmp_
             await sup.clock.sleep(2.0)
             pos = s.state.position_ned_m
             await sup.stop()
-            return switched, sps, n_before, prof, vmax, ref, brake, braked, pos
+            return switched, sps, n_before, prof, (vmax, vmax_want), ref, brake, braked, pos
         finally:
             await s.close()
 
@@ -143,7 +147,7 @@ def test_profile_change_in_flight_gives_no_setpoint_jump_and_brake_preempts(tmp_
         switched, sps, n_before, prof, vmax, ref, brake, braked, pos = run(main(sim))
     # the switch: the flight completes, the autopilot runs cont3, the setpoints never jump
     assert switched.status is PrimitiveStatus.SUCCEEDED, switched
-    assert prof == 3 and vmax == pytest.approx(0.1)
+    assert prof == pytest.approx(TABLE.by_name("cont3").e_max_m) and vmax[0] == pytest.approx(vmax[1], rel=1e-4)
     c1 = TABLE.by_name("cont1")
     assert_continuous(sps, max(c1.max_vel_m_s), max(c1.max_acc_m_s2), 0.02)
     speeds = [math.hypot(*s.vel_ned_m_s[:2]) for s in sps]

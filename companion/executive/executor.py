@@ -149,6 +149,10 @@ class MotionExecutor:
         self._planner = None                     # one Refine_RRT for the executor's life (planner.rrt)
         # the mapper's never-observed space: legs through it are flown facing the way (lookahead.py)
         self.unknown_fn = unknown_fn
+        # facing the way through unseen space (companion/executive/lookahead.py) is off: flown in the default
+        # mission it turns the camera onto stereo noise the mapper keeps as obstacles (phantoms at 0-0.6 m)
+        # and the return home fails (measured); it goes on once the mapper clears phantoms
+        self.look_ahead = False
         self.first_solution_s: list[float] = []  # recent first-solution times (Algorithm 3's estimate)
         # the path monitor's figures (braking deceleration and jerk of the active profile, measured latency):
         # ``monitor_limits(constraints) -> companion.monitor.MonitorLimits``; the composition root supplies it
@@ -246,7 +250,7 @@ class MotionExecutor:
         path = [(q.north_m, q.east_m, q.down_m, q.yaw_rad) for q in res.path]
         self.planned_paths.append((label, [q[:3] for q in path]))
         rest = path[1:] if len(path) > 1 else path
-        if self.unknown_fn is not None:
+        if self.unknown_fn is not None and self.look_ahead:
             from companion.executive.lookahead import look_where_you_go
             rest = look_where_you_go(p, yaw, rest, self.unknown_fn)
         return rest, "", tuple(res.segments), ()
@@ -326,8 +330,11 @@ class MotionExecutor:
                     continue
                 cfg = self._config(cons)
                 limits = self.monitor_limits(cons)
-                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg,
-                                                           unknown_fn=self.unknown_fn))
+                # unknown space is checked at plan time (the planner's braking horizon), not here: in open
+                # air the stereo camera returns nothing at the vehicle's height, so the cells just ahead stay
+                # unknown and a per-cycle unknown check stops every transit (assess(unknown_fn=...) is ready
+                # for a mapper that carves free space from rays without a return)
+                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
                 if d.action is MonitorAction.CONTINUE:
                     continue
                 if d.action is MonitorAction.REPLAN and d.collision_ned_m is None:
