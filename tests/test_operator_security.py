@@ -140,10 +140,13 @@ def test_authenticated_roles_audited_senders_and_hostile_payloads(tmp_path):
             assert {("takeoff", "alice", True), ("takeoff", "bob", False), ("takeover", "carol", True)} <= \
                 {(e["verb"], e["sender"], e["accepted"]) for e in cmds}
             assert all(len(json.dumps(e)) < 4000 for e in ev)           # nothing echoes a whole payload
-            # the flown track kept away from wall_a (a box 0.4 m thick at x = 20, y in [-8, 8])
+            # the flown track (round or over wall_a) kept the body radius plus the clearance from every object
+            from asv_common.world import load_world
             track = np.loadtxt(cp.run_dir / "track.csv", delimiter=",", skiprows=1)
-            near = track[(np.abs(track[:, 2]) < 8.5) & (track[:, 3] < -0.5)]
-            assert np.min(np.abs(near[:, 1] - 20.0)) > 0.5
+            world = load_world(cp.run_dir / "world.yaml")
+            airborne = track[track[:, 3] < -0.5][:, 1:4]
+            assert len(airborne) > 100 and airborne[:, 0].max() > 21.0      # it did get past the wall
+            assert float(np.min(world.signed_distance_m(airborne, include_ground=False))) > 0.5
 
 
 def _raw_query(c, verb: str, raw: bytes) -> dict:
