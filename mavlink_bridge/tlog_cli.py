@@ -40,7 +40,7 @@ def _info(path: str, as_json: bool, top: int) -> int:
     print(f"duration     {s.duration_s:.1f} s")
     print(f"packets      {s.records:,} good, {s.bad_packets:,} bad, {s.signed_packets:,} signed")
     print(f"autopilot    {s.autopilot or 'none seen'}")
-    print(f"systems      " + ", ".join(f"{a}/{b}: {n:,}" for (a, b), n in sorted(s.systems.items())))
+    print("systems      " + ", ".join(f"{a}/{b}: {n:,}" for (a, b), n in sorted(s.systems.items())))
     print(f"modes        {' -> '.join(s.modes) if s.modes else '-'}")
     print(f"armed time   {s.armed_s:.1f} s")
     print(f"distance     {s.distance_m:.1f} m")

@@ -7,7 +7,6 @@ whitelist honoured, the signing timestamp persisted and monotonic across restart
 from __future__ import annotations
 
 import asyncio
-import os
 import socket
 
 import pytest

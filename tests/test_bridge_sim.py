@@ -225,7 +225,6 @@ def test_autopilot_restart_is_a_link_loss_then_reconnect(tmp_path):
     loss, picks up the new process (new source port) and commands work again."""
     import os
     import subprocess
-    import sys
     import time
 
     from tests.conftest import ROOT, free_tcp_port

@@ -6,7 +6,6 @@ Here the autopilot is the in-test responder (mavlink_bridge.responder, a test do
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -15,7 +14,6 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-import pytest
 
 from tests.conftest import ROOT, free_tcp_port, free_udp_port
 

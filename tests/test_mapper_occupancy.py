@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mapper.config import MapperConfig, load_mapper_config, parse_mapper_config
+from mapper.config import MapperConfig, parse_mapper_config
 from mapper.occupancy import OccupancyMap
 from mapper.types import CellState
 from asv_common.world import load_world, load_world_text

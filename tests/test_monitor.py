@@ -15,12 +15,11 @@ import pytest
 
 from companion.monitor import MonitorAction, MonitorLimits, PathMonitor, assess
 from asv_common.world import GeoOrigin, World, WorldObject
-from planner.config import PlannerConfig, load_planner_config
+from planner.config import PlannerConfig
 from planner.replan import replan, select_deviation_wp, set_threshold, estimated_rep_time
 from planner.rrt import RefineRRT, warm_up
 from planner.types import PlanStatus, Pose4D
 from planner.worldmap import SdfMap
-from tests.conftest import CONFIGS
 
 
 @pytest.fixture(autouse=True, scope="module")

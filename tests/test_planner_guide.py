@@ -3,7 +3,6 @@ it finds the narrow passage, and it stops when asked."""
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from hypothesis import given, settings

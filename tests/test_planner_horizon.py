@@ -131,7 +131,7 @@ def test_clearance_is_kept_from_the_body_not_the_centre():
     assert point.status is PlanStatus.SOLVED and point.min_clearance_m >= 0.5
     body = RefineRRT(cmap, CFG).plan(s, g, timeout_s=1.0, seed=1, threshold=math.inf)
     assert body.status in (PlanStatus.TIMEOUT, PlanStatus.NO_PATH, PlanStatus.APPROXIMATE)
-    assert not (body.status is PlanStatus.SOLVED)
+    assert body.status is not PlanStatus.SOLVED
 
 
 def test_one_planner_serves_many_plans_with_per_call_configs_on_cached_grids():

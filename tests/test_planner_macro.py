@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from asv_common.world import WorldObject, load_world
-from planner.config import PlannerConfig, load_planner_config
+from planner.config import PlannerConfig
 from planner.macro import MacroExpander
 from planner.rrt import RefineRRT, wrap_pi
 from planner.types import PlanStatus, Pose4D

@@ -11,11 +11,10 @@ import pytest
 from mapper.config import MapperConfig
 from mapper.occupancy import OccupancyMap
 from asv_common.world import GeoOrigin, World, WorldObject
-from planner.config import PlannerConfig, load_planner_config
+from planner.config import PlannerConfig
 from planner.cost import ClearanceGrid
 from planner.rrt import RefineRRT
 from planner.types import PlanStatus, Pose4D
-from tests.conftest import CONFIGS
 
 CFG = PlannerConfig()          # the planner's defaults (= the shipped companion.yaml's planner section)
 WORLD = World("yard", GeoOrigin(0, 0, 0), (0.0, -6.0, -6.0), (16.0, 6.0, 0.0),

@@ -7,7 +7,6 @@ JSBSim vehicle, at --speed > 1 so flights stay short.
 from __future__ import annotations
 
 import math
-import struct
 import time
 
 import pytest

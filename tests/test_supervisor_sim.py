@@ -9,17 +9,15 @@ from __future__ import annotations
 import asyncio
 import math
 
-import numpy as np
 import pytest
 
 from companion.clock import VehicleClock
 from asv_common.profiles import load_profiles
-from companion.control_manager import ControlManager, OperativeMode, SegmentDemand
+from companion.control_manager import ControlManager, SegmentDemand
 from companion.supervisor import PrimitiveStatus, PrimitiveSupervisor, SupervisorConfig
 from asv_common.world import load_world
 from mavlink_bridge import System
-from planner.motion_types import ArcPath
-from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, Land, TakeOff, circle_through
+from planner.primitives import FlyArc, FlyCircular, FlyLinearTo, TakeOff
 from tests.conftest import CONFIGS
 from tests.simproc import start_sim
 

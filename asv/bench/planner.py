@@ -25,7 +25,7 @@ from asv.bench.report import Figure, percentile
 from companion.config import load_config
 from asv_common.resources import config_path
 from asv_common.world import GeoOrigin, World, WorldObject, load_world
-from planner.config import PlannerConfig, load_planner_config
+from planner.config import PlannerConfig
 from planner.rrt import RefineRRT
 from planner.types import Pose4D
 from planner.worldmap import SdfMap, box_unknown

@@ -27,7 +27,6 @@ from companion.executive.engine import Engine
 from companion.executive.missions import load_mission_text
 from companion.executive.runtime import ExecutiveRuntime, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
-from asv_common.resources import config_path
 from asv_common.world import World
 from asv_common.yamlio import ConfigError
 
