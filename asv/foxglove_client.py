@@ -82,7 +82,7 @@ class FoxgloveClient:
     def subscribe(self, topics) -> None:
         ads = self.wait_for_topics(topics)
         subs = []
-        for topic, ch in ads.items():
+        for ch in ads.values():
             sid = len(self._subs) + 1
             self._subs[sid] = int(ch["id"])
             subs.append({"id": sid, "channelId": int(ch["id"])})

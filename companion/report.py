@@ -138,7 +138,7 @@ def plot(rec: RunRecord, out_dir: Path) -> list[str]:
                 mp_ = mp_[:: len(mp_) // 60000 + 1]
             xy = (mp_[:, 1], mp_[:, 0]) if view == "top" else (mp_[:, 1], -mp_[:, 2])
             ax.scatter(*xy, s=0.3, c="tab:olive", alpha=0.35, label="map (occupied)", rasterized=True)
-        for k, (label, path) in enumerate(rec.planned_paths):
+        for k, (_label, path) in enumerate(rec.planned_paths):
             p = np.asarray(path, dtype=float).reshape(-1, 3)
             if len(p) < 2:
                 continue

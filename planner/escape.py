@@ -55,7 +55,7 @@ def _directions() -> np.ndarray:
         cache: dict = {}
         nf = []
 
-        def mid(a: int, b: int) -> int:
+        def mid(a: int, b: int, cache: dict = cache) -> int:
             k = (min(a, b), max(a, b))
             if k not in cache:
                 m = verts[a] + verts[b]

@@ -88,11 +88,11 @@ def _pop(hk, hv, meta):
     hv[0] = hv[n]
     i = 0
     while True:
-        l = 2 * i + 1
-        if l >= n:
+        lc = 2 * i + 1
+        if lc >= n:
             break
-        r = l + 1
-        c = r if (r < n and hk[r] < hk[l]) else l
+        rc = lc + 1
+        c = rc if (rc < n and hk[rc] < hk[lc]) else lc
         if hk[i] <= hk[c]:
             break
         hk[c], hk[i] = hk[i], hk[c]

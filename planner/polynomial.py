@@ -62,7 +62,7 @@ def _feasible(c: np.ndarray, T: float, vmax: float, amax: float, jmax: float) ->
 def _min_duration(make, lims, dt_s: float, t_lo: float) -> float:
     """Smallest multiple of dt for which every DoF's polynomial from ``make(T)`` is within its limits."""
     def ok(T: float) -> bool:
-        return all(_feasible(c, T, *l) for c, l in zip(make(T), lims))
+        return all(_feasible(c, T, *lim) for c, lim in zip(make(T), lims))
 
     T = max(t_lo, dt_s)
     hi = None

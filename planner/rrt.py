@@ -275,7 +275,7 @@ class RefineRRT:
         reach = float(getattr(self.map, "max_clearance_m", math.inf))
         if not math.isfinite(reach):
             return False
-        for k, g in self._grids.items():
+        for g in self._grids.values():
             if isinstance(g, ClearanceGrid):
                 g.update_region(ch.dirty_min_ned_m, ch.dirty_max_ned_m, reach + g.res)
         return True
@@ -755,7 +755,7 @@ class RefineRRT:
                         break
             total = float(seg_len.sum()) or 1.0
             acc = np.concatenate([[0.0], np.cumsum(seg_len)])
-            for k, (bnd, i0, i1) in enumerate(runs):
+            for k, (_bnd, i0, i1) in enumerate(runs):
                 end = b if k == len(runs) - 1 else np.concatenate([d[i1], [a[3] + (b[3] - a[3]) * acc[i1] / total]])
                 piece_clr = float(clr[i0:i1 + 1].min())
                 piece_unk = float((unk[i0:i1 + 1] * ds[i0:i1 + 1]).sum())

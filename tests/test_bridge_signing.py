@@ -11,7 +11,7 @@ import socket
 
 import pytest
 
-from mavlink_bridge import ConnectTimeout, SigningError, System
+from mavlink_bridge import CommandError, CommandTimeout, ConnectTimeout, SigningError, System
 from mavlink_bridge.responder import Responder
 from mavlink_bridge.signing import Signing, key_from_hex, key_from_passphrase, load_key_file, signing_timestamp_now
 from asv_common.mavlink import mavlink
@@ -74,7 +74,7 @@ def test_unsigned_and_wrong_key_refused_whitelist_passes(tmp_path):
         with Responder(port, signing_key=KEY) as r:
             sysm = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)   # we sign nothing
             try:
-                with pytest.raises(Exception):
+                with pytest.raises((CommandError, CommandTimeout)):
                     await sysm.action.arm()
                 assert not r.armed and r.log.rejected > 0
             finally:

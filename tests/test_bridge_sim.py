@@ -115,12 +115,12 @@ def test_fly_takeoff_goto_deadman_failsafe_land_and_tlog(tmp_path):
 
             prod = asyncio.ensure_future(producer())      # feeding while start() waits for the mode change
             await s.offboard.start()
-            st = await s.wait_for(lambda st: st.mode == "OFFBOARD" and st.position_ned_m is not None
-                                  and abs(st.position_ned_m[0] - 3) < 0.3 and abs(st.position_ned_m[1] - 1) < 0.3
-                                  and abs(st.position_ned_m[2] + 3) < 0.3, 60)
+            await s.wait_for(lambda st: st.mode == "OFFBOARD" and st.position_ned_m is not None
+                             and abs(st.position_ned_m[0] - 3) < 0.3 and abs(st.position_ned_m[1] - 1) < 0.3
+                             and abs(st.position_ned_m[2] + 3) < 0.3, 60)
             # the producer stalls: the dead-man stops the stream, PX4's failsafe takes the vehicle out of OFFBOARD
             prod.cancel()
-            st = await s.wait_for(lambda st: st.mode != "OFFBOARD", 30)
+            await s.wait_for(lambda st: st.mode != "OFFBOARD", 30)
             assert s.offboard.state == StreamState.DEADMAN
             assert any(e.kind == EventKind.DEADMAN for e in events)
             await s.wait_for(lambda st: any("offboard" in t.text.lower() for t in st.status_texts), 10)

@@ -36,7 +36,7 @@ class CompanionProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-                raise AssertionError("asv companion did not stop on SIGTERM:\n" + self.stderr_text()[-3000:])
+                raise AssertionError("asv companion did not stop on SIGTERM:\n" + self.stderr_text()[-3000:]) from None
         return self.proc.returncode
 
 
@@ -196,7 +196,7 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
             assert cp.stop() == 0
         log = cp.stderr_text()
         assert '"msg": "exit"' in log
-        events = [json.loads(l) for l in (cp.run_dir / "events.jsonl").read_text().splitlines()]
+        events = [json.loads(ln) for ln in (cp.run_dir / "events.jsonl").read_text().splitlines()]
         kinds = [e["kind"] for e in events]
         assert "connected" in kinds and "operator_command" in kinds and kinds[-1] == "stopped"
         rejected = [e for e in events if e["kind"] == "operator_command" and not e["accepted"]]

@@ -85,7 +85,7 @@ def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
                 assert landed, modes
             finally:
                 gcs.close()
-        events = [json.loads(l) for l in (cp.run_dir / "events.jsonl").read_text().splitlines()]
+        events = [json.loads(ln) for ln in (cp.run_dir / "events.jsonl").read_text().splitlines()]
         ending = [e for e in events if e["kind"] == "safe_ending"]
         assert ending and ending[0]["action"] == "land" and ending[0]["ok"] is True
         assert not any(e["kind"] == "speed_mismatch" for e in events)      # same --speed on both sides
@@ -102,7 +102,7 @@ def test_speed_mismatch_between_vehicle_and_companion_is_reported(tmp_path):
                 p = cp.run_dir / "events.jsonl"
                 if not p.exists():
                     return None
-                evs = [json.loads(l) for l in p.read_text().splitlines()]
+                evs = [json.loads(ln) for ln in p.read_text().splitlines()]
                 return [e for e in evs if e["kind"] == "speed_mismatch"]
 
             found = wait_until(mismatch, 30, "speed_mismatch event")

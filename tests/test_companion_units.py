@@ -111,7 +111,7 @@ def test_app_lifecycle_starts_stops_components_and_leaves_no_tasks(tmp_path):
             self.log.append("stop")
 
     async def main():
-        with Responder(port) as r:
+        with Responder(port):
             system = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
             cfg = load_config(None)
             app = CompanionApp(cfg, ScaledClock(1.0), system, None, run_dir=tmp_path)

@@ -84,7 +84,7 @@ def test_frames_over_zenoh_build_the_map_and_summary_and_snapshots_are_served(se
             for i, e in enumerate((-1.0, 0.0, 1.0)):
                 pub.wait_idle(10.0)
                 assert pub.offer(state(14.0, e, -3.0), 1_000_000 + 200_000 * i)
-                await wait_for(lambda: comp.stats()["frames_integrated"] >= i + 1)
+                await wait_for(lambda i=i: comp.stats()["frames_integrated"] >= i + 1)
             # a corrupt payload on the sensor key is counted, not fatal
             other.put(f"asv/{VID}/sensors/stereo", b"ASVS garbage")
             await wait_for(lambda: comp.stats()["drops"].get("invalid", 0) == 1)

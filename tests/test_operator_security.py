@@ -243,8 +243,8 @@ def test_supervised_repairs_wait_for_the_operator_approved_vetoed_and_timed_out(
                         answered.add(p["id"])
                         how = first.pop(p.get("label"), "approve")
                         if how == "timeout":
-                            wait_until(lambda: any(q["id"] == p["id"] and q["decision"] == "timeout"
-                                                   for q in proposals), 120, "the proposal to time out")
+                            wait_until(lambda p=p: any(q["id"] == p["id"] and q["decision"] == "timeout"
+                                                       for q in proposals), 120, "the proposal to time out")
                         else:
                             assert c.call(how, {"proposal_id": p["id"]})["accepted"]
                         if how != "approve":

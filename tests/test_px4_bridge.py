@@ -18,7 +18,7 @@ from tests.px4fixture import connect, px4, run  # noqa: F401  (px4 is a fixture)
 pytestmark = pytest.mark.px4
 
 
-def test_heartbeat_identity_and_telemetry_on_the_ground(px4):
+def test_heartbeat_identity_and_telemetry_on_the_ground(px4):  # noqa: F811  (px4 fixture)
     # the launcher saw PX4's own heartbeat on the API port: a PX4 quadrotor, sysid = instance + 1
     assert (px4.heartbeat.autopilot, px4.heartbeat.mav_type) == (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_TYPE_QUADROTOR)
     assert px4.heartbeat.sysid == px4.instance + 1 and px4.heartbeat.compid == 1
@@ -49,7 +49,7 @@ def test_heartbeat_identity_and_telemetry_on_the_ground(px4):
     run(main())
 
 
-def test_parameters_types_bounds_and_missing(px4):
+def test_parameters_types_bounds_and_missing(px4):  # noqa: F811  (px4 fixture)
     async def main():
         s = await connect(px4)
         raw: list = []
@@ -87,7 +87,7 @@ def test_parameters_types_bounds_and_missing(px4):
     run(main())
 
 
-def test_timesync_offset_matches_px4_boot_time(px4):
+def test_timesync_offset_matches_px4_boot_time(px4):  # noqa: F811  (px4 fixture)
     async def main():
         s = await connect(px4)
         try:
@@ -115,7 +115,7 @@ def _wp(seq, home, north_m, east_m, alt_m, command=mavlink.MAV_CMD_NAV_WAYPOINT,
                        it.param4, it.x, it.y, it.z)
 
 
-def test_mission_upload_fly_progress_and_completion(px4):
+def test_mission_upload_fly_progress_and_completion(px4):  # noqa: F811  (px4 fixture)
     """Take off, two waypoints, land: MISSION_ITEM_INT upload (and download back), AUTO.MISSION, progress
     through MISSION_CURRENT / MISSION_ITEM_REACHED, and the vehicle landed and disarmed at the last item."""
 
@@ -156,7 +156,7 @@ def test_mission_upload_fly_progress_and_completion(px4):
     run(main(), timeout_s=200)
 
 
-def test_px4_defaults_file_matches_the_live_vehicle(px4):
+def test_px4_defaults_file_matches_the_live_vehicle(px4):  # noqa: F811  (px4 fixture)
     """configs/px4_defaults.yaml was read from a PX4 like this one: its values are what a fresh PX4 reports."""
     from tests.test_px4_defaults import load
 

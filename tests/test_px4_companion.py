@@ -17,7 +17,7 @@ from tests.test_companion_sim import op
 pytestmark = pytest.mark.px4
 
 
-def test_operator_flies_px4_through_the_companion(px4, tmp_path):
+def test_operator_flies_px4_through_the_companion(px4, tmp_path):  # noqa: F811  (px4 fixture)
     with start_companion(tmp_path, px4.api_url, speed=1.0, vehicle_id="px4op") as cp:
         with operator_session(cp.zenoh_endpoint) as s:
             tel: dict[str, dict] = {}

@@ -19,7 +19,7 @@ from tests.px4fixture import px4, run  # noqa: F401  (fixture)
 pytestmark = pytest.mark.px4
 
 
-def test_the_default_kind_of_mission_completes_on_px4_within_e_max(px4, tmp_path):
+def test_the_default_kind_of_mission_completes_on_px4_within_e_max(px4, tmp_path):  # noqa: F811  (px4 fixture)
     async def read(names):
         from mavlink_bridge import System
         s = await System.connect(px4.api_url, timeout_s=30)

@@ -52,7 +52,7 @@ class Feeder:
         await self.task
 
 
-def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):
+def test_offboard_entry_setpoint_forms_and_deadman_failsafe(px4):  # noqa: F811  (px4 fixture)
     async def main():
         s = await connect(px4)
         events = []

@@ -21,7 +21,7 @@ from tests.px4fixture import connect, hover, land, px4, run  # noqa: F401
 pytestmark = pytest.mark.px4
 
 
-def test_supervisor_flies_legs_and_a_circle_within_e_max_on_px4(px4):
+def test_supervisor_flies_legs_and_a_circle_within_e_max_on_px4(px4):  # noqa: F811  (px4 fixture)
     async def main():
         from mavlink_bridge.connection import MonotonicClock
         clock = MonotonicClock()

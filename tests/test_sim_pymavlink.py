@@ -222,7 +222,7 @@ def test_offboard_rules_and_loss_failsafe(tmp_path):
         assert abs(v.vy - 0.3) < 0.2 and abs(v.vx) < 0.2 and abs(v.vz) < 0.2
         # stop streaming: the COM_OBL_RC_ACT failsafe (Land) within COM_OF_LOSS_T + 0.5 s of sim time
         last = c.latest("ATTITUDE").time_boot_ms
-        hb = c.wait_mode("AUTO.LAND", timeout_s=10)
+        c.wait_mode("AUTO.LAND", timeout_s=10)
         after = c.wait("ATTITUDE").time_boot_ms
         lost_s = (after - last) / 1000.0
         assert lost_s <= 1.0 + 0.5 + 0.15, lost_s     # + one ATTITUDE period and the heartbeat hop
@@ -422,7 +422,7 @@ def test_garbage_never_crashes_nor_moves(tmp_path):
     import socket
     with start_sim(tmp_path, speed=2.0) as sim:
         c = MavClient(sim.api_port)
-        hb = c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1)
+        c.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1)
         p0 = c.latest("LOCAL_POSITION_NED")
         addr = ("127.0.0.1", sim.api_local_port)
         s = c.conn.port

@@ -78,7 +78,7 @@ def test_brake_preemption_at_any_cycle_stops_and_reports_preempted():
         ex = make()
         n = [0]
 
-        def at(t):
+        def at(t, n=n, k=k, ex=ex):
             n[0] += 1
             if n[0] == k:
                 ex.preempt(Preemption.BRAKE, t)

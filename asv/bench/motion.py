@@ -157,7 +157,7 @@ def _fly_sim(speed: float, profile: str, feed_acc: bool) -> tuple[list[float], f
             # the first square teaches the Control Manager the speed at which e_max holds (observe())
             calib = await sup.execute(prims[0], profile=profile)
             scale = cm.speed_scale.get(profile, 1.0)
-            worst, total, n, t = 0.0, 0.0, 0, 0.0
+            total, n, t = 0.0, 0, 0.0
             status = "succeeded"
             errs = []
             p95s = []

@@ -109,7 +109,7 @@ class SimProcess:
                 self.proc.wait(timeout=5)
                 self.returncode = self.proc.returncode
                 raise LaunchError(f"asv sim did not stop within {timeout_s} s of signal {sig}; killed.\n"
-                                     f"stderr:\n{self.stderr_text()[-4000:]}")
+                                  f"stderr:\n{self.stderr_text()[-4000:]}") from None
         self.returncode = self.proc.returncode
         return self.returncode
 

@@ -334,7 +334,8 @@ class MotionExecutor:
                 # air the stereo camera returns nothing at the vehicle's height, so the cells just ahead stay
                 # unknown and a per-cycle unknown check stops every transit (assess(unknown_fn=...) is ready
                 # for a mapper that carves free space from rays without a return)
-                d = await asyncio.to_thread(lambda: assess(poses, st, self._map(), limits, cfg))
+                d = await asyncio.to_thread(
+                    lambda poses=poses, st=st, limits=limits, cfg=cfg: assess(poses, st, self._map(), limits, cfg))
                 if d.action is MonitorAction.CONTINUE:
                     continue
                 if d.action is MonitorAction.REPLAN and d.collision_ned_m is None:

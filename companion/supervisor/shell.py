@@ -93,7 +93,7 @@ class PrimitiveSupervisor:
             self._lease = None
 
     async def start(self, tg: asyncio.TaskGroup | None = None) -> None:
-        self.lease
+        self.lease  # noqa: B018  the property takes the setpoint stream's lease
         if self._task is not None and not self._task.done():
             return
         coro = self._loop()
