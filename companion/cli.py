@@ -38,7 +38,8 @@ class _JsonFormatter(logging.Formatter):
 
 class _KvFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
-        parts = [f"t={record.created:.3f}", f"level={record.levelname.lower()}", f"msg={json.dumps(record.getMessage())}"]
+        parts = [f"t={record.created:.3f}", f"level={record.levelname.lower()}",
+                 f"msg={json.dumps(record.getMessage())}"]
         for k, v in (getattr(record, "fields", {}) or {}).items():
             parts.append(f"{k}={json.dumps(v, default=str) if not isinstance(v, (int, float)) else v}")
         return " ".join(parts)
@@ -426,7 +427,8 @@ def op_main(argv: list[str]) -> int:
 def _status_text(rep: dict) -> str:
     if not rep.get("accepted"):
         return f"no status: {rep.get('reason')}"
-    p, m, ln, b, lk = rep.get("pose", {}), rep.get("mode", {}), rep.get("landed", {}), rep.get("battery", {}), rep.get("link", {})
+    p, m, ln = rep.get("pose", {}), rep.get("mode", {}), rep.get("landed", {})
+    b, lk = rep.get("battery", {}), rep.get("link", {})
 
     def f(v, nd=2):
         return "-" if v is None else f"{v:.{nd}f}"

@@ -304,8 +304,10 @@ class ControlManager:
         except Exception as exc:
             self._note("param_refused", name=name, wanted=value, reason=str(exc)[:160])
             return False
-        if isinstance(got, (int, float)) and math.isfinite(got) and abs(float(got) - value) > 1e-3 * max(1.0, abs(value)):
-            self._note("param_refused", name=name, wanted=value, got=float(got), reason="the autopilot kept another value")
+        if (isinstance(got, (int, float)) and math.isfinite(got)
+                and abs(float(got) - value) > 1e-3 * max(1.0, abs(value))):
+            self._note("param_refused", name=name, wanted=value, got=float(got),
+                       reason="the autopilot kept another value")
             return False
         return True
 

@@ -448,7 +448,8 @@ class VehicleVerbs:
             return rejected(f"target height {height:g} m is above the maximum {self.s.max_goto_altitude_m:g} m")
         dist = math.dist(st.position_ned_m, (north_m, east_m, down_m))
         if dist > self.s.max_goto_distance_m:
-            return rejected(f"target is {dist:.1f} m away, more than max_goto_distance_m {self.s.max_goto_distance_m:g}")
+            return rejected(f"target is {dist:.1f} m away, "
+                            f"more than max_goto_distance_m {self.s.max_goto_distance_m:g}")
         yaw = (st.yaw_rad or 0.0) if yaw_rad is None else yaw_rad
         out = await self.motion.goto((north_m, east_m, down_m), yaw, tg=self._tg)
         if not out.ok:

@@ -20,9 +20,10 @@ the simulator's camera section of ``configs/sim.yaml``) and the world (``compani
 
 Consumes: a run folder (``companion/run_record.py`` lists what the companion writes there: track.csv and
 motion.csv (attitude and velocity), control.csv for the tracking error, planner_calls.json with the time of
-each call, events) or a ``RunRecord``.  Produces in the folder: ``summary.json``, ``summary.md``, ``report.html`` and the plots
-(matplotlib, Agg backend: no display needed).  Local NED metres inside; the plots show north/east and height
-(up).  A folder without the newer files (an older run) still gets the plots it has data for.
+each call, events) or a ``RunRecord``.  Produces in the folder: ``summary.json``, ``summary.md``,
+``report.html`` and the plots (matplotlib, Agg backend: no display needed).  Local NED metres inside; the
+plots show north/east and height (up).  A folder without the newer files (an older run) still gets the plots
+it has data for.
 """
 
 from __future__ import annotations

@@ -106,7 +106,8 @@ class Zenoh:
                 pub = self.session.declare_publisher(self.key(topic_key), reliability=zenoh.Reliability.RELIABLE,
                                                      congestion_control=zenoh.CongestionControl.BLOCK)
             else:
-                pub = self.session.declare_publisher(self.key(topic_key), congestion_control=zenoh.CongestionControl.DROP)
+                pub = self.session.declare_publisher(self.key(topic_key),
+                                                     congestion_control=zenoh.CongestionControl.DROP)
             self._pubs[topic_key] = pub
         pub.put(to_json(obj))
         self.published += 1

@@ -1,4 +1,5 @@
-"""The mapper's configuration schema (the ``mapper:`` section of ``configs/companion.yaml``), validated with errors naming the field.
+"""The mapper's configuration schema (the ``mapper:`` section of ``configs/companion.yaml``), validated with
+errors naming the field.
 
 Consumes: the ``mapper:`` YAML mapping (or nothing: every field has a default).  Produces a frozen
 ``MapperConfig``.  Probabilities follow OctoMap's defaults (Hornung et al. 2013, "OctoMap: an efficient

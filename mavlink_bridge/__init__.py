@@ -11,6 +11,6 @@ from mavlink_bridge.system import System
 from asv_common.setpoint import TrajectorySetpoint
 from mavlink_bridge.types import LandedState, MissionItem, VehicleStateView
 
-__all__ = ["System", "TrajectorySetpoint", "VehicleStateView", "LandedState", "MissionItem", "BridgeError", "CommandError",
-           "CommandTimeout", "ConnectTimeout", "LinkError", "LinkUrlError", "MissionError", "OffboardError",
-           "ParamError", "SigningError"]
+__all__ = ["System", "TrajectorySetpoint", "VehicleStateView", "LandedState", "MissionItem", "BridgeError",
+           "CommandError", "CommandTimeout", "ConnectTimeout", "LinkError", "LinkUrlError", "MissionError",
+           "OffboardError", "ParamError", "SigningError"]

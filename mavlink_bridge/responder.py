@@ -105,7 +105,8 @@ class Responder:
         while not self._stop.is_set():
             now = time.monotonic()
             if self.send_heartbeats and now >= next_hb:
-                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                    mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
                 self.mav.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                                         base, self.custom_mode, mavlink.MAV_STATE_STANDBY))
                 next_hb = now + 1.0 / self.heartbeat_hz

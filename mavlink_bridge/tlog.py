@@ -230,8 +230,8 @@ def summarize(path: str | Path) -> TlogSummary:
         if t == "HEARTBEAT":
             if ap is None and m.autopilot != mavlink_apm.MAV_AUTOPILOT_INVALID and m.type != mavlink_apm.MAV_TYPE_GCS:
                 ap = src
-                s.autopilot = {mavlink_apm.MAV_AUTOPILOT_PX4: "PX4",
-                               mavlink_apm.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot"}.get(m.autopilot, f"autopilot {m.autopilot}")
+                names = {mavlink_apm.MAV_AUTOPILOT_PX4: "PX4", mavlink_apm.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot"}
+                s.autopilot = names.get(m.autopilot, f"autopilot {m.autopilot}")
             if src == ap:
                 mode = _mode_name(m)
                 if not s.modes or s.modes[-1] != mode:

@@ -2,7 +2,8 @@
 
 For: ``RefineRRT`` (planner/rrt.py), the macro expansion (planner/macro.py), the replanner
 (planner/replan.py) and the path monitor (companion/monitor.py).
-Consumes: the ``planner:`` section of the companion config (``configs/companion.yaml``) or any file or dict with one.  Produces: a frozen, validated ``PlannerConfig``.
+Consumes: the ``planner:`` section of the companion config (``configs/companion.yaml``) or any file or dict with
+one.  Produces: a frozen, validated ``PlannerConfig``.
 Every field states its unit; bad values raise ``PlannerConfigError`` naming the field and the file.
 
 Paper: AIRobots (seed), "Path Planner": c(path) = c_lng·p_lng + c_ang·p_ang + c_way·p_way + c_obs·p_obs +
@@ -216,8 +217,9 @@ def config_from_dict(data: Any, source: str = "<planner config>") -> PlannerConf
 
 
 def load_planner_config(path: str | Path) -> PlannerConfig:
-    """Read and validate a planner config file (a ``planner:`` mapping; read through ``asv_common.yamlio``: capped, UTF-8,
-    bounded; a file that cannot be read or parsed is a ``PlannerConfigError`` naming file and line)."""
+    """Read and validate a planner config file (a ``planner:`` mapping; read through ``asv_common.yamlio``:
+    capped, UTF-8, bounded; a file that cannot be read or parsed is a ``PlannerConfigError`` naming file and
+    line)."""
     p = Path(path)
     try:
         data = load_yaml(p)

@@ -164,7 +164,8 @@ EMPTY_MASK = np.full((1, 1, 1), np.inf, dtype=np.float32)
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels before the first plan."""
     valid = np.ones(8, dtype=np.uint8)
-    mask_ok(make_params((0.0, 0.0, 0.0), (2.0, 2.0, 2.0), 1.0, (2, 2, 2), 0.1, 0.05, 1.0, 1.0), EMPTY_MASK, 0.5, 0.5, 0.5)
+    mask_ok(make_params((0.0, 0.0, 0.0), (2.0, 2.0, 2.0), 1.0, (2, 2, 2), 0.1, 0.05, 1.0, 1.0), EMPTY_MASK,
+            0.5, 0.5, 0.5)
     clear = np.ones(8, dtype=np.float32)
     P = make_params((0.0, 0.0, 0.0), (2.0, 2.0, 2.0), 1.0, (2, 2, 2), 0.1, 0.05, 1.0, 1.0)
     point_code(valid, clear, P, EMPTY_MASK, 0.5, 0.5, 0.5)

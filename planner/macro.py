@@ -187,7 +187,10 @@ class MacroExpander:
         if bottom < top:
             return Expansion(ok=False, waypoints=(), message="Scan: the surface lies below the minimum altitude")
         nrows = max(1, int(math.floor((bottom - top) / lane_spacing_m + 1e-9)) + 1)
-        rows = top + (np.arange(nrows) + 0.5) * ((bottom - top) / nrows) if nrows > 1 else np.array([(top + bottom) / 2])
+        if nrows > 1:
+            rows = top + (np.arange(nrows) + 0.5) * ((bottom - top) / nrows)
+        else:
+            rows = np.array([(top + bottom) / 2])
         if point_spacing_m > 0:
             k = max(1, int(math.ceil(2 * half_w / point_spacing_m)))
             along = np.linspace(-half_w, half_w, k + 1)

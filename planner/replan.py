@@ -18,7 +18,8 @@ trajectory generator from wherever its reference is then.
 
 Choices from the estimated replanning time t_rp (``estimated_rep_time``): the budget Refine_RRT gets; the
 deviation waypoint, where the vehicle will be after t_rp + latency at its speed, plus its braking distance
-(so the new path is ready before it gets there, with room to turn onto it); the cost threshold, looser as t_rp approaches the time to collision.  t_rp is the
+(so the new path is ready before it gets there, with room to turn onto it); the cost threshold, looser as t_rp
+approaches the time to collision.  t_rp is the
 measured first-solution time of recent plans when there are some (``replan_time_factor`` times their p95),
 else a budget that grows with the distance to go; always within [replan_time_min_s, replan_time_max_s].
 
@@ -103,7 +104,8 @@ def point_at(path: Sequence[Pose4D], s_m: float) -> tuple[Pose4D, int]:
         if s <= L or i == len(path) - 2:
             t = 1.0 if L == 0 else min(1.0, s / L)
             return Pose4D(a.north_m + (b.north_m - a.north_m) * t, a.east_m + (b.east_m - a.east_m) * t,
-                          a.down_m + (b.down_m - a.down_m) * t, wrap_pi(a.yaw_rad + wrap_pi(b.yaw_rad - a.yaw_rad) * t)), i
+                          a.down_m + (b.down_m - a.down_m) * t,
+                          wrap_pi(a.yaw_rad + wrap_pi(b.yaw_rad - a.yaw_rad) * t)), i
         s -= L
     return path[-1], max(0, len(path) - 2)
 

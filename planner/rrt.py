@@ -709,9 +709,9 @@ class RefineRRT:
         return best
 
     def _segments(self, arr: np.ndarray) -> tuple[np.ndarray, tuple[SegmentConstraints, ...], float]:
-        """Per-segment constraints from the dense clearance (from the vehicle's body), splitting a segment where its band changes
-        (so the controller can fly faster away from surfaces).  Split points lie on the segment: the
-        geometry, and so the cost, do not change."""
+        """Per-segment constraints from the dense clearance (from the vehicle's body), splitting a segment
+        where its band changes (so the controller can fly faster away from surfaces).  Split points lie on
+        the segment: the geometry, and so the cost, do not change."""
         cfg = self.config
         bands = cfg.speed_bands
         below = np.array([b.below_clearance_m for b in bands])

@@ -290,8 +290,9 @@ class TrajectoryGenerator:
     def _linear_within_tolerance(self, cur: TrajectoryState, spec: _LinearSpec, nxt, v_end: np.ndarray):
         """The segment to ``spec``: passing through with the largest fraction of ``v_end`` for which the
         path stays within tolerance of the leg (and does not go to and fro along it) and within the
-        horizontal norms, and the next leg can still stop within tolerance.  Each fraction is tried with the horizontal per-axis caps at the norms, then (diagonal
-        legs from a moving state, where those caps let the norm grow) with the norms split over the axes."""
+        horizontal norms, and the next leg can still stop within tolerance.  Each fraction is tried with the
+        horizontal per-axis caps at the norms, then (diagonal legs from a moving state, where those caps let
+        the norm grow) with the norms split over the axes."""
         lim = self.limits
         here = np.asarray(cur.pos_ned_m)
         wp = np.asarray(spec.target_p4[:3])

@@ -53,8 +53,9 @@ class CameraConfig:
     for (Hz), > 0.  mount: left optical centre and orientation on the body (``mapper.frames.CameraMount``).
     noise_std: Gaussian pixel noise (grey levels, >= 0).  max_range_m: rays longer than this see sky.
     right_rpy_rad: rotation of the right eye relative to the left: angles (rad) about the left optical
-    x, y, z axes, composed Rz Ry Rx (right optical -> left optical) -- non-zero makes the pair unrectified.  distortion: OpenCV
-    (k1, k2, p1, p2, k3) of both eyes -- non-zero makes the pair unrectified.  seed: noise RNG seed.
+    x, y, z axes, composed Rz Ry Rx (right optical -> left optical) -- non-zero makes the pair unrectified.
+    distortion: OpenCV (k1, k2, p1, p2, k3) of both eyes -- non-zero makes the pair unrectified.  seed: noise
+    RNG seed.
     renderer: "analytic" (exact numpy ray casting of the primitives, fastest, no distortion), "open3d"
     (Embree on the tessellated world) or "auto" (analytic unless there is distortion).
     """

@@ -182,11 +182,11 @@ class SetpointShaper:
 
     Per axis: a position target (with optional velocity / acceleration feed-forward as the target's
     motion), or a velocity target.  Horizontal speed is limited as a norm (PX4's MPC_XY_VEL_MAX),
-    acceleration and jerk per axis (as PX4's smoothers do).  The reference's jerk is also capped at ``airframe_max_jerk_m_s3``:
-    the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's attitude loop
-    cannot follow (they would only turn into velocity overshoot).  Axes given only an acceleration pass it through (clipped).  Limits
-    follow the profile; a profile change slews the limits with time constant ``limit_tau_s`` so the
-    reference never jumps (bumpless switching).
+    acceleration and jerk per axis (as PX4's smoothers do).  The reference's jerk is also capped at
+    ``airframe_max_jerk_m_s3``: the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's
+    attitude loop cannot follow (they would only turn into velocity overshoot).  Axes given only an
+    acceleration pass it through (clipped).  Limits follow the profile; a profile change slews the limits
+    with time constant ``limit_tau_s`` so the reference never jumps (bumpless switching).
     """
 
     def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5,

@@ -75,7 +75,8 @@ class ParamProtocol:
                                     "text": f"no parameter index {param_index}".encode()})]
         return [("param_value", self.value_fields(name))]
 
-    def on_set_request(self, param_id: str, value: float, wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
+    def on_set_request(self, param_id: str, value: float,
+                       wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
         """Apply a PARAM_SET; returns the messages to send (always the current value) and a warning."""
         if param_id not in self.store:
             return [], StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param set: unknown parameter {param_id}")

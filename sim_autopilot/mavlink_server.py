@@ -158,7 +158,8 @@ class MavlinkServer:
         self.params_proto = ParamProtocol(params, on_set=self.hooks.on_param_set)
         self.mission = MissionProtocol(validate=self._validate_item, commit=commander.set_mission,
                                        items=lambda: commander.mission,
-                                       say=lambda t: commander.texts.append(StatusText(mavlink.MAV_SEVERITY_WARNING, t)))
+                                       say=lambda t: commander.texts.append(
+                                           StatusText(mavlink.MAV_SEVERITY_WARNING, t)))
         self._current_link: Link | None = None
         self._after_ack: list = []
         self.rx_counts: dict[str, int] = {}

@@ -87,7 +87,8 @@ def test_mission_params_and_commands_survive_a_lossy_link():
     bridge_port = free_udp_port()
 
     async def main():
-        with LossyProxy(bridge_port, drop=0.15, dup=0.1, reorder=0.1) as proxy, Responder(proxy.port, heartbeat_hz=10) as r:
+        with (LossyProxy(bridge_port, drop=0.15, dup=0.1, reorder=0.1) as proxy,
+              Responder(proxy.port, heartbeat_hz=10) as r):
             s = await System.connect(f"udpin://127.0.0.1:{bridge_port}", timeout_s=10, command_retries=8)
             s.mission.retries = s.params.retries = 12
             s.mission.timeout_s = s.params.timeout_s = 0.3     # loopback: a lost packet is known lost fast

@@ -129,7 +129,8 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
                 sub = s.declare_subscriber(f"{prefix}/telemetry/*", lambda smp: seen.__setitem__(
                     str(smp.key_expr).rsplit("/", 1)[-1], json.loads(smp.payload.to_bytes())))
                 zevents: list[dict] = []
-                esub = s.declare_subscriber(f"{prefix}/events", lambda smp: zevents.append(json.loads(smp.payload.to_bytes())))
+                esub = s.declare_subscriber(f"{prefix}/events",
+                                            lambda smp: zevents.append(json.loads(smp.payload.to_bytes())))
                 wait_until(lambda: {"mode", "armed", "landed", "link", "pose"} <= set(seen), 20, "telemetry topics")
                 assert seen["mode"]["mode"] == "AUTO.LOITER" and seen["link"]["ok"] is True
 
@@ -176,11 +177,13 @@ def test_companion_telemetry_commands_bad_input_and_sigterm(tmp_path):
 
             # asv op as a user runs it
             out = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", cp.zenoh_endpoint, "--vehicle-id",
-                                  cp.vehicle_id, "status", "--once"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+                                  cp.vehicle_id, "status", "--once"],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=60)
             assert out.returncode == 0, out.stderr
             assert json.loads(out.stdout)["mode"]["mode"] == "AUTO.LOITER"
             out = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", cp.zenoh_endpoint, "--vehicle-id",
-                                  cp.vehicle_id, "goto", "1", "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+                                  cp.vehicle_id, "goto", "1", "2"],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=60)
             assert out.returncode == 2          # usage error: DOWN missing
             screen_path = tmp_path / "live.txt"
             with open(screen_path, "w") as screen_f:

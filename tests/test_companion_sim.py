@@ -50,8 +50,9 @@ def test_operator_flies_sim_through_companion_then_sigterm_lands(tmp_path):
 
                 def near(tol_m=0.3):
                     p = tel.get("pose", {})
-                    return p.get("north_m") is not None and math.dist(
-                        (p["north_m"], p["east_m"], p["down_m"]), (2, 1, -3)) < tol_m and tel["mode"]["mode"] == "OFFBOARD"
+                    return (p.get("north_m") is not None
+                            and math.dist((p["north_m"], p["east_m"], p["down_m"]), (2, 1, -3)) < tol_m
+                            and tel["mode"]["mode"] == "OFFBOARD")
 
                 wait_until(near, 60, "goto target")
                 rep = op(cp, "goto", "2", "1", "-300")        # bad input in flight: refused, vehicle stays

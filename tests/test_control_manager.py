@@ -72,13 +72,18 @@ def test_impossible_or_unknown_requests_are_clear_errors():
 @pytest.mark.parametrize("text, match", [
     ("profiles: []\nyaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\n",
      "at least one"),
-    ("profiles:\n  - {name: a, index: 1, e_max_m: 0, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], max_jerk_m_s3: [1,1,1]}\n"
-     "yaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\n", "p.yaml:2: profiles\\[0\\].e_max_m: 0 must be > 0"),
-    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,-1,1], max_acc_m_s2: [1,1,1], max_jerk_m_s3: [1,1,1]}\n"
+    ("profiles:\n  - {name: a, index: 1, e_max_m: 0, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], "
+     "max_jerk_m_s3: [1,1,1]}\n"
+     "yaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\n",
+     "p.yaml:2: profiles\\[0\\].e_max_m: 0 must be > 0"),
+    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,-1,1], max_acc_m_s2: [1,1,1], "
+     "max_jerk_m_s3: [1,1,1]}\n"
      "yaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\n", "max_vel_m_s"),
-    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], max_jerk_m_s3: [1,1,1], colour: red}\n"
+    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], "
+     "max_jerk_m_s3: [1,1,1], colour: red}\n"
      "yaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\n", "unknown field"),
-    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], max_jerk_m_s3: [1,1,1]}\n"
+    ("profiles:\n  - {name: a, index: 1, e_max_m: 1, max_vel_m_s: [1,1,1], max_acc_m_s2: [1,1,1], "
+     "max_jerk_m_s3: [1,1,1]}\n"
      "yaw: {max_step_rad: 0.1, max_rate_rad_s: 0.2, max_acc_rad_s2: 1, max_jerk_rad_s3: 1}\ndefault: b\n", "default"),
 ])
 def test_bad_profile_files_name_the_line_and_field(text, match):
@@ -153,7 +158,8 @@ def test_observed_tracking_slows_a_profile_that_misses_e_max_and_relaxes_back():
     assert cm.observe("cont1", 0.30, cycles=500) == pytest.approx(0.9 * 0.25 / 0.30)
     v1 = cm.select(None, profile="cont1").limits.max_vel_ned_m_s[0]
     assert v1 == pytest.approx(v0 * 0.9 * 0.25 / 0.30)
-    assert cm.select(None, profile="cont2").limits.max_vel_ned_m_s[0] == pytest.approx(0.25 * cm.speed_margin)  # others untouched
+    # others untouched
+    assert cm.select(None, profile="cont2").limits.max_vel_ned_m_s[0] == pytest.approx(0.25 * cm.speed_margin)
     assert cm.observe("cont1", 0.30, cycles=20) == pytest.approx(0.75)      # too short to learn from
     for _ in range(50):
         cm.observe("cont1", 5.0, cycles=500)

@@ -10,7 +10,8 @@ from tests.conftest import ROOT
 
 def test_bench_mapper_prints_one_json_object_per_figure():
     out = subprocess.run([sys.executable, "-m", "asv", "bench", "mapper", "--json", "--frames", "3", "--width", "160",
-                          "--height", "120", "--no-jit", "--no-component"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+                          "--height", "120", "--no-jit", "--no-component"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     figs = [json.loads(line) for line in out.stdout.splitlines() if line.strip()]
     names = {(f["name"], f.get("method")) for f in figs}

@@ -217,7 +217,8 @@ def test_supervised_repairs_wait_for_the_operator_approved_vetoed_and_timed_out(
     tasks = "".join(f"  - {{task: Inspect, label: look{k}, object: gauge, dwell_s: 1, "
                     f"viewpoints: [[6, 0, -3], [6, {4.8 + 0.4 * k}, -3]]}}\n" for k in range(3))
     mission = tmp_path / "m.yaml"
-    mission.write_text(f"name: supervised\nworld: {world}\nconstraints: {{min_clearance_m: 0.6, planner_timeout_s: 1.0}}\n"
+    mission.write_text(f"name: supervised\nworld: {world}\n"
+                       f"constraints: {{min_clearance_m: 0.6, planner_timeout_s: 1.0}}\n"
                        f"tasks:\n  - {{task: TakeOff, alt_m: 3}}\n{tasks}  - {{task: Land}}\n")
     cfg = tmp_path / "c.yaml"
     cfg.write_text("mapping:\n  enabled: false\n")

@@ -83,7 +83,8 @@ def test_estimated_replanning_time_from_measurements_sets_the_deviation_waypoint
     path = [here, goal]
     measured = [0.010, 0.012, 0.015, 0.030]
     t_rp = estimated_rep_time(here, goal, path, None, CFG, measured)
-    assert t_rp == pytest.approx(max(CFG.replan_time_min_s, CFG.replan_time_factor * float(np.percentile(measured, 95))))
+    assert t_rp == pytest.approx(max(CFG.replan_time_min_s,
+                                     CFG.replan_time_factor * float(np.percentile(measured, 95))))
     assert estimated_rep_time(here, goal, path, None, CFG, [5.0]) == CFG.replan_time_max_s
     assert estimated_rep_time(here, goal, path, None, CFG) == pytest.approx(
         CFG.replan_time_min_s + CFG.replan_time_per_m_s * 30.0)

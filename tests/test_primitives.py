@@ -79,7 +79,8 @@ def test_full_circle_sweeps_two_pi_and_face_center_turns_the_yaw_once():
 
 def test_plan_items_of_each_primitive():
     assert plan_items(TakeOff(3.0), HERE) == [Waypoint((0.0, 0.0, -3.0), 0.3)]
-    assert plan_items(FlyLinearTo([(1, 2, -3), (1, 2, -4, 0.5)]), HERE) == [Waypoint((1, 2, -3)), Waypoint((1, 2, -4), 0.5)]
+    assert plan_items(FlyLinearTo([(1, 2, -3), (1, 2, -4, 0.5)]), HERE) == [Waypoint((1, 2, -3)),
+                                                                           Waypoint((1, 2, -4), 0.5)]
     assert isinstance(plan_items(FlyCircular((2, 0, -2), (0, 2, -2), (-2, 0, -2)), HERE)[0], ArcPath)
     assert plan_items(Escape([(0, -3, -2)]), HERE) == [Waypoint((0, -3, -2))]
     assert plan_items(Brake(), HERE) == [] and plan_items(Land(), HERE) == []

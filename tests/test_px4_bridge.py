@@ -38,10 +38,12 @@ def test_heartbeat_identity_and_telemetry_on_the_ground(px4):  # noqa: F811  (px
             assert abs(st.attitude.roll_rad) < 0.05 and abs(st.attitude.pitch_rad) < 0.05
             assert math.hypot(st.position_ned_m[0], st.position_ned_m[1]) < 1.5 and abs(st.position_ned_m[2]) < 0.5
             origin = (await s.params.get("SIH_LOC_LAT0"), await s.params.get("SIH_LOC_LON0"))
-            assert abs(st.global_position.lat_deg - origin[0]) < 2e-5 and abs(st.global_position.lon_deg - origin[1]) < 2e-5
+            assert abs(st.global_position.lat_deg - origin[0]) < 2e-5
+            assert abs(st.global_position.lon_deg - origin[1]) < 2e-5
             assert abs(st.home.lat_deg - origin[0]) < 2e-5
             # a full simulated 4S battery
-            assert 15.0 < st.battery.voltage_v < 17.5 and st.battery.remaining is not None and st.battery.remaining > 0.9
+            assert 15.0 < st.battery.voltage_v < 17.5
+            assert st.battery.remaining is not None and st.battery.remaining > 0.9
             assert st.velocity_ned_m_s is not None and max(map(abs, st.velocity_ned_m_s)) < 0.3
         finally:
             await s.close()
@@ -123,7 +125,8 @@ def test_mission_upload_fly_progress_and_completion(px4):  # noqa: F811  (px4 fi
         s = await connect(px4)
         current: list[int] = []
         reached: list[int] = []
-        s.conn.subscribe("MISSION_CURRENT", lambda m: current.append(m.seq) if not current or current[-1] != m.seq else None)
+        s.conn.subscribe("MISSION_CURRENT",
+                         lambda m: current.append(m.seq) if not current or current[-1] != m.seq else None)
         s.conn.subscribe("MISSION_ITEM_REACHED", lambda m: reached.append(m.seq) if m.seq not in reached else None)
         try:
             await s.wait_for(lambda st: st.home is not None, 20)

@@ -32,7 +32,8 @@ def test_operator_flies_px4_through_the_companion(px4, tmp_path):  # noqa: F811 
                 return None if p.get("north_m") is None else (p["north_m"], p["east_m"], p["down_m"])
 
             def landed_disarmed():
-                return tel.get("landed", {}).get("landed_state") == "ON_GROUND" and tel.get("armed", {}).get("armed") is False
+                return (tel.get("landed", {}).get("landed_state") == "ON_GROUND"
+                        and tel.get("armed", {}).get("armed") is False)
 
             wait_until(lambda: landed_disarmed() and pose() is not None and mode() == "AUTO.LOITER", 30,
                        "PX4 on the ground in the companion's telemetry")

@@ -212,8 +212,8 @@ def test_limit_change_in_flight_no_jump(seed):
         # across the switch: the sample after it continues from the state before it
         first = post[0]
         for k in range(3):
-            assert abs(first.acc_ned_m_s2[k] - st.acc_ned_m_s2[k]) <= max(lim1.max_jerk_ned_m_s3[k],
-                                                                            lim2.max_jerk_ned_m_s3[k]) * dt * (1 + REL) + 1e-9
+            j_bound = max(lim1.max_jerk_ned_m_s3[k], lim2.max_jerk_ned_m_s3[k])
+            assert abs(first.acc_ned_m_s2[k] - st.acc_ned_m_s2[k]) <= j_bound * dt * (1 + REL) + 1e-9
             a_bound = max(abs(st.acc_ned_m_s2[k]), lim1.max_acc_ned_m_s2[k], lim2.max_acc_ned_m_s2[k])
             assert abs(first.pos_ned_m[k] - st.pos_ned_m[k]) <= (abs(st.vel_ned_m_s[k]) + a_bound * dt) * dt + 1e-9
         # a state beyond the new limits is brought back within them; jerk always within the new ones

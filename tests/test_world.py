@@ -45,7 +45,8 @@ objects:
     ("  - {type: box, center_ned_m: [0, 0, -1], size_m: [1, 1, 1]}", "objects[0].name"),
 ])
 def test_bad_world_names_file_line_and_field(bad, field):
-    text = "name: t\norigin: {lat_deg: 0, lon_deg: 0, alt_m: 0}\nbounds_ned_m: {min: [-5, -5, -5], max: [5, 5, 0]}\nobjects:\n" + bad + "\n"
+    text = ("name: t\norigin: {lat_deg: 0, lon_deg: 0, alt_m: 0}\nbounds_ned_m: {min: [-5, -5, -5], max: [5, 5, 0]}\n"
+            "objects:\n" + bad + "\n")
     with pytest.raises(ConfigError) as ei:
         load_world_text(text, "bad.yaml")
     msg = str(ei.value)

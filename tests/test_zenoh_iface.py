@@ -44,7 +44,8 @@ def test_vehicle_id_is_checked():
 def test_publish_and_queryable_between_two_sessions(sessions):
     a, b = sessions
     got = []
-    b.declare_subscriber("asv/v7/telemetry/*", lambda s: got.append((str(s.key_expr), json.loads(s.payload.to_bytes()))))
+    b.declare_subscriber("asv/v7/telemetry/*",
+                         lambda s: got.append((str(s.key_expr), json.loads(s.payload.to_bytes()))))
 
     async def main():
         z = Zenoh(a, "v7")
@@ -111,7 +112,8 @@ def test_operator_register_one_call_and_events_on_bus(sessions):
             return accepted("paused", why=reason)
 
         await op.start(None)
-        op.register("pause", pause, (Arg("reason", kind=str, required=False, default="operator"),), doc="pause the mission")
+        op.register("pause", pause, (Arg("reason", kind=str, required=False, default="operator"),),
+                    doc="pause the mission")
         with pytest.raises(ValueError):
             op.register("pause", pause)
         op.register("resume", lambda: _const(rejected("nothing paused")))
@@ -130,7 +132,8 @@ def test_operator_register_one_call_and_events_on_bus(sessions):
     assert r2["accepted"] is False and "field 'reason'" in r2["reason"]
     assert r3 == {"accepted": False, "reason": "nothing paused"}
     assert r4["verbs"]["pause"]["doc"] == "pause the mission"
-    assert [(c.verb, c.accepted) for c in cmds] == [("pause", True), ("pause", False), ("resume", False), ("help", True)]
+    assert [(c.verb, c.accepted) for c in cmds] == [("pause", True), ("pause", False), ("resume", False),
+                                                    ("help", True)]
     assert all(e.kind == "operator_command" and e.time_s == 5.0 for e in seen)
 
 

@@ -2,7 +2,8 @@
 
 Areas are modules of this package with a ``run(args) -> list[Figure]`` function and an optional
 ``add_arguments(parser)``.  On a terminal a spinner on stderr says the area is running; an area that takes long
-shows its own progress bar (``report.progress``: step, steps done, ETA) and sets ``SHOWS_PROGRESS = True``.  Benchmarks compare against a baseline measured in the same run.
+shows its own progress bar (``report.progress``: step, steps done, ETA) and sets ``SHOWS_PROGRESS = True``.
+Benchmarks compare against a baseline measured in the same run.
 """
 
 from __future__ import annotations

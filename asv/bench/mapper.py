@@ -346,7 +346,8 @@ def _octomap(clouds, world, dense) -> list[Figure]:
     for p in sample:
         n = tree.search(p)
         agree += int(n is not None and tree.isNodeOccupied(n))
-    figs.append(Figure("agreement: our occupied cells occupied in OctoMap", agree / max(1, len(sample)), "fraction", ctx))
+    figs.append(Figure("agreement: our occupied cells occupied in OctoMap", agree / max(1, len(sample)), "fraction",
+                       ctx))
     return figs
 
 

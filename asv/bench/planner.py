@@ -232,7 +232,8 @@ def run(args) -> list[Figure]:
             ratio = float(np.median(ours[both] / theirs[both])) if both.any() else math.nan
             worse = int(np.sum(ours[both] > theirs[both] * 1.0001))
             figs.append(Figure("cost_ratio_ours200_vs_1000", ratio, "x",
-                               {"world": "ALL", "method": f"refine_rrt vs {m}", "worse_runs": f"{worse}/{int(both.sum())}"}))
+                               {"world": "ALL", "method": f"refine_rrt vs {m}",
+                                "worse_runs": f"{worse}/{int(both.sum())}"}))
     return figs
 
 
@@ -371,5 +372,6 @@ def _loop_lateness(bw: BenchWorld, cfg: PlannerConfig) -> list[Figure]:
         return out
 
     res = asyncio.run(main())
-    return [Figure("loop_tick_late_p99", percentile(v, 99) * 1e3, "ms", {"world": bw.name, "method": f"refine_rrt ({k})"})
+    return [Figure("loop_tick_late_p99", percentile(v, 99) * 1e3, "ms",
+                   {"world": bw.name, "method": f"refine_rrt ({k})"})
             for k, v in res.items()]

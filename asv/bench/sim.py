@@ -141,7 +141,8 @@ def run(args) -> list[Figure]:
             sim = _Sim(tmp_path, speed, camera)
             try:
                 if camera and not sim.camera_on():
-                    figures.append(Figure("rtf", float("nan"), "x", {"speed_requested": speed, "camera": "unavailable"}))
+                    figures.append(Figure("rtf", float("nan"), "x",
+                                          {"speed_requested": speed, "camera": "unavailable"}))
                     continue
                 c = _client(sim.api_port)
                 flying = _hover(c)

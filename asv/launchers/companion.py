@@ -1,6 +1,7 @@
 """Start ``asv companion`` as its own process (benchmarks and tests), ready when it prints its ready line.
 
-    with start_companion(work_dir, autopilot_url=sim.api_url, speed=3.0, extra=["--set", "mapping.enabled=false"]) as cp:
+    with start_companion(work_dir, autopilot_url=sim.api_url, speed=3.0,
+                         extra=["--set", "mapping.enabled=false"]) as cp:
         cp.zenoh_endpoint   # where operators connect (a free loopback port)
         cp.run_dir          # its run folder
 """

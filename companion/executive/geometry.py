@@ -70,7 +70,8 @@ def yaw_facing(from_ned_m, to_ned_m) -> float:
     return float(math.atan2(d[1], d[0])) if np.hypot(*d) > 1e-6 else 0.0
 
 
-def approach_pose(world: World, name: str, from_ned_m, standoff_m: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+def approach_pose(world: World, name: str, from_ned_m,
+                  standoff_m: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """(hover point at ``standoff_m`` off the face, yaw facing it, the wall point, the normal)."""
     if not standoff_m > 0:
         raise GeometryError(f"standoff_m must be > 0, got {standoff_m}")

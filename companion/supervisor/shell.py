@@ -335,7 +335,8 @@ class PrimitiveSupervisor:
         self._running = _Running(ex, fut, on_progress)
         return await fut
 
-    def switch_profile(self, name: str, demand: Any = None, mode: OperativeMode = OperativeMode.FREE_FLIGHT) -> asyncio.Task:
+    def switch_profile(self, name: str, demand: Any = None,
+                       mode: OperativeMode = OperativeMode.FREE_FLIGHT) -> asyncio.Task:
         """Change the controller profile in flight: the running trajectory continues from its current
         state under the new limits (no setpoint jump), and the autopilot is switched by parameters —
         after the reference has come within the new limits when they are tighter."""
