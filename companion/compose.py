@@ -39,6 +39,7 @@ from companion.executive.executor import MotionExecutor, ObservedWorldMap
 from companion.executive.flight import SupervisorFlight
 from companion.executive.runtime import Outcome, RuntimeSettings
 from companion.executive.types import Mission, PlanLibrary
+from companion.bus import Event
 from companion.monitor import MonitorLimits
 from companion.run_record import RunRecorder
 from companion.supervisor import PrimitiveSupervisor, SupervisorConfig
@@ -229,12 +230,23 @@ class OperatorMotion:
             if not planned.done():
                 planned.set_result(path)
 
+        def told(ok: bool, reason: str) -> None:      # how the goto ended, as the take-off's end is told
+            if self.bus is not None:
+                self.bus.publish(Event("operator_goto", self.clock.now_s(), "operator",
+                                       {"target_ned_m": [round(float(x), 3) for x in pos_ned_m], "ok": ok,
+                                        "reason": reason}))
+
         async def fly() -> Outcome:
-            out = await self.executor.goto(tuple(pos_ned_m), float(yaw_rad), dict(self.goto_constraints),
-                                           f"operator goto {list(pos_ned_m)}", on_planned=on_planned)
+            try:
+                out = await self.executor.goto(tuple(pos_ned_m), float(yaw_rad), dict(self.goto_constraints),
+                                               f"operator goto {list(pos_ned_m)}", on_planned=on_planned)
+            except asyncio.CancelledError:
+                told(False, "cancelled (another command took over)")
+                raise
             self.last_outcome = out
             if not planned.done():
                 planned.set_result(None)
+            told(out.ok, out.reason)
             return out
 
         create = tg.create_task if tg is not None else asyncio.get_running_loop().create_task

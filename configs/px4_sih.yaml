@@ -8,6 +8,9 @@ world:
 mapping:
   enabled: false              # SIH has no camera
 control:
+  # SIH's GNSS position noise cannot hold cont2 / cont3's e_max (0.15 / 0.10 m; docs/px4.md): approaches to a
+  # surface fly cont1 on this autopilot
+  approach_profiles: [cont1]
   autopilot_params:
     MPC_XY_P: 2.0
     MPC_XY_VEL_P_ACC: 5.0

@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from tests.conftest import CONFIGS
 from tests.px4fixture import px4  # noqa: F401  (fixture)
 from tests.test_companion_process import operator_session, start_companion, wait_until
 from tests.test_companion_sim import op
@@ -18,7 +19,9 @@ pytestmark = pytest.mark.px4
 
 
 def test_operator_flies_px4_through_the_companion(px4, tmp_path):  # noqa: F811  (px4 fixture)
-    with start_companion(tmp_path, px4.api_url, speed=1.0, vehicle_id="px4op") as cp:
+    # the settings for PX4's SIH (docs/px4.md): its EKF2 noise figures and the gains that keep e_max there
+    with start_companion(tmp_path, px4.api_url, speed=1.0, vehicle_id="px4op",
+                         config=CONFIGS / "px4_sih.yaml") as cp:
         with operator_session(cp.zenoh_endpoint) as s:
             tel: dict[str, dict] = {}
             s.declare_subscriber(f"asv/{cp.vehicle_id}/telemetry/*", lambda smp: tel.__setitem__(
@@ -77,6 +80,9 @@ def test_operator_flies_px4_through_the_companion(px4, tmp_path):  # noqa: F811 
     assert cp.proc.returncode == 0
     events = [json.loads(line) for line in (cp.run_dir / "events.jsonl").read_text().splitlines()]
     verbs = [(e["verb"], e["accepted"]) for e in events if e["kind"] == "operator_command"]
+    goto_end = [e for e in events if e["kind"] == "operator_goto"]
+    # the goto's end is told: arrived, or overtaken by the hold sent once it was within 0.5 m
+    assert goto_end and (goto_end[0]["ok"] is True or "cancelled" in goto_end[0]["reason"]), goto_end
     for v in ("arm", "takeoff", "goto", "hold", "rtl", "land"):
         assert (v, True) in verbs, verbs
     assert not any(e["kind"] == "speed_mismatch" for e in events)
