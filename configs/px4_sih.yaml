@@ -24,3 +24,9 @@ control:
     EKF2_HGT_REF: 0
     SIM_BAT_DRAIN: 600
     SIM_BAT_MIN_PCT: 80
+planner:
+  # the same speeds near obstacles, but no tighter tracking than cont1's 0.25 m, which SIH's GNSS can hold
+  speed_bands:
+    - {below_clearance_m: 1.0, max_speed_m_s: 0.1, e_max_m: 0.25}
+    - {below_clearance_m: 2.0, max_speed_m_s: 0.25, e_max_m: 0.25}
+    - {below_clearance_m: .inf, max_speed_m_s: 0.5, e_max_m: 0.25}
