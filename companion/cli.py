@@ -140,6 +140,12 @@ def companion_main(argv: list[str]) -> int:
                     parse_link_url(url)
                 except LinkUrlError as exc:
                     raise ConfigError(str(exc), field=f"bridge.{fld}") from None
+        from mavlink_bridge.links import parse_peer
+        for i, peer in enumerate(cfg.bridge.allowed_peers):
+            try:
+                parse_peer(peer)
+            except LinkUrlError as exc:
+                raise ConfigError(str(exc), field=f"bridge.allowed_peers[{i}]") from None
         run_dir = Path(args.run_dir) if args.run_dir else \
             Path(cfg.companion.run_dir) / (time.strftime("%Y%m%d-%H%M%S") + f"-{vid}")
         site = _load_site(cfg, args, run_dir)
@@ -244,6 +250,7 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
         timeout_s=b.connect_timeout_s, link_timeout_s=b.link_timeout_s, setpoint_rate_hz=b.setpoint_rate_hz,
         deadman_s=b.deadman_s, command_timeout_s=b.command_timeout_s, command_retries=b.command_retries,
         setpoint_threaded=b.setpoint_thread, deadman_min_wall_s=b.deadman_min_wall_s,
+        allowed_peers=b.allowed_peers, expect_sysid=b.autopilot_sysid,
         on_event=lambda ev: early_events.append(ev) if early_events is not None else None))
     waiter = asyncio.ensure_future(stop.wait())
     await asyncio.wait({connect, waiter}, return_when=asyncio.FIRST_COMPLETED)

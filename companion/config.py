@@ -54,6 +54,11 @@ class BridgeSettings:
 
     autopilot_url: str = setting("udpin://:14540", doc="link to the autopilot (udpin/udpout/tcpout/serial URL)")
     gcs_forward_url: str = setting("", doc="optional link to forward autopilot traffic to (e.g. udpout://127.0.0.1:14551)")
+    allowed_peers: tuple[str, ...] = setting((), doc="udpin autopilot link: addresses (HOST:PORT, e.g. a GCS) that may "
+                                             "talk and are answered besides the autopilot; everyone else is counted "
+                                             "and ignored")
+    autopilot_sysid: int = setting(0, min=0, max=255, doc="the autopilot's MAVLink system id (0: the first "
+                                   "autopilot heartbeat's)")
     sysid: int = setting(245, min=1, max=255, doc="our MAVLink system id")
     compid: int = setting(191, min=1, max=255, doc="our component id (191 = onboard computer)")
     connect_timeout_s: float = setting(30.0, unit="s", min=0.1, doc="wait this long for the autopilot heartbeat")

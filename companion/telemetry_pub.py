@@ -53,7 +53,7 @@ def snapshot(system, clock: Clock, vehicle_id: str) -> dict[str, dict[str, Any]]
         "armed": {"time_s": _r(now), "armed": st.armed},
         "landed": {"time_s": _r(now), "landed_state": st.landed_state.name, "in_air": st.in_air},
         "link": {"time_s": _r(now), "ok": lh.ok, "heartbeat_age_s": _r(hb_age, 3), "received": lh.received,
-                 "sent": lh.sent, "bad_packets": lh.bad_packets, "rejected_signature": lh.rejected_signature,
+                 "sent": lh.sent, "bad_packets": lh.bad_packets, "foreign_packets": lh.foreign_packets, "rejected_signature": lh.rejected_signature,
                  "losses": lh.losses, "loss_fraction": _r(lh.loss_fraction, 4),
                  "offboard": system.offboard.state.value},
     }

@@ -9,6 +9,8 @@ companion:
 bridge:
   autopilot_url: "udpin://:14540"   # PX4 SITL / asv sim API link
   gcs_forward_url: ""               # e.g. "udpout://127.0.0.1:14551" to share the link with a GCS
+  allowed_peers: []                 # udpin: who else may talk on the autopilot link, e.g. ["127.0.0.1:14550"]
+  autopilot_sysid: 0                # 0: lock onto the first autopilot heartbeat's system id
   sysid: 245
   compid: 191
   connect_timeout_s: 30.0

@@ -6,6 +6,14 @@ Produces: parsed messages dispatched to subscribers (``subscribe(type, fn)``, ``
 ``send(msg)`` / ``send_raw(packet)``, bridge events, link statistics.  Every packet in both directions
 (good packets only) is written to the .tlog with a unix-µs timestamp.
 
+Who may talk: the first autopilot heartbeat (compid 1; from ``expect_sysid`` if given) locks the link onto
+its sender (``Link.lock``: a udpin link then hears and answers only that address and its allowed peers).
+After that, packets from other addresses (``on_foreign``) and from other system ids on the autopilot's
+address (unless in ``allowed_sysids``) are counted in ``foreign_packets`` and reported as rate-limited
+``foreign_packet`` events, never dispatched, never answered.  Only when the link is lost may a heartbeat
+of the same autopilot (system and component id) from a new address move the lock there (an autopilot
+restarted on a new port; ``autopilot_moved`` event).  Without signing this is a filter, not a proof.
+
 Timing: heartbeats out (1 Hz, MAV_TYPE_ONBOARD_CONTROLLER) and the link-loss timeout run on wall time
 (``time.monotonic``): they are network facts, independent of a simulation's speed.  Event and state
 timestamps use the injected clock (``now_s()``), so the companion reads them in its own time base.
@@ -62,7 +70,8 @@ class MavConnection:
     def __init__(self, link: Link, *, sysid: int = 245, compid: int = 191, signing: Signing | None = None,
                  tlog: TlogWriter | None = None, clock: BridgeClock | None = None,
                  heartbeat_hz: float = 1.0, link_timeout_s: float = 3.0, send_heartbeats: bool = True,
-                 on_event: Callable[[BridgeEvent], None] | None = None):
+                 on_event: Callable[[BridgeEvent], None] | None = None, expect_sysid: int = 0,
+                 allowed_sysids: tuple[int, ...] = ()):
         if not 1 <= sysid <= 255 or not 1 <= compid <= 255:
             raise ValueError(f"sysid and compid must be 1..255, got {sysid}/{compid}")
         if link_timeout_s <= 0 or heartbeat_hz <= 0:
@@ -80,6 +89,21 @@ class MavConnection:
         self.mav.robust_parsing = True
         if signing is not None:
             signing.apply(self.mav)
+        if not 0 <= expect_sysid <= 255:
+            raise ValueError(f"expect_sysid must be 0..255, got {expect_sysid}")
+        self.expect_sysid = expect_sysid
+        self.allowed_sysids = frozenset(allowed_sysids)
+        # a second parser for other senders' datagrams (counted, only a lost autopilot's heartbeat is used)
+        self._foreign_mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._foreign_mav.robust_parsing = True
+        if signing is not None:
+            fs = self._foreign_mav.signing
+            fs.secret_key = bytes(signing.key)
+            fs.sign_outgoing = False
+            fs.allow_unsigned_callback = lambda _mav, _msg_id: False
+        self.foreign_packets = 0             # datagrams from strangers + packets of foreign system ids
+        self.foreign_by_kind: dict[str, int] = defaultdict(int)   # "address" | "system"
+        self.autopilot_moves = 0
         self._subs: dict[str | None, list[Handler]] = defaultdict(list)
         self._raw_subs: list[Callable[[bytes, Any], None]] = []
         self._event_subs: list[Callable[[BridgeEvent], None]] = [on_event] if on_event else []
@@ -111,6 +135,7 @@ class MavConnection:
     async def open(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._loop_thread = threading.get_ident()
+        self.link.on_foreign = self._on_foreign
         await self.link.open(self._on_bytes)
         loop = asyncio.get_running_loop()
         if self.send_heartbeats:
@@ -233,6 +258,8 @@ class MavConnection:
         reason = getattr(m, "reason", "")
         self.bad_packets += 1
         if "signature" in str(reason).lower():
+            if not self._discovered.is_set():
+                self.link.candidate(self.link.source)    # a signing peer: let it hear our timestamp
             self.emit(EventKind.SIGNATURE_REJECTED, reason=str(reason),
                       refused=self.signing.refused if self.signing else 0)
             return
@@ -240,7 +267,46 @@ class MavConnection:
         if self._bad_burst in (1, 10, 100, 1000) or self._bad_burst % 10000 == 0:
             self.emit(EventKind.BAD_PACKET, reason=str(reason)[:120], count=self.bad_packets)
 
+    def _foreign(self, kind: str, source, sysid: int | None) -> None:
+        self.foreign_packets += 1
+        self.foreign_by_kind[kind] += 1
+        n = self.foreign_packets
+        if n in (1, 10, 100, 1000) or n % 10000 == 0:
+            src = f"{source[0]}:{source[1]}" if isinstance(source, tuple) else str(source)
+            self.emit(EventKind.FOREIGN_PACKET, what=kind, source=src[:64], sysid=sysid, count=n,
+                      by_kind=dict(self.foreign_by_kind))
+
+    def _on_foreign(self, data: bytes, addr) -> None:
+        """A datagram from an address the link is not locked onto: count it; follow only a lost autopilot."""
+        sysid = None
+        try:
+            msgs = self._foreign_mav.parse_buffer(data) or []
+        except Exception:
+            msgs = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                continue
+            sysid = m.get_srcSystem()
+            if (not self.link_ok and m.get_type() == "HEARTBEAT" and self._discovered.is_set()
+                    and (sysid, m.get_srcComponent()) == (self.target_system, self.target_component)
+                    and self._is_autopilot(m)):
+                old = self.link.locked if hasattr(self.link, "locked") else None
+                self.link.lock(addr)
+                self.autopilot_moves += 1
+                self.emit(EventKind.AUTOPILOT_MOVED, sysid=sysid, old=str(old), new=f"{addr[0]}:{addr[1]}")
+                self.link.source = addr
+                self._dispatch(m)
+                return
+        self._foreign("address", addr, sysid)
+
     def _dispatch(self, m) -> None:
+        src_sys = m.get_srcSystem()
+        if self.target_system and src_sys != self.target_system and src_sys not in self.allowed_sysids \
+                and self.link.source not in getattr(self.link, "allowed_peers", ()):
+            self._foreign("system", self.link.source, src_sys)
+            return
+        if not self._discovered.is_set():
+            self.link.candidate(self.link.source)
         self.received += 1
         self._bad_burst = 0
         packet = m.get_msgbuf()
@@ -279,13 +345,20 @@ class MavConnection:
         total = self.ap_received + self.ap_lost
         return None if total == 0 else self.ap_lost / total
 
+    @staticmethod
+    def _is_autopilot(m) -> bool:
+        return m.autopilot != mavlink.MAV_AUTOPILOT_INVALID and m.type not in (
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+
     def _heartbeat_in(self, m) -> None:
         src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()
-        is_autopilot = m.autopilot != mavlink.MAV_AUTOPILOT_INVALID and m.type not in (
-            mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
         if not self._discovered.is_set():
-            if not (is_autopilot and src_comp == mavlink.MAV_COMP_ID_AUTOPILOT1):
+            if not (self._is_autopilot(m) and src_comp == mavlink.MAV_COMP_ID_AUTOPILOT1):
                 return
+            if self.expect_sysid and src_sys != self.expect_sysid:
+                self._foreign("system", self.link.source, src_sys)
+                return
+            self.link.lock(self.link.source)
             self.target_system, self.target_component = src_sys, src_comp
             self.autopilot_type = m.autopilot
             self._discovered.set()

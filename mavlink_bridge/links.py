@@ -1,8 +1,16 @@
 """Byte links to an autopilot or a ground station, named by URL as MAVSDK names them.
 
-    udpin://[host]:port        listen on host:port (default 0.0.0.0); send to every address heard from
-                               in the last ``peer_timeout_s`` (as MAVSDK does; this is how a companion
-                               meets PX4 SITL / ``asv sim`` on 14540, and a restarted one on a new port)
+    udpin://[host]:port        listen on host:port (default 0.0.0.0).  Until ``lock(addr)`` it hears
+                               everyone and answers only ``candidate`` addresses (senders of a valid
+                               MAVLink packet, so that a signing peer can learn our timestamp; before
+                               the autopilot is found a connection sends nothing but heartbeats);
+                               the connection then locks it onto the address
+                               the autopilot's first heartbeat came from (this is how a companion meets
+                               PX4 SITL / ``asv sim`` on 14540).  Once locked it hears and answers only
+                               that address and the ``allowed_peers`` (e.g. a GCS); other senders are
+                               counted (``foreign_datagrams``) and handed to ``on_foreign``, never
+                               delivered as traffic and never answered.  pymavlink's udpin answers
+                               whoever sent last: one stranger's packet would take the link.
     udpout://host:port         send to host:port from an ephemeral port; take replies there
     tcpout://host:port         connect to a TCP server; reconnect when it drops
     serial:///dev/ttyACM0:921600   a serial port at a baud rate (termios, raw 8N1)
@@ -80,9 +88,18 @@ class Link:
         self.bytes_in = 0
         self.bytes_out = 0
         self.send_errors = 0
+        self.source = None               # datagram links: who sent the bytes being delivered
+        self.foreign_datagrams = 0       # datagram links: refused senders
+        self.on_foreign = None
 
     async def open(self, on_bytes: OnBytes) -> None:
         raise NotImplementedError
+
+    def lock(self, addr) -> None:
+        """Keep to the peer that sent the bytes being delivered (datagram links; a no-op for streams)."""
+
+    def candidate(self, addr) -> None:
+        """Before ``lock``: ``addr`` sent a valid packet and may hear our heartbeats (datagram links)."""
 
     def send(self, data: bytes) -> None:
         raise NotImplementedError
@@ -111,17 +128,48 @@ class _Datagram(asyncio.DatagramProtocol):
         self.link.send_errors += 1
 
 
-class UdpLink(Link):
-    """udpin (bind; send to the addresses heard from recently) or udpout (send to a fixed peer)."""
+Addr = tuple[str, int]
 
-    def __init__(self, url: LinkUrl, *, peer_timeout_s: float = 5.0):
+
+def parse_peer(text: str) -> Addr:
+    """``"HOST:PORT"`` (an IPv4 address; port 1..65535) -> ``(host, port)``; ``LinkUrlError`` otherwise."""
+    if not isinstance(text, str) or text.count(":") != 1:
+        raise LinkUrlError(f"peer {str(text)[:60]!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
+    host, port_s = text.split(":")
+    try:
+        socket.inet_aton(host)
+        if host.count(".") != 3:
+            raise OSError
+    except OSError:
+        raise LinkUrlError(f"peer {text[:60]!r}: {host[:40]!r} is not an IPv4 address") from None
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise LinkUrlError(f"peer {text[:60]!r}: {port_s[:20]!r} is not a number") from None
+    if not 0 < port < 65536:
+        raise LinkUrlError(f"peer {text[:60]!r}: port {port} out of range 1..65535")
+    return (host, port)
+
+
+class UdpLink(Link):
+    """udpin (bind; locked onto one autopilot address plus allowed peers) or udpout (a fixed peer)."""
+
+    def __init__(self, url: LinkUrl, *, peer_timeout_s: float = 5.0, allowed_peers: tuple[Addr, ...] = (),
+                 on_foreign: Callable[[bytes, Addr], None] | None = None):
         super().__init__(url)
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
         self._on_bytes: OnBytes | None = None
         self.peer_timeout_s = peer_timeout_s
-        self.peer: tuple[str, int] | None = None if url.scheme == "udpin" else (url.host, url.port)
-        self._peers: dict[tuple[str, int], float] = {}     # udpin: address -> last heard (monotonic)
+        self.peer: Addr | None = None if url.scheme == "udpin" else (url.host, url.port)
+        self.locked: Addr | None = None                    # udpin: the autopilot's address once known
+        self.allowed_peers: frozenset[Addr] = frozenset(allowed_peers)
+        self._allowed_heard: dict[Addr, float] = {}        # allowed peer -> last heard (monotonic)
+        self.source: Addr | None = None                    # sender of the datagram being delivered
+        self.on_foreign = on_foreign
+        self.foreign_datagrams = 0                         # from neither the locked peer nor an allowed one
+        self.foreign_last: Addr | None = None
+        self._candidates: dict[Addr, float] = {}           # before the lock: valid senders -> last heard
 
     async def open(self, on_bytes: OnBytes) -> None:
         loop = asyncio.get_running_loop()
@@ -147,20 +195,50 @@ class UdpLink(Link):
             return 0
         return self._transport.get_extra_info("sockname")[1]
 
+    def lock(self, addr: Addr | None) -> None:
+        """Hear and answer only ``addr`` (and the allowed peers) from now on (udpin)."""
+        if self.url.scheme != "udpin" or addr is None:
+            return
+        self.locked = self.peer = (addr[0], addr[1])
+        self._candidates.clear()
+
+    def candidate(self, addr: Addr | None) -> None:
+        if self.url.scheme != "udpin" or addr is None or self.locked is not None:
+            return
+        now = time.monotonic()
+        self._candidates[addr] = now
+        if len(self._candidates) > 16:
+            self._candidates = dict(sorted(self._candidates.items(), key=lambda kv: -kv[1])[:16])
+
     def _received(self, data: bytes, addr) -> None:
+        a = (addr[0], addr[1])
         if self.url.scheme == "udpin":
-            self.peer = (addr[0], addr[1])
-            now = time.monotonic()
-            self._peers[self.peer] = now
-            if len(self._peers) > 16:
-                self._peers = {a: t for a, t in self._peers.items() if now - t <= self.peer_timeout_s}
+            if a in self.allowed_peers:
+                self._allowed_heard[a] = time.monotonic()
+            elif self.locked is not None and a != self.locked:
+                self.foreign_datagrams += 1
+                self.foreign_last = a
+                if self.on_foreign is not None:
+                    self.on_foreign(data, a)
+                return
         self.bytes_in += len(data)
+        self.source = a
         if self._on_bytes is not None:
             self._on_bytes(data)
 
+    def _targets(self) -> list[Addr]:
+        if self.url.scheme != "udpin":
+            return [self.peer] if self.peer is not None else []
+        now = time.monotonic()
+        out = [self.locked] if self.locked is not None else \
+            [a for a, t in list(self._candidates.items()) if now - t <= self.peer_timeout_s]
+        if self._allowed_heard:
+            out += [a for a, t in list(self._allowed_heard.items()) if now - t <= self.peer_timeout_s]
+        return out
+
     @property
     def can_send(self) -> bool:
-        return self._transport is not None and self.peer is not None
+        return self._transport is not None and bool(self._targets())
 
     @property
     def thread_safe_send(self) -> bool:
@@ -169,14 +247,11 @@ class UdpLink(Link):
     def send(self, data: bytes) -> None:
         # straight to the non-blocking socket (not the transport's buffer): thread-safe, and a datagram
         # that would block is dropped and counted - a stale setpoint is worth nothing later
-        sock, peer = self._sock, self.peer
-        if sock is None or peer is None:
+        sock = self._sock
+        targets = self._targets() if sock is not None else []
+        if not targets:
             self.send_errors += 1
             return
-        targets = [peer]
-        if len(self._peers) > 1:
-            now = time.monotonic()
-            targets = [a for a, t in list(self._peers.items()) if now - t <= self.peer_timeout_s or a == peer]
         for addr in targets:
             try:
                 sock.sendto(data, addr)
@@ -329,10 +404,11 @@ class SerialLink(Link):
             self._fd = None
 
 
-def make_link(url: str | LinkUrl) -> Link:
+def make_link(url: str | LinkUrl, *, allowed_peers: tuple[Addr, ...] = ()) -> Link:
+    """A link for ``url``; ``allowed_peers`` (udpin only): addresses besides the autopilot heard and answered."""
     u = parse_link_url(url) if isinstance(url, str) else url
     if u.scheme in ("udpin", "udpout"):
-        return UdpLink(u)
+        return UdpLink(u, allowed_peers=allowed_peers)
     if u.scheme == "tcpout":
         return TcpLink(u)
     return SerialLink(u)

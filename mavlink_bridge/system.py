@@ -17,7 +17,7 @@ from typing import Callable
 from mavlink_bridge.commands import Action, CommandSender, CommandServer
 from mavlink_bridge.connection import BridgeClock, MavConnection, MonotonicClock, forward
 from mavlink_bridge.errors import ConnectTimeout
-from mavlink_bridge.links import Link, make_link
+from mavlink_bridge.links import Link, make_link, parse_peer
 from mavlink_bridge.missions import MissionClient
 from mavlink_bridge.offboard import SetpointStreamer
 from mavlink_bridge.params import ParamClient
@@ -54,16 +54,22 @@ class System:
                       timeout_s: float = 10.0, link_timeout_s: float = 3.0, setpoint_rate_hz: float = 50.0,
                       deadman_s: float = 0.5, command_timeout_s: float = 0.5, command_retries: int = 3,
                       setpoint_threaded: bool = False, deadman_min_wall_s: float = 0.25,
-                      on_event: Callable[[BridgeEvent], None] | None = None) -> "System":
+                      on_event: Callable[[BridgeEvent], None] | None = None,
+                      allowed_peers: tuple[str, ...] = (), expect_sysid: int = 0,
+                      allowed_sysids: tuple[int, ...] = ()) -> "System":
         """Open ``url``, wait up to ``timeout_s`` for an autopilot; ``ConnectTimeout`` if none appears.
 
         ``sysid`` 245 is a companion's usual id beside PX4's 1; ``compid`` 191 MAV_COMP_ID_ONBOARD_COMPUTER.
+        The link locks onto the autopilot that answered (``expect_sysid``: only that system id may be it);
+        ``allowed_peers`` ("HOST:PORT") may also talk on a udpin link, ``allowed_sysids`` through it.
         """
-        link = make_link(url) if isinstance(url, str) else url
+        link = make_link(url, allowed_peers=tuple(parse_peer(p) for p in allowed_peers)) \
+            if isinstance(url, str) else url
         if isinstance(tlog, str):
             tlog = TlogWriter(tlog)
         conn = MavConnection(link, sysid=sysid, compid=compid, signing=signing, tlog=tlog,
-                             clock=clock or MonotonicClock(), link_timeout_s=link_timeout_s, on_event=on_event)
+                             clock=clock or MonotonicClock(), link_timeout_s=link_timeout_s, on_event=on_event,
+                             expect_sysid=expect_sysid, allowed_sysids=allowed_sysids)
         system = cls(conn, setpoint_rate_hz=setpoint_rate_hz, deadman_s=deadman_s,
                      command_timeout_s=command_timeout_s, command_retries=command_retries,
                      setpoint_threaded=setpoint_threaded, deadman_min_wall_s=deadman_min_wall_s)
@@ -106,7 +112,7 @@ class System:
         return LinkHealth(ok=c.link_ok, last_heartbeat_time_s=c.last_heartbeat_s, received=c.received,
                           sent=c.sent, bad_packets=c.bad_packets,
                           rejected_signature=c.signing.refused if c.signing else 0, losses=c.losses,
-                          loss_fraction=c.loss_fraction)
+                          loss_fraction=c.loss_fraction, foreign_packets=c.foreign_packets)
 
     # ------------------------------------------------------------------ other links
 

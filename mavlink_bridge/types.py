@@ -108,6 +108,7 @@ class LinkHealth:
     rejected_signature: int          # refused by signing (unsigned, bad signature, replayed)
     losses: int                      # times the link was declared lost
     loss_fraction: float | None = None   # share of the autopilot's packets missing (sequence gaps)
+    foreign_packets: int = 0         # from other addresses or system ids: counted, never answered
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,6 +199,8 @@ class EventKind(enum.Enum):
     STREAM_STOPPED = "stream_stopped"
     BAD_PACKET = "bad_packet"            # rate-limited: one event per burst, with a count
     SIGNATURE_REJECTED = "signature_rejected"
+    FOREIGN_PACKET = "foreign_packet"    # from a sender that is not our autopilot (rate-limited, with a count)
+    AUTOPILOT_MOVED = "autopilot_moved"  # the lost autopilot's heartbeat came from a new address: lock moved
 
 
 @dataclass(frozen=True, slots=True)

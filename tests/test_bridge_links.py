@@ -154,22 +154,62 @@ def test_serial_link_over_a_pty_and_bad_device_is_a_clear_error(tmp_path):
         os.close(slave)
 
 
-def test_udpin_sends_to_every_recent_peer():
-    """Like MAVSDK's udpin: two senders on our port (an autopilot and, say, a second vehicle process
-    during a restart) both hear our heartbeat."""
+def test_udpin_locks_onto_its_autopilot_and_answers_no_stranger():
+    """Two autopilot-looking senders on our port: the link keeps to the one it connected to; the other
+    (a second system id, another address) hears nothing from us and is counted, never followed."""
     port = free_udp_port()
 
     async def main():
-        with Responder(port) as r1, Responder(port, sysid=2) as r2:
-            s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5)
+        with Responder(port) as r1:
+            s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5, expect_sysid=1)
+            events = []
+            s.on_event(events.append)
             try:
-                loop = asyncio.get_running_loop()
-                end = loop.time() + 5
-                while loop.time() < end and not (r1.log.messages.get("HEARTBEAT") and r2.log.messages.get("HEARTBEAT")):
-                    await asyncio.sleep(0.1)
-                return r1.log.messages.get("HEARTBEAT", 0), r2.log.messages.get("HEARTBEAT", 0), s.conn.target_system
+                with Responder(port, sysid=2) as r2:
+                    await asyncio.sleep(1.5)
+                    return (r1.log.messages.get("HEARTBEAT", 0), r2.log.messages.get("HEARTBEAT", 0),
+                            s.conn.target_system, s.link_health.foreign_packets, s.conn.link.locked,
+                            [e.kind.value for e in events])
             finally:
                 await s.close()
 
-    hb1, hb2, target = run(main())
-    assert hb1 > 0 and hb2 > 0 and target in (1, 2)
+    hb1, hb2, target, foreign, locked, kinds = run(main())
+    assert hb1 > 0 and hb2 == 0 and target == 1
+    assert foreign >= 3 and "foreign_packet" in kinds and locked[0] == "127.0.0.1"
+
+
+def test_udpin_allowed_peer_is_heard_and_answered():
+    port, gcs_port = free_udp_port(), free_udp_port()
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", gcs_port))
+    gcs.settimeout(0.2)
+    gmav = mavlink.MAVLink(None, 255, 190)
+
+    async def main():
+        with Responder(port):
+            s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5,
+                                     allowed_peers=(f"127.0.0.1:{gcs_port}",), allowed_sysids=(255,))
+            try:
+                got = []
+                s.conn.subscribe("HEARTBEAT", lambda m: got.append(m.get_srcSystem()))
+                hb = gmav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(gmav)
+                gcs.sendto(hb, ("127.0.0.1", port))
+                await asyncio.sleep(1.5)
+                heard = await asyncio.to_thread(lambda: gcs.recvfrom(4096)[0])
+                return got, heard, s.link_health.foreign_packets
+            finally:
+                await s.close()
+
+    got, heard, foreign = run(main())
+    gcs.close()
+    assert 255 in got and heard and foreign == 0
+
+
+def test_peer_addresses_are_checked():
+    import pytest
+    from mavlink_bridge.errors import LinkUrlError
+    from mavlink_bridge.links import parse_peer
+    assert parse_peer("127.0.0.1:14550") == ("127.0.0.1", 14550)
+    for bad in ("garbage", "127.0.0.1", "1.2.3:5", "127.0.0.1:0", "127.0.0.1:x", "h:1:2"):
+        with pytest.raises(LinkUrlError):
+            parse_peer(bad)
