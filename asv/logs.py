@@ -48,6 +48,8 @@ def sniff(path: str | Path) -> str:
     """``"mcap"``, ``"ulog"`` or ``"tlog"`` (anything else: the .tlog reader decides) from the first bytes."""
     p = Path(path)
     try:
+        if p.exists() and not p.is_dir() and not p.is_file():
+            raise LogFileError(f"{p}: not a regular file (a device or a pipe is never read)")
         with open(p, "rb") as f:
             head = f.read(16)
     except FileNotFoundError:

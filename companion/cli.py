@@ -105,6 +105,21 @@ def _load_site(cfg, args, run_dir: Path | None):
     return library, world, mission
 
 
+_ZENOH_PROTOS = ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream")
+
+
+def zenoh_endpoint_problem(ep: str) -> str | None:
+    """What is wrong with a zenoh endpoint's form (None: it looks like PROTO/HOST:PORT)."""
+    proto, sep, rest = str(ep).partition("/")
+    if not sep or proto not in _ZENOH_PROTOS or not rest:
+        return "expected PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447 (PROTO: " + ", ".join(_ZENOH_PROTOS) + ")"
+    if proto != "unixsock-stream":
+        host, colon, port = rest.split("#", 1)[0].rpartition(":")
+        if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+            return "expected PROTO/HOST:PORT with a port 1..65535, e.g. tcp/127.0.0.1:7447"
+    return None
+
+
 def companion_main(argv: list[str]) -> int:
     from companion.config import describe, load_config
     from asv_common.yamlio import ConfigError
@@ -133,12 +148,14 @@ def companion_main(argv: list[str]) -> int:
             cfg = cfg.replace("bridge", gcs_forward_url=args.gcs)
         from mavlink_bridge.links import parse_link_url
         from mavlink_bridge.errors import LinkUrlError
-        for fld in ("autopilot_url", "gcs_forward_url"):
+        for fld, opt, given in (("autopilot_url", "--autopilot", args.autopilot), ("gcs_forward_url", "--gcs", args.gcs)):
             url = getattr(cfg.bridge, fld)
             if url:
                 try:
                     parse_link_url(url)
                 except LinkUrlError as exc:
+                    if given is not None:          # named as the user typed it, not as the config field
+                        raise ConfigError(f"{opt}: {exc}") from None
                     raise ConfigError(str(exc), field=f"bridge.{fld}") from None
         from mavlink_bridge.links import parse_peer
         for i, peer in enumerate(cfg.bridge.allowed_peers):
@@ -146,6 +163,14 @@ def companion_main(argv: list[str]) -> int:
                 parse_peer(peer)
             except LinkUrlError as exc:
                 raise ConfigError(str(exc), field=f"bridge.allowed_peers[{i}]") from None
+        for opt, given, fld, conf in (("--zenoh-listen", args.zenoh_listen, "zenoh.listen", cfg.zenoh.listen),
+                                      ("--zenoh-connect", args.zenoh_connect, "zenoh.connect", cfg.zenoh.connect)):
+            for ep in (given or conf):
+                why = zenoh_endpoint_problem(ep)
+                if why and given:
+                    raise ConfigError(f"{opt} {str(ep)[:60]!r}: {why}")
+                if why:
+                    raise ConfigError(f"{str(ep)[:60]!r}: {why}", field=fld)
         run_dir = Path(args.run_dir) if args.run_dir else \
             Path(cfg.companion.run_dir) / (time.strftime("%Y%m%d-%H%M%S") + f"-{vid}")
         site = _load_site(cfg, args, run_dir)
@@ -370,9 +395,8 @@ def _op_options(args) -> tuple[tuple[str, ...], float, tuple[str, str] | None]:
         raise _UsageError(f"--vehicle-id must be one plain name (no wildcards: one vehicle at a time), got {vid!r}")
     endpoints = tuple(args.connect or ("tcp/127.0.0.1:7447",))
     for ep in endpoints:
-        proto, sep, rest = ep.partition("/")
-        if not sep or proto not in ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream") or ":" not in rest:
-            raise _UsageError(f"--connect {ep[:60]!r}: expected PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+        if zenoh_endpoint_problem(ep):
+            raise _UsageError(f"--connect {ep[:60]!r}: {zenoh_endpoint_problem(ep)}")
     cred_file = args.credentials or os.environ.get("ASV_CREDENTIALS")
     creds = None
     if cred_file:

@@ -35,6 +35,14 @@ def setting(default: Any, *, unit: str = "", min: float | None = None, max: floa
     return field(default=default, metadata=meta)
 
 
+class SettingError(ValueError):
+    """A section's cross-field check failed (raised in ``__post_init__``): names the field to blame."""
+
+    def __init__(self, field_name: str, message: str):
+        super().__init__(message)
+        self.field_name = field_name
+
+
 # ---------------------------------------------------------------------------------------------- sections
 
 
@@ -128,6 +136,15 @@ class OperatorSettings:
     max_goto_distance_m: float = setting(60.0, unit="m", min=0.1, doc="refuse a goto farther than this")
     min_goto_altitude_m: float = setting(0.5, unit="m", min=0.0, doc="refuse a goto below this height (z > -this)")
     max_goto_altitude_m: float = setting(50.0, unit="m", min=0.5, doc="refuse a goto above this height")
+
+    def __post_init__(self) -> None:
+        if self.min_goto_altitude_m >= self.max_goto_altitude_m:
+            raise SettingError("min_goto_altitude_m", f"{self.min_goto_altitude_m:g} m must be below "
+                               f"max_goto_altitude_m ({self.max_goto_altitude_m:g} m)")
+        if not self.min_goto_altitude_m <= self.takeoff_alt_m <= self.max_goto_altitude_m:
+            raise SettingError("takeoff_alt_m", f"{self.takeoff_alt_m:g} m must lie within min_goto_altitude_m "
+                               f"and max_goto_altitude_m ({self.min_goto_altitude_m:g} .. "
+                               f"{self.max_goto_altitude_m:g} m)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -413,6 +430,10 @@ def load_section(cls: type, f: Fields) -> Any:
     f.done()
     try:
         return cls(**values)
+    except SettingError as exc:
+        if f.has(exc.field_name):
+            raise f.error(exc.field_name, str(exc)) from None
+        raise ConfigError(f"{exc.field_name}: {exc}", source=f.source, line=f.line, field=f.path) from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(str(exc), source=f.source, line=f.line, field=f.path) from None
 

@@ -5,7 +5,7 @@
 Prints duration, packet count, bad packets, systems, autopilot, modes seen in order, armed time,
 distance flown and per-message counts and rates (``tlog.summarize``).  Reads logs from any MAVLink
 autopilot (common + ardupilotmega dialects); corrupt packets are counted, never fatal.
-Exit 0 on success, 1 when the file holds no MAVLink packet, 2 when it cannot be read or on usage errors.
+Exit 0 on success, 1 when the file holds no MAVLink packet (with ``--json`` too), 2 when it cannot be read or on usage errors.
 ``asv log`` itself is ``asv.logs`` (which also reads MCAP and PX4 ULog files and hands .tlog files to ``_info``).
 """
 
@@ -32,7 +32,7 @@ def _info(path: str, as_json: bool, top: int) -> int:
         return 2
     if as_json:
         print(json.dumps(s.as_dict()))
-        return 0
+        return 1 if s.records == 0 else 0       # an empty or foreign file is not a log, with --json too
     if s.records == 0:
         print(f"{path}: no MAVLink packets found ({s.size_bytes} bytes, {s.bad_packets} bad packets) - is it a .tlog?")
         return 1

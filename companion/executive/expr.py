@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from asv_common.yamlio import excerpt
+
 
 class ExprError(ValueError):
     """An expression cannot be parsed or evaluated (unknown name, bad type, forbidden construct)."""
@@ -141,6 +143,11 @@ class Expr:
             raise ExprError(f"{self.source!r}: {type(exc).__name__}: {exc}") from None
 
 
+#: Longest expression accepted (characters): a plan's condition is a line, not a program; this also
+#: bounds the nesting, so neither the parser nor the checker can run out of stack.
+MAX_EXPR_CHARS = 500
+
+
 def parse_expr(source: Any) -> Expr:
     """Parse an expression (a string; numbers and booleans are accepted as constants)."""
     if isinstance(source, bool):
@@ -148,13 +155,21 @@ def parse_expr(source: Any) -> Expr:
     elif isinstance(source, (int, float)):
         source = repr(source)
     if not isinstance(source, str) or not source.strip():
-        raise ExprError(f"expected an expression string, got {source!r}")
+        raise ExprError(f"expected an expression string, got {excerpt(source)}")
+    if len(source) > MAX_EXPR_CHARS:
+        raise ExprError(f"expression of {len(source):,} characters is too long (at most {MAX_EXPR_CHARS}): "
+                        f"{excerpt(source)}")
     try:
         tree = ast.parse(source.strip(), mode="eval")
     except SyntaxError as exc:
-        raise ExprError(f"{source!r}: syntax error: {exc.msg}") from None
+        raise ExprError(f"{excerpt(source)}: syntax error: {exc.msg}") from None
+    except (RecursionError, MemoryError):
+        raise ExprError(f"{excerpt(source)}: nested too deeply") from None
     names: set[str] = set()
-    _check(tree, source, names)
+    try:
+        _check(tree, source, names)
+    except RecursionError:
+        raise ExprError(f"{excerpt(source)}: nested too deeply") from None
     return Expr(source.strip(), tree, frozenset(names))
 
 

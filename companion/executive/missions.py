@@ -83,6 +83,8 @@ def _pose(f: Fields, key: str, value, ctx: _Ctx, label: str | None = None) -> li
         raise f.error(key, f"{what}: expected a pose [north_m, east_m, down_m] or [.., yaw_rad] "
                            f"or a pose name, got {value!r}")
     p = [float(x) for x in value]
+    if len(p) == 4 and abs(p[3]) > 2 * math.pi:
+        raise f.error(key, f"{what}: yaw {p[3]:.6g} rad is outside [-2 pi, 2 pi]")
     _inside_fence(f, key, p, ctx, what)
     return p
 
@@ -186,6 +188,14 @@ def _check_task_geometry(f: Fields, task: str, args: dict, ctx: _Ctx) -> None:
     for k in ("standoff_m", "dwell_s", "duration_s", "spacing_m", "turns"):
         if k in args and args[k] is not None and args[k] <= 0:
             raise f.error(k, f"must be positive, got {args[k]:g}")
+        if k in args and args[k] is not None and args[k] > UPPER_BOUNDS[k]:
+            raise f.error(k, f"{args[k]:.6g} is more than the largest accepted, {UPPER_BOUNDS[k]:g} "
+                             f"{UNITS[k]}")
+
+
+#: Largest values a mission may ask for (a task's dwell or hover is minutes, a circle a few turns).
+UPPER_BOUNDS = {"standoff_m": 100.0, "dwell_s": 3600.0, "duration_s": 3600.0, "spacing_m": 100.0, "turns": 100.0}
+UNITS = {"standoff_m": "m", "dwell_s": "s", "duration_s": "s", "spacing_m": "m", "turns": "turns"}
 
 
 def parse_mission(data, source: str, library: PlanLibrary, world: World | None = None, *,

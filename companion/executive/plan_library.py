@@ -26,7 +26,7 @@ from companion.executive.beliefs import BELIEFS
 from companion.executive.expr import ExprError, parse_expr
 from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Step, TaskSpec
 from asv_common.resources import config_path
-from asv_common.yamlio import ConfigError, Fields, load_yaml, load_yaml_text
+from asv_common.yamlio import ConfigError, Fields, excerpt, load_yaml, load_yaml_text
 
 PARAM_TYPES = ("number", "bool", "string", "pose", "poses", "interval", "surface", "object", "target")
 
@@ -168,7 +168,11 @@ def parse_plan_library(data, source: str = "<plan library>") -> PlanLibrary:
             for_each = (var, _expr(ff, "in", ff.raw("in"), known))
             ff.done()
             known = known | {var}
-        context = _expr(pf, "context", pf.raw("context", "true"), known)
+        raw_ctx = pf.raw("context", "true")
+        if not isinstance(raw_ctx, (str, bool)):
+            raise pf.error("context", f"expected a condition (an expression string, or true/false), "
+                                      f"got {excerpt(raw_ctx)}")
+        context = _expr(pf, "context", raw_ctx, known)
         body_items = pf.list("body")
         if not body_items:
             raise pf.error("body", "a plan needs at least one step")
