@@ -19,6 +19,7 @@ The report folder (``--out``) is the companion's run folder:
     summary.json, summary.md, report.html, top_view.png, side_view.png, timeline.png, tracking.png,
     coverage.png             (companion/report.py)
     sim.stderr               the simulator's log
+    link_proxy.json          with --link SPEC: the bad link's statistics per direction (asv/launchers/linkproxy.py)
 
 Exit code 0 only when the mission succeeded; 1 when it failed; 2 on bad arguments or a bad mission.
 Operators can join while it runs: ``asv op --connect tcp/127.0.0.1:PORT status`` (printed at start).
@@ -58,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="a companion setting (asv companion --set), repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stdout")
+    p.add_argument("--link", metavar="SPEC", help="a bad link between the sim and the companion "
+                   "(asv/launchers/linkproxy.py), e.g. loss=0.2,jitter_ms=100; its statistics go to link_proxy.json")
     return p
 
 
@@ -129,6 +132,14 @@ def main(argv: list[str]) -> int:
     if not (0 < args.speed <= 50):
         print(f"asv demo: --speed must be in (0, 50], got {args.speed}", file=sys.stderr)
         return 2
+    link_spec = None
+    if args.link is not None:
+        from asv.launchers.linkproxy import LinkSpecError, parse_link_spec
+        try:
+            link_spec = parse_link_spec(args.link)
+        except LinkSpecError as exc:
+            print(f"asv demo: --link: {exc}", file=sys.stderr)
+            return 2
     from asv_common.resources import config_path
     from companion.executive.missions import load_mission
     from companion.executive.plan_library import load_plan_library
@@ -172,7 +183,21 @@ def main(argv: list[str]) -> int:
     except LaunchError as exc:
         print(f"asv demo: {exc}", file=sys.stderr)
         return 1
-    cmd = [sys.executable, "-m", "asv", "companion", "--autopilot", f"udpin://127.0.0.1:{sim.api_port}",
+    autopilot_port = sim.api_port
+    proxy = None
+    if link_spec is not None:
+        from asv.launchers.linkproxy import LinkProxy
+        from asv.launchers.ports import free_udp_port
+        autopilot_port = free_udp_port()
+        try:
+            proxy = LinkProxy(link_spec, sim.api_port, autopilot_port).start()
+        except OSError as exc:
+            sim.stop()
+            print(f"asv demo: --link: cannot bind the sim's port {sim.api_port}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
+        if not args.quiet:
+            print(f"asv demo: link {link_spec} between the sim and the companion", flush=True)
+    cmd = [sys.executable, "-m", "asv", "companion", "--autopilot", f"udpin://127.0.0.1:{autopilot_port}",
            "--speed", repr(float(args.speed)), "--run-dir", str(out), "--vehicle-id", args.vehicle_id,
            "--zenoh-listen", op_ep, "--zenoh-connect", sim.zenoh_endpoint, "--mission", str(mission_path.resolve()),
            "--on-mission-end", "exit",
@@ -214,6 +239,8 @@ def main(argv: list[str]) -> int:
         if comp is not None:
             _stop(comp)
         sim.stop()
+        if proxy is not None:
+            proxy.stop()
         return 130
     finally:
         if session is not None:
@@ -224,6 +251,13 @@ def main(argv: list[str]) -> int:
         if comp is not None and comp.poll() is None:
             _stop(comp)
         sim.stop()
+        if proxy is not None:
+            proxy.stop()
+            (out / "link_proxy.json").write_text(json.dumps(proxy.stats(), indent=1))
+            if not args.quiet:
+                up, down = proxy.up.stats, proxy.down.stats
+                print(f"asv demo: link: sim->companion {up.lost}/{up.received} lost, companion->sim "
+                      f"{down.lost}/{down.received} lost (link_proxy.json)", flush=True)
     from companion.report import RunFolderError, report_run_dir
     try:
         s = report_run_dir(out)
