@@ -353,6 +353,11 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     log.info("stopped%s: %.1f s simulated in %.1f s (real-time factor %.2f, %.1f s dropped), collisions %d",
              f" by signal {stop.signum}" if stop.signum else "", stats.sim_s, stats.wall_s, stats.rtf,
              stats.dropped_sim_s, vehicle.state.collisions)
+    # every link's traffic, one line each (asv bench fuzz reads these: packets in, messages, bad, sent)
+    for lk in links:
+        st = lk.stats
+        log.info("link %s: rx_packets=%d rx_messages=%d rx_bad=%d tx_messages=%d tx_errors=%d", lk.name,
+                 st.rx_packets, st.rx_messages, st.rx_bad, st.tx_messages, st.tx_errors)
     return 0
 
 
