@@ -76,6 +76,8 @@ CASES = {
                                           "udpin://127.0.0.1:9", "--zenoh-listen", "garbage", "--run-dir",
                                           str(t / "run")], 2, ["--zenoh-listen 'garbage'", "PROTO/HOST:PORT"]),
     "--gcs garbage": (lambda t: _companion(t, "--gcs", "garbage"), 2, ["--gcs: link URL 'garbage'"]),
+    "allowed peer that is not HOST:PORT": (lambda t: _companion(t, "--set", "bridge.allowed_peers=[garbage]"),
+                                           2, ["bridge.allowed_peers[0]", "expected HOST:PORT"]),
     "unknown field lists all allowed": (lambda t: _companion(t, "--config", _file(
         t, "uf.yaml", "bridge:\n  sysid: 3\n  bogus: 1\n")), 2,
         ["uf.yaml:3: bridge.bogus: unknown field", "setpoint_thread", "signing", "autopilot_url"]),

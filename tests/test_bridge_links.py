@@ -213,3 +213,38 @@ def test_peer_addresses_are_checked():
     for bad in ("garbage", "127.0.0.1", "1.2.3:5", "127.0.0.1:0", "127.0.0.1:x", "h:1:2"):
         with pytest.raises(LinkUrlError):
             parse_peer(bad)
+
+
+def test_a_lost_autopilot_restarted_on_a_new_port_is_followed_a_stranger_is_not():
+    """The lock moves only when the link is lost and the same autopilot (system and component id)
+    speaks from a new address; another system id from a new address never takes it."""
+    port = free_udp_port()
+
+    async def main():
+        r1 = Responder(port).__enter__()
+        s = await System.connect(f"udpin://127.0.0.1:{port}", timeout_s=5, link_timeout_s=1.0)
+        events = []
+        s.on_event(events.append)
+        try:
+            first = s.conn.link.locked
+            r1.__exit__(None, None, None)
+            with Responder(port, sysid=9):                 # a stranger while the link is being lost
+                loop = asyncio.get_running_loop()
+                end = loop.time() + 5
+                while loop.time() < end and s.conn.link_ok:
+                    await asyncio.sleep(0.05)
+                await asyncio.sleep(0.5)
+                assert not s.conn.link_ok and s.conn.link.locked == first
+                with Responder(port) as r2:                 # the autopilot again, from a new port
+                    end = loop.time() + 5
+                    while loop.time() < end and not s.conn.link_ok:
+                        await asyncio.sleep(0.05)
+                    await asyncio.sleep(0.5)
+                    return first, s.conn.link.locked, s.conn.link_ok, r2.log.messages.get("HEARTBEAT", 0), \
+                        [e.kind.value for e in events], s.conn.target_system
+        finally:
+            await s.close()
+
+    first, now, ok, hb2, kinds, target = run(main())
+    assert ok and now != first and hb2 > 0 and target == 1
+    assert "link_lost" in kinds and "autopilot_moved" in kinds and "link_regained" in kinds
