@@ -288,9 +288,10 @@ class MavConnection:
                 continue
             sysid = m.get_srcSystem()
             if (not self.link_ok and m.get_type() == "HEARTBEAT" and self._discovered.is_set()
+                    and getattr(self.link, "locked", None) is not None      # a udpin link: it can move
                     and (sysid, m.get_srcComponent()) == (self.target_system, self.target_component)
                     and self._is_autopilot(m)):
-                old = self.link.locked if hasattr(self.link, "locked") else None
+                old = self.link.locked
                 self.link.lock(addr)
                 self.autopilot_moves += 1
                 self.emit(EventKind.AUTOPILOT_MOVED, sysid=sysid, old=str(old), new=f"{addr[0]}:{addr[1]}")

@@ -11,7 +11,8 @@
                                counted (``foreign_datagrams``) and handed to ``on_foreign``, never
                                delivered as traffic and never answered.  pymavlink's udpin answers
                                whoever sent last: one stranger's packet would take the link.
-    udpout://host:port         send to host:port from an ephemeral port; take replies there
+    udpout://host:port         send to host:port from an ephemeral port; take replies there, and only
+                               from there (other senders are counted as foreign, as for udpin)
     tcpout://host:port         connect to a TCP server; reconnect when it drops
     serial:///dev/ttyACM0:921600   a serial port at a baud rate (termios, raw 8N1)
 
@@ -181,6 +182,8 @@ class UdpLink(Link):
                 sock.bind((self.url.host or "0.0.0.0", self.url.port))
             else:
                 sock.bind(("0.0.0.0", 0))
+                # replies count only from the peer's address (resolved once): others are foreign
+                self.peer = (socket.gethostbyname(self.url.host), self.url.port)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.setblocking(False)
         except OSError as exc:
@@ -216,15 +219,21 @@ class UdpLink(Link):
             if a in self.allowed_peers:
                 self._allowed_heard[a] = time.monotonic()
             elif self.locked is not None and a != self.locked:
-                self.foreign_datagrams += 1
-                self.foreign_last = a
-                if self.on_foreign is not None:
-                    self.on_foreign(data, a)
+                self._refuse(data, a)
                 return
+        elif a != self.peer:            # udpout: only the peer we send to may answer
+            self._refuse(data, a)
+            return
         self.bytes_in += len(data)
         self.source = a
         if self._on_bytes is not None:
             self._on_bytes(data)
+
+    def _refuse(self, data: bytes, a: Addr) -> None:
+        self.foreign_datagrams += 1
+        self.foreign_last = a
+        if self.on_foreign is not None:
+            self.on_foreign(data, a)
 
     def _targets(self) -> list[Addr]:
         if self.url.scheme != "udpin":

@@ -248,3 +248,32 @@ def test_a_lost_autopilot_restarted_on_a_new_port_is_followed_a_stranger_is_not(
     first, now, ok, hb2, kinds, target = run(main())
     assert ok and now != first and hb2 > 0 and target == 1
     assert "link_lost" in kinds and "autopilot_moved" in kinds and "link_regained" in kinds
+
+
+def test_udpout_takes_replies_only_from_its_peer():
+    port = free_udp_port()
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", port))
+    peer.settimeout(2)
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.bind(("127.0.0.1", 0))
+
+    async def main():
+        from mavlink_bridge.links import UdpLink
+        got = []
+        link = UdpLink(parse_link_url(f"udpout://localhost:{port}"))
+        await link.open(got.append)
+        try:
+            link.send(b"hello")
+            data, addr = await asyncio.to_thread(peer.recvfrom, 64)
+            peer.sendto(b"from-peer", addr)
+            other.sendto(b"from-other", addr)
+            await asyncio.sleep(0.2)
+            return data, got, link.foreign_datagrams
+        finally:
+            await link.close()
+
+    data, got, foreign = run(main())
+    peer.close()
+    other.close()
+    assert data == b"hello" and got == [b"from-peer"] and foreign == 1
