@@ -210,3 +210,37 @@ def test_signing_timestamp_persists_and_stays_monotonic(tmp_path):
     ts_file.write_text("garbage")
     with pytest.raises(SigningError, match="sig_ts"):
         Signing(KEY, timestamp_path=ts_file).initial_timestamp()
+
+
+def test_with_signing_only_a_signed_heartbeat_moves_the_link_lock(tmp_path):
+    """A lost signed autopilot: an unsigned heartbeat with its ids from a new address does not take the
+    link (the signature is the proof); the real one, signed, restarted on a new port, does."""
+    port = free_udp_port()
+
+    async def main():
+        r1 = Responder(port, signing_key=KEY).__enter__()
+        s = await System.connect(f"udpin://127.0.0.1:{port}", signing=_signing(tmp_path), timeout_s=5,
+                                 link_timeout_s=1.0)
+        kinds = []
+        s.on_event(lambda e: kinds.append(e.kind.value))
+        loop = asyncio.get_running_loop()
+        try:
+            first = s.conn.link.locked
+            r1.__exit__(None, None, None)
+            with Responder(port):                       # same ids, unsigned
+                end = loop.time() + 5
+                while loop.time() < end and s.conn.link_ok:
+                    await asyncio.sleep(0.05)
+                await asyncio.sleep(1.0)
+                spoof_took = s.conn.link.locked != first or s.conn.link_ok
+            with Responder(port, signing_key=KEY):
+                end = loop.time() + 5
+                while loop.time() < end and not s.conn.link_ok:
+                    await asyncio.sleep(0.05)
+                return spoof_took, s.conn.link_ok, s.conn.link.locked != first, kinds
+        finally:
+            await s.close()
+
+    spoof_took, ok, moved, kinds = run(main())
+    assert not spoof_took
+    assert ok and moved and kinds.count("autopilot_moved") == 1
