@@ -251,3 +251,18 @@ def test_bench_fuzz_against_a_live_sim_reports_no_crash_and_no_motion():
     assert figs["sim_crashes"]["value"] == 0 and figs["unintended_arm"]["value"] == 0
     assert figs["unintended_motion"]["value"] == 0.0 and figs["anomalies_counted"]["value"] > 0
     assert figs["unintended_arm"]["heartbeats_seen"] >= 1         # the monitor did watch the vehicle
+
+
+def test_bench_fuzz_at_a_live_companions_autopilot_port_gets_no_answer():
+    import json
+    import subprocess
+    import sys
+    from tests.conftest import ROOT
+    r = subprocess.run([sys.executable, "-m", "asv", "bench", "fuzz", "--packets", "5000", "--seed", "5",
+                        "--target", "companion", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=58, env=dict(os.environ, MAVLINK20="1"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    figs = {d["name"]: d["value"] for d in map(json.loads, r.stdout.splitlines())}
+    assert figs["companion_crashes"] == 0 and figs["sim_crashes"] == 0 and figs["link_lost"] == 0
+    assert figs["answers_to_stranger"] == 0 and figs["anomalies_counted"] >= 1000
+    assert figs["unintended_arm"] == 0 and figs["unintended_motion"] == 0.0

@@ -17,6 +17,10 @@ The packets (``FuzzPackets``, seeded; also used by the property tests in tests/t
 A valid COMMAND_LONG/COMMAND_INT that would arm this vehicle (ARM_DISARM with param1 = 1 to system
 0 or 1) is never generated: arming on request is not unintended.  The monitor watches the sim's GCS
 link (HEARTBEAT base_mode, LOCAL_POSITION_NED).  Context: seed, packets by kind.
+
+``--target companion`` aims the same stream, from a stranger's socket, at a live companion's udpin
+autopilot port while it is connected to the sim: companion alive, anomalies it counted (its
+``foreign_packet`` events), datagrams it answered the stranger with (0 expected), link losses.
 """
 
 from __future__ import annotations
@@ -77,6 +81,7 @@ class FuzzPackets:
         self._valid: list[bytes] = []
         self._mavs = {}
         self.counts = {k: 0 for k in KINDS}
+        self.answers = 0          # datagrams the target sent back (the bench counts them)
 
     def _mav(self, sysid: int, compid: int):
         key = (sysid, compid)
@@ -181,6 +186,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--packets", type=int, default=20000, help="packets to send (default 20000)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the packet stream")
     parser.add_argument("--rate", type=float, default=4000.0, help="packets per wall second to aim for")
+    parser.add_argument("--target", choices=("sim", "companion"), default="sim",
+                        help="the sim's API port, or a live companion's autopilot (udpin) port flying the sim")
 
 
 class _Monitor:
@@ -223,12 +230,42 @@ class _Monitor:
         self.conn.close()
 
 
+def _send_stream(gen: FuzzPackets, target, packets: int, rate: float) -> tuple[int, float]:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    sent = 0
+    t0 = time.monotonic()
+    try:
+        for i in range(packets):
+            _kind, data = gen.next()
+            try:
+                sock.sendto(data, target)
+                sent += 1
+            except OSError:
+                pass
+            if i % 100 == 99:          # pace: the receiver reads a bounded batch per tick
+                ahead = (i + 1) / rate - (time.monotonic() - t0)
+                if ahead > 0:
+                    time.sleep(ahead)
+                try:                   # drop whatever came back (it must be nothing from a companion)
+                    while True:
+                        sock.recvfrom(65536)
+                        gen.answers += 1
+                except (BlockingIOError, InterruptedError, OSError):
+                    pass
+    finally:
+        sock.close()
+    return sent, time.monotonic() - t0
+
+
 def run(args) -> list[Figure]:
     from asv.launchers.sim import start_sim
 
     if args.packets < 1 or args.rate <= 0:
         raise SystemExit("asv bench fuzz: --packets must be >= 1 and --rate > 0")
     gen = FuzzPackets(args.seed)
+    comp_alive, comp_events = None, []
     with tempfile.TemporaryDirectory(prefix="asv-fuzz-") as tmp:
         sim = start_sim(Path(tmp), speed=1.0, extra_args=("--vehicle", "kinematic"), check_exit=False)
         mon = None
@@ -237,25 +274,22 @@ def run(args) -> list[Figure]:
             t_end = time.monotonic() + 20
             while mon.first is None and time.monotonic() < t_end:
                 time.sleep(0.05)
-            target = ("127.0.0.1", sim.api_local_port)
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.bind(("127.0.0.1", 0))
-            sent = 0
-            t0 = time.monotonic()
-            for i in range(args.packets):
-                _kind, data = gen.next()
-                try:
-                    sock.sendto(data, target)
-                    sent += 1
-                except OSError:
-                    pass
-                if i % 100 == 99:          # pace: the sim reads a bounded batch per control tick
-                    ahead = (i + 1) / args.rate - (time.monotonic() - t0)
-                    if ahead > 0:
-                        time.sleep(ahead)
-            wall = time.monotonic() - t0
-            sock.close()
-            time.sleep(1.5)                # the last packets are handled; motion would show
+            if args.target == "sim":
+                sent, wall = _send_stream(gen, ("127.0.0.1", sim.api_local_port), args.packets, args.rate)
+                time.sleep(1.5)                # the last packets are handled; motion would show
+            else:
+                from asv.launchers.companion import start_companion
+                with start_companion(Path(tmp), autopilot_url=f"udpin://127.0.0.1:{sim.api_port}",
+                                     extra=("--set", "mapping.enabled=false")) as cp:
+                    # a stranger on the companion's autopilot port, as anyone on the network could be
+                    sent, wall = _send_stream(gen, ("127.0.0.1", sim.api_port), args.packets, args.rate)
+                    time.sleep(1.5)
+                    comp_alive = cp.proc.poll() is None
+                    events_path = cp.run_dir / "events.jsonl"
+                    if events_path.is_file():
+                        import json
+                        comp_events = [json.loads(line) for line in events_path.read_text().splitlines()
+                                       if line.strip()]
             alive = sim.alive()
         finally:
             if mon is not None:
@@ -265,18 +299,33 @@ def run(args) -> list[Figure]:
     api = re.search(r"link api: rx_packets=(\d+) rx_messages=(\d+) rx_bad=(\d+)", text)
     rx_packets, rx_messages, rx_bad = (int(x) for x in api.groups()) if api else (-1, -1, -1)
     handler_errors = re.findall(r"error handling (\S+) from", text)
-    ctx = {"seed": args.seed, "by_kind": dict(gen.counts)}
-    return [
+    ctx = {"seed": args.seed, "target": args.target, "by_kind": dict(gen.counts)}
+    figs = [
         Figure("packets_sent", sent, "packets", ctx),
         Figure("packets_per_s", sent / wall if wall > 0 else math.nan, "packets/s", {"seed": args.seed}),
         Figure("sim_crashes", 0 if alive else 1, "count", {"sim_alive_after": alive}),
-        Figure("sim_received", rx_packets, "datagrams", {"note": "the rest overflowed the socket buffer"}),
-        Figure("anomalies_counted", rx_bad, "packets", {"what": "sim rx_bad: no valid message in it",
-                                                          "valid_messages": rx_messages}),
-        Figure("handler_errors", len(handler_errors), "kinds",
-               {"what": "exceptions the sim's handlers caught (logged once per message type and error)",
-                "types": ",".join(sorted(set(handler_errors)))[:200]}),
+    ]
+    if args.target == "sim":
+        figs += [
+            Figure("sim_received", rx_packets, "datagrams", {"note": "the rest overflowed the socket buffer"}),
+            Figure("anomalies_counted", rx_bad, "packets", {"what": "sim rx_bad: no valid message in it",
+                                                            "valid_messages": rx_messages}),
+            Figure("handler_errors", len(handler_errors), "kinds",
+                   {"what": "exceptions the sim's handlers caught (logged once per message type and error)",
+                    "types": ",".join(sorted(set(handler_errors)))[:200]}),
+        ]
+    else:
+        foreign = [e for e in comp_events if e.get("kind") == "foreign_packet"]
+        figs += [
+            Figure("companion_crashes", 0 if comp_alive else 1, "count", {"companion_alive_after": comp_alive}),
+            Figure("anomalies_counted", max((e.get("count", 0) for e in foreign), default=0), "packets",
+                   {"what": "companion foreign_packet events' count (reported at 1, 10, 100, 1000, every 10000)"}),
+            Figure("answers_to_stranger", gen.answers, "datagrams", {}),
+            Figure("link_lost", sum(e.get("kind") == "link_lost" for e in comp_events), "events", {}),
+        ]
+    figs += [
         Figure("unintended_arm", mon.armed_heartbeats if mon else -1, "heartbeats",
                {"heartbeats_seen": mon.heartbeats if mon else 0}),
         Figure("unintended_motion", mon.max_move_m if mon else math.nan, "m", {}),
     ]
+    return figs
