@@ -279,8 +279,10 @@ class MavConnection:
     def _on_foreign(self, data: bytes, addr) -> None:
         """A datagram from an address the link is not locked onto: count it; follow only a lost autopilot."""
         sysid = None
+        fm = self._foreign_mav          # each datagram on its own: strangers' fragments never join
+        fm.buf, fm.buf_index, fm.expected_length, fm.have_prefix_error = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2, False
         try:
-            msgs = self._foreign_mav.parse_buffer(data) or []
+            msgs = fm.parse_buffer(data) or []
         except Exception:
             msgs = []
         for m in msgs:
