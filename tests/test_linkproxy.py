@@ -127,3 +127,52 @@ def test_demo_refuses_a_bad_link_spec_before_anything_starts(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=50, env=dict(os.environ))
     assert r.returncode == 2 and "--link: link spec: loss=2 must be within 0 .. 1" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "d").exists()
+
+
+def test_a_blackout_longer_than_the_failsafe_time_ends_in_the_failsafe_and_the_companion_recovers(tmp_path):
+    """Flying offboard through the proxy, the link is cut for 5 s (COM_OF_LOSS_T is 1 s, the companion's
+    link timeout 3 s): the sim leaves OFFBOARD for its failsafe (COM_OBL_RC_ACT 0: POSCTL, seen on the
+    sim's own GCS link), the companion reports link_lost, then link_regained when the link returns, and
+    lands the vehicle on the operator's word."""
+    from pymavlink import mavutil
+    from tests.simproc import MavClient, start_sim
+    from tests.test_companion_process import operator_session, start_companion, wait_until
+    from tests.test_companion_sim import op
+
+    speed = 2.0
+    with start_sim(tmp_path, speed=speed, extra_args=("--vehicle", "kinematic")) as sim:
+        gcs = MavClient(sim.gcs_port, sysid=250)
+        cport = free_udp_port()
+        try:
+            with LinkProxy(parse_link_spec("loss=0.02,seed=9"), sim.api_port, cport) as proxy:
+                with start_companion(tmp_path, f"udpin://127.0.0.1:{cport}", speed=speed) as cp:
+                    with operator_session(cp.zenoh_endpoint) as s:
+                        tel: dict[str, dict] = {}
+                        s.declare_subscriber(f"asv/{cp.vehicle_id}/telemetry/*", lambda smp: tel.__setitem__(
+                            str(smp.key_expr).rsplit("/", 1)[-1], json.loads(smp.payload.to_bytes())))
+                        wait_until(lambda: tel.get("landed", {}).get("landed_state") == "ON_GROUND", 30, "ground")
+                        assert op(cp, "takeoff", "2")["accepted"] is True
+                        wait_until(lambda: (tel.get("pose", {}).get("down_m") or 0) < -1.7, 40, "takeoff")
+                        assert op(cp, "goto", "1", "0", "-2")["accepted"] is True
+                        wait_until(lambda: tel.get("mode", {}).get("mode") == "OFFBOARD", 20, "offboard")
+                        gcs.pump()
+                        proxy.blackout(5.0)
+                        t_cut = time.monotonic()
+                        modes = set()
+                        while time.monotonic() - t_cut < 4.5:
+                            gcs.pump(0.2)
+                            hb = gcs.last.get("HEARTBEAT")
+                            if hb is not None:
+                                modes.add(mavutil.mode_string_v10(hb))
+                        assert "POSCTL" in modes, modes
+                        wait_until(lambda: tel.get("link", {}).get("ok") is True and time.monotonic() - t_cut > 5,
+                                   20, "link back")
+                        assert op(cp, "land")["accepted"] is True
+                        wait_until(lambda: tel.get("landed", {}).get("landed_state") == "ON_GROUND", 40, "landed")
+                events = [json.loads(x) for x in (cp.run_dir / "events.jsonl").read_text().splitlines()]
+        finally:
+            gcs.close()
+    kinds = [e["kind"] for e in events]
+    assert "link_lost" in kinds and "link_regained" in kinds
+    assert kinds.index("link_lost") < kinds.index("link_regained")
+    assert proxy.up.stats.lost_blackout > 50 and proxy.down.stats.lost_blackout > 50

@@ -153,9 +153,13 @@ class LinkModel:
     def __post_init__(self) -> None:
         self.rng = random.Random(self.seed)
         self._burst_left = 0
+        self.manual_blackout: tuple[float, float] | None = None    # (start, end) s, set by LinkProxy.blackout
 
     def in_blackout(self, t_s: float) -> bool:
         s = self.spec
+        mb = self.manual_blackout
+        if mb is not None and mb[0] <= t_s < mb[1]:
+            return True
         if s.blackout_s <= 0 or t_s < s.blackout_at_s:
             return False
         since = t_s - s.blackout_at_s
@@ -243,6 +247,11 @@ class LinkProxy:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+    def blackout(self, duration_s: float) -> None:
+        """Let nothing through either way for ``duration_s`` from now (tests: a link cut at a chosen moment)."""
+        t = self.clock() - self.t0
+        self.up.manual_blackout = self.down.manual_blackout = (t, t + max(0.0, float(duration_s)))
 
     def stats(self) -> dict:
         return {"spec": str(self.spec), "autopilot_to_companion": self.up.stats.as_dict(),
