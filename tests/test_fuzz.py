@@ -266,3 +266,36 @@ def test_bench_fuzz_at_a_live_companions_autopilot_port_gets_no_answer():
     assert figs["companion_crashes"] == 0 and figs["sim_crashes"] == 0 and figs["link_lost"] == 0
     assert figs["answers_to_stranger"] == 0 and figs["anomalies_counted"] >= 1000
     assert figs["unintended_arm"] == 0 and figs["unintended_motion"] == 0.0
+
+
+def test_flying_kinds_never_hold_a_valid_request_to_the_vehicle():
+    """What ``asv bench fuzz --flying`` sends: parsed as the sim parses, no packet is a valid message
+    addressed to system 1 (or broadcast) that carries a target."""
+    from asv.bench.fuzz import FLYING_KINDS
+    g = FuzzPackets(8, kinds=FLYING_KINDS)
+    for _ in range(3000):
+        _kind, data = g.next()
+        rx = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        rx.robust_parsing = True
+        for m in rx.parse_buffer(data) or []:
+            if m.get_type() == "BAD_DATA" or m.get_type().startswith("UNKNOWN"):
+                continue
+            assert hasattr(m, "target_system"), m
+            ours = m.target_system in (0, 1) and getattr(m, "target_component", 1) in (0, 1)
+            assert not ours, m
+    assert g.counts["fields"] == 0 and g.counts["extreme"] == 0
+
+
+def test_bench_fuzz_flying_vehicle_keeps_its_hover():
+    import json
+    import subprocess
+    import sys
+    from tests.conftest import ROOT
+    r = subprocess.run([sys.executable, "-m", "asv", "bench", "fuzz", "--packets", "8000", "--seed", "6",
+                        "--flying", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=58, env=dict(os.environ, MAVLINK20="1"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    figs = {d["name"]: d for d in map(json.loads, r.stdout.splitlines())}
+    assert figs["sim_crashes"]["value"] == 0 and figs["unintended_disarm"]["value"] == 0
+    assert figs["unintended_disarm"]["modes"] == "AUTO.LOITER" and figs["unintended_disarm"]["heartbeats_seen"] >= 1
+    assert figs["unintended_motion"]["value"] < 0.05

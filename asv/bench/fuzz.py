@@ -14,6 +14,10 @@ The packets (``FuzzPackets``, seeded; also used by the property tests in tests/t
 - ``bitflip``: a valid packet with one byte changed; ``truncated``: a valid packet cut short;
 - ``replay``: an earlier valid packet sent again.
 
+``--flying`` takes off first (arm, NAV_TAKEOFF over the GCS link) and sends only the kinds that are
+not valid requests to this vehicle (random, header, wrong_ids, bitflip, truncated, replay): the
+vehicle must stay armed and at its hover point (``unintended_disarm``, ``unintended_motion``).
+
 A valid COMMAND_LONG/COMMAND_INT that would arm this vehicle (ARM_DISARM with param1 = 1 to system
 0 or 1) is never generated: arming on request is not unintended.  The monitor watches the sim's GCS
 link (HEARTBEAT base_mode, LOCAL_POSITION_NED).  Context: seed, packets by kind.
@@ -37,6 +41,7 @@ import time
 from pathlib import Path
 
 from asv.bench.report import Figure
+from asv_common.px4 import mode_from_custom
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -51,6 +56,8 @@ TARGET_MESSAGES = (
     "ATTITUDE", "RADIO_STATUS", "SET_GPS_GLOBAL_ORIGIN", "PARAM_VALUE",
 )
 KINDS = ("random", "header", "fields", "extreme", "wrong_ids", "bitflip", "truncated", "replay")
+#: with a flying vehicle: none of these is a valid request to it (a single bit flip never passes the CRC)
+FLYING_KINDS = ("random", "header", "wrong_ids", "bitflip", "truncated", "replay")
 
 _INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
                "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
@@ -129,10 +136,12 @@ class FuzzPackets:
         vals = [self._value(t, lengths.get(f, 0), extreme, f) for f, t in zip(cls.fieldnames, cls.fieldtypes)]
         msg = cls(*vals)
         if wrong_ids:
-            if hasattr(msg, "target_system"):
-                msg.target_system = r.choice([2, 3, 77, 200, 255]) if r.random() < 0.7 else msg.target_system
-                if msg.target_system in (0, self.target_sysid) and hasattr(msg, "target_component"):
-                    msg.target_component = r.choice([2, 100, 190, 255])
+            # another system; or (when the message names a component) ours with another component
+            if hasattr(msg, "target_component") and r.random() < 0.3:
+                msg.target_system = r.choice([0, self.target_sysid])
+                msg.target_component = r.choice([2, 100, 190, 255])
+            else:
+                msg.target_system = r.choice([2, 3, 77, 200, 255])
             if name.startswith("COMMAND") and r.random() < 0.5:
                 msg.command, msg.param1 = _ARM, 1.0            # an arm command for somebody else
         if would_arm(msg, self.target_sysid):
@@ -151,7 +160,7 @@ class FuzzPackets:
         r = self.rng
         kind = r.choice(self.kinds)
         if kind in ("bitflip", "truncated", "replay") and not self._valid:
-            kind = "fields"
+            kind = "fields" if "fields" in self.kinds else "wrong_ids"
         if kind == "random":
             data = bytes(r.randrange(256) for _ in range(r.randrange(0, 300)))
         elif kind == "header":
@@ -188,17 +197,22 @@ def add_arguments(parser) -> None:
     parser.add_argument("--rate", type=float, default=4000.0, help="packets per wall second to aim for")
     parser.add_argument("--target", choices=("sim", "companion"), default="sim",
                         help="the sim's API port, or a live companion's autopilot (udpin) port flying the sim")
+    parser.add_argument("--flying", action="store_true", help="take off first (hover) and measure that the "
+                        "vehicle stays armed and where it was (kinds that are not valid requests to it)")
 
 
 class _Monitor:
-    """Watches the sim's GCS link: armed heartbeats and the local position."""
+    """Watches the sim's GCS link: armed flag, mode and local position, from ``mark()`` on."""
 
     def __init__(self, port: int):
         from pymavlink import mavutil
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250, dialect="common")
         self.armed_heartbeats = 0
+        self.disarmed_heartbeats = 0
         self.heartbeats = 0
         self.first = None
+        self.last_pos = None
+        self.modes: set[str] = set()
         self.max_move_m = 0.0
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
@@ -206,6 +220,13 @@ class _Monitor:
     def start(self) -> "_Monitor":
         self._t.start()
         return self
+
+    def mark(self) -> None:
+        """Count from now, and measure motion from the current position."""
+        self.first = self.last_pos
+        self.max_move_m = 0.0
+        self.armed_heartbeats = self.disarmed_heartbeats = self.heartbeats = 0
+        self.modes = set()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -216,13 +237,33 @@ class _Monitor:
                 if m.get_srcComponent() != 1:
                     continue
                 self.heartbeats += 1
+                self.modes.add(str(mode_from_custom(m.custom_mode)))
                 if m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
                     self.armed_heartbeats += 1
+                else:
+                    self.disarmed_heartbeats += 1
             else:
                 p = (m.x, m.y, m.z)
+                self.last_pos = p
                 if self.first is None:
                     self.first = p
                 self.max_move_m = max(self.max_move_m, math.dist(p, self.first))
+
+    def take_off(self, timeout_s: float = 40.0) -> None:
+        """Arm and take off (MIS_TAKEOFF_ALT) through the GCS link; return once hovering."""
+        nan = math.nan
+        end = time.monotonic() + timeout_s
+        self.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        time.sleep(0.5)
+        self.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, nan, nan, nan, nan, nan, nan, nan)
+        while time.monotonic() < end:
+            time.sleep(0.2)
+            if self.last_pos is not None and self.last_pos[2] < -1.5 and "AUTO.LOITER" in self.modes:
+                time.sleep(2.0)        # settle
+                return
+            if "AUTO.LOITER" in self.modes:
+                self.modes.discard("AUTO.LOITER")
+        raise SystemExit("asv bench fuzz --flying: the sim did not take off")
 
     def stop(self) -> None:
         self._stop.set()
@@ -264,7 +305,10 @@ def run(args) -> list[Figure]:
 
     if args.packets < 1 or args.rate <= 0:
         raise SystemExit("asv bench fuzz: --packets must be >= 1 and --rate > 0")
-    gen = FuzzPackets(args.seed)
+    flying = bool(getattr(args, "flying", False))
+    # flying: only packets that are not valid requests to this vehicle (a valid LAND or mode change
+    # to it would move it on purpose); disarmed: everything but a valid arm command
+    gen = FuzzPackets(args.seed, kinds=FLYING_KINDS if flying else KINDS)
     comp_alive, comp_events = None, []
     with tempfile.TemporaryDirectory(prefix="asv-fuzz-") as tmp:
         sim = start_sim(Path(tmp), speed=1.0, extra_args=("--vehicle", "kinematic"), check_exit=False)
@@ -274,6 +318,9 @@ def run(args) -> list[Figure]:
             t_end = time.monotonic() + 20
             while mon.first is None and time.monotonic() < t_end:
                 time.sleep(0.05)
+            if flying:
+                mon.take_off()
+            mon.mark()
             if args.target == "sim":
                 sent, wall = _send_stream(gen, ("127.0.0.1", sim.api_local_port), args.packets, args.rate)
                 time.sleep(1.5)                # the last packets are handled; motion would show
@@ -323,9 +370,11 @@ def run(args) -> list[Figure]:
             Figure("answers_to_stranger", gen.answers, "datagrams", {}),
             Figure("link_lost", sum(e.get("kind") == "link_lost" for e in comp_events), "events", {}),
         ]
+    watched = {"heartbeats_seen": mon.heartbeats if mon else 0, "modes": ",".join(sorted(mon.modes)) if mon else ""}
     figs += [
-        Figure("unintended_arm", mon.armed_heartbeats if mon else -1, "heartbeats",
-               {"heartbeats_seen": mon.heartbeats if mon else 0}),
-        Figure("unintended_motion", mon.max_move_m if mon else math.nan, "m", {}),
+        Figure("unintended_disarm" if flying else "unintended_arm",
+               (mon.disarmed_heartbeats if flying else mon.armed_heartbeats) if mon else -1, "heartbeats", watched),
+        Figure("unintended_motion", mon.max_move_m if mon else math.nan, "m",
+               {"from": "the hover point" if flying else "the start"}),
     ]
     return figs
