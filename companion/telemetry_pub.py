@@ -195,6 +195,7 @@ class EventRecorder:
                 pass
         self.count += 1
         level = logging.WARNING if ev.kind in ("link_lost", "deadman", "signature_rejected", "speed_mismatch",
+                                               "foreign_packet", "autopilot_moved",
                                                "component_failed") else logging.INFO
         log.log(level, "event", extra={"fields": ev.as_dict()})
 
