@@ -27,3 +27,21 @@ wind:
   gust_tau_s: 2.0
   drag_area_m2: 0.06           # Cd x frontal area
   drag_linear_n_s_m: 0.15      # rotor drag, linear in airspeed
+# The end-effector (sim_autopilot/probe.py): a rigid probe on the front of the airframe.  Contact at its
+# tip acts on the airframe at the contact point (force and torque r x F), with Coulomb friction.
+probe:
+  enabled: true
+  tip_offset_frd_m: [0.45, 0.0, 0.0]   # tip sphere centre from the CG, body FRD (0.15 m beyond the guards)
+  base_offset_frd_m: [0.2, 0.0, 0.0]   # the force/torque sensor's origin (probe base), body FRD
+  tip_radius_m: 0.02                   # rubber tip
+  stiffness_n_m: 800.0                 # probe + tip compliance along the normal (5 N = 6 mm)
+  damping_n_s_m: 15.0
+  friction_coeff: 0.3                  # tip on concrete
+  collision_speed_m_s: 0.35            # a tip contact faster than this (normal speed) is a collision
+# The force/torque sensor at the probe base: published on asv/<id>/sensors/wrench (docs/contracts.md)
+force_sensor:
+  rate_hz: 200.0                       # sample rate, vehicle time
+  force_noise_std_n: 0.05              # white noise per axis
+  torque_noise_std_n_m: 0.005
+  force_bias_n: [0.12, -0.05, 0.08]    # constant offset (tared by the companion in free flight)
+  torque_bias_n_m: [0.002, 0.0, -0.003]

@@ -144,6 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
     cam = p.add_mutually_exclusive_group()
     cam.add_argument("--camera", dest="camera", action="store_true", default=None, help="publish stereo frames")
     cam.add_argument("--no-camera", dest="camera", action="store_false", help="no stereo camera")
+    fs = p.add_mutually_exclusive_group()
+    fs.add_argument("--force-sensor", dest="force_sensor", action="store_true", default=None,
+                    help="publish the probe's force/torque readings on asv/<id>/sensors/wrench (default: "
+                         "whenever a zenoh session is open)")
+    fs.add_argument("--no-force-sensor", dest="force_sensor", action="store_false", help="no force sensor")
     p.add_argument("--camera-rate", type=_speed, default=None, help="camera frames per sim second")
     p.add_argument("--vehicle", choices=("jsbsim", "kinematic"), default="jsbsim",
                    help="jsbsim: the JSBSim vehicle (default); kinematic: a fast stand-in for protocol work")
@@ -327,13 +332,29 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     if camera_on or args.zenoh_listen or args.zenoh_connect:
         if camera_on:
             publisher, zsession = _make_camera(args, cfg, world, log)
+    camera_pub = publisher is not None
+    # the probe's force/torque sensor: published whenever there is a zenoh session (camera on, or a
+    # --zenoh-listen / --zenoh-connect endpoint), unless --no-force-sensor
+    force_on = args.force_sensor if args.force_sensor is not None else (camera_on or bool(
+        args.zenoh_listen or args.zenoh_connect))
+    if force_on and hasattr(vehicle, "take_wrench_samples"):
+        from sim_autopilot.wrench_pub import Publishers, WrenchPublisher
+        if zsession is None:
+            connect = args.zenoh_connect or ([] if args.zenoh_listen else [DEFAULT_ZENOH_CONNECT])
+            try:
+                zsession = _open_zenoh(args.zenoh_listen, connect)
+            except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
+                raise _StartError(f"cannot open zenoh session for the force sensor: {exc}") from None
+        wpub = WrenchPublisher(zsession, args.vehicle_id, vehicle)
+        log.info("force/torque sensor at %.0f Hz on %s", vehicle.config.force_sensor.rate_hz, wpub.key)
+        publisher = Publishers(publisher, wpub)
     runner = Runner(vehicle, server, speed=args.speed, control_rate_hz=cfg.control_rate_hz, publisher=publisher,
                     max_lag_s=cfg.max_lag_s, duration_s=args.duration, log=log)
 
     def ready():
         print(f"asv sim: ready api->127.0.0.1:{args.api_port} (local {links[0].local_port}) "
               f"gcs->127.0.0.1:{args.gcs_port} (local {links[1].local_port}) speed {args.speed:g} "
-              f"world {world.name} vehicle {args.vehicle} camera {'on' if publisher else 'off'} "
+              f"world {world.name} vehicle {args.vehicle} camera {'on' if camera_pub else 'off'} "
               f"params {params_path}", file=sys.stderr, flush=True)
 
     try:

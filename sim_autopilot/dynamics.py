@@ -8,7 +8,8 @@ Model: ``configs/jsbsim/aircraft/asv_f450/asv_f450.xml``, a variant of the F450 
 jsbsim package (same mass 1.4 kg, inertia, rotor layout, DJI E305 motors and DJI 9450 propellers from
 the package's engine directory) with no JSBSim flight-control system (our mixer writes
 ``fcs/throttle-cmd-norm[i]`` directly), no aero tables, and three external forces at the CG along local
-North / East / Down through which drag, wind and contact forces enter (``external_reactions``).
+North / East / Down through which drag, wind and contact forces enter, and three external moments about
+the CG in body axes (the torque of a contact at the probe tip) (``external_reactions``).
 
 Physics rate: 250 Hz by default, at least 200 Hz.  Measured (tests/test_sim_vehicle.py, and a sweep
 of 100-1000 Hz): in the air the closed loop is equally good from 100 to 1000 Hz; the limit is the gear
@@ -19,7 +20,8 @@ Start-up on the ground: ``ic/h-agl-ft`` = 0, ``run_ic()``, then ``simulation/do_
 (ground trim), as JSBSim's own F450 needs; in the air: initial conditions at the requested height with
 zero velocity, then ``spin_up`` brings the rotors to hover thrust while a balancing force holds it.
 
-Consumes: four throttles (0..1, rotor order of the model), an external force (N, local NED).
+Consumes: four throttles (0..1, rotor order of the model), an external force (N, local NED), an external
+moment (N m, body FRD).
 Produces: ``BodyState`` (time, position/velocity NED, attitude, body rates FRD, rotor thrusts, weight
 on wheels).  Local NED origin: the point given to ``reset``; the ground is at down = 0.
 """
@@ -178,6 +180,7 @@ class JsbsimQuad:
         node = pm.get_node
         self._n_throttle = [node(f"fcs/throttle-cmd-norm[{i}]") for i in range(4)]
         self._n_force = [node(f"external_reactions/{k}/magnitude") for k in ("asv_north", "asv_east", "asv_down")]
+        self._n_moment = [node(f"external_reactions/{k}/magnitude-lbsft") for k in ("asv_roll", "asv_pitch", "asv_yaw")]
         self._n_read = [node(k) for k in (
             "position/lat-geod-rad", "position/long-gc-rad", "position/h-agl-ft",
             "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
@@ -186,13 +189,16 @@ class JsbsimQuad:
         self._n_thrust = [node(f"propulsion/engine[{i}]/thrust-lbs") for i in range(4)]
         self._n_wow = [node(f"gear/unit[{i}]/WOW") for i in range(self._n_gear)]
 
-    def step(self, throttles, force_ned_n=(0.0, 0.0, 0.0)) -> BodyState:
-        """Advance one physics step (1 / rate_hz) with these throttles and external force."""
+    def step(self, throttles, force_ned_n=(0.0, 0.0, 0.0), moment_frd_n_m=(0.0, 0.0, 0.0)) -> BodyState:
+        """Advance one physics step (1 / rate_hz) with these throttles, an external force at the CG (N, local
+        NED) and an external moment about the CG (N m, body FRD)."""
         for node, u in zip(self._n_throttle, throttles):
             node.set_double_value(0.0 if not math.isfinite(u) else (1.0 if u > 1.0 else 0.0 if u < 0.0 else u))
         # JSBSim's external force magnitudes are in pounds-force
         for node, f in zip(self._n_force, force_ned_n):
             node.set_double_value(f / LBF_N if math.isfinite(f) else 0.0)
+        for node, m in zip(self._n_moment, moment_frd_n_m):
+            node.set_double_value(m / (LBF_N * FT_M) if math.isfinite(m) else 0.0)
         self._fdm.run()
         self.state = self._read()
         return self.state

@@ -45,6 +45,7 @@ from sim_autopilot.contact import ContactConfig, ContactModel
 from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
                                    RateControl, Reference, SetpointShaper)
 from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
+from sim_autopilot.probe import ForceSensorConfig, ForceTorqueSensor, ProbeConfig, ProbeContact, ProbeModel
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 from sim_autopilot.wind import Wind, WindConfig
 
@@ -61,6 +62,8 @@ class VehicleConfig:
     contact: ContactConfig = field(default_factory=ContactConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     wind: WindConfig = field(default_factory=WindConfig)
+    probe: ProbeConfig = field(default_factory=ProbeConfig)
+    force_sensor: ForceSensorConfig = field(default_factory=ForceSensorConfig)
 
 
 def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
@@ -93,8 +96,29 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
         drag_area_m2=w.float("drag_area_m2", 0.06, min=0.0, max=10.0),
         drag_linear_n_s_m=w.float("drag_linear_n_s_m", 0.15, min=0.0, max=100.0))
     w.done()
+    p = f.sub("probe", {})
+    d = ProbeConfig()
+    probe = ProbeConfig(
+        enabled=p.bool("enabled", True),
+        tip_offset_frd_m=p.vec("tip_offset_frd_m", 3, d.tip_offset_frd_m),
+        base_offset_frd_m=p.vec("base_offset_frd_m", 3, d.base_offset_frd_m),
+        tip_radius_m=p.float("tip_radius_m", d.tip_radius_m, min=0.001, max=0.5),
+        stiffness_n_m=p.float("stiffness_n_m", d.stiffness_n_m, min=1.0, max=1e5),
+        damping_n_s_m=p.float("damping_n_s_m", d.damping_n_s_m, min=0.0, max=1e4),
+        friction_coeff=p.float("friction_coeff", d.friction_coeff, min=0.0, max=2.0),
+        collision_speed_m_s=p.float("collision_speed_m_s", d.collision_speed_m_s, min=0.0, max=20.0))
+    p.done()
+    s = f.sub("force_sensor", {})
+    ds = ForceSensorConfig()
+    sensor = ForceSensorConfig(
+        rate_hz=s.float("rate_hz", ds.rate_hz, min=1.0, max=2000.0),
+        force_noise_std_n=s.float("force_noise_std_n", ds.force_noise_std_n, min=0.0, max=100.0),
+        torque_noise_std_n_m=s.float("torque_noise_std_n_m", ds.torque_noise_std_n_m, min=0.0, max=100.0),
+        force_bias_n=s.vec("force_bias_n", 3, ds.force_bias_n),
+        torque_bias_n_m=s.vec("torque_bias_n_m", 3, ds.torque_bias_n_m))
+    s.done()
     f.done()
-    return VehicleConfig(rate, land, impact, contact, battery, wind)
+    return VehicleConfig(rate, land, impact, contact, battery, wind, probe, sensor)
 
 
 def load_vehicle_config(path: str | Path | None = None) -> VehicleConfig:
@@ -170,12 +194,17 @@ class SimVehicle:
         self.wind = Wind(wind if wind is not None else self.config.wind, self.rng)
         self.battery = Battery(self.config.battery)
         self.contact = ContactModel(world, self.config.contact)
+        self.probe = ProbeModel(world, self.config.probe)
+        self.force_sensor = ForceTorqueSensor(self.config.force_sensor, np.random.default_rng(seed + 7919))
+        self.wrench_samples: list = []      # F/T readings not yet taken (take_wrench_samples)
+        self.probe_contact: ProbeContact = self.probe.last
         self.shaper = SetpointShaper(ControlLimits.from_profile(profile), self.dt_phys_s)
         self.pos_ctl = PositionControl(self.af)
         self.att_ctl = AttitudeControl()
         self.rate_ctl = RateControl(self.af)
         self.mixer = Mixer(self.af)
         self.collisions = 0
+        self._since_collision_s = math.inf
         self.faults: list[str] = []
         self.last_reference: Reference | None = None
         self._time_acc_s = 0.0
@@ -232,6 +261,9 @@ class SimVehicle:
         self.pos_ctl.reset_integrators()
         self.rate_ctl.reset_integrators()
         self.contact.reset()
+        self.probe.reset()
+        self.force_sensor.reset()
+        self.wrench_samples = []
         self._motor = self.mixer.idle()
         self._acc = (0.0, 0.0, 0.0)
         self._last_vel = body.vel_ned_m_s
@@ -241,6 +273,11 @@ class SimVehicle:
         self._time_acc_s = 0.0
         self._state = self._make_state(body)
         return self._state
+
+    def take_wrench_samples(self) -> list:
+        """The force/torque sensor's readings since the last call (``asv_common.wrench.WrenchSample``)."""
+        out, self.wrench_samples = self.wrench_samples, []
+        return out
 
     def step(self, dt_s: float, cmd: FlightCommand) -> VehicleState:
         """Advance by dt_s (whole physics steps; a remainder carries to the next call)."""
@@ -270,12 +307,23 @@ class SimVehicle:
         self.wind.step(dt)
         drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
         c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s, dt)
-        if c.new_collision:
+        pc = self.probe.update(body.pos_ned_m, body.vel_ned_m_s, body.q_wxyz, body.rates_frd_rad_s)
+        self.probe_contact = pc
+        # one crash is one collision, whichever part (probe tip, then the guards) touched first: a new
+        # fast contact counts only after collision_rearm_s without any contact
+        if (c.new_collision or pc.new_collision) and self._since_collision_s >= self.config.contact.collision_rearm_s:
             self.collisions += 1
-        self._in_contact = c.in_contact
-        self._contact_force = c.normal_force_n
-        force = (drag[0] + c.force_ned_n[0], drag[1] + c.force_ned_n[1], drag[2] + c.force_ned_n[2])
-        new = self.dyn.step(motor.throttles, force)
+        self._since_collision_s = 0.0 if (c.in_contact or pc.in_contact) else self._since_collision_s + dt
+        if self.force_sensor.due(body.time_s):
+            f_s, t_s = self.probe.sensor_wrench(pc, body.q_wxyz)
+            sample = self.force_sensor.sample(body.time_s, f_s, t_s)
+            self.wrench_samples.append(sample)
+            if len(self.wrench_samples) > 10000:      # nobody takes them: keep the newest
+                del self.wrench_samples[:5000]
+        self._in_contact = c.in_contact or pc.in_contact
+        self._contact_force = c.normal_force_n + pc.normal_force_n
+        force = tuple(drag[i] + c.force_ned_n[i] + pc.force_ned_n[i] for i in range(3))
+        new = self.dyn.step(motor.throttles, force, pc.torque_frd_n_m)
         if not new.finite():
             self._recover(new)
             new = self.dyn.state

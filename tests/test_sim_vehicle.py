@@ -444,8 +444,8 @@ def test_a_non_finite_physics_state_is_never_returned():
     real_step = v.dyn.step
     calls = {"n": 0}
 
-    def poisoned(throttles, force):
-        s = real_step(throttles, force)
+    def poisoned(throttles, force, *moment):
+        s = real_step(throttles, force, *moment)
         calls["n"] += 1
         if calls["n"] == 3:
             return type(s)(s.time_s, (math.nan,) * 3, s.vel_ned_m_s, s.q_wxyz, s.rates_frd_rad_s, s.roll_rad,

@@ -10,7 +10,8 @@
     * no aerodynamics tables: body drag and wind are applied by sim_autopilot/dynamics.py as an
       explicit force (the bundled tables model a tiny wing of 0.016 m^2 that does not matter here);
     * external_reactions: three forces at the CG along local North, East, Down through which
-      asv applies contact (spring-damper + friction), drag and wind forces.
+      asv applies contact (spring-damper + friction), drag and wind forces, and three moments about
+      the CG in body axes through which the torque of a contact at the probe tip enters.
   Rotor order (engine index): 0 front-right (CCW thrust sense +1), 1 aft-left (+1), 2 front-left (-1),
   3 aft-right (-1). JSBSim structural frame: x aft, y right, z up.
 -->
@@ -128,5 +129,15 @@
       <location unit="M"><x>0.0</x><y>0.0</y><z>0.0</z></location>
       <direction><x>0.0</x><y>0.0</y><z>1.0</z></direction>
     </force>
+    <!-- torques about the CG in body axes (x forward, y right, z down): contact at the probe tip -->
+    <moment name="asv_roll" frame="BODY">
+      <direction><x>1.0</x><y>0.0</y><z>0.0</z></direction>
+    </moment>
+    <moment name="asv_pitch" frame="BODY">
+      <direction><x>0.0</x><y>1.0</y><z>0.0</z></direction>
+    </moment>
+    <moment name="asv_yaw" frame="BODY">
+      <direction><x>0.0</x><y>0.0</y><z>1.0</z></direction>
+    </moment>
   </external_reactions>
 </fdm_config>
