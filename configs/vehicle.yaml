@@ -31,12 +31,16 @@ wind:
 # tip acts on the airframe at the contact point (force and torque r x F), with Coulomb friction.
 probe:
   enabled: true
-  tip_offset_frd_m: [0.45, 0.0, 0.0]   # tip sphere centre from the CG, body FRD (0.15 m beyond the guards)
+  # tip sphere centre from the CG, body FRD: 4 cm beyond the guards, 0.11 m above the CG, so that at the
+  # forward tilt a 5 N push needs (~0.35 rad) the force line passes near the CG.  Measured offline
+  # (asv bench contact): a 0.45 m probe on the CG line gives the contact a pitch moment the attitude loop
+  # cannot hold at 5 N (the vehicle pitched over to 0.9 rad and its guards hit the wall)
+  tip_offset_frd_m: [0.30, 0.0, -0.11]
   base_offset_frd_m: [0.2, 0.0, 0.0]   # the force/torque sensor's origin (probe base), body FRD
   tip_radius_m: 0.02                   # rubber tip
   stiffness_n_m: 800.0                 # probe + tip compliance along the normal (5 N = 6 mm)
   damping_n_s_m: 15.0
-  friction_coeff: 0.3                  # tip on concrete
+  friction_coeff: 0.5                  # rubber tip on concrete
   collision_speed_m_s: 0.35            # a tip contact faster than this (normal speed) is a collision
 # The force/torque sensor at the probe base: published on asv/<id>/sensors/wrench (docs/contracts.md)
 force_sensor:

@@ -41,12 +41,12 @@ class ProbeConfig:
     """configs/vehicle.yaml ``probe``: geometry (body FRD from the CG, metres) and compliance."""
 
     enabled: bool = True
-    tip_offset_frd_m: tuple[float, float, float] = (0.45, 0.0, 0.0)   # tip sphere centre from the CG
+    tip_offset_frd_m: tuple[float, float, float] = (0.30, 0.0, -0.11)   # tip sphere centre from the CG
     base_offset_frd_m: tuple[float, float, float] = (0.2, 0.0, 0.0)   # sensor origin (probe base)
     tip_radius_m: float = 0.02
     stiffness_n_m: float = 800.0      # probe + tip compliance along the normal
     damping_n_s_m: float = 15.0
-    friction_coeff: float = 0.3
+    friction_coeff: float = 0.5
     stiction_speed_m_s: float = 0.02
     collision_speed_m_s: float = 0.35
     release_margin_m: float = 0.002

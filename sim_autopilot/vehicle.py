@@ -466,8 +466,17 @@ class SimVehicle:
             vel[1] *= lim.max_vel_m_s[0] / vxy
         acc = [0.0, 0.0, 0.0]
         if acc_sp is not None:
-            acc = [min(max(acc_sp[i], -lim.max_acc_m_s2[i]), lim.max_acc_m_s2[i])
-                   if math.isfinite(acc_sp[i]) else 0.0 for i in range(3)]
+            # as PX4's offboard position control: the acceleration feed-forward is not bounded by
+            # MPC_ACC_HOR (that limits PX4's own trajectory generator); horizontally only the tilt limit
+            # bounds it (a contact controller pushing on a wall feeds its force this way), vertically the
+            # profile's limit stays
+            acc = [acc_sp[i] if math.isfinite(acc_sp[i]) else 0.0 for i in range(3)]
+            a_hor = 9.80665 * math.tan(self.pos_ctl.g.tilt_max_rad)
+            h = math.hypot(acc[0], acc[1])
+            if h > a_hor:
+                acc[0] *= a_hor / h
+                acc[1] *= a_hor / h
+            acc[2] = min(max(acc[2], -lim.max_acc_m_s2[2]), lim.max_acc_m_s2[2])
         pos = tuple(float(v) for v in pos_sp)
         self.shaper.follow(pos, vel, acc)
         return Reference(pos, tuple(vel), tuple(acc), shaped.yaw_rad, shaped.yaw_rate_rad_s)

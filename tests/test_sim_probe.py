@@ -32,8 +32,8 @@ LEVEL = quat_from_euler(0.0, 0.0, 0.0)
 
 def test_force_appears_at_contact_along_the_outward_normal():
     m = ProbeModel(WORLD, ProbeConfig())
-    reach = 0.45 + 0.02
-    free = m.update((FACE_N - reach - 0.01, 0.0, -3.0), (0, 0, 0), LEVEL, (0, 0, 0))
+    reach = 0.30 + 0.02
+    free = m.update((FACE_N - reach - 0.01, 0.0, -3.0), (0, 0, 0), LEVEL, (0, 0, 0))   # tip 0.11 m above the CG
     assert not free.in_contact and free.force_ned_n == (0.0, 0.0, 0.0)
     assert free.tip_distance_m == pytest.approx(0.01, abs=1e-6)
     pressed = m.update((FACE_N - reach + 0.005, 0.0, -3.0), (0, 0, 0), LEVEL, (0, 0, 0))
@@ -60,7 +60,7 @@ def test_torque_is_r_cross_f_about_the_cg_and_friction_opposes_sliding():
     assert c.in_contact
     f = np.asarray(c.force_ned_n)
     assert f[0] < 0 and c.normal_force_n == pytest.approx(800.0 * 0.006, rel=0.02)
-    assert f[1] == pytest.approx(-0.3 * c.normal_force_n, rel=1e-6)  # Coulomb, against the motion
+    assert f[1] == pytest.approx(-cfg.friction_coeff * c.normal_force_n, rel=1e-6)  # Coulomb, against the motion
     r_c = np.asarray(c.contact_point_ned_m) - cg
     np.testing.assert_allclose(R @ np.asarray(c.torque_frd_n_m), np.cross(r_c, f), atol=1e-9)
     assert np.linalg.norm(c.torque_frd_n_m) > 0.1
@@ -140,7 +140,8 @@ def test_wire_format_round_trip_and_errors():
 
 def test_probe_config_from_the_vehicle_file_and_errors():
     cfg = load_vehicle_config()
-    assert cfg.probe.tip_offset_frd_m[0] > cfg.contact.body_radius_m      # the tip reaches beyond the guards
+    reach = float(np.linalg.norm(cfg.probe.tip_offset_frd_m)) + cfg.probe.tip_radius_m
+    assert reach > cfg.contact.body_radius_m + 0.03                      # the tip reaches beyond the guards
     assert 100.0 <= cfg.force_sensor.rate_hz <= 200.0
     with pytest.raises(ConfigError, match=r"v.yaml:2: probe.stiffness_n_m"):
         parse_vehicle_config(load_yaml_text("physics_rate_hz: 250\nprobe: {stiffness_n_m: -3}\n", "v.yaml"), "v.yaml")

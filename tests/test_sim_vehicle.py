@@ -211,7 +211,7 @@ def test_gentle_push_against_wall_is_contact_not_collision():
     states = fly(v, pos_cmd(19.7, 0.0, -3.0), 8.0)
     s = states[-1]
     assert s.in_contact
-    assert s.contact_force_n > 0.5
+    assert s.contact_force_n > 0.3        # on the probe's tip (sim_autopilot/probe.py), softer than the guards
     assert s.collisions == 0
     assert s.pos_ned_m[0] < WALL_FACE_N - 0.25     # the body sphere rests on the face
     assert abs(s.vel_ned_m_s[0]) < 0.02
@@ -467,13 +467,14 @@ def test_docking_push_with_commanded_acceleration_gives_that_force():
     fly(v, pos_cmd(19.49, 0.0, -3.0), 4.0)
     push = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, 0.0, -3.0),
                          acc_ned_m_s2=(0.4, math.nan, math.nan))
-    s = fly(v, push, 5.0)[-1]
+    # the probe's tip sits above the CG line: its pitch moment makes the attitude settle in ~10 s
+    s = fly(v, push, 12.0)[-1]
     assert s.in_contact and s.collisions == 0
     assert s.contact_force_n == pytest.approx(F450_AIRFRAME.mass_kg * 0.4, rel=0.15)
     assert abs(s.pos_ned_m[1]) < 0.05 and abs(s.pos_ned_m[2] + 3.0) < 0.05
     strong = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(math.nan, 0.0, -3.0),
                            acc_ned_m_s2=(5.0, math.nan, math.nan))
-    s = fly(v, strong, 3.0)[-1]
+    s = fly(v, strong, 8.0)[-1]
     cont3_acc = PROFILES.by_name("cont3").max_acc_m_s2[0]
     assert s.contact_force_n == pytest.approx(F450_AIRFRAME.mass_kg * cont3_acc, rel=0.15)
 

@@ -23,6 +23,7 @@ AREAS = {
     "teleop": "asv.bench.teleop",
     "px4": "asv.bench.px4",
     "viz": "asv.bench.viz",
+    "contact": "asv.bench.contact",
 }
 
 

@@ -1,0 +1,323 @@
+"""The contact controller: Docking and UnDocking as a force/admittance loop on top of offboard setpoints.
+
+For: the Primitive Supervisor, which flies ``Docking`` / ``UnDocking`` (planner/primitives.py) with a
+``ContactFollower`` in place of a trajectory generator (the same ``update() -> TrajectorySample``
+interface), so the one setpoint stream, the tracking-error watch and preemption stay as they are.
+The seed (AIRobots, hybrid automaton of the low level): free flight -> proximity -> contact, with a
+controller per primitive and operative mode; here the contact controller runs in the companion, so it
+works with any PX4 (see docs/contact.md for what PX4 offers for it and what it does not).
+
+Consumes (pure, synchronous, no clock of its own: stepped every ``dt_s``): the docking geometry (a point
+on the surface, its outward normal, the probe's reach from the CG), the measured CG position (a callable)
+and the measured normal force (a callable: the compressive force along the wall normal, N, tared, or None
+when the sensor is silent).  Produces: ``TrajectorySample`` setpoints (position, velocity and acceleration
+feed-forward, yaw facing the wall), the ``phase``, ``events`` (contact, abort, ...) and ``outcome``.
+
+Phases: APPROACH (along the normal at ``contact_speed_m_s`` <= ``max_contact_speed_m_s``, from where it
+starts, until the force exceeds ``contact_threshold_n``) -> RAMP_UP (the force setpoint ramps up at
+``force_ramp_n_s``) -> HOLD (regulated; Docking is done after ``dwell_s``, and the follower keeps
+regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint ramps to zero) ->
+RETREAT (back along the normal to the standoff at ``retreat_speed_m_s``) -> DONE.
+Force law: acceleration feed-forward (F_sp + k_i * integral of the force error) / mass along the wall's
+inward normal, and an admittance on the position reference (d s_ref / dt = (F_sp - F) / D, bounded speed,
+kept within ``max_ref_offset_m`` of the measured position), so a stiff wall is pressed with the force set.
+Safety: a force above ``spike_force_n`` (any phase), contact lost for ``lost_contact_s`` while regulating,
+or no contact within ``max_overtravel_m`` past the expected surface -> abort: the setpoint ramps to zero
+and the vehicle retreats to the standoff (``outcome`` says why).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from planner.motion_types import MotionError, MotionLimits, TrajectorySample, TrajectoryState
+
+
+class ContactPhase(enum.Enum):
+    APPROACH = "approach"
+    RAMP_UP = "ramp_up"
+    HOLD = "hold"
+    RAMP_DOWN = "ramp_down"
+    RETREAT = "retreat"
+    DONE = "done"
+
+
+class ContactOutcome(enum.Enum):
+    RUNNING = "running"
+    DOCKED = "docked"                 # dwell complete, still regulating
+    UNDOCKED = "undocked"             # back at the standoff after an UnDocking
+    ABORTED_SPIKE = "aborted_force_spike"
+    ABORTED_LOST = "aborted_lost_contact"
+    ABORTED_NO_CONTACT = "aborted_no_contact"
+
+
+@dataclass(frozen=True, slots=True)
+class ContactConfig:
+    """The contact controller's settings (configs/companion.yaml ``contact``)."""
+    probe_reach_m: float = 0.32            # CG to the probe tip's surface along body x (the vehicle's probe)
+    probe_above_cg_m: float = 0.11         # the tip's height above the CG
+    standoff_m: float = 0.3                # tip to the surface at the approach / undocked pose
+    contact_speed_m_s: float = 0.05        # approach speed along the normal
+    max_contact_speed_m_s: float = 0.1     # bound on any speed toward the surface
+    contact_threshold_n: float = 1.0       # normal force that means contact
+    force_ramp_n_s: float = 2.0            # setpoint ramp (up and down)
+    max_force_n: float = 10.0              # the most the vehicle may push (tilt margin)
+    spike_margin_n: float = 4.0            # abort above setpoint + margin (capped by max_force_n + 2)
+    lost_contact_s: float = 0.5            # abort after this long below half the threshold while docked
+    admittance_damping_n_s_m: float = 40.0 # D: force error (N) -> reference speed (m/s)
+    max_ref_speed_m_s: float = 0.05        # the admittance's speed bound
+    max_ref_offset_m: float = 0.01         # the reference stays this close to the measured position
+    force_ki_1_s: float = 0.5              # integral of the force error in the feed-forward
+    mass_kg: float = 1.4                   # the vehicle's mass (feed-forward)
+    retreat_speed_m_s: float = 0.1
+    max_overtravel_m: float = 0.25         # past the expected surface without contact: abort
+    accel_m_s2: float = 0.3                # speed changes of the approach / retreat reference
+
+    def __post_init__(self) -> None:
+        for k in ContactConfig.__slots__:
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"contact.{k}: must be a finite number > 0, got {v!r}")
+        if self.contact_speed_m_s > self.max_contact_speed_m_s:
+            raise ValueError(f"contact.contact_speed_m_s: {self.contact_speed_m_s} exceeds "
+                             f"max_contact_speed_m_s {self.max_contact_speed_m_s}")
+
+    @property
+    def spike_force_n(self) -> float:
+        return self.max_force_n + 2.0
+
+
+class ContactFollower:
+    """A reference generator for contact (see the module docstring)."""
+
+    def __init__(self, cfg: ContactConfig, limits: MotionLimits, dt_s: float, *, start: TrajectoryState,
+                 target_ned_m, normal_ned, force_n: float, dwell_s: float, position_fn: Callable,
+                 force_fn: Callable[[], float | None]):
+        n = np.asarray(normal_ned, float)
+        if not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
+            raise MotionError("Docking: the surface normal must be a finite non-zero vector")
+        self.n = n / np.linalg.norm(n)                 # outward normal (toward the vehicle)
+        self.u = -self.n                               # into the wall
+        self.target = np.asarray(target_ned_m, float)
+        if not np.all(np.isfinite(self.target)):
+            raise MotionError("Docking: the target must be finite")
+        if not (isinstance(force_n, (int, float)) and math.isfinite(force_n) and force_n > 0):
+            raise MotionError(f"Docking.force_n: must be > 0, got {force_n!r}")
+        if force_n > cfg.max_force_n:
+            raise MotionError(f"Docking.force_n: {force_n:g} N exceeds what the vehicle may push "
+                              f"({cfg.max_force_n:g} N)")
+        self.cfg = cfg
+        self.limits = limits
+        self.dt_s = float(dt_s)
+        self.force_sp_n = float(force_n)
+        self.dwell_s = max(0.0, float(dwell_s))
+        self.position_fn = position_fn
+        self.force_fn = force_fn
+        self.yaw_rad = math.atan2(self.u[1], self.u[0])
+        p0 = np.asarray(start.pos_ned_m, float)
+        # the approach line: through the target along the normal; s = CG position along u from the point
+        # where the tip touches the (expected) surface; negative = out in front of it
+        self.cg_at_contact = self.target + self.n * cfg.probe_reach_m + np.array([0.0, 0.0, cfg.probe_above_cg_m])
+        lateral = (p0 - self.cg_at_contact) - float((p0 - self.cg_at_contact) @ self.u) * self.u
+        if float(np.linalg.norm(lateral)) > 0.5:
+            raise MotionError(f"Docking: start {tuple(round(float(x), 2) for x in p0)} is "
+                              f"{float(np.linalg.norm(lateral)):.2f} m off the approach line (Approach first)")
+        self.s_ref = float((p0 - self.cg_at_contact) @ self.u)
+        self.s_standoff = -cfg.standoff_m
+        self.v_ref = 0.0
+        self.time_s = 0.0
+        self.phase = ContactPhase.APPROACH
+        self.outcome = ContactOutcome.RUNNING
+        self.mode = "dock"
+        self.events: list[tuple[float, str, dict]] = []
+        self.f_cmd_n = 0.0                              # the ramped setpoint
+        self.f_int_n = 0.0
+        self.f_meas_n = 0.0
+        self._hold_s = 0.0
+        self._low_s = 0.0
+        self.contact_speed_m_s: float | None = None     # measured speed along the normal at first contact
+        self.peak_force_n = 0.0
+        self._last_pos: np.ndarray | None = None
+        self._est = 0.0
+
+    # --------------------------------------------------------------------------------- interface
+    @property
+    def state(self) -> TrajectoryState:
+        p = self.cg_at_contact + self.u * self.s_ref
+        return TrajectoryState(tuple(float(x) for x in p), tuple(float(x) for x in self.u * self.v_ref),
+                               (0.0, 0.0, 0.0), self.yaw_rad)
+
+    @property
+    def done(self) -> bool:
+        if self.phase is ContactPhase.DONE:
+            return True
+        return self.mode == "dock" and self.outcome is ContactOutcome.DOCKED
+
+    @property
+    def remaining_s(self) -> float:
+        c = self.cfg
+        approach = max(0.0, -self.s_ref) / c.contact_speed_m_s + 2.0
+        ramps = 2 * self.force_sp_n / c.force_ramp_n_s + 2.0
+        retreat = c.standoff_m / c.retreat_speed_m_s + 2.0
+        return approach + ramps + self.dwell_s + retreat
+
+    def sample_at(self, t_s: float) -> TrajectorySample:
+        return self._sample()
+
+    def brake(self) -> None:
+        """A brake / operator stop in contact is an undock (never a hard stop against the wall)."""
+        self.undock("brake")
+
+    def set_waypoints(self, items) -> None:
+        raise MotionError("a contact primitive cannot be replanned")
+
+    def append(self, items) -> None:
+        raise MotionError("a contact primitive cannot be extended")
+
+    def undock(self, why: str = "undock") -> None:
+        self.mode = "undock"
+        if self.phase in (ContactPhase.APPROACH,):
+            self.phase = ContactPhase.RETREAT
+        elif self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD):
+            self.phase = ContactPhase.RAMP_DOWN
+        self._event("undock", why=why)
+
+    def set_force(self, force_n: float) -> None:
+        if not (math.isfinite(force_n) and 0 < force_n <= self.cfg.max_force_n):
+            raise MotionError(f"force setpoint {force_n!r} N outside (0, {self.cfg.max_force_n:g}]")
+        self.force_sp_n = float(force_n)
+
+    # --------------------------------------------------------------------------------- the step
+    def update(self) -> TrajectorySample:
+        c, dt = self.cfg, self.dt_s
+        self.time_s += dt
+        f = self.force_fn()
+        if f is not None and math.isfinite(f):
+            self.f_meas_n = float(f)
+        F = self.f_meas_n
+        self.peak_force_n = max(self.peak_force_n, F)
+        pos = self.position_fn()
+        s_meas = None
+        if pos is not None:
+            pv = np.asarray(pos, float)
+            s_meas = float((pv - self.cg_at_contact) @ self.u)
+            if self._last_pos is not None:
+                v = float((pv - self._last_pos) @ self.u) / dt
+                self._est += 0.3 * (v - self._est)
+            self._last_pos = pv
+        # -- safety first
+        if self.phase not in (ContactPhase.RETREAT, ContactPhase.DONE) and F > c.spike_force_n:
+            self._abort(ContactOutcome.ABORTED_SPIKE, force_n=round(F, 2))
+        ph = self.phase
+        if ph is ContactPhase.APPROACH:
+            if F > c.contact_threshold_n:
+                self.contact_speed_m_s = self._est
+                self._event("contact", force_n=round(F, 2), speed_m_s=round(self._est, 3))
+                self.phase = ContactPhase.RAMP_UP
+                self.f_cmd_n = min(F, self.force_sp_n)
+                if s_meas is not None:
+                    self.s_ref = s_meas
+                self.v_ref = 0.0
+            elif self.s_ref > c.max_overtravel_m:
+                self._abort(ContactOutcome.ABORTED_NO_CONTACT, s_m=round(self.s_ref, 3))
+            else:
+                self._move_toward(c.max_overtravel_m + 1.0, c.contact_speed_m_s)
+        if self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD, ContactPhase.RAMP_DOWN):
+            self._regulate(F, s_meas)
+        if self.phase is ContactPhase.RETREAT:
+            self.f_cmd_n = 0.0
+            self.f_int_n = 0.0
+            if self._move_toward(self.s_standoff, c.retreat_speed_m_s):
+                self.phase = ContactPhase.DONE
+                if self.outcome in (ContactOutcome.RUNNING, ContactOutcome.DOCKED):
+                    self.outcome = ContactOutcome.UNDOCKED
+                self._event("standoff")
+        return self._sample()
+
+    def _regulate(self, F: float, s_meas: float | None) -> None:
+        c, dt = self.cfg, self.dt_s
+        if self.phase is ContactPhase.RAMP_DOWN:
+            self.f_cmd_n = max(0.0, self.f_cmd_n - c.force_ramp_n_s * dt)
+            if self.f_cmd_n <= 0.0:
+                self.f_int_n = 0.0
+                self.phase = ContactPhase.RETREAT
+                self.v_ref = 0.0
+                self._event("released", force_n=round(F, 2))
+                return
+        else:
+            self.f_cmd_n = min(self.force_sp_n, self.f_cmd_n + c.force_ramp_n_s * dt)
+            if self.phase is ContactPhase.RAMP_UP and self.f_cmd_n >= self.force_sp_n:
+                self.phase = ContactPhase.HOLD
+                self._event("holding", force_n=round(F, 2))
+        err = self.f_cmd_n - F
+        if self.phase is not ContactPhase.RAMP_DOWN:
+            self.f_int_n = float(np.clip(self.f_int_n + c.force_ki_1_s * err * dt, -0.5 * c.max_force_n,
+                                         0.5 * c.max_force_n))
+        # admittance on the reference along the normal
+        self.v_ref = float(np.clip(err / c.admittance_damping_n_s_m, -c.max_ref_speed_m_s, c.max_ref_speed_m_s))
+        self.s_ref += self.v_ref * dt
+        if s_meas is not None:
+            self.s_ref = float(np.clip(self.s_ref, s_meas - c.max_ref_offset_m, s_meas + c.max_ref_offset_m))
+        # lost contact while regulating
+        if self.phase is ContactPhase.HOLD and F < 0.5 * c.contact_threshold_n:
+            self._low_s += dt
+            if self._low_s >= c.lost_contact_s:
+                self._abort(ContactOutcome.ABORTED_LOST, force_n=round(F, 2))
+                return
+        else:
+            self._low_s = 0.0
+        if self.phase is ContactPhase.HOLD and self.mode == "dock":
+            self._hold_s += dt
+            if self._hold_s >= self.dwell_s and self.outcome is ContactOutcome.RUNNING:
+                self.outcome = ContactOutcome.DOCKED
+                self._event("docked", force_n=round(F, 2))
+
+    def _move_toward(self, s_goal: float, speed: float) -> bool:
+        """Move the reference along the normal toward ``s_goal`` with bounded speed and acceleration; True
+        when there."""
+        c, dt = self.cfg, self.dt_s
+        d = s_goal - self.s_ref
+        if abs(d) < 1e-4 and abs(self.v_ref) < 1e-3:
+            self.v_ref = 0.0
+            return True
+        v_stop = math.sqrt(2 * c.accel_m_s2 * abs(d))
+        v_des = math.copysign(min(speed, v_stop), d)
+        dv = float(np.clip(v_des - self.v_ref, -c.accel_m_s2 * dt, c.accel_m_s2 * dt))
+        self.v_ref += dv
+        step = self.v_ref * dt
+        if abs(step) >= abs(d):
+            self.s_ref = s_goal
+            self.v_ref = 0.0
+            return True
+        self.s_ref += step
+        return False
+
+    def _abort(self, outcome: ContactOutcome, **detail) -> None:
+        if self.outcome not in (ContactOutcome.RUNNING, ContactOutcome.DOCKED):
+            return
+        self.outcome = outcome
+        self.mode = "undock"
+        self._event("abort", reason=outcome.value, **detail)
+        self.phase = ContactPhase.RAMP_DOWN if self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD) \
+            else ContactPhase.RETREAT
+        if outcome is ContactOutcome.ABORTED_SPIKE:
+            self.f_cmd_n = 0.0            # a spike: stop pushing at once
+
+    def _event(self, kind: str, **detail) -> None:
+        self.events.append((self.time_s, kind, detail))
+
+    def _sample(self) -> TrajectorySample:
+        p = self.cg_at_contact + self.u * self.s_ref
+        push = 0.0 if self.phase in (ContactPhase.APPROACH, ContactPhase.RETREAT, ContactPhase.DONE) else \
+            max(0.0, self.f_cmd_n + self.f_int_n)
+        acc = self.u * (push / self.cfg.mass_kg)
+        return TrajectorySample(self.time_s, tuple(float(x) for x in p), tuple(float(x) for x in self.u * self.v_ref),
+                                tuple(float(x) for x in acc), self.yaw_rad, 0.0, done=self.done)
+
+
+__all__ = ["ContactConfig", "ContactFollower", "ContactOutcome", "ContactPhase"]
