@@ -7,6 +7,7 @@ the daemon a user deploys is the system the demo flies:
                           known objects), frames from ``asv/<id>/<mapping.sensor_key>`` (a camera driver on the
                           vehicle, or ``asv sim``)
     Control Manager       companion.control_manager.ControlManager (profiles table, PX4 parameters)
+    Force sensor          companion.force.ForceSensorComponent (asv/<id>/sensors/wrench → the contact loop's force)
     Primitive Supervisor  companion.supervisor.PrimitiveSupervisor: the one producer of setpoints (it holds the
                           stream's lease); every motion — mission, operator goto, takeover — flies through it
     path planner +        companion.executive.executor.MotionExecutor: Refine_RRT on the observed map, the path
@@ -313,6 +314,12 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
         continue_radius_m=s.continue_radius_m, takeoff_timeout_s=s.takeoff_timeout_s,
         land_timeout_s=s.land_timeout_s, max_catch_up_cycles=s.max_catch_up_cycles, geofence_ned_m=fence,
         feed_acceleration=s.feed_acceleration, learn_speed=s.learn_speed))
+    # ---- the probe's force/torque sensor (a payload sensor on zenoh, like the camera): the contact loop's input
+    force_sensor = None
+    if app.session is not None:
+        from companion.force import ForceSensorComponent
+        force_sensor = app.add(ForceSensorComponent(app.session, app.vehicle_id, clock))
+        supervisor.force_sensor = force_sensor
     flight = SupervisorFlight(supervisor, system, clock)
     # ---- the path planner and monitor
     ex = cfg.executive

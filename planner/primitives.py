@@ -177,9 +177,14 @@ class Docking:
     target_ned_m: Vec3
     normal_ned: Vec3
     preload_m: float = 0.02
+    force_n: float = 5.0          # normal force to regulate once in contact (the supervisor's contact loop)
+    dwell_s: float = 0.0          # held this long before Docking succeeds (the vehicle stays docked after)
 
     def __post_init__(self):
         object.__setattr__(self, "target_ned_m", tuple(_p("Docking.target_ned_m", self.target_ned_m)))
+        object.__setattr__(self, "force_n", _pos("Docking.force_n", self.force_n))
+        if not math.isfinite(self.dwell_s) or self.dwell_s < 0:
+            raise MotionError(f"Docking.dwell_s: must be >= 0, got {self.dwell_s}")
         n = _p("Docking.normal_ned", self.normal_ned)
         if np.linalg.norm(n) < 1e-9:
             raise MotionError("Docking.normal_ned: must not be the zero vector")

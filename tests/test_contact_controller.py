@@ -125,3 +125,30 @@ def test_on_the_simulated_vehicle_force_is_held_within_half_a_newton():
     assert by["speed at first contact"] <= 0.1
     assert by["collisions"] == 0
     assert by["undock clearance (tip to wall)"] >= 0.25
+
+
+def test_force_sensor_component_tares_and_gives_the_normal_force():
+    from types import SimpleNamespace
+
+    from asv_common.mathx import quat_from_euler
+    from asv_common.wrench import WrenchSample, encode_batch
+    from companion.force import ForceSensorComponent
+
+    now = {"t": 0.0}
+    clock = SimpleNamespace(now_s=lambda: now["t"])
+    comp = ForceSensorComponent(None, "asv1", clock)
+    assert comp.force_frd_n() is None and not comp.fresh()
+    bias = (0.1, -0.05, 0.2)
+    comp.feed(encode_batch([WrenchSample(5000 * i, bias, (0, 0, 0)) for i in range(100)], 0))
+    assert comp.tare() == pytest.approx(bias)
+    # pressing a wall ahead (outward normal -north) with the vehicle yawed 90 deg: the wall is east, the
+    # probe reads the push along its -x axis
+    comp.feed(encode_batch([WrenchSample(600000 + 5000 * i, (-5.0 + bias[0], bias[1], bias[2]), (0, 0, 0))
+                            for i in range(4)], 1))
+    att = SimpleNamespace(roll_rad=0.0, pitch_rad=0.0, yaw_rad=np.pi / 2)
+    assert comp.normal_force_n(att, (0.0, -1.0, 0.0)) == pytest.approx(5.0, abs=1e-6)
+    assert comp.normal_force_n(quat_from_euler(0, 0, 0), (-1.0, 0.0, 0.0)) == pytest.approx(5.0, abs=1e-6)
+    comp.feed(b"garbage")
+    assert comp.stats()["bad"] == 1 and comp.stats()["gaps"] == 0
+    now["t"] = 10.0
+    assert comp.normal_force_n(att, (0.0, -1.0, 0.0)) is None          # stale readings are not used

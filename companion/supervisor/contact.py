@@ -77,6 +77,8 @@ class ContactConfig:
     retreat_speed_m_s: float = 0.1
     max_overtravel_m: float = 0.25         # past the expected surface without contact: abort
     accel_m_s2: float = 0.3                # speed changes of the approach / retreat reference
+    max_tracking_error_m: float = 0.3      # position error tolerated in contact (the tip pinned by friction,
+                                           # the vehicle pivots about it as it tilts to push: ~0.1 m of sag)
 
     def __post_init__(self) -> None:
         for k in ContactConfig.__slots__:

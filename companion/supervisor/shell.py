@@ -39,7 +39,9 @@ from companion.control_manager import ControlError, ControlManager, OperativeMod
 from companion.supervisor.core import Execution, setpoint_of
 from companion.supervisor.types import PrimitiveResult, PrimitiveStatus, Preemption, Progress, SupervisorConfig
 from planner.motion_types import MotionError, TrajectorySample, TrajectoryState
-from planner.primitives import Brake, Escape, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff, plan_items
+from planner.primitives import (Brake, Docking, Escape, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff, UnDocking,
+                                plan_items)
+from companion.supervisor.contact import ContactConfig, ContactFollower, ContactOutcome, ContactPhase
 from planner.trajectory import TrajectoryGenerator
 from mavlink_bridge.aio import cancel_and_wait
 
@@ -73,6 +75,12 @@ class PrimitiveSupervisor:
         self._seen_offboard = False     # telemetry has shown OFFBOARD since the stream started
         self._lease = None              # the setpoint stream's lease (mavlink_bridge.offboard.StreamLease)
         self.feed_listeners: list[Callable[[], None]] = []    # called after each setpoint (measurements)
+        # contact: the force sensor (companion.force.ForceSensorComponent) and the contact controller's
+        # settings; ``contact`` is the follower that keeps regulating while the vehicle stays docked
+        self.force_sensor = None
+        self.contact_config = ContactConfig()
+        self.contact: ContactFollower | None = None
+        self.contact_events: list[tuple[float, str, dict]] = []
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -147,10 +155,11 @@ class PrimitiveSupervisor:
             r.future.set_result(result)
         log.info("primitive %s: %s %s", result.primitive, result.status.value, result.message)
 
-    def _feed(self, s: TrajectorySample) -> None:
+    def _feed(self, s: TrajectorySample, contact: bool = False) -> None:
         if self._lease is None or not self._lease.held:
             return                      # the stream was taken back (safe ending): produce nothing
-        self._lease.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration))
+        # in contact the acceleration feed-forward carries the force: always sent
+        self._lease.feed(setpoint_of(s, acceleration=self.cfg.feed_acceleration or contact))
         self._ref = s.state() if self._running is None else self._running.execution.gen.state
         self.fed += 1
         for fn in self.feed_listeners:
@@ -206,7 +215,7 @@ class PrimitiveSupervisor:
                 self.last_error_m = out.tracking_error_m
                 if self.trace is not None:
                     self.trace.append((now, out.sample.pos_ned_m, st.position_ned_m))
-                self._feed(out.sample)
+                self._feed(out.sample, contact=isinstance(ex.gen, ContactFollower))
                 if r.on_progress is not None:
                     try:
                         r.on_progress(ex.progress(now, out.tracking_error_m))
@@ -215,6 +224,20 @@ class PrimitiveSupervisor:
                 if out.result is not None:
                     self._hold = out.sample
                     self._resolve(out.result)
+        elif self.contact is not None:
+            # docked between primitives: the contact loop keeps regulating (or retreats after an abort)
+            fol = self.contact
+            if lost:
+                self.contact = None
+                self._hold = None
+                await self._stop_stream()
+            else:
+                sample = fol.update()
+                self._feed(sample, contact=True)
+                self._note_contact(fol)
+                if fol.phase is ContactPhase.DONE:
+                    self.contact = None
+                    self._hold = sample
         elif self._hold is not None:
             if lost:
                 self._hold = None
@@ -233,6 +256,10 @@ class PrimitiveSupervisor:
             return await self._land()
         if isinstance(prim, Brake):
             return await self.brake()
+        if isinstance(prim, Docking):
+            return await self._docking(prim, demand, profile, on_progress)
+        if isinstance(prim, UnDocking) and self.contact is not None:
+            return await self._undocking(prim, demand, profile, on_progress)
         # ---- validation: nothing is sent before all of this passes
         try:
             choice = self.control.select(demand, mode, profile=profile)
@@ -334,6 +361,76 @@ class PrimitiveSupervisor:
         await self.start()
         self._running = _Running(ex, fut, on_progress)
         return await fut
+
+    # ------------------------------------------------------------------ contact
+    def _note_contact(self, fol: ContactFollower) -> None:
+        while len(self.contact_events) < len(fol.events):
+            t, kind, detail = fol.events[len(self.contact_events)]
+            self.contact_events.append((self.clock.now_s(), kind, detail))
+            log.info("contact: %s %s", kind, detail)
+
+    def _contact_force_fn(self, normal):
+        sensor, system = self.force_sensor, self.system
+        return lambda: sensor.normal_force_n(system.state.attitude, normal)
+
+    async def _docking(self, prim: Docking, demand, profile, on_progress) -> PrimitiveResult:
+        """Approach along the normal, detect contact, regulate ``prim.force_n`` for ``prim.dwell_s``; then
+        the vehicle stays docked (``self.contact`` keeps regulating) until UnDocking."""
+        name = "Docking"
+        try:
+            choice = self.control.select(demand, OperativeMode.CONTACT, profile=profile)
+            st = self.system.state
+            if self.force_sensor is None or not self.force_sensor.fresh():
+                return PrimitiveResult(PrimitiveStatus.DENIED, name, "no force sensor readings (asv/<id>/sensors/wrench)")
+            if not (st.armed and st.in_air):
+                return PrimitiveResult(PrimitiveStatus.DENIED, name, "vehicle is not flying (take off first)")
+            if self.contact is not None:
+                return PrimitiveResult(PrimitiveStatus.BAD_INPUT, name, "already docked (UnDocking first)")
+            start = self._start_state()
+            fol = ContactFollower(self.contact_config, choice.limits, self.cfg.dt_s, start=start,
+                                  target_ned_m=prim.target_ned_m, normal_ned=prim.normal_ned, force_n=prim.force_n,
+                                  dwell_s=prim.dwell_s, position_fn=lambda: self.system.state.position_ned_m,
+                                  force_fn=self._contact_force_fn(prim.normal_ned))
+        except (MotionError, ControlError) as exc:
+            return PrimitiveResult(PrimitiveStatus.BAD_INPUT, name, str(exc))
+        self.force_sensor.tare()            # free flight: the bias
+        self.contact_events = []
+        return await self._run_contact(Execution(name, fol, choice, self.cfg, self.clock.now_s()), fol, on_progress)
+
+    async def _undocking(self, prim: UnDocking, demand, profile, on_progress) -> PrimitiveResult:
+        fol = self.contact
+        self.contact = None
+        fol.undock("UnDocking")
+        choice = self.control.select(demand, OperativeMode.CONTACT, profile=profile)
+        return await self._run_contact(Execution("UnDocking", fol, choice, self.cfg, self.clock.now_s()), fol,
+                                       on_progress)
+
+    async def _run_contact(self, ex: Execution, fol: ContactFollower, on_progress) -> PrimitiveResult:
+        from dataclasses import replace
+        factor = self.contact_config.max_tracking_error_m / max(ex.e_max_m, 1e-6)
+        ex.cfg = replace(ex.cfg, error_fail_factor=max(self.cfg.error_fail_factor, factor))
+        r = self._running
+        if r is not None:
+            r.execution.preemption = Preemption.SUPERSEDED
+            self._resolve(r.execution._finish(PrimitiveStatus.PREEMPTED, self.clock.now_s(), f"superseded by {ex.name}"))
+
+        def progress(p):
+            self._note_contact(fol)
+            if on_progress is not None:
+                on_progress(p)
+        res = await self._run(ex, progress)
+        self._note_contact(fol)
+        aborted = fol.outcome not in (ContactOutcome.RUNNING, ContactOutcome.DOCKED, ContactOutcome.UNDOCKED)
+        if fol.phase is not ContactPhase.DONE:
+            # docked (success), or the execution failed in contact: the loop keeps running between
+            # primitives, and anything but success undocks and retreats
+            if not (res.ok and fol.outcome is ContactOutcome.DOCKED):
+                fol.undock(f"{ex.name} {res.status.value}")
+            self.contact = fol
+        if aborted:
+            return replace(res, status=PrimitiveStatus.ABORTED, message=f"{fol.outcome.value}: "
+                           f"{[e for e in fol.events if e[1] == 'abort']}")
+        return res
 
     def switch_profile(self, name: str, demand: Any = None, mode: OperativeMode = OperativeMode.FREE_FLIGHT) -> asyncio.Task:
         """Change the controller profile in flight: the running trajectory continues from its current

@@ -24,6 +24,7 @@ class PrimitiveStatus(enum.Enum):
     PREEMPTED = "preempted"              # brake, replan, a newer primitive, or the operator
     TIMEOUT = "timeout"
     INTERNAL_ERROR = "internal_error"    # a fault in the companion: the reference is held where it was
+    ABORTED = "aborted"                  # a contact safety abort (force spike, lost or no contact): retreated
 
 
 class Preemption(enum.Enum):
