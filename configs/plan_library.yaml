@@ -61,11 +61,13 @@ tasks:
       target: {type: target}
       standoff_m: {type: number, default: 2.0}
   Dock:
-    doc: dock to the target surface (contact issue; motion primitive not implemented yet)
+    doc: dock to the target surface and press on it with force_n (the contact loop, companion/supervisor/contact.py)
     params:
       target: {type: surface}
+      force_n: {type: number, default: 5.0, doc: normal force held in contact (N; at most what the vehicle may push)}
+      dwell_s: {type: number, default: 5.0, doc: time in contact at the force before the task succeeds}
   UnDock:
-    doc: undock from the current surface (contact issue; not implemented yet)
+    doc: ramp the contact force down and retreat to the stand-off
     params: {}
   Manipulate:
     doc: manipulate an object in contact (contact issue; not implemented yet)
@@ -206,15 +208,16 @@ plans:
         args: {target: target, standoff_m: standoff_m + 1.0}
       - believe: {approached: target}
 
-  # --- contact tasks: the natural place for the contact issue (marked unavailable at load) -------
+  # --- contact tasks ----------------------------------------------------------------------------
   - name: dock_after_approach
+    doc: approach to one metre (the path planner keeps clear of the wall), then the contact loop closes in
     task: Dock
     context: airborne
     body:
       - achieve: Approach
         args: {target: target, standoff_m: 1.0}
       - do: Docking
-        args: {target: target}
+        args: {target: target, force_n: force_n, dwell_s: dwell_s}
   - name: undock
     task: UnDock
     body:

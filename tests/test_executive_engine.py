@@ -257,7 +257,7 @@ plans:
 
 def test_unavailable_tasks_are_refused_as_goals():
     d = Driver(beliefs=initial_beliefs().updated({"airborne": True, "landed": False}))
-    d.send(PostGoal("Dock", {"target": "wall_a"}))
+    d.send(PostGoal("Manipulate", {"object": "valve_panel"}))
     assert not d.base.intentions
     assert "not available" in d.notes("refused")[0].data["reason"]
 

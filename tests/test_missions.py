@@ -49,7 +49,10 @@ def test_the_default_mission_is_valid_and_round_trips():
     ("  - {task: MoveTo, pos: [8, 12, -3]}\n", 3, "tasks[0].pos", "inside the object 'tank'"),
     ("  - {task: MoveTo, pos: [0, 0, -3], speed: 3}\n", 3, "tasks[0].speed", "has no argument"),
     ("  - {task: Fly, pos: [0, 0, -3]}\n", 3, "tasks[0].task", "unknown task"),
-    ("  - {task: Dock, target: wall_a}\n", 3, "tasks[0].task", "not available yet"),
+    ("  - {task: Manipulate, object: valve_panel}\n", 3, "tasks[0].task", "not available yet"),
+    ("  - {task: Dock, target: wall_a, force_n: 40}\n", 3, "tasks[0].force_n", "may push at most 10 N"),
+    ("  - {task: Dock, target: wall_a, force_n: -2}\n", 3, "tasks[0].force_n", "may push"),
+    ("  - {task: Dock, target: rack_leg_w}\n", 3, "tasks[0].target", "not a surface"),
     ("  - {task: MoveCircular, center: tank, radius_interval_m: [1, 5]}\n", 3, "tasks[0].radius_interval_m",
      "does not clear"),
     ("  - {task: MoveCircular, center: tank, radius_interval_m: [5, 4]}\n", 3, "tasks[0].radius_interval_m",
@@ -141,12 +144,13 @@ def test_plan_library_errors_name_line_and_field(plans, line, field, words):
     assert words in str(e), str(e)
 
 
-def test_contact_tasks_are_present_but_marked_unavailable():
+def test_contact_tasks_dock_and_undock_available_manipulate_not_yet():
     assert {p.name: p.available for p in LIB.plans if p.task in ("Dock", "UnDock", "Manipulate")} == {
-        "dock_after_approach": False, "undock": False, "manipulate_docked": False}
-    ok, why = LIB.task_available("Dock")
-    assert not ok and "Docking" in why and "not implemented" in why
-    for t in ("TakeOff", "Land", "Hover", "MoveTo", "MoveCircular", "Scan", "Inspect", "Brake", "Approach"):
+        "dock_after_approach": True, "undock": True, "manipulate_docked": False}
+    ok, why = LIB.task_available("Manipulate")
+    assert not ok and "Manipulate" in why and "not implemented" in why
+    for t in ("TakeOff", "Land", "Hover", "MoveTo", "MoveCircular", "Scan", "Inspect", "Brake", "Approach",
+              "Dock", "UnDock"):
         assert LIB.task_available(t)[0], t
 
 

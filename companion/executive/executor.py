@@ -491,6 +491,19 @@ class MotionExecutor:
                 return out
         return await self.flight.approach(tuple(wall_pt), standoff, tuple(n), cons)
 
+    async def _do_Docking(self, args, cons) -> Outcome:
+        """Dock where the probe's tip meets the surface of ``target`` on the vehicle's approach line (the tip
+        rides ``probe_above_cg_m`` above the CG)."""
+        p, _ = self._pose()
+        above = self.flight.sup.contact_config.probe_above_cg_m
+        tip = np.asarray(p, dtype=float) - np.array([0.0, 0.0, above])
+        wall_pt, n = G.surface_point(self.world, args["target"], tip)
+        return await self.flight.dock(tuple(wall_pt), tuple(n), float(args.get("force_n") or 5.0),
+                                      float(args.get("dwell_s") or 0.0), cons)
+
+    async def _do_UnDocking(self, args, cons) -> Outcome:
+        return await self.flight.undock(cons)
+
     async def _do_ScanPass(self, args, cons) -> Outcome:
         p, _ = self._pose()
         rows = G.scan_rows(self.world, args["surface"], p, float(args["standoff_m"]),

@@ -109,6 +109,29 @@ class SupervisorFlight:
             c.pop("profile")          # the approach mode's own profiles (cont2/cont3) decide
         return await self._exec(prim, c, mode=OperativeMode.APPROACH)
 
+    async def dock(self, wall_point, normal, force_n: float, dwell_s: float, cons: dict) -> Outcome:
+        from companion.control_manager import OperativeMode
+        from planner.motion_types import MotionError
+        from planner.primitives import Docking
+        try:
+            prim = Docking(tuple(wall_point), tuple(normal), force_n=float(force_n), dwell_s=float(dwell_s))
+        except MotionError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        c = dict(cons)
+        c.pop("profile", None)        # the contact mode's own profile (cont3) decides
+        return await self._exec(prim, c, mode=OperativeMode.CONTACT)
+
+    async def undock(self, cons: dict) -> Outcome:
+        from companion.control_manager import OperativeMode
+        from planner.primitives import UnDocking
+        sup = self.sup
+        if sup.contact is None:
+            return Outcome(True, data={"note": "not docked"})
+        n = tuple(-x for x in sup.contact.u)
+        c = dict(cons)
+        c.pop("profile", None)
+        return await self._exec(UnDocking(n, sup.contact_config.standoff_m), c, mode=OperativeMode.CONTACT)
+
     async def hover(self, duration_s: float, yaw_rad, cons: dict) -> Outcome:
         from planner.motion_types import Waypoint
         from planner.primitives import FlyLinearTo

@@ -183,6 +183,12 @@ def _check_task_geometry(f: Fields, task: str, args: dict, ctx: _Ctx) -> None:
         if not 0.5 <= alt <= -ctx.fence_min[2]:
             raise f.error("alt_m", f"take-off height {alt:g} m must be between 0.5 m and the geofence "
                                    f"ceiling {-ctx.fence_min[2]:g} m")
+    if task == "Dock" and args.get("force_n") is not None:
+        from companion.supervisor.contact import ContactConfig
+        most = ContactConfig().max_force_n
+        if not 0 < args["force_n"] <= most:
+            raise f.error("force_n", f"force setpoint {args['force_n']:g} N: the vehicle may push at most "
+                                     f"{most:g} N (and more than 0)")
     for k in ("standoff_m", "dwell_s", "duration_s", "spacing_m", "turns"):
         if k in args and args[k] is not None and args[k] <= 0:
             raise f.error(k, f"must be positive, got {args[k]:g}")

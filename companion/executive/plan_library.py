@@ -13,7 +13,7 @@ missing or unknown arguments, names in expressions that are neither parameters, 
 nor beliefs, expression syntax outside the safe language (expr.py), tasks without plans, and cycles in
 the decomposition (a task that, through its plans, achieves itself).
 
-Plans that use a motion primitive that is not implemented yet (Docking, UnDocking, Manipulate) are
+Plans that use a motion primitive that is not implemented yet (Manipulate) are
 loaded but marked unavailable, with the reason; a mission that needs such a task is refused by the
 mission validator.
 """
@@ -47,8 +47,11 @@ PRIMITIVES: dict[str, PrimitiveSpec] = {p.name: p for p in (
                   doc="approach the surface of `target` and hover at standoff_m from it, facing it"),
     PrimitiveSpec("Hover", ("duration_s",), ("face",), doc="hold the current position for duration_s"),
     PrimitiveSpec("Brake", (), (), doc="hard brake to a stop within the active profile's limits"),
-    PrimitiveSpec("Docking", ("target",), (), available=False, doc="dock to the wall (contact issue)"),
-    PrimitiveSpec("UnDocking", (), (), available=False, doc="undock from the wall (contact issue)"),
+    PrimitiveSpec("Docking", ("target",), ("force_n", "dwell_s"),
+                  doc="close in on the surface of `target` along its normal below the contact speed, detect the "
+                      "contact from the force sensor and regulate the normal force force_n for dwell_s (it stays "
+                      "docked, regulating, until UnDocking)"),
+    PrimitiveSpec("UnDocking", (), (), doc="ramp the contact force down and retreat to the stand-off"),
     PrimitiveSpec("Manipulate", ("object",), ("action",), available=False,
                   doc="manipulate an object in contact (contact issue)"),
 )}
