@@ -152,3 +152,23 @@ def test_force_sensor_component_tares_and_gives_the_normal_force():
     assert comp.stats()["bad"] == 1 and comp.stats()["gaps"] == 0
     now["t"] = 10.0
     assert comp.normal_force_n(att, (0.0, -1.0, 0.0)) is None          # stale readings are not used
+
+
+def test_on_the_simulated_vehicle_docking_off_the_wall_edge_aborts_and_retreats():
+    """wall_a ends at east = 8 m: a Docking aimed just past its edge finds no contact, gives up 0.25 m past
+    where the surface should be and retreats to the stand-off, without touching anything."""
+    from asv.bench import contact as C
+    off = np.array([0.0, 8.6, 0.0])
+    rig = C._Rig(0, off)
+    start = rig.standoff
+    fol = ContactFollower(rig.cc, LIM, DT, start=TrajectoryState(tuple(start)),
+                          target_ned_m=tuple(np.asarray(C.TARGET) + off), normal_ned=C.NORMAL, force_n=5.0,
+                          dwell_s=2.0, position_fn=lambda: rig.v.state.pos_ned_m, force_fn=lambda: rig.force_n)
+    for _ in range(int(60 / DT)):
+        s = fol.update()
+        rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
+        if fol.phase is ContactPhase.DONE:
+            break
+    assert fol.outcome is ContactOutcome.ABORTED_NO_CONTACT and fol.phase is ContactPhase.DONE
+    assert rig.v.collisions == 0 and not rig.v.probe_contact.in_contact
+    assert abs(rig.v.state.pos_ned_m[0] - start[0]) < 0.1              # back at the stand-off

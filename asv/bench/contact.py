@@ -40,7 +40,7 @@ class _Rig:
     """The vehicle hovering at the standoff, facing wall_a, and the sensor's readings as the companion sees
     them (normal force, tared)."""
 
-    def __init__(self, seed: int):
+    def __init__(self, seed: int, offset_ned_m=(0.0, 0.0, 0.0)):
         from asv_common.profiles import load_profiles
         from asv_common.resources import config_path
         from asv_common.world import load_world
@@ -53,7 +53,7 @@ class _Rig:
         world = load_world(config_path("worlds", "plant.yaml"))
         self.cg_at_contact = (np.asarray(TARGET) + np.asarray(NORMAL) * self.cc.probe_reach_m
                               + np.array([0.0, 0.0, self.cc.probe_above_cg_m]))
-        self.standoff = self.cg_at_contact + np.asarray(NORMAL) * self.cc.standoff_m
+        self.standoff = self.cg_at_contact + np.asarray(NORMAL) * self.cc.standoff_m + np.asarray(offset_ned_m)
         self.v = SimVehicle(world, load_profiles().by_name("cont3"), config=self.vcfg, seed=seed,
                             start_pos_ned_m=tuple(self.standoff))
         hold = FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=tuple(self.standoff), yaw_rad=0.0)
