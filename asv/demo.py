@@ -193,7 +193,8 @@ def main(argv: list[str]) -> int:
             proxy = LinkProxy(link_spec, sim.api_port, autopilot_port).start()
         except OSError as exc:
             sim.stop()
-            print(f"asv demo: --link: cannot bind the sim's port {sim.api_port}: {exc.strerror or exc}", file=sys.stderr)
+            print(f"asv demo: --link: cannot bind the sim's port {sim.api_port}: {exc.strerror or exc}",
+                  file=sys.stderr)
             return 1
         if not args.quiet:
             print(f"asv demo: link {link_spec} between the sim and the companion", flush=True)

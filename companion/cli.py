@@ -149,7 +149,8 @@ def companion_main(argv: list[str]) -> int:
             cfg = cfg.replace("bridge", gcs_forward_url=args.gcs)
         from mavlink_bridge.links import parse_link_url
         from mavlink_bridge.errors import LinkUrlError
-        for fld, opt, given in (("autopilot_url", "--autopilot", args.autopilot), ("gcs_forward_url", "--gcs", args.gcs)):
+        for fld, opt, given in (("autopilot_url", "--autopilot", args.autopilot),
+                                ("gcs_forward_url", "--gcs", args.gcs)):
             url = getattr(cfg.bridge, fld)
             if url:
                 try:

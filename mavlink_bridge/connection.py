@@ -280,7 +280,8 @@ class MavConnection:
         """A datagram from an address the link is not locked onto: count it; follow only a lost autopilot."""
         sysid = None
         fm = self._foreign_mav          # each datagram on its own: strangers' fragments never join
-        fm.buf, fm.buf_index, fm.expected_length, fm.have_prefix_error = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2, False
+        fm.buf, fm.buf_index = bytearray(), 0
+        fm.expected_length, fm.have_prefix_error = mavlink.HEADER_LEN_V1 + 2, False
         try:
             msgs = fm.parse_buffer(data) or []
         except Exception:

@@ -5,7 +5,8 @@
 Prints duration, packet count, bad packets, systems, autopilot, modes seen in order, armed time,
 distance flown and per-message counts and rates (``tlog.summarize``).  Reads logs from any MAVLink
 autopilot (common + ardupilotmega dialects); corrupt packets are counted, never fatal.
-Exit 0 on success, 1 when the file holds no MAVLink packet (with ``--json`` too), 2 when it cannot be read or on usage errors.
+Exit 0 on success, 1 when the file holds no MAVLink packet (with ``--json`` too), 2 when it cannot be read
+or on usage errors.
 ``asv log`` itself is ``asv.logs`` (which also reads MCAP and PX4 ULog files and hands .tlog files to ``_info``).
 """
 

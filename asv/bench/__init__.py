@@ -25,6 +25,7 @@ AREAS = {
     "px4": "asv.bench.px4",
     "viz": "asv.bench.viz",
     "fuzz": "asv.bench.fuzz",
+    "contact": "asv.bench.contact",
 }
 
 
