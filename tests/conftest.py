@@ -8,6 +8,16 @@ from pathlib import Path
 
 import pytest
 
+QUICK_TIER = "not scenario and not px4"
+
+
+def pytest_configure(config):
+    # Plain `pytest` (no paths named, no -m) is the quick tier: the long flights and the PX4 SITL runs are
+    # chosen with -m (scripts/test.sh, the README's test command, runs them; `scripts/test.sh --all` also the
+    # `slow` ones).  A test named by path or node id always runs, whatever its markers.
+    if not config.option.markexpr and config.args_source == pytest.Config.ArgsSource.TESTPATHS:
+        config.option.markexpr = QUICK_TIER
+
 os.environ.setdefault("MAVLINK20", "1")
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -26,6 +26,7 @@ def _events(run_dir):
     return out
 
 
+@pytest.mark.slow      # 75-140 s; the docking itself runs in CI (test_contact_sim)
 @pytest.mark.scenario
 def test_contact_inspection_mission_docks_holds_undocks_and_lands(tmp_path):
     mission = CONFIGS / "missions" / "contact_inspection.yaml"

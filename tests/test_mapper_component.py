@@ -261,6 +261,7 @@ def test_asv_sim_process_frames_reveal_an_unknown_crate(tmp_path):
     assert np.all(m.state_at(np.array([[1.5, 0.0, -0.4], [2.5, 0.0, -0.5], [3.0, 0.3, -0.6]])) == CellState.FREE)
 
 
+@pytest.mark.slow      # the demo and the e2e tests fly the mapper too
 @pytest.mark.scenario
 def test_flying_asv_sim_past_the_plant_maps_the_wall_and_the_unknown_pallets(tmp_path):
     """Arm, take off and fly `asv sim` north over MAVLink; its camera frames, over zenoh, build the map

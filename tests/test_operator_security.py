@@ -206,6 +206,7 @@ def test_teleop_toward_a_wall_stops_with_the_configured_clearance(tmp_path):
     assert 19.8 - track[:, 1].max() >= clearance - 0.05
 
 
+@pytest.mark.slow      # ~125 s: three supervised repairs in a row
 def test_supervised_repairs_wait_for_the_operator_approved_vetoed_and_timed_out(tmp_path):
     """Supervised autonomy: three inspections whose first viewpoint cannot be reached (a closed cage); each
     alternative plan is proposed to the operator: the first is approved (it flies on), the second vetoed and the
