@@ -25,6 +25,7 @@ COMMANDS = {
     "op": ("companion.cli", "op_main", "operator commands and status over zenoh"),
     "log": ("asv.logs", "main", "flight logs (.tlog, .mcap, PX4 .ulg): info, convert to MCAP"),
     "bench": ("asv.bench", "main", "benchmarks: asv bench <area> [--json]"),
+    "keys": ("asv.keys", "main", "MAVLink 2 signing keys: new, rotate, show"),
 }
 
 

@@ -220,9 +220,11 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
             ts_path = Path(b.signing.timestamp_file)
             if not ts_path.is_absolute():
                 ts_path = run_dir.parent / ts_path
+            from companion.security import SecurityError, check_private
+            check_private(key_path, "bridge.signing.key_file")      # a key others can read proves nothing
             signing = Signing(load_key_file(key_path), link_id=b.signing.link_id, timestamp_path=ts_path,
                               unsigned_whitelist=frozenset(ids))
-        except (BridgeError, ValueError) as exc:
+        except (BridgeError, ValueError, SecurityError) as exc:
             print(f"asv companion: signing: {exc}", file=sys.stderr)
             return 2
     # zenoh first: a bad endpoint or an unsafe security setting is reported before anything talks to the autopilot

@@ -218,6 +218,7 @@ def test_companion_signing_from_config(tmp_path):
 
     key = key_from_passphrase("fleet key")
     (tmp_path / "fleet.key").write_text(key.hex())
+    (tmp_path / "fleet.key").chmod(0o600)
     cfg = tmp_path / "signed.yaml"
     cfg.write_text("bridge:\n  signing:\n    enabled: true\n    key_file: fleet.key\n    timestamp_file: sig.ts\n")
     port = free_udp_port()
