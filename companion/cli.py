@@ -207,6 +207,7 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
     b = cfg.bridge
     signing = None
     if b.signing.enabled:
+        from companion.security import SecurityError, check_private
         key_path = Path(b.signing.key_file)
         if not key_path.is_absolute() and args.config:
             key_path = Path(args.config).resolve().parent / key_path
@@ -220,7 +221,6 @@ async def _run_companion(cfg, run_dir: Path, args, site) -> int:
             ts_path = Path(b.signing.timestamp_file)
             if not ts_path.is_absolute():
                 ts_path = run_dir.parent / ts_path
-            from companion.security import SecurityError, check_private
             check_private(key_path, "bridge.signing.key_file")      # a key others can read proves nothing
             signing = Signing(load_key_file(key_path), link_id=b.signing.link_id, timestamp_path=ts_path,
                               unsigned_whitelist=frozenset(ids))

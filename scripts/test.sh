@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command (README, CI): the lint, then every test but the few marked `slow` — the quick tier,
 # the scenario flights in asv sim and the flights against the real PX4 SITL (../shared/px4-sitl).
-#   bash scripts/test.sh            what CI runs (about 22 min on 2 cores)
+#   bash scripts/test.sh            what CI runs (about 24 min on 2 cores)
 #   bash scripts/test.sh --all      the `slow` scenario suites too
 #   bash scripts/test.sh ARGS...    extra pytest arguments (e.g. -x, -k NAME)
 # Plain `pytest` is the quick tier only (about 7 min): see tests/conftest.py.

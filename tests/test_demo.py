@@ -58,8 +58,12 @@ def test_asv_demo_flies_the_default_mission_and_writes_the_report(tmp_path):
     md = (out / "summary.md").read_text()
     assert "**Result: succeeded**" in md and "top_view.png" in md
     # the inspection report: the new plots, the coverage table (the scanned face of wall_a seen at 10 mm/px)
-    for p in ("timeline.png", "tracking.png", "coverage.png", "report.html"):
+    for p in ("timeline.png", "tracking.png", "coverage.png"):
         assert (out / p).stat().st_size > 5000, p
+    html = (out / "report.html").read_text()
+    for p in ("top_view.png", "side_view.png", "timeline.png", "tracking.png", "coverage.png"):
+        assert f"<img src='{p}'" in html, p
+    assert "Inspection coverage" in html and "Tracking per segment" in html and html.count("<table") >= 4
     assert "## Inspection coverage" in md and "## Tracking per segment" in md
     wall = next(c for c in s["coverage"] if c["surface"] == "wall_a")
     assert next(f for f in wall["faces"] if f["face"] == "side facing south")["covered_pct"] > 60.0

@@ -70,6 +70,7 @@ def wait_event(path: Path, pred, timeout_s: float, proc=None) -> dict:
     raise AssertionError(f"event not seen within {timeout_s} s; last events: {read_events(path)[-5:]}")
 
 
+@pytest.mark.slow      # the plan alternatives are tested in-process (test_executive_engine)
 def test_unreachable_first_viewpoint_completes_through_the_alternative(tmp_path):
     world = tmp_path / "cage_world.yaml"
     world.write_text(PLANT + CAGE)
@@ -196,6 +197,7 @@ def _companion(sim, run_dir: Path, mission: Path | None, ep: str) -> subprocess.
         log.close()
 
 
+@pytest.mark.slow      # resuming from a checkpoint is tested in-process too (test_executive_runtime)
 def test_companion_killed_mid_mission_resumes_from_its_checkpoint(tmp_path):
     mission = tmp_path / "m.yaml"
     mission.write_text(f"""name: restartable
