@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 
 import pytest
 
@@ -29,6 +30,8 @@ def require_sitl() -> None:
     try:
         check_sitl_dir()
     except Px4SitlMissing as exc:
+        if os.environ.get("CI"):      # CI has ../shared: a missing PX4 there is a broken set-up, not a skip
+            pytest.fail(f"PX4 SITL not available in CI: {exc}")
         pytest.skip(f"PX4 SITL not available: {exc}")
 
 
