@@ -281,7 +281,8 @@ tasks:
         while time.monotonic() < deadline:
             s = query_json(session, "asv/asv1/status", {}, timeout_s=10)
             p = s.get("pose", {})
-            if p and abs(p["north_m"] - 3.0) < 0.5 and abs(p["east_m"] + 3.0) < 0.5 and abs(p["down_m"] + 5.0) < 0.5:
+            # arrived: within 0.3 m of the goal (Euclidean, as the track is checked below), not merely passing
+            if p and ((p["north_m"] - 3.0) ** 2 + (p["east_m"] + 3.0) ** 2 + (p["down_m"] + 5.0) ** 2) ** 0.5 < 0.3:
                 break
             time.sleep(0.5)
         else:
