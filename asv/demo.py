@@ -269,7 +269,8 @@ def main(argv: list[str]) -> int:
     if not args.quiet:
         print(f"asv demo: mission {s['status']}: {s['tasks_done']}/{s['tasks_total']} tasks, "
               f"{s['distance_flown_m']} m flown in {s['mission_time_s']} s (vehicle time), "
-              f"{s['replans']} replans, min clearance {s['min_clearance_m']} m, max tracking error "
+              f"{s['replans']} replans, {s['collisions']} collisions, {s['touches']} touches, "
+              f"min clearance {s['min_clearance_m']} m, max tracking error "
               f"{s.get('max_tracking_error_m')} m; report: {out / 'summary.md'}", flush=True)
     return 0 if s.get("succeeded") and rc_companion == 0 else 1
 

@@ -2,7 +2,8 @@
 
 What it is for: any companion run folder (the daemon's, the demo's) gets, next to the .tlog, the events and
 the final map, a report a person reads: what was done, how far and how long it flew, how many replans, the
-minimum clearance to the plant geometry, and the plots people expect from an inspection flight:
+minimum clearance to the plant geometry (scripted objects where they were at each instant), the collisions and
+body touches the simulator announced, and the plots people expect from an inspection flight:
 
     top_view.png, side_view.png   the map with the planned and the flown paths
     timeline.png                  height and speed against time, with the planner's calls (by result), the
@@ -63,15 +64,33 @@ def _distance(track: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(track, axis=0), axis=1)))
 
 
+def clearances_m(world: World, t_s: np.ndarray, track_ned_m: np.ndarray) -> np.ndarray:
+    """Distance (m) from each track point to the world's objects (not the ground); scripted objects where they
+    were at that (vehicle) time, pop-ups only once they had appeared."""
+    if not world.scripted:
+        return world.signed_distance_m(track_ned_m, include_ground=False)
+    return np.array([world.at(float(ti)).signed_distance_m(p.reshape(1, 3), include_ground=False)[0]
+                     for ti, p in zip(t_s, track_ned_m)])
+
+
+def contacts_announced(events) -> tuple[int, int]:
+    """(collisions, touches) the autopilot announced by STATUSTEXT during the run (``asv sim``: "Collision with
+    <object>", "Touch #n: body touched <object> ..."; a real PX4 announces neither)."""
+    texts = [str(e.get("text", "")) for e in events if e.get("kind") == "status_text"]
+    return (sum(1 for t in texts if t.startswith("Collision with")),
+            sum(1 for t in texts if t.startswith("Touch #")))
+
+
 def summarize(rec: RunRecord) -> dict:
     tr = np.asarray(rec.track_ned_m, dtype=float).reshape(-1, 3)
     t = np.asarray(rec.track_t_s, dtype=float).reshape(-1)
     airborne = tr[:, 2] < -0.3 if len(tr) else np.zeros(0, bool)
     min_clear = None
     if rec.world is not None and airborne.any():
-        d = rec.world.signed_distance_m(tr[airborne], include_ground=False)
+        d = clearances_m(rec.world, t[airborne], tr[airborne])
         min_clear = float(np.min(d)) if len(d) else None
     replans = sum(1 for e in rec.events if "replan" in str(e.get("kind", "")))
+    collisions, touches = contacts_announced(rec.events)
     alternatives = sum(1 for e in rec.events if e.get("kind") == "plan_failed")
     done = [x for x in rec.tasks if x.get("status") == "done"]
     return {
@@ -90,6 +109,8 @@ def summarize(rec: RunRecord) -> dict:
         # in a mission that succeeded every failed plan was made good by an alternative
         "plan_failures_recovered_by_alternatives": alternatives if rec.status == "succeeded" else None,
         "min_clearance_m": None if min_clear is None else round(min_clear, 2),
+        "collisions": collisions,
+        "touches": touches,
         "track_samples": int(len(tr)),
         **rec.extra,
     }
@@ -384,7 +405,7 @@ def _coverage_dict(cov) -> list[dict]:
 
 _FIGURE_KEYS = ("tasks_done", "tasks_total", "distance_flown_m", "mission_time_s", "airborne_time_s",
                 "max_height_m", "replans", "plan_failures", "plan_failures_recovered_by_alternatives",
-                "min_clearance_m")
+                "min_clearance_m", "collisions", "touches")
 
 
 def _md_table(head: list[str], rows: list[list]) -> list[str]:

@@ -3,10 +3,11 @@
 For: giving the companion's mapper the same sensor frames a real camera driver would publish (issue 2
 section 6), and the sim's DISTANCE_SENSOR stream a forward range (issue 2 section 4).
 
-Consumes: a ``asv_common.world.World`` (every object, ``known: false`` ones too, plus the ground at
-z = 0) and the vehicle's ground-truth ``VehicleState``.  Produces: ``mapper.frames.StereoFrame``
-(mono8 pair, calibration, pose at capture, mount) and, for tests, the ray-cast z-depth of the left
-eye; ``forward_range_m`` gives the distance along body x to the first surface.
+Consumes: a ``asv_common.world.World`` (every object, ``known: false`` ones too, scripted ones where they are
+at the state's ``script_time_s`` — pop-ups only once they have appeared —, plus the ground at z = 0) and the
+vehicle's ground-truth ``VehicleState``.  Produces: ``mapper.frames.StereoFrame`` (mono8 pair, calibration,
+pose at capture, mount) and, for tests, the ray-cast z-depth of the left eye;
+``forward_range_m`` gives the distance along body x to the first surface.
 
 How it renders: ray directions of both eyes are precomputed in the optical frame (pinhole, optionally
 with OpenCV distortion and a rotated right eye, which yields an *unrectified* pair the mapper must
@@ -220,7 +221,7 @@ class _Open3dCaster:
         self._tri_mode = np.concatenate(mode + [[0]]).astype(np.int8)
         self._scene = scene
 
-    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray) -> _Hits:
+    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray, time_s: float = 0.0) -> _Hits:
         dirs_ned = self._dirs[eye] @ r_nc.T.astype(np.float32)
         rays = np.empty((len(dirs_ned), 6), dtype=np.float32)
         rays[:, :3] = origin_ned
@@ -282,7 +283,8 @@ class _AnalyticCaster:
             return None
         return i0, i1, j0, j1
 
-    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray) -> _Hits:
+    def cast(self, eye: int, origin_ned: np.ndarray, r_nc: np.ndarray, time_s: float = 0.0) -> _Hits:
+        """One eye's hits at vehicle time ``time_s`` (scripted objects where they are then; absent ones not)."""
         h, w = self.h, self.w
         r_eye = r_nc @ self._r_eye[eye]                 # eye optical -> NED
         inf = np.float32(np.inf)
@@ -307,6 +309,9 @@ class _AnalyticCaster:
                 S[ok] = _shade_of(self._albedo[-1], (0.0, 0.0, -1.0))
                 M[ok] = 2
             for gi, o in enumerate(self._objects):
+                o = o.at(time_s)
+                if o is None:
+                    continue
                 rect = self._rect(o, origin_ned, r_eye)
                 if rect is None:
                     continue
@@ -436,6 +441,10 @@ class StereoCamera:
                 raise ValueError("camera.renderer 'analytic' cannot render lens distortion; use 'open3d'")
             self._caster = _AnalyticCaster(world, fx, cx, cy, w, h, self._r_lr)
         else:
+            if world.scripted:
+                raise ValueError("camera.renderer 'open3d' draws the world as tessellated once: a world with "
+                                 "scripted objects (appears_at_s, velocity_ned_m_s, path, falls_at_s) needs "
+                                 "'analytic' (no lens distortion)")
             self._caster = _Open3dCaster(world, d_cam.astype(np.float32),
                                          (d_cam @ self._r_lr.T).astype(np.float32))
         self.renderer = renderer
@@ -461,8 +470,9 @@ class StereoCamera:
             raise FrameError(f"timestamp_us must be a non-negative integer, got {timestamp_us!r}")
         cfg = self.config
         origin, r_nc = camera_pose_ned(pos, q, cfg.mount)
-        left, depth = self._render_eye(self._caster.cast(0, origin, r_nc))
-        right, _ = self._render_eye(self._caster.cast(1, origin + r_nc @ self._c_right_cam, r_nc))
+        t_s = float(getattr(state, "script_time_s", 0.0))   # where the world's scripted objects are
+        left, depth = self._render_eye(self._caster.cast(0, origin, r_nc, t_s))
+        right, _ = self._render_eye(self._caster.cast(1, origin + r_nc @ self._c_right_cam, r_nc, t_s))
         h, w = cfg.height_px, cfg.width_px
         frame = StereoFrame(seq=self._seq, timestamp_us=int(timestamp_us), width=w, height=h,
                             encoding="mono8", calibration=self.calibration,
@@ -601,7 +611,7 @@ def forward_range_m(world: World, state, max_m: float, min_m: float = 0.0) -> fl
     if not (isinstance(max_m, (int, float)) and math.isfinite(max_m) and max_m > 0):
         return None
     fwd = quat_to_rotmat(q / np.linalg.norm(q))[:, 0]
-    t = float(ray_distances_m(world, pos, fwd, max_m)[0])
+    t = float(ray_distances_m(world.at(float(getattr(state, "script_time_s", 0.0))), pos, fwd, max_m)[0])
     if not math.isfinite(t):
         return None
     return max(t, min_m)

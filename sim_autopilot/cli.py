@@ -371,9 +371,9 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
             except Exception as exc:  # noqa: BLE001
                 log.warning("zenoh close: %r", exc)
         server.close()
-    log.info("stopped%s: %.1f s simulated in %.1f s (real-time factor %.2f, %.1f s dropped), collisions %d",
-             f" by signal {stop.signum}" if stop.signum else "", stats.sim_s, stats.wall_s, stats.rtf,
-             stats.dropped_sim_s, vehicle.state.collisions)
+    log.info("stopped%s: %.1f s simulated in %.1f s (real-time factor %.2f, %.1f s dropped), collisions %d, "
+             "touches %d", f" by signal {stop.signum}" if stop.signum else "", stats.sim_s, stats.wall_s, stats.rtf,
+             stats.dropped_sim_s, vehicle.state.collisions, vehicle.state.touches)
     # every link's traffic, one line each (asv bench fuzz reads these: packets in, messages, bad, sent)
     for lk in links:
         st = lk.stats

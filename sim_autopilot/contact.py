@@ -13,8 +13,11 @@ Model: the body is a sphere of radius ``body_radius_m`` (arm tips + propeller gu
 Penetration depth delta = radius - distance; normal force F_n = max(0, k delta - c v_n) along the outward
 normal (v_n the velocity along it, negative when approaching); friction opposes the tangential velocity
 with magnitude mu F_n, smoothed below ``stiction_speed_m_s`` (regularized Coulomb).  A new contact whose
-approach speed exceeds ``collision_speed_m_s`` counts as a collision; a gentle push (docking) does not;
-bounces within ``collision_rearm_s`` of the last contact belong to the same collision.
+approach speed exceeds ``collision_speed_m_s`` counts as a collision; bounces within ``collision_rearm_s`` of
+the last contact belong to the same collision.  Every new contact of the body, at any speed, is a *touch*
+(``new_touch``): the body is never meant to touch anything (issue 13: any touch in free flight counts).
+Intended contact — docking, pushing on a wall — is the probe tip's (``sim_autopilot/probe.py``), which
+reaches 2 cm beyond this sphere and is a separate model, so a docking push touches with the tip only.
 """
 
 from __future__ import annotations
@@ -56,6 +59,37 @@ class ContactResult:
     approach_speed_m_s: float      # normal speed toward the surface when contact began (else 0)
     object_name: str = ""
     distance_m: float = math.inf   # CG to the nearest object surface
+    new_touch: bool = False        # this step began a body contact (any speed; rearmed like collisions)
+
+
+class NearObjects:
+    """The world's objects that may be within ``reach_m`` of a point at a vehicle time: a cheap pre-filter on
+    each object's axis-aligned box inflated by the reach.  Static objects' boxes are computed once; scripted
+    ones (``WorldObject.scripted``: pop-ups, moving, falling) are placed where they are at that time, and left
+    out while they have not appeared."""
+
+    def __init__(self, world, reach_m: float):
+        objs = list(world.objects) if world is not None else []
+        self.reach_m = reach_m
+        self._static = [(o, o.aabb_ned_m()[0] - reach_m, o.aabb_ned_m()[1] + reach_m) for o in objs
+                        if not o.scripted]
+        self._scripted = [o for o in objs if o.scripted]
+
+    def __bool__(self) -> bool:
+        return bool(self._static or self._scripted)
+
+    def near(self, p, time_s: float) -> list:
+        out = [o for o, lo, hi in self._static
+               if lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] and lo[2] <= p[2] <= hi[2]]
+        r = self.reach_m
+        for o in self._scripted:
+            x = o.at(time_s)
+            if x is None:
+                continue
+            lo, hi = x.aabb_ned_m()
+            if all(lo[i] - r <= p[i] <= hi[i] + r for i in range(3)):
+                out.append(x)
+        return out
 
 
 class ContactModel:
@@ -66,24 +100,22 @@ class ContactModel:
         self.cfg = config or ContactConfig()
         self.in_contact = False
         self._since_contact_s = math.inf
-        self._objects = list(world.objects) if world is not None else []
         # cheap pre-filter: each object's AABB inflated by the body radius and a margin
-        r = self.cfg.body_radius_m + 0.5
-        self._boxes = [(o.aabb_ned_m()[0] - r, o.aabb_ned_m()[1] + r) for o in self._objects]
+        self._near = NearObjects(world, self.cfg.body_radius_m + 0.5)
 
     def reset(self) -> None:
         self.in_contact = False
         self._since_contact_s = math.inf
 
-    def update(self, pos_ned_m, vel_ned_m_s, dt_s: float = 0.0) -> ContactResult:
+    def update(self, pos_ned_m, vel_ned_m_s, dt_s: float = 0.0, time_s: float = 0.0) -> ContactResult:
+        """One physics step at vehicle time ``time_s`` (where scripted objects are then); the normal speed is
+        the vehicle's relative to the object it touches (a moving object pushes)."""
         c = self.cfg
         if self.in_contact:
             self._since_contact_s = 0.0
         else:
             self._since_contact_s += dt_s
-        near = [o for o, (lo, hi) in zip(self._objects, self._boxes)
-                if lo[0] <= pos_ned_m[0] <= hi[0] and lo[1] <= pos_ned_m[1] <= hi[1]
-                and lo[2] <= pos_ned_m[2] <= hi[2]]
+        near = self._near.near(pos_ned_m, time_s)
         if not near:
             self.in_contact = False
             return ContactResult((0.0, 0.0, 0.0), 0.0, False, False, 0.0)
@@ -99,7 +131,7 @@ class ContactModel:
             self.in_contact = False
             return ContactResult((0.0, 0.0, 0.0), 0.0, False, False, 0.0, "", dist)
         n = _normal(best, p[0])
-        v = np.asarray(vel_ned_m_s, dtype=float)
+        v = np.asarray(vel_ned_m_s, dtype=float) - np.asarray(best.velocity_at(time_s))
         v_n = float(v @ n)
         f_n = max(0.0, c.stiffness_n_m * max(depth, 0.0) - c.damping_n_s_m * v_n)
         v_t = v - v_n * n
@@ -109,14 +141,15 @@ class ContactModel:
         else:
             f_t = np.zeros(3)
         force = f_n * n + f_t
-        new_collision = False
+        new_collision = new_touch = False
         approach = 0.0
         if not self.in_contact:
             approach = max(0.0, -v_n)
-            new_collision = approach > c.collision_speed_m_s and self._since_contact_s >= c.collision_rearm_s
+            new_touch = self._since_contact_s >= c.collision_rearm_s
+            new_collision = new_touch and approach > c.collision_speed_m_s
         self.in_contact = True
         return ContactResult((float(force[0]), float(force[1]), float(force[2])), f_n, True,
-                             new_collision, approach, best.name, dist)
+                             new_collision, approach, best.name, dist, new_touch)
 
 
 def _normal(obj, point, eps_m: float = 1e-4) -> np.ndarray:
@@ -129,4 +162,4 @@ def _normal(obj, point, eps_m: float = 1e-4) -> np.ndarray:
     return g / nrm if nrm > 0 else np.array([0.0, 0.0, -1.0])
 
 
-__all__ = ["ContactConfig", "ContactModel", "ContactResult"]
+__all__ = ["ContactConfig", "ContactModel", "ContactResult", "NearObjects"]

@@ -100,12 +100,12 @@ class KinematicVehicle:
             self._p[2] = 0.0
             self._v[2] = min(self._v[2], 0.0)
         self._yaw = wrap_pi(self._yaw + self._yaw_rate * dt_s)
-        d = float(self.world.signed_distance_m(self._p.reshape(1, 3), include_ground=False)[0])
+        d = float(self.world.at(self._t).signed_distance_m(self._p.reshape(1, 3), include_ground=False)[0])
         contact = d < RADIUS_M
         if contact and not self._in_contact:
             self._collisions += 1
         if contact:
-            n = self.world.normal_at(self._p)
+            n = self.world.at(self._t).normal_at(self._p)
             self._p = self._p + n * (RADIUS_M - d)
             vn = float(self._v @ n)
             if vn < 0:
@@ -124,4 +124,5 @@ class KinematicVehicle:
             roll_rad=0.0, pitch_rad=0.0, yaw_rad=self._yaw, on_ground=bool(self._p[2] >= -0.02),
             thrust=self._thrust, battery_voltage_v=12.6 - 2.0 * (1 - self._battery),
             battery_current_a=self._thrust * 20.0, battery_remaining=self._battery, collisions=self._collisions,
-            in_contact=self._in_contact, contact_force_n=0.0)
+            in_contact=self._in_contact, contact_force_n=0.0,
+            touches=self._collisions, script_time_s=self._t)

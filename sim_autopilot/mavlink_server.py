@@ -16,7 +16,9 @@ dropped, unknown messages ignored, messages for another system ignored, handler 
 per kind) and never fatal, and nothing invalid reaches the vehicle.
 
 Collisions: the vehicle's collision counter is announced by STATUSTEXT CRITICAL ("Collision with
-<object>") and exposed as the read-only parameter ``ASV_COLLISIONS``.  Signing (``--signing-key``):
+<object>") and exposed as the read-only parameter ``ASV_COLLISIONS``; every touch of the body, at any speed,
+by STATUSTEXT CRITICAL ("Touch #n: body touched <object> at v m/s") and ``ASV_TOUCHES`` (the probe tip's
+contact, as in docking, is not a touch).  Signing (``--signing-key``):
 MAVLink 2 signing on both links, everything sent is signed, unsigned or badly signed packets are
 dropped except RADIO_STATUS, as PX4 does with a key set.
 """
@@ -151,6 +153,11 @@ class MavlinkServer:
         self.sim_time_s = 0.0
         self._logged_errors: set[str] = set()
         self._collisions_seen = 0
+        self._touches_seen = 0
+        # scripted objects (asv_common/world.py) whose appearance or first move is still to be logged
+        self._script_news = sorted((t, o.name, what) for o in world.objects if o.scripted
+                                   for t, what in ((o.appears_at_s, "appears"),
+                                                   (o.path[0][0] if o.path else -1.0, "starts moving")) if t > 0)
         self._range_cache: tuple[float, float | None] = (-1e9, None)
         self.commands = CommandHandler(commander, request_message=self._request_message,
                                        set_message_interval=self._set_message_interval,
@@ -471,11 +478,25 @@ class MavlinkServer:
         if state.collisions > self._collisions_seen:
             self._collisions_seen = state.collisions
             self.params.set_internal("ASV_COLLISIONS", state.collisions)
-            obj, dist = self.world.nearest_object(state.pos_ned_m)
+            obj, dist = self.world.at(state.script_time_s).nearest_object(state.pos_ned_m)
             what = obj.name if obj is not None else "ground"
             self.commander.texts.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL, f"Collision with {what}"))
             self.log.warning("collision #%d with %s at %s", state.collisions, what,
                              tuple(round(c, 2) for c in state.pos_ned_m))
+        while self._script_news and state.script_time_s >= self._script_news[0][0]:
+            t, name, what = self._script_news.pop(0)
+            self.log.info("scripted object %s %s (script time %.1f s, vehicle time %.1f s)", name, what, t,
+                          state.time_s)
+        if state.touches > self._touches_seen:
+            self._touches_seen = state.touches
+            self.params.set_internal("ASV_TOUCHES", state.touches)
+            obj, dist = self.world.at(state.script_time_s).nearest_object(state.pos_ned_m)
+            what = obj.name if obj is not None else "ground"
+            speed = math.sqrt(sum(v * v for v in state.vel_ned_m_s))
+            self.commander.texts.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL,
+                                                   f"Touch #{state.touches}: body touched {what} at {speed:.2f} m/s"))
+            self.log.warning("touch #%d: body touched %s at %s, %.2f m/s", state.touches, what,
+                             tuple(round(c, 2) for c in state.pos_ned_m), speed)
         return self.commander.update(t_s, state)
 
     def observe(self, t_s: float, state: VehicleState) -> None:

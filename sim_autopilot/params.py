@@ -10,7 +10,8 @@ parameter storage.  Produces: typed values (the wire encoding, PX4's bytewise IN
 PX4 reference: the parameter reference of PX4 v1.14 (names, units and meanings kept; defaults chosen
 for a small inspection vehicle in the plant world).  ``ASV_*`` parameters are this project's own:
 ``ASV_CTRL_PROF`` selects the controller profile (the seed's Cont.1/2/3 table), ``ASV_COLLISIONS`` is
-a read-only counter of collisions with world geometry (tests and operators read it).
+a read-only counter of collisions with world geometry (tests and operators read it), ``ASV_TOUCHES`` one of
+every touch of the vehicle's body at any speed (the probe tip's contact is not a touch).
 """
 
 from __future__ import annotations
@@ -101,6 +102,8 @@ BASE_PARAMS: tuple[ParamDef, ...] = (
     _p("ASV_CTRL_PROF", INT32, 1, 0, 99, "", "controller profile index (configs/profiles.yaml)"),
     _p("ASV_COLLISIONS", INT32, 0, 0, 2 ** 31 - 1, "", "collisions with world geometry since start",
        readonly=True),
+    _p("ASV_TOUCHES", INT32, 0, 0, 2 ** 31 - 1, "", "touches of the vehicle's body (not the probe tip) on world "
+       "geometry since start, at any speed", readonly=True),
 )
 
 #: The simulator's own parameter selecting the controller profile by index (a stock PX4 has none).

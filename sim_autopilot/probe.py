@@ -34,6 +34,7 @@ import numpy as np
 
 from asv_common.mathx import quat_to_rotmat
 from asv_common.wrench import WrenchSample
+from sim_autopilot.contact import NearObjects
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,9 +107,8 @@ class ProbeModel:
 
     def __init__(self, world, config: ProbeConfig | None = None):
         self.cfg = config or ProbeConfig()
-        self._objects = list(world.objects) if world is not None else []
         reach = float(np.linalg.norm(self.cfg.tip_offset_frd_m)) + self.cfg.tip_radius_m + 0.5
-        self._boxes = [(o.aabb_ned_m()[0] - reach, o.aabb_ned_m()[1] + reach) for o in self._objects]
+        self._near = NearObjects(world, reach)
         self.in_contact = False
         self.last = NO_CONTACT
 
@@ -119,17 +119,17 @@ class ProbeModel:
     def tip_ned_m(self, pos_ned_m, q_wxyz) -> np.ndarray:
         return np.asarray(pos_ned_m, float) + quat_to_rotmat(q_wxyz) @ np.asarray(self.cfg.tip_offset_frd_m)
 
-    def update(self, pos_ned_m, vel_ned_m_s, q_wxyz, rates_frd_rad_s) -> ProbeContact:
+    def update(self, pos_ned_m, vel_ned_m_s, q_wxyz, rates_frd_rad_s, time_s: float = 0.0) -> ProbeContact:
+        """One physics step at vehicle time ``time_s`` (where the world's scripted objects are then)."""
         c = self.cfg
-        if not c.enabled or not self._objects:
+        if not c.enabled or not self._near:
             self.in_contact = False
             self.last = NO_CONTACT
             return NO_CONTACT
         R = quat_to_rotmat(q_wxyz)                       # body FRD -> NED
         r_tip = R @ np.asarray(c.tip_offset_frd_m, float)
         tip = np.asarray(pos_ned_m, float) + r_tip
-        near = [o for o, (lo, hi) in zip(self._objects, self._boxes)
-                if np.all(tip >= lo) and np.all(tip <= hi)]
+        near = self._near.near(tip, time_s)
         best, dist = None, math.inf
         for o in near:
             d = float(o.signed_distance_m(tip.reshape(1, 3))[0])
@@ -145,7 +145,7 @@ class ProbeModel:
         n = _normal(best, tip)
         r_c = r_tip - c.tip_radius_m * n                 # contact point from the CG (NED axes)
         omega_ned = R @ np.asarray(rates_frd_rad_s, float)
-        v = np.asarray(vel_ned_m_s, float) + np.cross(omega_ned, r_c)
+        v = np.asarray(vel_ned_m_s, float) + np.cross(omega_ned, r_c) - np.asarray(best.velocity_at(time_s))
         v_n = float(v @ n)
         f_n = max(0.0, c.stiffness_n_m * max(depth, 0.0) - c.damping_n_s_m * v_n)
         v_t = v - v_n * n

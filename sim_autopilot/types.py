@@ -63,3 +63,5 @@ class VehicleState:
     collisions: int                    # collisions with world geometry since start
     in_contact: bool                   # touching world geometry (wall contact model active)
     contact_force_n: float
+    touches: int = 0                   # body (not probe tip) contacts with world geometry since start, any speed
+    script_time_s: float = 0.0         # the world's script clock: s since the first flight command (0 before)

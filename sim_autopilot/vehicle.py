@@ -204,6 +204,10 @@ class SimVehicle:
         self.rate_ctl = RateControl(self.af)
         self.mixer = Mixer(self.af)
         self.collisions = 0
+        self.touches = 0                 # body contacts at any speed (the probe tip's contacts are not touches)
+        self.last_touch: tuple[str, float] = ("", 0.0)   # (object, approach speed m/s) of the latest touch
+        # the world's script clock (scripted objects: asv_common/world.py) starts at the first flight command
+        self._script_t0_s: float | None = None
         self._since_collision_s = math.inf
         self.faults: list[str] = []
         self.last_reference: Reference | None = None
@@ -285,6 +289,8 @@ class SimVehicle:
                 or dt_s < 0 or dt_s > 10.0:
             raise ValueError(f"dt_s must be a finite number within 0..10 s, got {dt_s!r}")
         validate_command(cmd)
+        if self._script_t0_s is None and cmd.kind is not CommandKind.IDLE:
+            self._script_t0_s = self.dyn.state.time_s
         if cmd is not self._last_cmd and cmd != self._last_cmd:
             self._last_cmd = cmd
             self._cmd_age_s = 0.0
@@ -306,14 +312,18 @@ class SimVehicle:
         self._motor = motor
         self.wind.step(dt)
         drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
-        c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s, dt)
-        pc = self.probe.update(body.pos_ned_m, body.vel_ned_m_s, body.q_wxyz, body.rates_frd_rad_s)
+        t_w = self.script_time_s(body.time_s)
+        c = self.contact.update(body.pos_ned_m, body.vel_ned_m_s, dt, t_w)
+        pc = self.probe.update(body.pos_ned_m, body.vel_ned_m_s, body.q_wxyz, body.rates_frd_rad_s, t_w)
         self.probe_contact = pc
         # one crash is one collision, whichever part (probe tip, then the guards) touched first: a new
         # fast contact counts only after collision_rearm_s without any contact
         if (c.new_collision or pc.new_collision) and self._since_collision_s >= self.config.contact.collision_rearm_s:
             self.collisions += 1
         self._since_collision_s = 0.0 if (c.in_contact or pc.in_contact) else self._since_collision_s + dt
+        if c.new_touch:
+            self.touches += 1
+            self.last_touch = (c.object_name, c.approach_speed_m_s)
         if self.force_sensor.due(body.time_s):
             f_s, t_s = self.probe.sensor_wrench(pc, body.q_wxyz)
             sample = self.force_sensor.sample(body.time_s, f_s, t_s)
@@ -495,6 +505,11 @@ class SimVehicle:
         torque = self.rate_ctl.update(dt, rates_sp, body.rates_frd_rad_s, saturated=self._motor.saturated)
         return self.mixer.mix(thrust_n, torque)
 
+    def script_time_s(self, time_s: float) -> float:
+        """The world's script clock at vehicle time ``time_s``: seconds since the first flight command (the
+        take-off; 0 before it), so that a scripted surprise happens at the same point of every mission."""
+        return 0.0 if self._script_t0_s is None else max(0.0, time_s - self._script_t0_s)
+
     def _make_state(self, b: BodyState) -> VehicleState:
         on_ground = self._landed or (b.weight_on_wheels and abs(b.vel_ned_m_s[2]) < 0.3
                                      and self._motor.collective <= self.af.idle_throttle + 1e-6)
@@ -504,7 +519,8 @@ class SimVehicle:
             roll_rad=b.roll_rad, pitch_rad=b.pitch_rad, yaw_rad=b.yaw_rad, on_ground=bool(on_ground),
             thrust=self._motor.collective, battery_voltage_v=self.battery.voltage_v,
             battery_current_a=self.battery.current_a, battery_remaining=self.battery.remaining,
-            collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force)
+            collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force,
+            touches=self.touches, script_time_s=self.script_time_s(b.time_s))
 
 
 __all__ = ["SimVehicle", "VehicleConfig", "load_vehicle_config", "parse_vehicle_config",

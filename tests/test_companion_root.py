@@ -158,6 +158,11 @@ def test_asv_report_of_a_run_folder(tmp_path):
     (run / "track.csv").write_text("\n".join(rows) + "\n")
     (run / "planned_paths.json").write_text(json.dumps([["leg", [[0, 0, -3], [10, 0, -3]]]]))
     (run / "executive_events.jsonl").write_text(json.dumps({"kind": "replan", "source": "executive"}) + "\n")
+    # what the simulator announced (STATUSTEXT, as the companion's events.jsonl records them)
+    texts = ["Touch #1: body touched tank at 0.12 m/s", "Collision with tank", "Touch #2: body touched tank at 0.9 m/s",
+             "Takeoff detected"]
+    (run / "events.jsonl").write_text("".join(json.dumps({"kind": "status_text", "source": "bridge", "severity": 2,
+                                                          "text": t}) + "\n" for t in texts))
     (run / "run.json").write_text(json.dumps({
         "mission": "m", "mission_status": "succeeded", "speed": 2.0,
         "tasks": [{"label": "a", "task": "MoveTo", "status": "done", "reason": ""}],
@@ -169,6 +174,8 @@ def test_asv_report_of_a_run_folder(tmp_path):
     assert s["succeeded"] and s["tasks_done"] == 1 and s["replans"] == 1
     assert s["distance_flown_m"] == pytest.approx(math.hypot(0.5, 3.0) + 19 * 0.5, abs=0.01)
     assert s["max_tracking_error_m"] == 0.12
+    assert s["collisions"] == 1 and s["touches"] == 2
+    assert "| touches | 2 |" in (run / "summary.md").read_text()
     assert (run / "summary.md").is_file() and (run / "top_view.png").stat().st_size > 1000
 
 

@@ -212,16 +212,57 @@ def test_gentle_push_against_wall_is_contact_not_collision():
     s = states[-1]
     assert s.in_contact
     assert s.contact_force_n > 0.3        # on the probe's tip (sim_autopilot/probe.py), softer than the guards
-    assert s.collisions == 0
-    assert s.pos_ned_m[0] < WALL_FACE_N - 0.25     # the body sphere rests on the face
+    assert s.collisions == 0 and s.touches == 0   # the probe's tip touches, the body does not
+    assert s.pos_ned_m[0] < WALL_FACE_N - 0.25     # the probe holds the body off the face
     assert abs(s.vel_ned_m_s[0]) < 0.02
+
+
+def test_slow_touch_of_the_body_is_counted_but_the_probe_tip_contact_is_not():
+    """Any touch of the body counts, at any speed (issue 13): yawed 90 degrees so that the probe points along
+    the wall, the vehicle creeps north at cont3 speed until its guards touch wall_a; not a collision (below
+    collision_speed_m_s), but one touch.  Pushing the probe's tip on the wall (docking) is no touch."""
+    v = hovering("cont3", at=(19.0, 0.0, -3.0), world=WORLD)
+    fly(v, pos_cmd(19.0, 0.0, -3.0, yaw=math.pi / 2), 4.0)
+    states = fly(v, pos_cmd(19.7, 0.0, -3.0, yaw=math.pi / 2), 10.0)
+    s = states[-1]
+    assert max(abs(x.vel_ned_m_s[0]) for x in states) < 0.35
+    assert s.in_contact and not v.probe_contact.in_contact
+    assert s.touches == 1 and s.collisions == 0
+    assert v.last_touch[0] == "wall_a"
+    # the probe on the wall, pushed as in docking: contact, no touch
+    tip = hovering("cont3", at=(19.3, 0.0, -3.0), world=WORLD)
+    st = fly(tip, pos_cmd(19.7, 0.0, -3.0, yaw=0.0), 8.0)[-1]
+    assert st.in_contact and tip.probe_contact.in_contact
+    assert st.touches == 0 and st.collisions == 0
+
+
+def test_a_scripted_box_that_moves_into_a_hovering_vehicle_touches_it_and_a_popup_is_felt_only_once_there():
+    """The contact model sees scripted objects where they are at the vehicle's time: a box sliding east at
+    0.2 m/s into a vehicle holding its position touches its body (one touch, pushed, no collision); a pillar
+    that pops up 2 m away is no contact at all."""
+    from asv_common.world import load_world_text
+    w = load_world_text("""name: s
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+bounds_ned_m: {min: [-10, -10, -10], max: [10, 10, 0]}
+objects:
+  - {name: cart, type: box, center_ned_m: [0, -3, -3], size_m: [1, 1, 1], velocity_ned_m_s: [0, 0.2, 0],
+     moves_at_s: 2, moves_for_s: 12}
+  - {name: popup, type: cylinder, center_ned_m: [2, 0, -3], radius_m: 0.3, height_m: 6, appears_at_s: 3}
+""", "s.yaml")
+    v = hovering("cont1", at=(0.0, 0.0, -3.0), world=w)
+    states = fly(v, pos_cmd(0.0, 0.0, -3.0), 14.0)
+    first = next(i for i, x in enumerate(states) if x.touches)
+    assert states[first].time_s == pytest.approx(2.0 + (3.0 - 0.5 - 0.3) / 0.2, abs=0.3)   # face reaches 0.3 m
+    assert states[-1].touches == 1 and states[-1].collisions == 0
+    assert v.last_touch[0] == "cart"
+    assert states[-1].pos_ned_m[1] > 0.1                  # pushed east by the cart
 
 
 def test_fast_flight_into_wall_is_a_collision_and_does_not_pass_through():
     v = hovering("transit", at=(13.0, 0.0, -3.0), world=WORLD)
     states = fly(v, pos_cmd(26.0, 0.0, -3.0), 8.0)
     assert max(s.vel_ned_m_s[0] for s in states) > 1.5
-    assert states[-1].collisions == 1
+    assert states[-1].collisions == 1 and states[-1].touches >= 1
     assert max(s.pos_ned_m[0] for s in states) < WALL_FACE_N
     assert all(finite_state(s) for s in states)
     assert states[-1].in_contact                   # still pressing toward the target behind it
