@@ -7,6 +7,23 @@ object, outward normals), all in local NED metres.  The ground is implicit at z 
 
 Unknown keys, bad types, non-finite numbers, duplicate names, objects wholly outside the world's bounds
 and objects that reach underground are errors naming the file, the line and the field.
+
+Scripted objects (surprises, issue 13): a box or cylinder may be scripted in time.  The script clock is the
+simulated vehicle's seconds since its first flight command (the take-off; 0 before it), so that a surprise
+happens at the same point of a mission however long the companion took to start:
+
+    appears_at_s: T          absent before T (a pop-up), present from then on
+    velocity_ned_m_s: [n, e, d], moves_at_s: T0 (default appears_at_s), moves_for_s: D
+                             rests at center_ned_m until T0, moves at that velocity for D s, then rests
+    path: [{t_s: T1, center_ned_m: [...]}, ...]
+                             moves linearly from center_ned_m (its place at time 0) to each waypoint in turn,
+                             reaching it at its t_s (increasing; repeat a place to wait), then rests at the last
+    falls_at_s: T            drops from center_ned_m under gravity at T until it rests on the ground
+
+At most one of velocity_ned_m_s / path / falls_at_s.  Every place the object passes must be inside the bounds
+(not wholly outside them) and above the ground, like a static object.  A scripted object is unknown to the
+prior map by definition: ``known`` defaults to false for it and ``known: true`` is an error.  Planes cannot
+be scripted.  ``World.at(t_s)`` is the world at one instant (what the sim's contact model and camera use).
 """
 
 from __future__ import annotations
@@ -52,6 +69,54 @@ class WorldObject:
     surface: bool = False
     object: bool = False
     known: bool = True
+    appears_at_s: float = 0.0
+    #: scripted motion: (t_s, center_ned_m) waypoints after time 0 (center_ned_m is the place at time 0)
+    path: tuple[tuple[float, tuple[float, float, float]], ...] = ()
+
+    @property
+    def scripted(self) -> bool:
+        """True when the object appears or moves at scripted times."""
+        return self.appears_at_s > 0.0 or bool(self.path)
+
+    def center_at(self, t_s: float) -> tuple[float, float, float] | None:
+        """Where the object's centre is at vehicle time ``t_s``; None while it has not appeared."""
+        if t_s < self.appears_at_s:
+            return None
+        if not self.path:
+            return self.center_ned_m
+        t0, c0 = 0.0, self.center_ned_m
+        for t1, c1 in self.path:
+            if t_s < t1:
+                a = (t_s - t0) / (t1 - t0) if t1 > t0 else 1.0
+                a = min(1.0, max(0.0, a))
+                return (c0[0] + a * (c1[0] - c0[0]), c0[1] + a * (c1[1] - c0[1]), c0[2] + a * (c1[2] - c0[2]))
+            t0, c0 = t1, c1
+        return c0
+
+    def velocity_at(self, t_s: float) -> tuple[float, float, float]:
+        """The object's velocity (m/s, NED) at ``t_s`` (zero for a static one)."""
+        if t_s < self.appears_at_s or not self.path:
+            return (0.0, 0.0, 0.0)
+        t0, c0 = 0.0, self.center_ned_m
+        for t1, c1 in self.path:
+            if t_s < t1:
+                dt = t1 - t0
+                return tuple((c1[i] - c0[i]) / dt for i in range(3)) if dt > 0 else (0.0, 0.0, 0.0)  # type: ignore
+            t0, c0 = t1, c1
+        return (0.0, 0.0, 0.0)
+
+    def at(self, t_s: float) -> "WorldObject | None":
+        """This object as it is at vehicle time ``t_s`` (itself when not scripted), None while absent."""
+        if not self.scripted:
+            return self
+        c = self.center_at(t_s)
+        if c is None:
+            return None
+        return self if c == self.center_ned_m else replace(self, center_ned_m=c)
+
+    def places(self) -> list[tuple[float, float, float]]:
+        """Every centre the object passes through at a waypoint (its motion is linear between them)."""
+        return [self.center_ned_m] + [c for _, c in self.path]
 
     def signed_distance_m(self, points_ned_m: np.ndarray) -> np.ndarray:
         """Signed distance (m) from each of the (N, 3) points to this object: negative inside."""
@@ -105,8 +170,20 @@ class World:
         return {o.name for o in self.objects}
 
     def known_only(self) -> "World":
-        """The prior map handed to the companion: objects with ``known: true``."""
-        return replace(self, objects=tuple(o for o in self.objects if o.known))
+        """The prior map handed to the companion: objects with ``known: true`` (never a scripted one)."""
+        return replace(self, objects=tuple(o for o in self.objects if o.known and not o.scripted))
+
+    @property
+    def scripted(self) -> bool:
+        """True when some object appears or moves at scripted times (``at`` then differs from time to time)."""
+        return any(o.scripted for o in self.objects)
+
+    def at(self, t_s: float) -> "World":
+        """The world at vehicle time ``t_s``: scripted objects where they are then, absent ones left out."""
+        if not self.scripted:
+            return self
+        objs = tuple(x for x in (o.at(t_s) for o in self.objects) if x is not None)
+        return replace(self, objects=objs)
 
     def without(self, names: Iterable[str]) -> "World":
         drop = set(names)
@@ -166,9 +243,75 @@ def _parse_object(item, source: str, idx: int) -> WorldObject:
         kw["normal_ned"] = tuple(float(x) for x in n / norm)
     kw["surface"] = f.bool("surface", False)
     kw["object"] = f.bool("object", False)
-    kw["known"] = f.bool("known", True)
+    script = [k for k in SCRIPT_KEYS if f.has(k)]
+    if script and typ == "plane":
+        raise f.error(script[0], "a plane cannot be scripted (only a box or a cylinder appears or moves)")
+    if script:
+        _parse_script(f, kw)
+        if f.has("known") and f.bool("known"):
+            raise f.error("known", "a scripted object (appears_at_s / velocity_ned_m_s / path / falls_at_s) is "
+                                   "unknown to the prior map by definition: set known: false or leave it out")
+        kw["known"] = False
+    else:
+        kw["known"] = f.bool("known", True)
     f.done()
     return WorldObject(**kw)
+
+
+#: The world-file keys that script an object in time.
+SCRIPT_KEYS = ("appears_at_s", "velocity_ned_m_s", "moves_at_s", "moves_for_s", "path", "falls_at_s")
+GRAVITY_M_S2 = 9.80665
+FALL_STEP_S = 0.05          # a fall is sampled as waypoints this far apart (linear between them)
+
+
+def _parse_script(f: Fields, kw: dict) -> None:
+    """appears_at_s and at most one motion (velocity / path / falls_at_s) into ``appears_at_s`` and ``path``."""
+    appears = f.float("appears_at_s", 0.0, min=0.0, max=1e6)
+    kw["appears_at_s"] = appears
+    motions = [k for k in ("velocity_ned_m_s", "path", "falls_at_s") if f.has(k)]
+    if len(motions) > 1:
+        raise f.error(motions[1], f"an object moves one way only: {motions[0]} and {motions[1]} both given")
+    for k in ("moves_at_s", "moves_for_s"):
+        if f.has(k) and motions != ["velocity_ned_m_s"]:
+            raise f.error(k, f"{k} belongs with velocity_ned_m_s")
+    c = kw["center_ned_m"]
+    path: list[tuple[float, tuple[float, float, float]]] = []
+    if motions == ["velocity_ned_m_s"]:
+        v = f.vec("velocity_ned_m_s", 3)
+        t0 = f.float("moves_at_s", appears, min=0.0, max=1e6)
+        if not f.has("moves_for_s"):
+            raise f.error("velocity_ned_m_s", "a moving object needs moves_for_s (how long it moves, s), "
+                                              "or it would leave the world")
+        dur = f.float("moves_for_s", min=0.0, max=1e6, exclusive_min=True)
+        if t0 > 0:
+            path.append((t0, c))
+        path.append((t0 + dur, (c[0] + v[0] * dur, c[1] + v[1] * dur, c[2] + v[2] * dur)))
+    elif motions == ["path"]:
+        items = f.list("path")
+        if not items:
+            raise f.error("path", "a path needs at least one waypoint ({t_s, center_ned_m})")
+        last = 0.0
+        for j, item in enumerate(items):
+            w = Fields(item, f.source, f"{f.path}.path[{j}]")
+            t = w.float("t_s", min=0.0, max=1e6)
+            if t <= last:
+                raise w.error("t_s", f"waypoint times must increase from 0 ({t:g} s after {last:g} s)")
+            path.append((t, w.vec("center_ned_m", 3)))
+            w.done()
+            last = t
+    elif motions == ["falls_at_s"]:
+        t0 = f.float("falls_at_s", min=0.0, max=1e6)
+        half_h = kw["size_m"][2] / 2.0 if kw["type"] == "box" else kw["height_m"] / 2.0
+        drop = -(c[2] + half_h)                       # from its bottom to the ground (NED: z = 0)
+        if drop > 0:
+            t_fall = math.sqrt(2.0 * drop / GRAVITY_M_S2)
+            n = max(2, math.ceil(t_fall / FALL_STEP_S))
+            if t0 > 0:
+                path.append((t0, c))
+            for i in range(1, n + 1):
+                tau = t_fall * i / n
+                path.append((t0 + tau, (c[0], c[1], min(c[2] + 0.5 * GRAVITY_M_S2 * tau * tau, -half_h))))
+    kw["path"] = tuple(path)
 
 
 #: Slack on the placement checks (m): values computed from decimal YAML numbers.
@@ -196,6 +339,20 @@ def _check_placement(obj: WorldObject, bmin, bmax, f: Fields) -> None:
                            f"(min {list(bmin)}, max {list(bmax)})")
 
 
+def _check_script_placement(obj: WorldObject, item, bmin, bmax, source: str, idx: int) -> None:
+    """Every place a scripted object passes through (its waypoints) must be placed as a static object."""
+    f = Fields(item, source, f"objects[{idx}]")
+    for j, (t, c) in enumerate(obj.path):
+        if "path" in item:
+            where, key = Fields(item["path"][j], source, f"objects[{idx}].path[{j}]"), "center_ned_m"
+        else:
+            where, key = f, "velocity_ned_m_s" if "velocity_ned_m_s" in item else "falls_at_s"
+        try:
+            _check_placement(replace(obj, center_ned_m=c), bmin, bmax, where)
+        except ConfigError as exc:
+            raise where.error(key, f"at t = {t:g} s: {exc.problem}") from None
+
+
 def parse_world(data, source: str = "<world>") -> World:
     f = Fields(data, source)
     name = f.str("name")
@@ -215,6 +372,7 @@ def parse_world(data, source: str = "<world>") -> World:
         if obj.name in seen:
             raise Fields(item, source, f"objects[{i}]").error("name", f"duplicate object name {obj.name!r}")
         _check_placement(obj, bmin, bmax, Fields(item, source, f"objects[{i}]"))
+        _check_script_placement(obj, item, bmin, bmax, source, i)
         seen.add(obj.name)
         objects.append(obj)
     f.done()

@@ -25,12 +25,12 @@ from tests.conftest import CONFIGS, free_tcp_port
 PLANT = CONFIGS / "worlds" / "plant.yaml"
 
 
-def vstate(pos, yaw=0.0, pitch=0.0, roll=0.0, t=0.0) -> VehicleState:
+def vstate(pos, yaw=0.0, pitch=0.0, roll=0.0, t=0.0, script_t=0.0) -> VehicleState:
     return VehicleState(time_s=t, pos_ned_m=tuple(pos), vel_ned_m_s=(0.0, 0.0, 0.0), acc_ned_m_s2=(0.0, 0.0, 0.0),
                         q_wxyz=quat_from_euler(roll, pitch, yaw), rates_frd_rad_s=(0.0, 0.0, 0.0), roll_rad=roll,
                         pitch_rad=pitch, yaw_rad=yaw, on_ground=False, thrust=0.5, battery_voltage_v=16.0,
                         battery_current_a=1.0, battery_remaining=1.0, collisions=0, in_contact=False,
-                        contact_force_n=0.0)
+                        contact_force_n=0.0, script_time_s=script_t)
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +83,28 @@ def test_unknown_objects_are_rendered(world):
     without = StereoCamera(world.without(["pallet_stack"])).render_with_depth(s, 0)[1]
     assert with_it[240, 320] == pytest.approx(11.4 - 8.1, abs=0.02)
     assert without[240, 320] > with_it[240, 320] + 1.0
+
+
+def test_scripted_objects_are_rendered_where_they_are_at_the_frames_time():
+    """A pop-up pillar is not in the picture before appears_at_s and is after; a box moving into the view is
+    seen where it is at the state's script time (the depth of the centre pixel follows it)."""
+    from asv_common.world import load_world_text
+    w = load_world_text("""name: s
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+bounds_ned_m: {min: [-10, -20, -10], max: [20, 20, 0]}
+objects:
+  - {name: popup, type: cylinder, center_ned_m: [6, 0, -3], radius_m: 0.5, height_m: 6, appears_at_s: 5}
+  - {name: cart, type: box, center_ned_m: [3, -8, -3], size_m: [1, 1, 1], velocity_ned_m_s: [0, 2, 0],
+     moves_at_s: 10, moves_for_s: 4}
+""", "s.yaml")
+    cam = StereoCamera(w)
+    depth = lambda t: cam.render_with_depth(vstate((0.0, 0.0, -3.0), t=t + 30.0, script_t=t), int(t * 1e6))[1][240, 320]
+    assert not np.isfinite(depth(4.9)) or depth(4.9) > 10.0          # sky or ground far away
+    assert depth(5.0) == pytest.approx(5.5 - 0.1, abs=0.05)          # the pillar's near face (camera 0.1 m ahead)
+    assert depth(11.0) == pytest.approx(5.4, abs=0.05)               # the cart is still 6 m to the west
+    assert depth(14.0) == pytest.approx(2.5 - 0.1, abs=0.05)         # the cart in front of the pillar
+    assert forward_range_m(w, vstate((0.0, 0.0, -3.0), script_t=14.0), 30.0) == pytest.approx(2.5, abs=0.01)
+    assert forward_range_m(w, vstate((0.0, 0.0, -3.0), script_t=1.0), 30.0) is None
 
 
 def test_rendering_is_deterministic_for_a_seed(world):

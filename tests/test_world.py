@@ -95,3 +95,83 @@ def test_objects_on_the_ground_and_across_the_bounds_are_fine():
             "  - {name: chimney, type: cylinder, center_ned_m: [-5, 5, -15], radius_m: 1, height_m: 30}\n")
     w = load_world_text(text, "w.yaml")
     assert w.names() == {"on_ground", "long_wall", "chimney"}
+
+
+# --- scripted objects (surprises): appear, move, fall at vehicle times --------------------------------------
+
+SCRIPTED = """name: s
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+bounds_ned_m: {min: [-10, -10, -10], max: [10, 10, 0]}
+objects:
+  - {name: wall, type: box, center_ned_m: [9, 0, -3], size_m: [0.4, 8, 6]}
+  - {name: popup, type: cylinder, center_ned_m: [5, 0, -3], radius_m: 0.3, height_m: 6, appears_at_s: 4}
+  - name: cart
+    type: box
+    center_ned_m: [0, 5, -1]
+    size_m: [1, 1, 2]
+    path:
+      - {t_s: 3, center_ned_m: [0, 5, -1]}
+      - {t_s: 6, center_ned_m: [0, 0, -1]}
+  - {name: crate, type: box, center_ned_m: [3, 3, -5], size_m: [1, 1, 1], falls_at_s: 2}
+  - {name: drone, type: box, center_ned_m: [3, -3, -2], size_m: [1, 1, 1], velocity_ned_m_s: [0, 1, 0],
+     moves_at_s: 1, moves_for_s: 2}
+"""
+
+
+def test_scripted_objects_are_where_their_script_says_and_never_in_the_prior_map():
+    w = load_world_text(SCRIPTED, "s.yaml")
+    assert w.scripted and not w.object("wall").scripted
+    assert all(not w.object(n).known for n in ("popup", "cart", "crate", "drone"))
+    assert w.known_only().names() == {"wall"}
+    assert "popup" not in w.at(3.9).names() and "popup" in w.at(4.0).names()
+    cart = w.object("cart")
+    assert cart.center_at(2.0) == pytest.approx((0, 5, -1)) and cart.center_at(4.5) == pytest.approx((0, 2.5, -1))
+    assert cart.center_at(60.0) == pytest.approx((0, 0, -1))
+    assert cart.velocity_at(4.5) == pytest.approx((0, -5 / 3, 0)) and cart.velocity_at(7.0) == (0, 0, 0)
+    drone = w.object("drone")
+    assert drone.center_at(0.5) == pytest.approx((3, -3, -2)) and drone.center_at(2.0) == pytest.approx((3, -2, -2))
+    assert drone.center_at(10.0) == pytest.approx((3, -1, -2))
+    crate = w.object("crate")                          # falls 4.5 m: sqrt(2 * 4.5 / g) = 0.96 s, then rests
+    t_fall = math.sqrt(2 * 4.5 / 9.80665)
+    assert crate.center_at(2.0) == pytest.approx((3, 3, -5))
+    assert crate.center_at(2.0 + t_fall / 2)[2] == pytest.approx(-5 + 0.5 * 9.80665 * (t_fall / 2) ** 2, abs=0.02)
+    assert crate.center_at(2.0 + t_fall + 0.01) == pytest.approx((3, 3, -0.5))
+    # the world at an instant: geometry queries see the object where it is then
+    p = np.array([[0.0, 0.0, -1.0]])
+    assert w.at(1.0).object("cart").signed_distance_m(p)[0] == pytest.approx(4.5)
+    assert w.at(7.0).signed_distance_m(p, include_ground=False)[0] < 0
+
+
+OBJ = "  - {name: x, type: box, center_ned_m: [5, 0, -3], size_m: [1, 1, 1], %s}\n"
+
+
+@pytest.mark.parametrize("extra, field, what", [
+    ("appears_at_s: -1", "objects[0].appears_at_s", "must be >= 0"),
+    ("appears_at_s: soon", "objects[0].appears_at_s", "expected a number"),
+    ("appears_at_s: 2, known: true", "objects[0].known", "unknown to the prior map"),
+    ("velocity_ned_m_s: [1, 0, 0]", "objects[0].velocity_ned_m_s", "needs moves_for_s"),
+    ("velocity_ned_m_s: [10, 0, 0], moves_for_s: 3", "objects[0].velocity_ned_m_s", "wholly outside bounds"),
+    ("velocity_ned_m_s: [1, 0], moves_for_s: 3", "objects[0].velocity_ned_m_s", "list of 3 numbers"),
+    ("velocity_ned_m_s: [1, 0, 0], moves_for_s: -3", "objects[0].moves_for_s", "must be > 0"),
+    ("velocity_ned_m_s: [0, 0, 1], moves_for_s: 3", "objects[0].velocity_ned_m_s", "below the ground"),
+    ("moves_at_s: 3", "objects[0].moves_at_s", "belongs with velocity_ned_m_s"),
+    ("falls_at_s: 1, velocity_ned_m_s: [1, 0, 0], moves_for_s: 1", "objects[0].falls_at_s", "one way only"),
+    ("path: []", "objects[0].path", "at least one waypoint"),
+    ("path: [{t_s: 2, center_ned_m: [5, 0, -3]}, {t_s: 2, center_ned_m: [6, 0, -3]}]", "objects[0].path[1].t_s",
+     "must increase"),
+    ("path: [{t_s: 2, center_ned_m: [5, 0, -3]}, {t_s: 3, center_ned_m: [50, 0, -3]}]",
+     "objects[0].path[1].center_ned_m", "at t = 3 s"),
+    ("path: [{t_s: 2, center_ned_m: [5, 0, -3], speed: 1}]", "objects[0].path[0].speed", "unknown field"),
+])
+def test_bad_scripts_name_file_line_and_field(extra, field, what):
+    text = SCRIPTED.split("objects:")[0] + "objects:\n" + OBJ % extra
+    with pytest.raises(ConfigError) as e:
+        load_world_text(text, "s.yaml")
+    assert str(e.value).startswith("s.yaml:5: ") and field in str(e.value) and what in str(e.value), str(e.value)
+
+
+def test_a_plane_cannot_be_scripted():
+    text = SCRIPTED.split("objects:")[0] + "objects:\n" + \
+        "  - {name: p, type: plane, point_ned_m: [5, 0, -3], normal_ned: [1, 0, 0], appears_at_s: 3}\n"
+    with pytest.raises(ConfigError, match="s.yaml:5: objects\\[0\\].appears_at_s: a plane cannot be scripted"):
+        load_world_text(text, "s.yaml")
