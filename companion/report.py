@@ -64,13 +64,23 @@ def _distance(track: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(track, axis=0), axis=1)))
 
 
-def clearances_m(world: World, t_s: np.ndarray, track_ned_m: np.ndarray) -> np.ndarray:
+def script_times_s(t_s: np.ndarray, track_ned_m: np.ndarray) -> np.ndarray:
+    """The world's script clock (asv_common/world.py: from the vehicle's first flight command) at each track time,
+    estimated from the track: it starts at the last sample on the ground before the first lift-off (within a
+    sampling period and the motors' spool-up of the simulator's own clock)."""
+    t = np.asarray(t_s, dtype=float)
+    up = np.nonzero(np.asarray(track_ned_m)[:, 2] < -0.05)[0]
+    t0 = t[max(0, int(up[0]) - 1)] if len(up) else (t[0] if len(t) else 0.0)
+    return np.maximum(0.0, t - t0)
+
+
+def clearances_m(world: World, script_t_s: np.ndarray, track_ned_m: np.ndarray) -> np.ndarray:
     """Distance (m) from each track point to the world's objects (not the ground); scripted objects where they
-    were at that (vehicle) time, pop-ups only once they had appeared."""
+    were at that script time (``script_times_s``), pop-ups only once they had appeared."""
     if not world.scripted:
         return world.signed_distance_m(track_ned_m, include_ground=False)
     return np.array([world.at(float(ti)).signed_distance_m(p.reshape(1, 3), include_ground=False)[0]
-                     for ti, p in zip(t_s, track_ned_m)])
+                     for ti, p in zip(script_t_s, track_ned_m)])
 
 
 def contacts_announced(events) -> tuple[int, int]:
@@ -87,7 +97,7 @@ def summarize(rec: RunRecord) -> dict:
     airborne = tr[:, 2] < -0.3 if len(tr) else np.zeros(0, bool)
     min_clear = None
     if rec.world is not None and airborne.any():
-        d = clearances_m(rec.world, t[airborne], tr[airborne])
+        d = clearances_m(rec.world, script_times_s(t, tr)[airborne], tr[airborne])
         min_clear = float(np.min(d)) if len(d) else None
     replans = sum(1 for e in rec.events if "replan" in str(e.get("kind", "")))
     collisions, touches = contacts_announced(rec.events)

@@ -194,3 +194,23 @@ def test_a_mission_naming_an_unknown_controller_profile_is_refused_before_anythi
                         "--autopilot", "udpin://127.0.0.1:9"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert f"{m}:4: tasks[0].constraints.profile: 'cont9' is not one of" in r.stderr
+
+
+def test_the_reports_clearance_sees_a_popup_only_once_it_has_appeared():
+    """The report's minimum clearance takes scripted objects where they were (script clock from the lift-off):
+    a pillar that pops up where the vehicle flew through 10 s before does not count; one it passes later does."""
+    import numpy as np
+
+    from asv_common.world import load_world_text
+    from companion.report import RunRecord, summarize
+    w = load_world_text("""name: s
+origin: {lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}
+bounds_ned_m: {min: [-10, -10, -10], max: [30, 10, 0]}
+objects:
+  - {name: late, type: cylinder, center_ned_m: [2, 0, -3], radius_m: 0.3, height_m: 6, appears_at_s: 10}
+  - {name: early, type: cylinder, center_ned_m: [15, 1.5, -3], radius_m: 0.3, height_m: 6, appears_at_s: 5}
+""", "s.yaml")
+    t = np.arange(0.0, 40.0, 0.2)
+    track = np.stack([np.clip((t - 4.0) * 1.0, 0.0, 20.0), 0 * t, np.where(t < 4.0, 0.0, -3.0)], axis=1)
+    s = summarize(RunRecord("m", "succeeded", t, track, world=w))
+    assert s["min_clearance_m"] == pytest.approx(1.2, abs=0.05)          # from "early", not through "late"
