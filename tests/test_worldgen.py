@@ -1,0 +1,55 @@
+"""The random world generator ``asv bench safety`` flies (asv_common/worldgen.py): every world it makes is a valid
+world file, the same for a seed, holds the kinds of obstacle the issue names with about a third unknown and
+pop-ups scripted, and leaves the start and the goal free; the mission it writes loads."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from asv_common.worldgen import WorldGenConfig, generate_world, mission_yaml
+
+
+def test_worlds_are_valid_deterministic_and_hold_every_kind():
+    kinds: Counter = Counter()
+    unknown = total = 0
+    for seed in range(60):
+        g = generate_world(seed)
+        assert g.yaml_text == generate_world(seed).yaml_text
+        w = g.world()
+        kinds.update(g.kinds)
+        statics = [o for o in w.objects if not o.scripted]
+        total += len(statics)
+        unknown += sum(1 for o in statics if not o.known)
+        for o in w.objects:
+            if o.name.startswith("popup"):
+                assert o.scripted and o.appears_at_s > 0 and not o.known
+        # start and goal free at every instant (pop-ups included), on the line's height
+        late = w.at(1e6)
+        for p in (g.start_ned_m, g.goal_ned_m):
+            assert late.signed_distance_m(np.array([p]), include_ground=False)[0] > 2.0
+        assert math.hypot(g.goal_ned_m[0], g.goal_ned_m[1]) == pytest.approx(35.0, abs=4.0)
+    assert set(kinds) == {"pillar", "slab", "box", "wall", "popup"}
+    assert 0.25 < unknown / total < 0.45
+    assert generate_world(1).yaml_text != generate_world(2).yaml_text
+
+
+def test_the_mission_flies_takeoff_moveto_the_goal_land(tmp_path):
+    from companion.executive.missions import load_mission
+    from companion.executive.plan_library import load_plan_library
+    from asv_common.resources import config_path
+    g = generate_world(7)
+    (tmp_path / "world.yaml").write_text(g.yaml_text)
+    (tmp_path / "mission.yaml").write_text(mission_yaml(g, "world.yaml"))
+    m = load_mission(tmp_path / "mission.yaml", load_plan_library(config_path("plan_library.yaml")), g.world())
+    assert [t.task for t in m.tasks] == ["TakeOff", "MoveTo", "Land"]
+
+
+def test_bad_generator_settings_are_refused():
+    with pytest.raises(ValueError, match="goal_distance_m"):
+        WorldGenConfig(goal_distance_m=5.0, keep_out_m=3.0)
+    with pytest.raises(ValueError, match="unknown_share"):
+        WorldGenConfig(unknown_share=1.5)
