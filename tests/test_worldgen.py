@@ -53,3 +53,25 @@ def test_bad_generator_settings_are_refused():
         WorldGenConfig(goal_distance_m=5.0, keep_out_m=3.0)
     with pytest.raises(ValueError, match="unknown_share"):
         WorldGenConfig(unknown_share=1.5)
+
+
+def test_bench_safety_figures_count_what_failed_and_why(tmp_path):
+    from asv.bench.safety import figures
+    ok = {"seed": 0, "succeeded": True, "passed": True, "collisions": 0, "touches": 0, "min_clearance_m": 1.2,
+          "replans": 2, "brakes": 0, "escapes": 1, "sim_dropped_s": 0.0,
+          "worst_segment": {"primitive": "FlyLinearTo", "profile": "cont2", "max_error_m": 0.1, "e_max_m": 0.15}}
+    touched = {**ok, "seed": 1, "passed": False, "touches": 1, "min_clearance_m": 0.28,
+               "cause": "0 collisions, 1 touches",
+               "worst_segment": {"primitive": "FlyLinearTo", "profile": "cont3", "max_error_m": 0.3, "e_max_m": 0.1}}
+    failed = {**ok, "seed": 2, "succeeded": False, "passed": False,
+              "cause": "far goal: no applicable plan for MoveTo (last failure: ...)"}
+    by = {}
+    for f in figures([ok, touched, failed], tmp_path):
+        by.setdefault(f.name, []).append(f)
+    assert by["success_rate"][0].value == pytest.approx(200 / 3)
+    assert by["passed"][0].value == 1 and by["touches"][0].value == 1 and by["collisions"][0].value == 0
+    assert by["min_clearance"][0].value == 0.28 and by["min_clearance"][0].context["worlds_below"] == 1
+    assert by["escapes"][0].value == 3
+    assert by["max_tracking_error"][0].value == 0.3 and by["max_tracking_error"][0].context["seed"] == 1
+    assert by["max_tracking_error"][0].context["worlds_over_e_max"] == 1
+    assert sum(f.value for f in by["failures"]) == 2

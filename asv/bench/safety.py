@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -50,6 +51,16 @@ def _events(run: Path) -> list[dict]:
                 except ValueError:
                     pass
     return out
+
+
+def _sim_dropped_s(path: Path) -> float | None:
+    """Simulated seconds ``asv sim`` dropped because the machine could not run it at ``--speed`` (its stop line):
+    a flight where this is large was flown on a vehicle whose clock jumped, which says more about the machine's
+    load than about the stack."""
+    if not path.is_file():
+        return None
+    m = re.search(r"([0-9.]+) s dropped", path.read_text(errors="replace"))
+    return float(m.group(1)) if m else None
 
 
 def fly_world(seed: int, folder: Path, *, speed: float, timeout_s: float) -> dict:
@@ -94,6 +105,7 @@ def fly_world(seed: int, folder: Path, *, speed: float, timeout_s: float) -> dic
         if res["collisions"] or res["touches"]:
             res["cause"] = (res["cause"] + "; " if res["cause"] else "") + \
                 f"{res['collisions']} collisions, {res['touches']} touches"
+    res["sim_dropped_s"] = _sim_dropped_s(run / "sim.stderr")
     res["passed"] = bool(res.get("succeeded")) and not res.get("collisions") and not res.get("touches")
     (folder / "result.json").write_text(json.dumps(res, indent=1))
     return res
@@ -119,7 +131,8 @@ def run(args) -> list[Figure]:
                 shutil.rmtree(folder / "run", ignore_errors=True)
             print(f"asv bench safety: seed {seed}: {'passed' if r['passed'] else 'FAILED'} "
                   f"({r.get('status')}, {r.get('collisions')} collisions, {r.get('touches')} touches, "
-                  f"min clearance {r.get('min_clearance_m')} m, {r.get('replans')} replans, {r.get('wall_s')} s)"
+                  f"min clearance {r.get('min_clearance_m')} m, {r.get('replans')} replans, {r.get('wall_s')} s, "
+                  f"sim dropped {r.get('sim_dropped_s')} s)"
                   + (f": {r['cause']}" if r.get("cause") else ""), file=sys.stderr, flush=True)
             bar.advance()
     (out / "results.json").write_text(json.dumps(results, indent=1))
@@ -145,7 +158,10 @@ def figures(results: list[dict], out: Path) -> list[Figure]:
                     "worlds_below": sum(1 for c in clear if c < MIN_CLEARANCE_M)}),
             Figure("replans", float(sum(r.get("replans") or 0 for r in results)), "", ctx),
             Figure("brakes", float(sum(r.get("brakes") or 0 for r in results)), "", ctx),
-            Figure("escapes", float(sum(r.get("escapes") or 0 for r in results)), "", ctx)]
+            Figure("escapes", float(sum(r.get("escapes") or 0 for r in results)), "", ctx),
+            Figure("sim_dropped", float(sum(r.get("sim_dropped_s") or 0.0 for r in results)), "s",
+                   {**ctx, "meaning": "simulated time asv sim dropped (machine too slow for --speed)",
+                    "worlds_affected": sum(1 for r in results if (r.get("sim_dropped_s") or 0.0) > 1.0)})]
     if worst is not None:
         seg = worst[1]["worst_segment"]
         figs.append(Figure("max_tracking_error", float(seg["max_error_m"]), "m",
