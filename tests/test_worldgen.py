@@ -64,7 +64,8 @@ def test_bench_safety_figures_count_what_failed_and_why(tmp_path):
                "cause": "0 collisions, 1 touches",
                "worst_segment": {"primitive": "FlyLinearTo", "profile": "cont3", "max_error_m": 0.3, "e_max_m": 0.1}}
     failed = {**ok, "seed": 2, "succeeded": False, "passed": False,
-              "cause": "far goal: no applicable plan for MoveTo (last failure: ...)"}
+              "cause": "far goal: no applicable plan for MoveTo (last failure: FlyLinearTo failed: tracking_error: "
+                       "tracking error 0.327 m > 2 x e_max 0.15 m for 1.09 s); 3:Land: mission ended"}
     by = {}
     for f in figures([ok, touched, failed], tmp_path):
         by.setdefault(f.name, []).append(f)
@@ -74,4 +75,5 @@ def test_bench_safety_figures_count_what_failed_and_why(tmp_path):
     assert by["escapes"][0].value == 3
     assert by["max_tracking_error"][0].value == 0.3 and by["max_tracking_error"][0].context["seed"] == 1
     assert by["max_tracking_error"][0].context["worlds_over_e_max"] == 1
-    assert sum(f.value for f in by["failures"]) == 2
+    assert sorted(f.context["cause"] for f in by["failures"]) == ["touch", "tracking_error"]
+    assert all(f.value == 1 for f in by["failures"])

@@ -111,6 +111,18 @@ def fly_world(seed: int, folder: Path, *, speed: float, timeout_s: float) -> dic
     return res
 
 
+def failure_kind(r: dict) -> str:
+    """One word for why a world did not pass: collision / touch, or the failed task's reason as the executor
+    gives it (tracking_error, obstacle (replans used up), goal_invalid, start_invalid, no_path, timeout...)."""
+    if r.get("collisions"):
+        return "collision"
+    if r.get("touches"):
+        return "touch"
+    c = str(r.get("cause") or "")
+    m = re.search(r"last failure: \S+ failed: ([A-Za-z_]+)", c) or re.search(r"^[^:]+: ([A-Za-z_]+)", c)
+    return m.group(1) if m else (c[:40] or "unknown")
+
+
 def run(args) -> list[Figure]:
     if args.worlds < 1 or not (0 < args.speed <= 50):
         print("asv bench safety: --worlds must be >= 1 and --speed in (0, 50]", file=sys.stderr)
@@ -171,12 +183,11 @@ def figures(results: list[dict], out: Path) -> list[Figure]:
     causes: dict[str, int] = {}
     for r in results:
         if not r.get("passed"):
-            c = str(r.get("cause") or "unknown")
-            key = c.split(":")[1].strip().split(" ")[0] if ":" in c else c
+            key = failure_kind(r)
             causes[key] = causes.get(key, 0) + 1
     for c, k in sorted(causes.items(), key=lambda x: -x[1]):
         figs.append(Figure("failures", float(k), "worlds", {**ctx, "cause": c}))
     return figs
 
 
-__all__ = ["add_arguments", "figures", "fly_world", "run"]
+__all__ = ["add_arguments", "failure_kind", "figures", "fly_world", "run"]
