@@ -478,8 +478,7 @@ class MavlinkServer:
         if state.collisions > self._collisions_seen:
             self._collisions_seen = state.collisions
             self.params.set_internal("ASV_COLLISIONS", state.collisions)
-            obj, dist = self.world.at(state.script_time_s).nearest_object(state.pos_ned_m)
-            what = obj.name if obj is not None else "ground"
+            what = self._nearest_name(state)
             self.commander.texts.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL, f"Collision with {what}"))
             self.log.warning("collision #%d with %s at %s", state.collisions, what,
                              tuple(round(c, 2) for c in state.pos_ned_m))
@@ -490,14 +489,18 @@ class MavlinkServer:
         if state.touches > self._touches_seen:
             self._touches_seen = state.touches
             self.params.set_internal("ASV_TOUCHES", state.touches)
-            obj, dist = self.world.at(state.script_time_s).nearest_object(state.pos_ned_m)
-            what = obj.name if obj is not None else "ground"
+            what = self._nearest_name(state)
             speed = math.sqrt(sum(v * v for v in state.vel_ned_m_s))
             self.commander.texts.append(StatusText(mavlink.MAV_SEVERITY_CRITICAL,
                                                    f"Touch #{state.touches}: body touched {what} at {speed:.2f} m/s"))
             self.log.warning("touch #%d: body touched %s at %s, %.2f m/s", state.touches, what,
                              tuple(round(c, 2) for c in state.pos_ned_m), speed)
         return self.commander.update(t_s, state)
+
+    def _nearest_name(self, state: VehicleState) -> str:
+        """What the vehicle touched: the nearest object (scripted ones where they are now), or the ground."""
+        obj, _ = self.world.at(state.script_time_s).nearest_object(state.pos_ned_m)
+        return obj.name if obj is not None else "ground"
 
     def observe(self, t_s: float, state: VehicleState) -> None:
         """Record the latest state between control ticks (telemetry is filled from it)."""

@@ -488,7 +488,7 @@ def test_collision_announced_and_counted_and_range_finder_sees_the_wall(tmp_path
         ds = c.latest("DISTANCE_SENSOR")
         assert ds.orientation == 0
         assert ds.current_distance / 100.0 == pytest.approx(2.8, abs=0.05)
-        assert c.get_param("ASV_COLLISIONS") == 0
+        assert c.get_param("ASV_COLLISIONS") == 0 and c.get_param("ASV_TOUCHES") == 0
         assert c.set_param("ASV_CTRL_PROF", 0, int32=True) == 0          # transit profile: up to 2 m/s
         assert c.set_param("MIS_TAKEOFF_ALT", 1.5) == pytest.approx(1.5)
         assert c.command(CMD_ARM, 1) == ACCEPTED
@@ -502,6 +502,10 @@ def test_collision_announced_and_counted_and_range_finder_sees_the_wall(tmp_path
             _stream(c, 4, type_mask=2503, x=NAN, y=NAN, z=NAN, vx=1.5)
         assert any(t.startswith("Collision with test_wall") for t in c.texts)
         assert c.get_param("ASV_COLLISIONS") >= 1
+        # the body touched the wall: a touch too (every body contact counts, whatever its speed)
+        c.pump(1.0)
+        assert any(t.startswith("Touch #1: body touched test_wall") for t in c.texts)
+        assert c.get_param("ASV_TOUCHES") >= 1
         p = c.latest("LOCAL_POSITION_NED")
         assert p.x < 2.8                                                   # it did not pass through
         _stream(c, 20, x=0.0, y=0.0, z=-1.5)
