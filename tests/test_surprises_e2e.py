@@ -24,7 +24,9 @@ from tests.conftest import ROOT
 
 pytestmark = [pytest.mark.scenario, pytest.mark.slow]
 
-SPEED = 4.0
+# 2x, not the demo's 4x: on a loaded machine asv sim drops simulated time at 4x (40 s dropped in a 150 s flight
+# was seen with four test sessions on two cores) and the jumps fail the flight on tracking error
+SPEED = 2.0
 HEAD = """name: surprise
 origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
 bounds_ned_m: {min: [-6, -12, -10], max: [32, 12, 0]}
