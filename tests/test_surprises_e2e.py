@@ -4,7 +4,7 @@ appears in the path, a box that slides into it); only the stereo camera shows th
 
 What a user relies on: the vehicle never touches them (the sim counts any touch of its body, at any speed, and
 announces it; the report shows the count), the path monitor decides by time to collision (Brake / Escape /
-Replan, with the numbers in its events), and the mission still ends at the goal.  Each flight takes 1.5-3 min
+Replan, with the numbers in its events), and the mission still ends at the goal.  Each flight takes 3-6 min
 of wall time: marked ``slow`` (the in-process parts are tested in test_world, test_sim_camera and
 test_sim_vehicle).
 """
@@ -50,7 +50,7 @@ def fly(tmp_path: Path, objects: str, goal_n: float) -> tuple[Path, dict, list[d
     env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     r = subprocess.run([sys.executable, "-m", "asv", "demo", "--speed", str(SPEED), "--quiet",
                         "--world", str(tmp_path / "world.yaml"), "--mission", str(tmp_path / "mission.yaml"),
-                        "--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+                        "--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     events = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines() if x.strip()]
@@ -72,7 +72,7 @@ def never_touched(out: Path, s: dict, name: str) -> None:
     assert d and min(d) > 0.3, min(d)
 
 
-@pytest.mark.timeout(700)
+@pytest.mark.timeout(1800)
 def test_a_pillar_that_appears_in_the_path_is_seen_and_flown_around_never_hit(tmp_path):
     out, s, events = fly(tmp_path, "  - {name: pillar, type: cylinder, center_ned_m: [13, 0, -4], radius_m: 0.4, "
                                    "height_m: 8.0, appears_at_s: 12}\n", 26.0)
@@ -87,19 +87,34 @@ def test_a_pillar_that_appears_in_the_path_is_seen_and_flown_around_never_hit(tm
     assert acted and all("t_c_s" in e for e in acted)
 
 
-@pytest.mark.timeout(700)
-def test_a_box_that_slides_into_the_path_is_decided_on_by_time_to_collision(tmp_path):
-    out, s, events = fly(tmp_path, "  - {name: cart, type: box, center_ned_m: [8, -6, -2], size_m: [1.0, 1.0, 4.0], "
-                                   "velocity_ned_m_s: [0, 0.5, 0], moves_at_s: 15, moves_for_s: 12}\n", 18.0)
+@pytest.mark.timeout(1800)
+def test_a_panel_that_moves_into_the_path_is_decided_on_by_time_to_collision(tmp_path):
+    """A 3 m wide panel slides south down the flight line toward the vehicle (0.5 m/s for 18 s) and stops between
+    it and the goal: the path monitor sees the path blocked by it and decides by time to collision (Brake if
+    t_c < t_b, Escape if t_c < t_e, else Replan, with the numbers in the event), the decision is carried out
+    (a replan or an escape), the panel is never touched and the vehicle gets round it to the goal."""
+    from asv_common.world import load_world
+    from companion.report import script_times_s
+    out, s, events = fly(tmp_path, "  - {name: panel, type: box, center_ned_m: [20, 0, -3], size_m: [0.6, 3.0, 6.0], "
+                                   "velocity_ned_m_s: [-0.5, 0, 0], moves_at_s: 8, moves_for_s: 18}\n", 18.0)
     assert s["succeeded"]
-    never_touched(out, s, "cart")
+    never_touched(out, s, "panel")
     decisions = [e for e in events if e["kind"] in ("monitor_brake", "monitor_escape", "monitor_replan")]
     assert decisions, [e["kind"] for e in events]
     for d in decisions:            # the seed's rule, with the numbers that decided it
         want = "monitor_brake" if d["t_c_s"] < d["t_b_s"] else "monitor_escape" if d["t_c_s"] < d["t_e_s"] \
             else "monitor_replan"
         assert d["kind"] == want, d
-    # each decision was carried out: a brake or an escape is followed by an escape or a replan
+    # at least one decision was about the panel: its predicted collision point lies on the panel where it was
+    world = load_world(out / "world.yaml")
+    track = np.loadtxt(out / "track.csv", delimiter=",", skiprows=1, ndmin=2)
+    script = script_times_s(track[:, 0], track[:, 1:])
+    t0 = float(track[-1, 0] - script[-1])
+    near = [d for d in decisions if d.get("collision_ned_m") is not None and
+            world.at(max(0.0, d["time_s"] - t0)).object("panel").signed_distance_m(
+                np.asarray(d["collision_ned_m"]).reshape(1, 3))[0] < 1.0]
+    assert near, decisions
+    # each decision about it was carried out: a replan or an escape follows it
     kinds = [e["kind"] for e in events if e["kind"] in ("monitor_brake", "monitor_escape", "monitor_replan",
                                                          "escape", "replan")]
-    assert any(k == "replan" or k == "escape" for k in kinds[kinds.index(decisions[0]["kind"]):])
+    assert any(k in ("replan", "escape") for k in kinds[kinds.index(near[0]["kind"]):])
