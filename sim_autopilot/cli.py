@@ -4,7 +4,7 @@
             [--config configs/sim.yaml] [--state-dir DIR | --params-file FILE]
             [--zenoh-listen tcp/127.0.0.1:7447] [--zenoh-connect ENDPOINT] [--vehicle-id asv1]
             [--camera | --no-camera] [--vehicle jsbsim|kinematic] [--duration SIM_S] [--seed N]
-            [--signing-key FILE] [--sim-time-streams] [--list-params]
+            [--signing-key FILE] [--sim-time-streams] [--list-params] [--faults FILE]
 
 Consumes: the sim config (configs/sim.yaml), the world, controller profiles and vehicle config it
 names, and the persisted parameter file.  Produces: MAVLink 2 on UDP (API link → 127.0.0.1:api_port,
@@ -163,6 +163,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "under a speed factor; default: the rates in wall time, whatever the speed")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter at start, as PX4 SITL's start-up script does (repeatable)")
+    p.add_argument("--faults", default=None, metavar="FILE",
+                   help="fault script (YAML: faults: [{at_s: 20, fault: gps_loss, duration_s: 10}, ...]; "
+                        "sim_autopilot/faults.py, docs/faults.md); faults can also be injected live with "
+                        "MAV_CMD_INJECT_FAILURE once SYS_FAILURE_EN is 1, as on PX4")
     p.add_argument("--list-params", action="store_true",
                    help="print the parameters (name, type, value, range, unit, meaning) and exit")
     return p
@@ -239,6 +243,10 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     if args.config is None:
         args.config = str(config_path("sim.yaml"))
     cfg = load_sim_config(args.config)
+    fault_script = ()
+    if args.faults:
+        from sim_autopilot.faults import load_fault_script
+        fault_script = load_fault_script(args.faults)
     world = load_world(args.world if args.world else cfg.world)
     table = load_profiles(cfg.profiles)
     default_prof = table.default
@@ -325,6 +333,10 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
         raise _StartError(f"cannot open MAVLink links: {exc.strerror}") from None
     commander = Commander(params, world, rate_hz=cfg.control_rate_hz)
     commander.home_ned_m = tuple(cfg.start_pos_ned_m)
+    if fault_script:
+        from sim_autopilot.faults import FaultInjector
+        commander.faults = FaultInjector(list(fault_script))
+        log.info("fault script %s: %s", args.faults, "; ".join(f"{f.describe()} at {f.at_s:g} s" for f in fault_script))
     server = MavlinkServer(world, params, commander, links, hooks=ServerHooks(on_param_set, range_fn), log=log)
 
     publisher, zsession = None, None

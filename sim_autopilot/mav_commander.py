@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from asv_common.mathx import wrap_pi
 from asv_common.mavlink import mavlink
 from asv_common.world import World, geodetic_to_ned
+from sim_autopilot.faults import NO_FAULTS, FaultEffects, FaultInjector
 from sim_autopilot.mav_types import ACCEPTED, MissionItem, OffboardSetpoint, Reply, StatusText
 from sim_autopilot.params import ParamStore
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
@@ -59,6 +60,10 @@ FAILSAFE_MODES = {0: "POSCTL", 1: "ALTCTL", 2: "MANUAL", 3: "AUTO.RTL", 4: "AUTO
 BREACH_MARGIN_M = 0.3      # a breach is this far beyond the fence (tracking overshoot at the fence is not)
 MANUAL_TIMEOUT_S = 0.5     # sticks older than this count as released (centred)
 ARMABLE_MODES = ("MANUAL", "ALTCTL", "POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION")
+# modes that need a valid local position estimate (PX4's mode requirements)
+POSITION_MODES = ("POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL")
+# COM_LOW_BAT_ACT (PX4 v1.14): 0 warning, 2 Land at critical, 3 Return at critical and Land at emergency
+LOW_BAT_ACTIONS = (0, 2, 3)
 
 
 def _finite(*vals) -> bool:
@@ -160,6 +165,11 @@ class Commander:
         self._sticks_t_s = -1e9
         self._manual_hold_xy: tuple | None = None
         self._manual_hold_z: float | None = None
+        self.faults = FaultInjector()       # fault script and MAV_CMD_INJECT_FAILURE (sim_autopilot/faults.py)
+        self.fault_effects: FaultEffects = NO_FAULTS
+        self.position_valid = True          # the local position estimate (lost COM_POS_FS_DELAY after GPS)
+        self._gps_lost_since_s: float | None = None
+        self._descend = False               # AUTO.LAND without a position: PX4's Descend
 
     # ---- helpers --------------------------------------------------------------------------------------
     def _say(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
@@ -314,6 +324,8 @@ class Commander:
             return "vehicle not landed"
         if st.battery_remaining < self.params["BAT_CRIT_THR"]:
             return "battery critically low"
+        if not self.position_valid and self.params.get_int("COM_ARM_WO_GPS") == 0:
+            return "no valid local position"
         if self.world.signed_distance_m([st.pos_ned_m], include_ground=False)[0] < 0:
             return "vehicle inside world geometry"
         return None
@@ -343,12 +355,17 @@ class Commander:
         if name == "AUTO.MISSION" and not self.mission_valid():
             self._say("Mission mode not available: no valid mission", mavlink.MAV_SEVERITY_CRITICAL)
             return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "no valid mission")
+        if name in POSITION_MODES and not self.position_valid:
+            self._say(f"Switching to {name} is currently not possible: no local position",
+                      mavlink.MAV_SEVERITY_CRITICAL)
+            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "no valid local position")
         self.failsafe_active = False
         self._enter_mode(name)
         return ACCEPTED
 
     def _enter_mode(self, name: str) -> None:
         self._set_mode(name)
+        self._descend = name == "AUTO.LAND" and not self.position_valid
         self._leg = None
         self._leg_yaw = None
         self._phase = ""
@@ -652,10 +669,58 @@ class Commander:
     def update(self, t_s: float, state: VehicleState) -> FlightCommand:
         self.t_s = t_s
         self.state = state
+        self._update_faults(t_s)
         self._update_landed(state)
         cmd = self._update()
         self._last_cmd = cmd
         return cmd
+
+    # ---- faults (sim_autopilot/faults.py) -----------------------------------------------------------------
+    def inject_failure(self, params) -> Reply:
+        """MAV_CMD_INJECT_FAILURE, as PX4: refused unless SYS_FAILURE_EN is 1."""
+        if self.params.get_int("SYS_FAILURE_EN") != 1:
+            self._say("Failure injection disabled (SYS_FAILURE_EN)", mavlink.MAV_SEVERITY_WARNING)
+            return Reply(mavlink.MAV_RESULT_DENIED, "failure injection disabled (SYS_FAILURE_EN 0)")
+        r = self.faults.inject(params[0], params[1], params[2], params[3], params[4])
+        if r.unsupported:
+            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, r.text)
+        if not r.ok:
+            return Reply(mavlink.MAV_RESULT_DENIED, r.text)
+        self._update_faults(self.t_s)
+        return ACCEPTED
+
+    def _update_faults(self, t_s: float) -> None:
+        fx = self.faults.update(t_s)
+        self.fault_effects = fx
+        for text in self.faults.texts:
+            self._say(text, mavlink.MAV_SEVERITY_WARNING)
+        self.faults.texts.clear()
+        if fx.position_valid:
+            if not self.position_valid:
+                self._say("Local position estimate valid again")
+            self._gps_lost_since_s = None
+            self.position_valid = True
+            if self._descend:           # still landing (PX4's failsafe stays), now holding the position
+                self._descend = False
+                self._hold_pos = self._pos()
+            return
+        if self._gps_lost_since_s is None:
+            self._gps_lost_since_s = t_s
+        if self.position_valid and t_s - self._gps_lost_since_s >= self.params["COM_POS_FS_DELAY"]:
+            self.position_valid = False
+            self._say("Local position estimate invalid", mavlink.MAV_SEVERITY_CRITICAL)
+            if self.armed and not self._landed and self.mode in POSITION_MODES + ("AUTO.LAND",):
+                # PX4 without RC: no mode that needs a position is possible; Land, flown as Descend
+                self._say("Failsafe activated: no local position, descending", mavlink.MAV_SEVERITY_CRITICAL)
+                self.failsafe_active = True
+                self._enter_mode("AUTO.LAND")
+                self._descend = True
+
+    def _descend_cmd(self) -> FlightCommand:
+        """PX4's Descend: level attitude (no horizontal position or velocity control), land speed down."""
+        return FlightCommand(CommandKind.TRAJECTORY, pos_ned_m=(NAN, NAN, NAN),
+                             vel_ned_m_s=(NAN, NAN, self.v_down(landing=True)), acc_ned_m_s2=(0.0, 0.0, NAN),
+                             yaw_rad=self._hold_yaw)
 
     def _update(self) -> FlightCommand:
         st = self.state
@@ -690,7 +755,9 @@ class Commander:
                 self._set_mode("AUTO.LOITER")
             return self._traj(pos, vel, self._hold_yaw)
         if m == "AUTO.LAND":
-            return self._land_cmd() if not self._landed else FlightCommand(CommandKind.IDLE)
+            if self._landed:
+                return FlightCommand(CommandKind.IDLE)
+            return self._descend_cmd() if self._descend else self._land_cmd()
         if m == "AUTO.RTL":
             return self._rtl_update()
         if m == "AUTO.MISSION":
@@ -805,12 +872,30 @@ class Commander:
                                        for i in range(3))
 
     def _battery_check(self, st: VehicleState) -> None:
-        if st.battery_remaining < self.params["BAT_CRIT_THR"] and self._battery_warned < 2:
-            self._battery_warned = 2
-            self._say("Battery critical: land now", mavlink.MAV_SEVERITY_CRITICAL)
-        elif st.battery_remaining < self.params["BAT_LOW_THR"] and self._battery_warned < 1:
-            self._battery_warned = 1
-            self._say("Battery low", mavlink.MAV_SEVERITY_WARNING)
+        """PX4's battery failsafe: a warning at BAT_LOW_THR; at BAT_CRIT_THR and BAT_EMERGEN_THR the
+        COM_LOW_BAT_ACT action (0 warn only, 2 Land, 3 Return at critical then Land at emergency)."""
+        rem = st.battery_remaining
+        act = self.params.get_int("COM_LOW_BAT_ACT")
+        level = 3 if rem < self.params["BAT_EMERGEN_THR"] else 2 if rem < self.params["BAT_CRIT_THR"] else \
+            1 if rem < self.params["BAT_LOW_THR"] else 0
+        if level <= self._battery_warned:
+            return
+        self._battery_warned = level
+        if level == 1:
+            self._say("Low battery level", mavlink.MAV_SEVERITY_WARNING)
+            return
+        name = "critical" if level == 2 else "emergency"
+        mode = None
+        if act == 2 or (act == 3 and level == 3):
+            mode = "AUTO.LAND"
+        elif act == 3 and level == 2:
+            mode = "AUTO.RTL" if self.home_set and self.position_valid else "AUTO.LAND"
+        if mode is None or self._landed or self.mode == mode or (self.mode == "AUTO.LAND" and mode == "AUTO.RTL"):
+            self._say(f"Battery {name}: land now", mavlink.MAV_SEVERITY_CRITICAL)
+            return
+        self._say(f"Failsafe: battery {name}, switching to {mode}", mavlink.MAV_SEVERITY_CRITICAL)
+        self.failsafe_active = True
+        self._enter_mode(mode)
 
     def _hold_cmd(self) -> FlightCommand:
         if self._hold_pos is None:

@@ -217,6 +217,8 @@ class CommandHandler:
             return self.request_message(int(p[0]), req)
         if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, req)
+        if cmd == mavlink.MAV_CMD_INJECT_FAILURE:
+            return c.inject_failure(p)
         if cmd == mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
             return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "PROTOCOL_VERSION is not in this dialect")
         return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"command {cmd} unsupported")

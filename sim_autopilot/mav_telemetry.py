@@ -85,6 +85,7 @@ class Snapshot:
     mission_total: int
     mission_state: int
     boot_time_s: float        # simulation time
+    position_valid: bool = True   # False while the position estimate is lost (sim_autopilot/faults.py)
 
     @property
     def time_boot_ms(self) -> int:
@@ -167,7 +168,8 @@ def build(name: str, s: Snapshot, mav):
         return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed),
                                     custom_mode(s.mode), s.system_status, 3)
     if name == "SYS_STATUS":
-        return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 250, int(st.battery_voltage_v * 1000) & 0xFFFF,
+        health = SENSORS if s.position_valid else SENSORS & ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        return mav.sys_status_encode(SENSORS, SENSORS, health, 250, int(st.battery_voltage_v * 1000) & 0xFFFF,
                                      max(-1, min(32767, int(st.battery_current_a * 100))),
                                      max(-1, min(100, int(round(st.battery_remaining * 100)))), 0, 0, 0, 0, 0, 0)
     if name == "EXTENDED_SYS_STATE":
@@ -179,6 +181,8 @@ def build(name: str, s: Snapshot, mav):
         w, x, y, z = st.q_wxyz
         p, q, r = st.rates_frd_rad_s
         return mav.attitude_quaternion_encode(s.time_boot_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+    if name in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT") and not s.position_valid:
+        return None       # PX4 sends these only while the estimate is valid
     if name == "LOCAL_POSITION_NED":
         return mav.local_position_ned_encode(s.time_boot_ms, n, e, d, vn, ve, vd)
     if name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
@@ -189,6 +193,9 @@ def build(name: str, s: Snapshot, mav):
             return mav.global_position_int_encode(s.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
                                                   int(round(alt * 1000)), int(round(rel * 1000)),
                                                   _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg)
+        if not s.position_valid:
+            return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 0,
+                                          65535, 0, 0, 0, 0, 0, 0, 0)
         gs = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.2 else 65535
         return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),

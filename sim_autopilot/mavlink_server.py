@@ -508,7 +508,8 @@ class MavlinkServer:
                         system_status=self._system_status(), home_ned_m=c.home_ned_m, world=self.world,
                         params=self.params, command=c.last_command, range_m=self._range_cache[1],
                         mission_seq=c.mission_current, mission_total=len(c.mission),
-                        mission_state=c.mission_state(), boot_time_s=self.sim_time_s)
+                        mission_state=c.mission_state(), boot_time_s=self.sim_time_s,
+                        position_valid=c.position_valid)
 
     def _send_mission_current(self, lk: Link) -> None:
         s = self.snapshot()
@@ -545,7 +546,10 @@ class MavlinkServer:
                 lk.send(lk.mav.mission_item_reached_encode(seq))
             if mission_changed:
                 lk.send(build("MISSION_CURRENT", s, lk.mav))
+            stale = c.fault_effects.stale_streams
             for name in lk.streams.due(now_wall_s):
+                if name in stale:       # a telemetry_stale fault (sim_autopilot/faults.py)
+                    continue
                 msg = build(name, s, lk.mav)
                 if msg is not None:
                     lk.send(msg)

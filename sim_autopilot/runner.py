@@ -79,6 +79,10 @@ class Runner:
             if self.stats.server_errors == 1:
                 self.log.exception("commander failed; holding the last command")
             cmd = self._cmd
+        faults = getattr(getattr(srv, "commander", None), "faults", None)
+        if faults is not None and hasattr(self.vehicle, "apply_faults"):
+            self.vehicle.apply_faults(faults.effects, faults.pending_remaining)
+            faults.pending_remaining = None
         try:
             state = self.vehicle.step(self.tick_s, cmd)
         except ValueError as exc:

@@ -45,6 +45,7 @@ from sim_autopilot.contact import ContactConfig, ContactModel
 from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
                                    RateControl, Reference, SetpointShaper)
 from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
+from sim_autopilot.faults import NO_FAULTS, FaultEffects
 from sim_autopilot.probe import ForceSensorConfig, ForceTorqueSensor, ProbeConfig, ProbeContact, ProbeModel
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
 from sim_autopilot.wind import Wind, WindConfig
@@ -221,6 +222,7 @@ class SimVehicle:
         self._in_contact = False
         self._was_wow = True
         self._last_good: BodyState | None = None
+        self.fault_effects: FaultEffects = NO_FAULTS
         self.reset(start_pos_ned_m, start_yaw_rad)
 
     # -- public API -----------------------------------------------------------------------------
@@ -274,6 +276,15 @@ class SimVehicle:
         self._state = self._make_state(body)
         return self._state
 
+    def apply_faults(self, effects: FaultEffects, set_remaining: float | None = None) -> None:
+        """Vehicle faults now in force (sim_autopilot/faults.py): a weak rotor (its throttle scaled), a
+        gust (added to the wind), a voltage sag; ``set_remaining`` sets the pack's charge (battery_low)."""
+        self.fault_effects = effects
+        self.wind.extra_ned_m_s = effects.gust_ned_m_s
+        if set_remaining is not None:
+            self.battery.remaining = min(max(float(set_remaining), 0.0), 1.0)
+            self.battery.consumed_mah = (1.0 - self.battery.remaining) * self.battery.cfg.capacity_mah
+
     def take_wrench_samples(self) -> list:
         """The force/torque sensor's readings since the last call (``asv_common.wrench.WrenchSample``)."""
         out, self.wrench_samples = self.wrench_samples, []
@@ -323,7 +334,11 @@ class SimVehicle:
         self._in_contact = c.in_contact or pc.in_contact
         self._contact_force = c.normal_force_n + pc.normal_force_n
         force = tuple(drag[i] + c.force_ned_n[i] + pc.force_ned_n[i] for i in range(3))
-        new = self.dyn.step(motor.throttles, force, pc.torque_frd_n_m)
+        throttles = motor.throttles
+        mf = self.fault_effects.motor_factors
+        if mf != (1.0, 1.0, 1.0, 1.0):
+            throttles = tuple(u * k for u, k in zip(throttles, mf))
+        new = self.dyn.step(throttles, force, pc.torque_frd_n_m)
         if not new.finite():
             self._recover(new)
             new = self.dyn.state
@@ -502,7 +517,8 @@ class SimVehicle:
             time_s=b.time_s, pos_ned_m=b.pos_ned_m, vel_ned_m_s=b.vel_ned_m_s,
             acc_ned_m_s2=self._acc, q_wxyz=b.q_wxyz, rates_frd_rad_s=b.rates_frd_rad_s,
             roll_rad=b.roll_rad, pitch_rad=b.pitch_rad, yaw_rad=b.yaw_rad, on_ground=bool(on_ground),
-            thrust=self._motor.collective, battery_voltage_v=self.battery.voltage_v,
+            thrust=self._motor.collective,
+            battery_voltage_v=max(0.0, self.battery.voltage_v - self.fault_effects.battery_sag_v),
             battery_current_a=self.battery.current_a, battery_remaining=self.battery.remaining,
             collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force)
 

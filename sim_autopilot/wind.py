@@ -42,11 +42,13 @@ class Wind:
         self.cfg = config or WindConfig()
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.gust = [0.0, 0.0, 0.0]
+        self.extra_ned_m_s = (0.0, 0.0, 0.0)      # a scripted gust event (sim_autopilot/faults.py)
 
     @property
     def wind_ned_m_s(self) -> tuple[float, float, float]:
         m = self.cfg.mean_ned_m_s
-        return (m[0] + self.gust[0], m[1] + self.gust[1], m[2] + self.gust[2])
+        x = self.extra_ned_m_s
+        return (m[0] + self.gust[0] + x[0], m[1] + self.gust[1] + x[1], m[2] + self.gust[2] + x[2])
 
     def step(self, dt_s: float) -> tuple[float, float, float]:
         c = self.cfg
