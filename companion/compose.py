@@ -35,6 +35,7 @@ from typing import Any
 from companion.config import CompanionConfig, resolve_file
 from asv_common.profiles import load_profiles
 from companion.control_manager import ControlManager, OperativeMode
+from companion.executive.beliefs import HealthLimits
 from companion.executive.component import ExecutiveComponent
 from companion.executive.executor import MotionExecutor, ObservedWorldMap
 from companion.executive.flight import SupervisorFlight
@@ -352,7 +353,9 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
         app, world, library=library, supervisor=supervisor, flight=flight, executor=executor,
         occupancy=occupancy if mapping is not None else None, mission=mission, mission_base_dir=mission_base_dir,
         settings=RuntimeSettings(tick_s=ex.tick_s, belief_poll_s=ex.belief_poll_s,
-                                 publish_period_s=ex.publish_period_s),
+                                 publish_period_s=ex.publish_period_s,
+                                 health=HealthLimits(ex.telemetry_timeout_s, ex.battery_low_fraction,
+                                                     ex.battery_low_v, ex.max_tracking_failures)),
         on_notify=on_notify, resume=resume, on_mission_end=ex.on_mission_end)
     app.add(executive)
     zen = app.zenoh

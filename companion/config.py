@@ -184,6 +184,17 @@ class ExecutiveSettings:
     max_replans: int = setting(3, min=0, max=50, doc="replans of one transit before it fails")
     approach_lead_m: float = setting(1.5, unit="m", min=0.0, max=20,
                                      doc="Approach: fly to this far behind the standoff point first")
+    telemetry_timeout_s: float = setting(1.5, unit="s", min=0.2, max=60,
+                                         doc="vehicle seconds without heartbeat, attitude or status before the "
+                                             "telemetry counts as stale (belief telemetry_fresh)")
+    battery_low_fraction: float = setting(0.2, min=0.0, max=1.0,
+                                          doc="charge below which the battery is low (belief battery_low; the "
+                                              "autopilot's own failsafe acts later, at BAT_CRIT_THR)")
+    battery_low_v: float = setting(14.0, unit="V", min=0.0, max=100,
+                                   doc="pack voltage below which the battery is low (belief battery_low; 4S: 3.5 V "
+                                       "a cell)")
+    max_tracking_failures: int = setting(2, min=1, max=100,
+                                         doc="primitives failed for tracking before tracking_ok is false")
     on_mission_end: str = setting("stay", choices=("stay", "exit"),
                                   doc="after a mission ends: keep serving (stay) or stop the companion (exit; "
                                       "exit code 0 only if the mission succeeded)")

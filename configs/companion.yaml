@@ -71,6 +71,10 @@ executive:
   planner_timeout_s: 3.0
   max_replans: 3
   approach_lead_m: 1.5
+  telemetry_timeout_s: 1.5    # vehicle-health beliefs (docs/faults.md)
+  battery_low_fraction: 0.2
+  battery_low_v: 14.0
+  max_tracking_failures: 2
   on_mission_end: stay        # stay | exit
 control:
   profiles_file: profiles.yaml

@@ -13,6 +13,11 @@
 #         Steps: do (a motion primitive), achieve (a sub-task), check, wait, believe.
 #         Expressions are a small safe language (companion/executive/expr.py), never Python eval.
 #         String literals inside expressions are quoted: "'center'".
+# reactions: conditions over the beliefs that preempt the mission at once (PRS's fact-invoked plans):
+#         when `when` becomes true the executive adopts a goal of `task`; `mission: end` drops the rest of
+#         the mission (it ends failed, with `reason`), `mission: suspend` suspends the preempted goal and
+#         resumes it once the reaction's goal is done. Each reaction is logged as a `reaction` event with
+#         its reason and the beliefs it saw. What each fault does: docs/faults.md.
 
 tasks:
   TakeOff:
@@ -74,6 +79,12 @@ tasks:
     params:
       object: {type: object}
       action: {type: string, default: turn}
+  ReturnHome:
+    doc: fly back over home at the current height (through the path planner) and land there
+    params: {}
+  AwaitTelemetry:
+    doc: hold where the vehicle is (the preempted primitive's hold) until the autopilot's telemetry is fresh again
+    params: {}
 
 plans:
   # --- TakeOff ---------------------------------------------------------------------------------
@@ -228,3 +239,53 @@ plans:
     body:
       - do: Manipulate
         args: {object: object, action: action}
+
+  # --- vehicle health (reactions below) ---------------------------------------------------------
+  - name: return_over_home_and_land
+    task: ReturnHome
+    context: airborne and position_valid
+    body:
+      - achieve: MoveTo
+        args: {pos: "[home_ned_m[0], home_ned_m[1], position_ned_m[2]]"}
+      - do: Land
+  - name: land_where_it_is
+    doc: "alternative - the way home failed (or there is no position to fly it): land here"
+    task: ReturnHome
+    context: airborne
+    body:
+      - do: Land
+  - name: hold_until_telemetry
+    task: AwaitTelemetry
+    body:
+      - wait: telemetry_fresh or not airborne
+
+reactions:
+  - name: telemetry_lost_land
+    doc: the telemetry stayed stale for 10 s - the autopilot cannot be watched; land where it is
+    when: airborne and not telemetry_fresh and telemetry_age_s >= 10
+    reason: telemetry stale for 10 s
+    task: Land
+    mission: end
+  - name: telemetry_stale_hold
+    doc: hold (the preempted primitive stops and the vehicle holds) and wait for the telemetry; the mission goes on after
+    when: airborne and not telemetry_fresh
+    reason: autopilot telemetry stale
+    task: AwaitTelemetry
+    mission: suspend
+  - name: position_lost_land
+    doc: the autopilot says its position estimate is gone (it descends by itself, as PX4 does); land, do not resume
+    when: airborne and telemetry_fresh and not position_valid
+    reason: position estimate lost
+    task: Land
+    mission: end
+  - name: battery_low_return
+    when: airborne and battery_low and position_valid
+    reason: battery low
+    task: ReturnHome
+    mission: end
+  - name: tracking_degraded_return
+    doc: the vehicle repeatedly left its e_max tube (a weak motor, gusts it cannot hold) - stop the mission, go home
+    when: airborne and not tracking_ok and position_valid
+    reason: tracking degraded
+    task: ReturnHome
+    mission: end

@@ -13,6 +13,7 @@ for ``BeliefUpdate`` events, and a short summary for zenoh and the run folder.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from companion.executive.types import Beliefs
@@ -38,7 +39,25 @@ BELIEFS: dict[str, str] = {
     "inspected": "name of the object last inspected",
     "scanned": "name of the surface last scanned",
     "circled": "name of the object last circled",
+    # vehicle health (docs/faults.md: what the plan library's reactions do about each)
+    "home_ned_m": "[north, east, down] of the autopilot's home, local NED metres",
+    "position_valid": "the autopilot has a valid position estimate: fresh LOCAL_POSITION_NED and GPS healthy",
+    "telemetry_fresh": "heartbeat, attitude and status streams of the autopilot are all younger than the timeout",
+    "telemetry_age_s": "age of the oldest of those streams, seconds (rounded to 0.5 s)",
+    "battery_low": "the battery is below the low threshold (charge fraction, or pack voltage under load)",
+    "tracking_failures": "motion primitives that failed for tracking (the vehicle left its e_max tube) this run",
+    "tracking_ok": "fewer than the allowed tracking failures (a weak motor, a gust the vehicle cannot hold)",
 }
+
+
+@dataclass(frozen=True, slots=True)
+class HealthLimits:
+    """Thresholds of the vehicle-health beliefs (companion config ``executive``)."""
+
+    telemetry_timeout_s: float = 1.5       # vehicle seconds without a stream before it counts as stale
+    battery_low_fraction: float = 0.2      # charge fraction below which the battery is low
+    battery_low_v: float = 14.0            # pack voltage below which it is low (4S: 3.5 V a cell under load)
+    max_tracking_failures: int = 2         # tracking failures tolerated before tracking_ok is false
 
 
 def initial_beliefs() -> Beliefs:
@@ -46,7 +65,9 @@ def initial_beliefs() -> Beliefs:
                     "position_ned_m": [0.0, 0.0, 0.0], "altitude_m": 0.0, "yaw_rad": 0.0,
                     "battery_remaining": 1.0, "operative_mode": "free_flight", "map_version": 0,
                     "map_unknown_fraction": 1.0, "operator_control": False, "paused": False,
-                    "last_failure": "", "approached": "", "inspected": "", "scanned": "", "circled": ""})
+                    "last_failure": "", "approached": "", "inspected": "", "scanned": "", "circled": "",
+                    "home_ned_m": [0.0, 0.0, 0.0], "position_valid": True, "telemetry_fresh": True,
+                    "telemetry_age_s": 0.0, "battery_low": False, "tracking_failures": 0, "tracking_ok": True})
 
 
 def _r(x: Any, nd: int = 2) -> float:
@@ -57,12 +78,16 @@ def _r(x: Any, nd: int = 2) -> float:
     return round(v, nd) if math.isfinite(v) else 0.0
 
 
-def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3) -> dict:
+def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float | None = None,
+                       limits: HealthLimits = HealthLimits()) -> dict:
     """Belief changes from a bridge state snapshot (``VehicleStateView`` or anything alike).
 
-    Positions are rounded to 0.1 m so that hovering does not flood the engine with belief events.
+    Positions are rounded to 0.1 m so that hovering does not flood the engine with belief events.  With
+    ``now_s`` (the clock the snapshot's ``*_time_s`` fields are on) the health beliefs are derived too.
     """
     out: dict = {}
+    if now_s is not None:
+        out.update(health_beliefs(state, now_s, limits))
     pos = getattr(state, "position_ned_m", None)
     if pos is not None:
         p = [_r(pos[0], 1), _r(pos[1], 1), _r(pos[2], 1)]
@@ -100,11 +125,55 @@ def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3) -> dict:
     return out
 
 
+def _age(now_s: float, t: Any) -> float:
+    try:
+        return max(0.0, now_s - float(t)) if t is not None else math.inf
+    except (TypeError, ValueError):
+        return math.inf
+
+
+def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits()) -> dict:
+    """position_valid, telemetry_fresh / telemetry_age_s, battery_low and home_ned_m from a state snapshot."""
+    out: dict = {}
+    timeout = limits.telemetry_timeout_s
+    # a source without these fields (a test double, a replay) says nothing about freshness: no belief
+    stamps = ("heartbeat_time_s", "attitude_time_s", "sys_status_time_s")
+    if all(hasattr(state, name) for name in stamps):
+        ages = [_age(now_s, getattr(state, name)) for name in stamps]
+        oldest = max(ages)
+        out["telemetry_fresh"] = bool(getattr(state, "link_ok", True)) and oldest <= timeout
+        # 0 while fresh (no belief churn), then in steps of 0.5 s
+        out["telemetry_age_s"] = 0.0 if out["telemetry_fresh"] else (
+            1e6 if not math.isfinite(oldest) else round(min(oldest, 1e6) * 2.0) / 2.0)
+        if hasattr(state, "position_time_s"):
+            health = getattr(state, "health", None)
+            gps_ok = bool(getattr(health, "gps_ok", True)) if health is not None else True
+            status_fresh = ages[2] <= timeout
+            pos_fresh = _age(now_s, state.position_time_s) <= timeout
+            # the GPS bit is believed only from a fresh SYS_STATUS; a stale stream says nothing either way
+            out["position_valid"] = pos_fresh and (gps_ok or not status_fresh)
+    batt = getattr(state, "battery", None)
+    rem = getattr(batt, "remaining", None) if batt is not None else None
+    volt = getattr(batt, "voltage_v", None) if batt is not None else None
+    low = False
+    if rem is not None and math.isfinite(rem) and rem < limits.battery_low_fraction:
+        low = True
+    if volt is not None and math.isfinite(volt) and 0.5 < volt < limits.battery_low_v:
+        low = True
+    out["battery_low"] = low
+    home = getattr(state, "home", None)
+    hp = getattr(home, "position_ned_m", None) if home is not None else None
+    if hp is not None:
+        out["home_ned_m"] = [_r(hp[0], 1), _r(hp[1], 1), _r(hp[2], 1)]
+    return out
+
+
 def summary(beliefs: Beliefs) -> dict:
     """What an operator wants to see at a glance."""
     keys = ("airborne", "armed", "mode", "position_ned_m", "battery_remaining", "operative_mode",
-            "map_version", "operator_control", "paused", "last_failure")
+            "map_version", "operator_control", "paused", "last_failure", "position_valid", "telemetry_fresh",
+            "battery_low", "tracking_ok")
     return {"version": beliefs.version, **{k: beliefs.get(k) for k in keys}}
 
 
-__all__ = ["BELIEFS", "from_vehicle_state", "initial_beliefs", "summary"]
+__all__ = ["BELIEFS", "HealthLimits", "from_vehicle_state", "health_beliefs", "initial_beliefs", "summary"]

@@ -58,7 +58,8 @@ class ExecutiveComponent:
                 return {"map_version": int(getattr(occupancy, "version", 0))}
         zen = app.zenoh
         self.runtime = ExecutiveRuntime(
-            Engine(self.library), self.executor, clock=app.clock, run_dir=app.run_dir,
+            Engine(self.library, max_tracking_failures=settings.health.max_tracking_failures),
+            self.executor, clock=app.clock, run_dir=app.run_dir,
             publish=(lambda k, o: zen.publish(k, o)) if zen is not None else None,
             state_source=lambda: app.system.state, extra_beliefs=extra, settings=settings,
             resume=resume, on_notify=self._on_notify)

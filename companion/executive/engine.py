@@ -21,7 +21,12 @@ Cycle, per event:
    the parent plan (which then tries its own alternatives), up to the mission task.  A failed required
    mission task fails the mission; ``on_failure`` then says land (a safe-ending Land goal), hold or
    continue with the next task.
-3. every change is reported as a ``Notify`` action (progress events).
+3. reactions (the plan library's ``reactions``, PRS's fact-invoked plans): after each event, a reaction
+   whose condition over the beliefs has become true adopts its goal at once, preempting the goal that owns
+   the vehicle (the mission ends, or its goal is suspended and resumed afterwards), with a ``reaction``
+   event that carries the reason (low battery → return and land, position lost → land, stale telemetry →
+   hold and wait, then land; docs/faults.md);
+4. every change is reported as a ``Notify`` action (progress events).
 
 Consumes: a ``PlanLibrary`` (plan_library.py).  Produces: ``Execute`` / ``Cancel`` / ``Notify`` actions
 (types.py) for the runtime.
@@ -37,7 +42,7 @@ from companion.executive.expr import ExprError
 from companion.executive.types import (
     ACTIVE, DONE, DROPPED, FAILED, PENDING, SUSPENDED, TERMINAL, BeliefUpdate, Beliefs, Cancel, Execute,
     Frame, Intention, IntentionBase, LoadMission, Notify, OperatorCommand, Plan, PlanLibrary, PostGoal,
-    PrimitiveResult, Tick)
+    PrimitiveResult, Reaction, Tick)
 
 OPERATOR_VERBS = ("pause", "resume", "takeover", "handback", "abort", "drop", "suspend", "resume_goal")
 
@@ -66,9 +71,10 @@ class _Work:
 class Engine:
     """The deliberation step over a fixed plan library."""
 
-    def __init__(self, library: PlanLibrary, *, max_iterations: int = 500):
+    def __init__(self, library: PlanLibrary, *, max_iterations: int = 500, max_tracking_failures: int = 2):
         self.library = library
         self.max_iterations = max_iterations
+        self.max_tracking_failures = max_tracking_failures
         self._plans = {p.name: p for p in library.plans}
 
     # ---------------------------------------------------------------- public
@@ -90,8 +96,68 @@ class Engine:
             self._timeouts(w)
         else:
             w.note("refused", reason=f"unknown event {type(event).__name__}")
+        if self.library.reactions:
+            self._react(w)
         self._deliberate(w)
         return w.beliefs, w.base, tuple(w.actions)
+
+    # ---------------------------------------------------------------- reactions
+
+    def _react(self, w: _Work) -> None:
+        """Fire each reaction whose condition has become true (library order); re-arm those now false."""
+        was = set(w.base.reactions_active)
+        now: list[str] = []
+        for r in self.library.reactions:
+            probe = Frame(0, r.task, {}, {})
+            try:
+                on = bool(r.when.evaluate(self._lookup(w, probe)))
+            except ExprError:
+                on = False
+            if not on:
+                continue
+            now.append(r.name)
+            if r.name not in was:
+                self._fire(w, r)
+        if tuple(now) != w.base.reactions_active:
+            w.base = replace(w.base, reactions_active=tuple(now))
+
+    def _fire(self, w: _Work, r: Reaction) -> None:
+        b = w.base
+        seen = {n: w.beliefs.get(n) for n in sorted(r.when.names) if n in w.beliefs.values}
+        if b.control == "operator":
+            w.note("reaction_deferred", reaction=r.name, reason=r.reason, beliefs=seen,
+                   detail="the operator has control: the reaction is left to the operator")
+            return
+        try:
+            lookup = self._lookup(w, Frame(0, r.task, {}, {}))
+            args = {k: e.evaluate(lookup) for k, e in r.args}
+        except ExprError as exc:
+            w.note("reaction_failed", reaction=r.name, reason=f"{r.reason}: arguments: {exc}")
+            return
+        running = b.mission_status == "running"
+        policy = r.mission if running else "end"
+        w.note("reaction", reaction=r.name, reason=r.reason, task=r.task, mission_policy=policy, beliefs=seen,
+               preempted=b.active)
+        nid = w.base.next_id
+        why = f"reaction {r.name}: {r.reason}"
+        if policy == "end":
+            if running:
+                self._fail_mission(w, why, policy="reaction")
+            it = Intention(nid, r.task, args, {}, f"reaction {r.name}: {r.task}", required=False, reaction=r.name)
+            w.base = replace(w.base, intentions=w.base.intentions + (it,), next_id=nid + 1, paused=False,
+                             mission_status="running", mission=w.base.mission or f"reaction {r.name}",
+                             mission_reason=w.base.mission_reason or why)
+            return
+        resumes: tuple[int, ...] = ()
+        if b.active is not None:
+            self._cancel_active_action(w, b.active, why)
+            w.put(replace(w.it(b.active), status=SUSPENDED))
+            w.note("goal_suspended", goal=b.active, label=w.it(b.active).label, reason=why)
+            resumes = (b.active,)
+            w.base = replace(w.base, active=None)
+        it = Intention(nid, r.task, args, {}, f"reaction {r.name}: {r.task}", required=False, reaction=r.name,
+                       resumes=resumes)
+        w.base = replace(w.base, intentions=(it,) + w.base.intentions, next_id=nid + 1, paused=False)
 
     # ---------------------------------------------------------------- events
 
@@ -154,7 +220,12 @@ class Engine:
             w.put(I.with_top(it, pc=fr.pc + 1))
             return
         reason = ev.reason or "failed"
-        w.beliefs = w.beliefs.updated({"last_failure": reason})
+        changes: dict = {"last_failure": reason}
+        if reason.startswith("tracking"):
+            n = int(w.beliefs.get("tracking_failures", 0) or 0) + 1
+            changes["tracking_failures"] = n
+            changes["tracking_ok"] = n < self.max_tracking_failures
+        w.beliefs = w.beliefs.updated(changes)
         w.note("action_failed", goal=it.id, action=ev.action_id, primitive=step.name, reason=reason)
         w.put(it)
         if step.optional:
@@ -336,6 +407,11 @@ class Engine:
             w.put(replace(it, status=DONE, finished_s=w.now_s))
             w.base = replace(w.base, active=None)
             w.note("task_done", goal=it.id, label=it.label, task=it.task)
+            for gid in it.resumes:          # a reaction's goal is done: the goals it suspended go on
+                g = w.base.intention(gid)
+                if g is not None and g.status == SUSPENDED:
+                    w.put(replace(g, status=PENDING))
+                    w.note("goal_resumed", goal=gid, label=g.label, reason=f"reaction {it.reaction} done")
             return True
         if fr.waiting_action is not None:
             return False
@@ -442,6 +518,10 @@ class Engine:
         if w.base.active == iid:
             w.base = replace(w.base, active=None)
         w.note("task_failed", goal=iid, label=it.label, task=it.task, reason=reason)
+        if it.resumes and w.base.mission_status == "running":
+            # a reaction that suspended the mission failed: the mission cannot go on; its safe ending
+            self._fail_mission(w, f"reaction {it.reaction} failed: {reason}", policy=w.base.on_failure)
+            return
         if it.required and w.base.mission_status == "running" and not w.base.mission_reason:
             if w.base.on_failure != "continue":
                 self._fail_mission(w, f"task {it.label} failed: {reason}", policy=w.base.on_failure)

@@ -72,9 +72,10 @@ def from_json(data: dict) -> IntentionBase:
     its = []
     for i in data.get("intentions", []):
         frames = tuple(Frame(**{**f, "tried": tuple(f.get("tried", ()))}) for f in i.get("stack", []))
-        its.append(Intention(**{**i, "stack": frames}))
+        its.append(Intention(**{**i, "stack": frames, "resumes": tuple(i.get("resumes", ()))}))
     rest = {k: v for k, v in data.items() if k != "intentions"}
     rest["cancelled_actions"] = tuple(rest.get("cancelled_actions", ()))
+    rest["reactions_active"] = tuple(rest.get("reactions_active", ()))
     return IntentionBase(intentions=tuple(its), **rest)
 
 

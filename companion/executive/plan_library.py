@@ -24,7 +24,7 @@ from pathlib import Path
 
 from companion.executive.beliefs import BELIEFS
 from companion.executive.expr import ExprError, parse_expr
-from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Step, TaskSpec
+from companion.executive.types import ParamSpec, Plan, PlanLibrary, PrimitiveSpec, Reaction, Step, TaskSpec
 from asv_common.resources import config_path
 from asv_common.yamlio import ConfigError, Fields, excerpt, load_yaml, load_yaml_text
 
@@ -186,12 +186,13 @@ def parse_plan_library(data, source: str = "<plan library>") -> PlanLibrary:
         plans.append(Plan(name, tname, context, body, for_each, not unavailable, reason,
                           pf.str("doc", ""), getattr(item, "line", None)))
         pf.done()
+    reactions = _parse_reactions(top, source, tasks)
     top.done()
     # every task has a plan
     for t in tasks.values():
         if not any(p.task == t.name for p in plans):
             raise ConfigError(f"task {t.name} has no plan", source=source, line=t.line, field=f"tasks.{t.name}")
-    lib = PlanLibrary(tuple(tasks.values()), tuple(plans), source)
+    lib = PlanLibrary(tuple(tasks.values()), tuple(plans), source, reactions)
     # a plan is also unavailable when every plan of a task it needs is
     changed = True
     while changed:
@@ -206,9 +207,55 @@ def parse_plan_library(data, source: str = "<plan library>") -> PlanLibrary:
                              f"needs unavailable task(s) {dead}", p.doc, p.line)
                     changed = True
             new.append(p)
-        lib = PlanLibrary(lib.tasks, tuple(new), source)
+        lib = PlanLibrary(lib.tasks, tuple(new), source, reactions)
     _check_cycles(lib, source)
+    for i, r in enumerate(reactions):
+        ok, why = lib.task_available(r.task)
+        if not ok:
+            raise ConfigError(f"reaction task {r.task} is not available: {why}", source=source, line=r.line,
+                              field=f"reactions[{i}].task")
     return lib
+
+
+REACTION_POLICIES = ("end", "suspend")
+
+
+def _parse_reactions(top: Fields, source: str, tasks: dict[str, TaskSpec]) -> tuple[Reaction, ...]:
+    """``reactions:`` - conditions over the beliefs that preempt the mission with a goal (types.Reaction)."""
+    out: list[Reaction] = []
+    names: set[str] = set()
+    for i, item in enumerate(top.list("reactions", [])):
+        path = f"reactions[{i}]"
+        rf = Fields(item, source, path)
+        name = rf.str("name")
+        if name in names:
+            raise rf.error("name", f"duplicate reaction name {name!r}")
+        names.add(name)
+        raw = rf.raw("when")
+        if not isinstance(raw, str):
+            raise rf.error("when", f"expected a condition over the beliefs, got {excerpt(raw)}")
+        when = _expr(rf, "when", raw, set(BELIEFS))
+        tname = rf.str("task")
+        task = tasks.get(tname)
+        if task is None:
+            raise rf.error("task", f"unknown task {tname!r} (declared tasks: {sorted(tasks)})")
+        af = rf.sub("args", {})
+        allowed = {p.name for p in task.params}
+        args = []
+        for aname in list(af.data):
+            if aname not in allowed:
+                raise af.error(aname, f"{tname} has no argument {aname!r} (arguments: {sorted(allowed)})")
+            args.append((aname, _expr(af, aname, af.raw(aname), set(BELIEFS))))
+        af.done()
+        missing = sorted({p.name for p in task.params if p.required and p.default is None} - {a for a, _ in args})
+        if missing:
+            raise rf.error("args", f"{tname} needs argument(s) {missing}")
+        reason = rf.str("reason", name)
+        policy = rf.str("mission", "end", choices=REACTION_POLICIES)
+        out.append(Reaction(name, when, tname, tuple(args), reason, policy, rf.str("doc", ""),
+                            getattr(item, "line", None)))
+        rf.done()
+    return tuple(out)
 
 
 def _check_cycles(lib: PlanLibrary, source: str) -> None:

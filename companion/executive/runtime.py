@@ -64,6 +64,8 @@ class RuntimeSettings:
     tick_s: float = 1.0            # vehicle seconds between Tick events (task time-outs)
     belief_poll_s: float = 0.25    # vehicle seconds between vehicle-state polls
     publish_period_s: float = 1.0  # vehicle seconds between periodic beliefs publications
+    health: B.HealthLimits = B.HealthLimits()   # thresholds of the vehicle-health beliefs
+    max_notes: int = 2000          # progress events kept in memory (``notes``; all are in the run folder)
 
 
 class ExecutiveRuntime:
@@ -189,7 +191,7 @@ class ExecutiveRuntime:
             if self.state_source is not None:
                 st = self.state_source()
                 if st is not None:
-                    changes.update(B.from_vehicle_state(st))
+                    changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health))
             if self.extra_beliefs is not None:
                 changes.update(self.extra_beliefs() or {})
         except Exception as exc:  # a broken source must not stop the executive
@@ -291,6 +293,10 @@ class ExecutiveRuntime:
 
     def _emit(self, n: Notify) -> None:
         self.notes.append(n)
+        if len(self.notes) > self.settings.max_notes:      # bounded: a long run must not grow without end
+            del self.notes[: len(self.notes) - self.settings.max_notes]
+        if n.kind in ("reaction", "reaction_deferred", "reaction_failed"):
+            log.warning("executive: %s %s: %s", n.kind, n.data.get("reaction"), n.data.get("reason"))
         rec = {"source": "executive", "kind": n.kind, **n.data}
         self._append("executive_events.jsonl", rec)
         self._pub("events", rec)

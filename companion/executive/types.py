@@ -106,10 +106,30 @@ class PrimitiveSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class Reaction:
+    """A reactive rule of the plan library (PRS's fact-invoked plans): when ``when`` (a condition over the
+    beliefs) becomes true, the executive adopts a goal of ``task`` with ``args`` at once, preempting the
+    goal that owns the vehicle.  ``mission``: ``end`` (the rest of the mission is dropped; it ends failed
+    with ``reason``) or ``suspend`` (the preempted goal is suspended and resumed once the reaction's goal is
+    done; should that goal fail, the mission fails with its safe ending).  A reaction fires again only after
+    its condition has been false."""
+
+    name: str
+    when: Expr
+    task: str
+    args: tuple[tuple[str, Expr], ...] = ()
+    reason: str = ""
+    mission: str = "end"
+    doc: str = ""
+    line: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class PlanLibrary:
     tasks: tuple[TaskSpec, ...]
     plans: tuple[Plan, ...]
     source: str = ""
+    reactions: tuple[Reaction, ...] = ()
 
     def task(self, name: str) -> TaskSpec | None:
         for t in self.tasks:
@@ -204,6 +224,8 @@ class Intention:
     reason: str = ""
     started_s: float | None = None
     finished_s: float | None = None
+    reaction: str = ""                    # the reaction that adopted this goal ("" for mission tasks)
+    resumes: tuple[int, ...] = ()         # goals suspended by that reaction, resumed when this one is done
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,6 +263,7 @@ class IntentionBase:
     next_id: int = 1
     next_action_id: int = 1
     cancelled_actions: tuple[int, ...] = ()
+    reactions_active: tuple[str, ...] = ()   # reactions whose condition holds (each fires on its rising edge)
 
     def intention(self, iid: int) -> Intention | None:
         for i in self.intentions:
