@@ -79,7 +79,7 @@ def _r(x: Any, nd: int = 2) -> float:
 
 
 def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float | None = None,
-                       limits: HealthLimits = HealthLimits()) -> dict:
+                       limits: HealthLimits = HealthLimits(), speed: float = 1.0) -> dict:
     """Belief changes from a bridge state snapshot (``VehicleStateView`` or anything alike).
 
     Positions are rounded to 0.1 m so that hovering does not flood the engine with belief events.  With
@@ -87,7 +87,7 @@ def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float 
     """
     out: dict = {}
     if now_s is not None:
-        out.update(health_beliefs(state, now_s, limits))
+        out.update(health_beliefs(state, now_s, limits, speed))
     pos = getattr(state, "position_ned_m", None)
     if pos is not None:
         p = [_r(pos[0], 1), _r(pos[1], 1), _r(pos[2], 1)]
@@ -132,12 +132,16 @@ def _age(now_s: float, t: Any) -> float:
         return math.inf
 
 
-def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits()) -> dict:
-    """position_valid, telemetry_fresh / telemetry_age_s, battery_low and home_ned_m from a state snapshot."""
+def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits(), speed: float = 1.0) -> dict:
+    """position_valid, telemetry_fresh / telemetry_age_s, battery_low and home_ned_m from a state snapshot.
+
+    Freshness is that of the attitude and status streams on a live link (heartbeats are the link's own
+    watch, ``link_ok``).  ``speed``: vehicle seconds per wall second; ``asv sim`` keeps its stream rates in
+    wall time, so above 1 the timeout is that many times longer in vehicle time."""
     out: dict = {}
-    timeout = limits.telemetry_timeout_s
+    timeout = limits.telemetry_timeout_s * max(1.0, float(speed) if math.isfinite(speed) else 1.0)
     # a source without these fields (a test double, a replay) says nothing about freshness: no belief
-    stamps = ("heartbeat_time_s", "attitude_time_s", "sys_status_time_s")
+    stamps = ("attitude_time_s", "sys_status_time_s")
     if all(hasattr(state, name) for name in stamps):
         ages = [_age(now_s, getattr(state, name)) for name in stamps]
         oldest = max(ages)
@@ -148,7 +152,7 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
         if hasattr(state, "position_time_s"):
             health = getattr(state, "health", None)
             gps_ok = bool(getattr(health, "gps_ok", True)) if health is not None else True
-            status_fresh = ages[2] <= timeout
+            status_fresh = ages[1] <= timeout
             pos_fresh = _age(now_s, state.position_time_s) <= timeout
             # the GPS bit is believed only from a fresh SYS_STATUS; a stale stream says nothing either way
             out["position_valid"] = pos_fresh and (gps_ok or not status_fresh)

@@ -191,7 +191,8 @@ class ExecutiveRuntime:
             if self.state_source is not None:
                 st = self.state_source()
                 if st is not None:
-                    changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health))
+                    changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health,
+                                                        speed=getattr(self.clock, "speed", 1.0)))
             if self.extra_beliefs is not None:
                 changes.update(self.extra_beliefs() or {})
         except Exception as exc:  # a broken source must not stop the executive

@@ -1,0 +1,224 @@
+"""Vehicle faults end to end: ``asv sim`` and ``asv companion`` as processes (real UDP, real zenoh), the
+companion flying a short mission, a fault injected into the sim (live with PX4's MAV_CMD_INJECT_FAILURE
+on the sim's GCS link, or from a fault script); the executive reacts through the plan library's reactions
+(docs/faults.md has the table):
+
+- low battery: ``reaction battery_low_return``, the vehicle flies home and lands, the mission ends failed
+  with the reason (CI);
+- position lost: the sim descends by itself (PX4's Descend), ``reaction position_lost_land``, landed;
+- telemetry stale for 3 s: ``reaction telemetry_stale_hold`` (the vehicle holds), then the mission goes on
+  and succeeds;
+- telemetry stale for good: hold, then ``reaction telemetry_lost_land`` after 10 s;
+- a weak motor and a gust during the mission: the companion's track and whatever reaction they caused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIGS, ROOT, free_tcp_port
+from tests.simproc import MavClient, start_sim
+
+pytestmark = pytest.mark.scenario
+
+SPEED = 4.0
+INJECT = 420
+MISSION = f"""name: fault_leg
+world: {CONFIGS / 'worlds' / 'plant.yaml'}
+tasks:
+  - {{task: TakeOff, label: up, alt_m: 3}}
+  - {{task: MoveTo, label: out, pos: [6, 8, -3]}}
+  - {{task: MoveTo, label: back, pos: [0, 0, -3]}}
+  - {{task: Land, label: down}}
+"""
+
+
+def _env() -> dict:
+    e = dict(os.environ, MAVLINK20="1", PYTHONUNBUFFERED="1")
+    e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    return e
+
+
+def _events(path: Path) -> list[dict]:
+    out = []
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+    return out
+
+
+def _wait(path: Path, pred, timeout_s: float, proc) -> dict:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for e in _events(path):
+            if pred(e):
+                return e
+        if proc.poll() is not None:
+            raise AssertionError(f"companion ended (rc {proc.returncode}); events: {_events(path)[-6:]}")
+        time.sleep(0.1)
+    raise AssertionError(f"event not seen in {timeout_s} s; last events: {_events(path)[-6:]}")
+
+
+class Flight:
+    """The sim (SYS_FAILURE_EN 1), a GCS client on its GCS link, the companion flying MISSION."""
+
+    def __init__(self, tmp_path: Path, sim_args=(), mission: str = MISSION):
+        self.tmp = tmp_path
+        self.sim_cm = start_sim(tmp_path / "sim", speed=SPEED, extra_args=["--param", "SYS_FAILURE_EN=1",
+                                                                           *sim_args])
+        self.sim = self.sim_cm.__enter__()
+        self.gcs = MavClient(self.sim.gcs_port)
+        m = tmp_path / "m.yaml"
+        m.write_text(mission)
+        self.run = tmp_path / "run"
+        self.log = tmp_path / "companion.log"
+        cmd = [sys.executable, "-m", "asv", "companion", "--autopilot", self.sim.api_url, "--speed", str(SPEED),
+               "--run-dir", str(self.run), "--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}",
+               "--zenoh-connect", self.sim.zenoh_endpoint, "--mission", str(m), "--on-mission-end", "exit"]
+        with open(self.log, "wb") as fh:
+            self.proc = subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=fh, stderr=fh)
+        self.ev = self.run / "executive_events.jsonl"
+
+    def wait(self, pred, timeout_s: float = 90.0) -> dict:
+        return _wait(self.ev, pred, timeout_s, self.proc)
+
+    def inject(self, unit, ftype, instance=0, p4=0.0, p5=0.0) -> None:
+        assert self.gcs.command(INJECT, unit, ftype, instance, p4, p5) == 0
+
+    def finish(self, timeout_s: float = 120.0) -> int:
+        try:
+            return self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("companion did not end; events: " + str(_events(self.ev)[-6:])) from None
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+        self.gcs.close()
+        self.sim_cm.__exit__(None, None, None)
+
+    def reactions(self) -> list[dict]:
+        return [e for e in _events(self.ev) if e["kind"] == "reaction"]
+
+    def landed(self) -> bool:
+        self.gcs.pump(0.2)
+        return self.gcs.latest("EXTENDED_SYS_STATE").landed_state == 1
+
+
+def _out_leg(e) -> bool:
+    return e["kind"] == "task_started" and e.get("label") == "out"
+
+
+def test_low_battery_returns_home_and_lands(tmp_path):
+    f = Flight(tmp_path)
+    try:
+        f.wait(_out_leg)
+        time.sleep(1.0)
+        f.inject(100, 4, 0, 0.12)           # battery WRONG: 12 % left (below the companion's 20 %)
+        r = f.wait(lambda e: e["kind"] == "reaction")
+        assert r["reaction"] == "battery_low_return" and r["reason"] == "battery low"
+        assert r["beliefs"]["battery_low"] is True
+        rc = f.finish()
+        assert rc != 0                                       # the mission did not succeed: it was ended
+        ev = _events(f.ev)
+        failed = [e for e in ev if e["kind"] == "mission_failed"]
+        assert failed and "battery low" in failed[0]["reason"]
+        assert not [e for e in ev if e["kind"] == "task_started" and e.get("label") == "back"]
+        prims = [e["primitive"] for e in ev if e["kind"] == "action_done"]
+        assert prims[-2:] == ["FlyLinearTo", "Land"]        # home, then down
+        assert f.landed()
+        p = f.gcs.latest("LOCAL_POSITION_NED")
+        assert math.hypot(p.x, p.y) < 1.5                   # landed at home
+    finally:
+        f.close()
+
+
+@pytest.mark.slow
+def test_gps_loss_the_sim_descends_and_the_companion_lands_without_resuming(tmp_path):
+    f = Flight(tmp_path)
+    try:
+        f.wait(_out_leg)
+        time.sleep(1.0)
+        f.inject(4, 1)                       # GPS off
+        f.gcs.wait_mode("AUTO.LAND", timeout_s=10)          # PX4's Descend without a position
+        r = f.wait(lambda e: e["kind"] == "reaction")
+        assert r["reaction"] == "position_lost_land" and r["reason"] == "position estimate lost"
+        f.finish()
+        ev = _events(f.ev)
+        assert any(e["kind"] == "mission_failed" and "position estimate lost" in e["reason"] for e in ev)
+        assert not [e for e in ev if e["kind"] == "task_started" and e.get("label") == "back"]
+        assert f.landed()
+    finally:
+        f.close()
+
+
+@pytest.mark.slow
+def test_stale_telemetry_holds_then_the_mission_goes_on(tmp_path):
+    f = Flight(tmp_path)
+    try:
+        f.wait(_out_leg)
+        time.sleep(1.0)
+        f.inject(105, 1, 0, 0.0, 3.0)        # MAVLink signal OFF for 3 s: the streams stop, heartbeats go on
+        r = f.wait(lambda e: e["kind"] == "reaction")
+        assert r["reaction"] == "telemetry_stale_hold" and r["mission_policy"] == "suspend"
+        f.wait(lambda e: e["kind"] == "goal_resumed")
+        rc = f.finish(200)
+        ev = _events(f.ev)
+        assert rc == 0, ev[-6:]
+        assert [e["reaction"] for e in ev if e["kind"] == "reaction"] == ["telemetry_stale_hold"]
+        assert any(e["kind"] == "mission_succeeded" for e in ev)
+    finally:
+        f.close()
+
+
+@pytest.mark.slow
+def test_telemetry_stale_for_good_holds_then_lands(tmp_path):
+    f = Flight(tmp_path)
+    try:
+        f.wait(_out_leg)
+        time.sleep(1.0)
+        f.inject(105, 1)                     # until OK
+        f.wait(lambda e: e["kind"] == "reaction" and e["reaction"] == "telemetry_stale_hold")
+        r = f.wait(lambda e: e["kind"] == "reaction" and e["reaction"] == "telemetry_lost_land", 60)
+        assert r["reason"] == "telemetry stale for 10 s"
+        f.gcs.wait_mode("AUTO.LAND", timeout_s=30)           # the companion's Land reached the autopilot
+        f.inject(105, 0)                     # back: the companion sees the landing end
+        f.finish(120)
+        assert f.landed()
+    finally:
+        f.close()
+
+
+@pytest.mark.slow
+def test_weak_motor_and_gust_during_the_mission(tmp_path):
+    """A rotor at 55 % and a 7 m/s cross gust on the out leg: the vehicle stays up and the companion either
+    finishes (tracking held) or reacts with tracking_degraded_return; either way it lands and says so."""
+    script = tmp_path / "faults.yaml"
+    script.write_text("faults:\n  - {at_s: 20, fault: weak_motor, motor: 2, thrust_factor: 0.55}\n"
+                      "  - {at_s: 24, fault: gust, speed_m_s: 7, direction_deg: 90, duration_s: 8, ramp_s: 1}\n")
+    f = Flight(tmp_path, sim_args=["--faults", str(script)])
+    try:
+        f.finish(300)
+        ev = _events(f.ev)
+        ended = [e for e in ev if e["kind"] in ("mission_succeeded", "mission_failed")]
+        assert ended, ev[-6:]
+        reacts = [e["reaction"] for e in ev if e["kind"] == "reaction"]
+        assert set(reacts) <= {"tracking_degraded_return"}
+        if ended[0]["kind"] == "mission_failed":
+            assert reacts == ["tracking_degraded_return"], ev[-8:]
+        assert f.landed()
+        assert "Fault injected: weak_motor" in f.sim.stderr_text()
+    finally:
+        f.close()
