@@ -63,6 +63,11 @@ class CompanionApp:
             self.add(self.vehicle_verbs)
         else:
             self.vehicle_verbs = None
+        self.watchdog = None
+        wd = getattr(config, "watchdog", None)
+        if wd is not None and wd.enabled:
+            from companion.watchdog import LoopWatchdog
+            self.watchdog = self.add(LoopWatchdog.from_env(system, event=self.event, settings=wd))
         if self.zenoh is not None:
             self.telemetry = self.add(TelemetryPublisher(self.zenoh, system, config.telemetry, clock=clock,
                                                          vehicle_id=vid))

@@ -355,7 +355,7 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
         settings=RuntimeSettings(tick_s=ex.tick_s, belief_poll_s=ex.belief_poll_s,
                                  publish_period_s=ex.publish_period_s,
                                  health=HealthLimits(ex.telemetry_timeout_s, ex.battery_low_fraction,
-                                                     ex.battery_low_v, ex.max_tracking_failures)),
+                                                     ex.battery_low_cell_v, ex.max_tracking_failures)),
         on_notify=on_notify, resume=resume, on_mission_end=ex.on_mission_end)
     app.add(executive)
     zen = app.zenoh

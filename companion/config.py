@@ -155,6 +155,18 @@ class ShutdownSettings:
 
 
 @dataclass(frozen=True, slots=True)
+class WatchdogSettings:
+    """The event-loop watchdog (companion/watchdog.py): a stuck loop halts the setpoint stream."""
+
+    enabled: bool = setting(True, doc="watch the event loop from a thread")
+    stall_s: float = setting(0.5, unit="s", min=0.05, max=10, doc="wall seconds without a heartbeat of the loop "
+                             "before the setpoint stream is halted (PX4's offboard-loss failsafe then takes over)")
+    beat_s: float = setting(0.05, unit="s", min=0.005, max=1, doc="heartbeat period of the loop (wall seconds)")
+    report_period_s: float = setting(30.0, unit="s", min=1, max=3600,
+                                     doc="a loop_health event (loop lag p50/p99/max) this often (wall seconds)")
+
+
+@dataclass(frozen=True, slots=True)
 class CompanionSettings:
     vehicle_id: str = setting("asv1", doc="name under asv/<vehicle_id>/... on zenoh")
     speed: float = setting(1.0, min=0.01, max=100, exclusive_min=True,
@@ -190,9 +202,10 @@ class ExecutiveSettings:
     battery_low_fraction: float = setting(0.2, min=0.0, max=1.0,
                                           doc="charge below which the battery is low (belief battery_low; the "
                                               "autopilot's own failsafe acts later, at BAT_CRIT_THR)")
-    battery_low_v: float = setting(14.0, unit="V", min=0.0, max=100,
-                                   doc="pack voltage below which the battery is low (belief battery_low; 4S: 3.5 V "
-                                       "a cell)")
+    battery_low_cell_v: float = setting(3.5, unit="V", min=0.0, max=4.2,
+                                        doc="cell voltage under load below which the battery is low (belief "
+                                            "battery_low; the cell count is inferred from the highest pack voltage "
+                                            "seen, 4.2 V a full cell; 0: voltage not used)")
     max_tracking_failures: int = setting(2, min=1, max=100,
                                          doc="primitives failed for tracking before tracking_ok is false")
     on_mission_end: str = setting("stay", choices=("stay", "exit"),
@@ -307,6 +320,7 @@ SECTIONS: dict[str, Any] = {
     "telemetry": TelemetrySettings,
     "operator": OperatorSettings,
     "shutdown": ShutdownSettings,
+    "watchdog": WatchdogSettings,
     "world": WorldSettings,
     "executive": ExecutiveSettings,
     "control": ControlSettings,

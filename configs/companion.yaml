@@ -61,6 +61,11 @@ operator:
 shutdown:
   action: land                # land | hold | none, when the companion stops while flying
   timeout_s: 5.0
+watchdog:                     # event-loop watchdog (companion/watchdog.py); wall seconds
+  enabled: true
+  stall_s: 0.5                # a loop stuck this long halts the setpoint stream
+  beat_s: 0.05
+  report_period_s: 30.0       # loop_health events (lag p50/p99/max)
 world:
   file: worlds/plant.yaml     # the site's prior map (a mission's own world wins without --world)
 executive:
@@ -73,7 +78,7 @@ executive:
   approach_lead_m: 1.5
   telemetry_timeout_s: 1.5    # vehicle-health beliefs (docs/faults.md)
   battery_low_fraction: 0.2
-  battery_low_v: 14.0
+  battery_low_cell_v: 3.5     # the cell count is inferred from the highest voltage seen
   max_tracking_failures: 2
   on_mission_end: stay        # stay | exit
 control:

@@ -28,6 +28,9 @@ a small dedicated thread.  ``asv bench bridge`` measures both: on this 2-core sh
 event loop blocked 15 ms every 40 ms by GIL-holding Python, the thread did not beat the task reliably
 (p99 interval 35-72 ms vs 38-42 ms), so the simpler task is the default.  The producer always feeds
 from the event loop: if the loop stalls, feeds stop and the dead-man trips, which is the point.
+``halt(reason)`` may be called from any thread (the companion's event-loop watchdog,
+companion/watchdog.py): the stream stops at once (state ``HALTED``), nothing more is sent - not by the
+thread, not by the task once the loop runs again, not by a late feed - until ``start()`` re-arms it.
 Spec: PX4 offboard mode (https://docs.px4.io/main/en/flight_modes/offboard.html).
 """
 
@@ -51,6 +54,7 @@ class StreamState(enum.Enum):
     IDLE = "idle"            # not streaming (never started, or stopped by the caller)
     STREAMING = "streaming"
     DEADMAN = "deadman"      # stopped because the producer went silent
+    HALTED = "halted"        # stopped from outside (a stuck event loop): only start() re-arms it
 
 
 class StreamLease:
@@ -109,6 +113,8 @@ class SetpointStreamer:
         self._thread_stop = threading.Event()
         self._lease: StreamLease | None = None
         self._last_send_s = -1e18
+        self.halts = 0
+        self.halt_reason = ""
 
     # ------------------------------------------------------------------ ownership
 
@@ -199,6 +205,17 @@ class SetpointStreamer:
 
     # ------------------------------------------------------------------ control
 
+    def halt(self, reason: str) -> bool:
+        """Stop the stream now, from any thread; True if it was streaming.  Nothing is sent afterwards until
+        ``start()``: the task sees the state when the loop runs again, the thread stops at once."""
+        was = self.state == StreamState.STREAMING
+        if was:
+            self.state = StreamState.HALTED
+            self.halts += 1
+            self.halt_reason = str(reason)[:200]
+            self._thread_stop.set()
+        return was
+
     async def start(self, *, set_mode: bool = True, warmup_s: float = 0.2) -> None:
         """``_start`` for a client without a lease (refused while a lease is held)."""
         self._unleased("start the stream")
@@ -219,6 +236,9 @@ class SetpointStreamer:
         of streaming (PX4 refuses OFFBOARD without a stream).  Raises ``OffboardError`` without a
         fresh setpoint, and ``CommandError``/``CommandTimeout`` if the mode change is refused (streaming
         is stopped then)."""
+        if self.state == StreamState.HALTED:          # re-armed after a halt: end the old engine first
+            await self._stop()
+            self.state = StreamState.IDLE
         if not self.fresh:
             raise OffboardError("feed a setpoint before starting the stream (none fresh within deadman_s)")
         running = (self._task is not None and not self._task.done()) or \
@@ -263,6 +283,8 @@ class SetpointStreamer:
     # ------------------------------------------------------------------ stream loop
 
     def _send(self, sp: TrajectorySetpoint) -> None:
+        if self.state != StreamState.STREAMING:     # halted (or stopped) between the caller's check and here
+            return
         self._last_send_s = self.clock.now_s()
         c = self.conn
         t_ms = int((self.clock.now_s() - self._t0_s) * 1000)
@@ -279,7 +301,7 @@ class SetpointStreamer:
     def _thread_run(self, stop: threading.Event) -> None:
         """The threaded engine: absolute wall deadlines, one packet per period, the same dead-man."""
         next_wall = time.monotonic()
-        while not stop.is_set():
+        while not stop.is_set() and self.state == StreamState.STREAMING:
             now = self.clock.now_s()
             age = None if self._fed_s is None else now - self._fed_s
             if self._stale(age):
@@ -304,6 +326,9 @@ class SetpointStreamer:
         next_s = self.clock.now_s()
         loop = asyncio.get_running_loop()
         while True:
+            if self.state != StreamState.STREAMING:       # halted from outside (companion/watchdog.py)
+                self._task = None
+                return
             now = self.clock.now_s()
             age = None if self._fed_s is None else now - self._fed_s
             if self._stale(age):

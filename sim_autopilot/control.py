@@ -350,7 +350,10 @@ class SetpointShaper:
         cur_a = list(inp.current_acceleration)
         try:
             res = self._otg.update(inp, self._out)
-        except ruckig.RuckigError:  # raised (not returned) for some synchronization failures
+        except (ruckig.RuckigError, ValueError):
+            # raised (not returned) for some synchronization failures; ValueError: a result code the
+            # binding's enum lacks (-101, ErrorTrajectoryDuration: a target too far for the limits, seen
+            # with a weak motor and a gust pushing the vehicle off its reference)
             res = ruckig.Result.Error
         out = self._out
         dt = self.dt_s

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import pytest
 
 from asv_common.yamlio import ConfigError
-from companion.executive.beliefs import HealthLimits, health_beliefs
+from companion.executive.beliefs import HealthLimits, cells_of, health_beliefs
 from companion.executive.checkpoint import load, save
 from companion.executive.missions import load_mission
 from companion.executive.plan_library import load_plan_library_text
@@ -81,12 +81,15 @@ def test_tracking_failures_make_tracking_not_ok_and_return():
     assert d.notes("reaction")[0].data["reaction"] == "tracking_degraded_return"
 
 
-def test_operator_in_control_defers_the_reaction():
+def test_operator_in_control_or_no_mission_defers_the_reaction():
     d, _ = _airborne_in_mission()
     from companion.executive.types import OperatorCommand
     d.send(OperatorCommand("takeover"))
     acts = d.send(BeliefUpdate({"battery_low": True}))
     assert not d.executes(acts) and d.notes("reaction_deferred") and not d.notes("reaction")
+    idle = Driver()                           # flying on the operator's verbs, no mission: theirs to decide
+    acts = idle.send(BeliefUpdate({"airborne": True, "landed": False, "battery_low": True}))
+    assert not idle.executes(acts) and idle.notes("reaction_deferred")[0].data["detail"] == "no mission is running"
 
 
 def test_checkpoint_keeps_reaction_state(tmp_path):
@@ -99,12 +102,12 @@ def test_checkpoint_keeps_reaction_state(tmp_path):
 
 
 def test_health_beliefs_from_a_state_snapshot():
-    lim = HealthLimits(telemetry_timeout_s=1.5, battery_low_fraction=0.2, battery_low_v=14.0)
+    lim = HealthLimits(telemetry_timeout_s=1.5, battery_low_fraction=0.2, battery_low_cell_v=3.5)
     ok = SimpleNamespace(heartbeat_time_s=9.9, attitude_time_s=9.8, sys_status_time_s=9.5, position_time_s=9.9,
                          link_ok=True, health=SimpleNamespace(gps_ok=True),
                          battery=SimpleNamespace(remaining=0.5, voltage_v=15.6),
                          home=SimpleNamespace(position_ned_m=(1.0, 2.0, 0.2)))
-    b = health_beliefs(ok, 10.0, lim)
+    b = health_beliefs(ok, 10.0, lim, cells=4)
     assert b == {"telemetry_fresh": True, "telemetry_age_s": 0.0, "position_valid": True, "battery_low": False,
                  "home_ned_m": [1.0, 2.0, 0.2]}
     gps = SimpleNamespace(**{**vars(ok), "position_time_s": 7.0, "health": SimpleNamespace(gps_ok=False)})
@@ -114,7 +117,10 @@ def test_health_beliefs_from_a_state_snapshot():
     assert health_beliefs(stale, 10.0, lim)["telemetry_fresh"] is False
     assert health_beliefs(stale, 10.0, lim)["telemetry_age_s"] == 4.0
     sag = SimpleNamespace(**{**vars(ok), "battery": SimpleNamespace(remaining=0.6, voltage_v=13.2)})
-    assert health_beliefs(sag, 10.0, lim)["battery_low"] is True
+    assert health_beliefs(sag, 10.0, lim, cells=4)["battery_low"] is True        # 3.3 V a cell
+    assert health_beliefs(sag, 10.0, lim, cells=0)["battery_low"] is False       # cell count unknown
+    assert cells_of(16.8) == 4 and cells_of(12.6) == 3 and cells_of(0.0) == 0
+    assert health_beliefs(stale, 10.0, lim, speed=4.0)["telemetry_fresh"] is True   # 6 s timeout at 4x
 
 
 LIB_HEAD = """

@@ -6,7 +6,7 @@ on the sim's GCS link, or from a fault script); the executive reacts through the
 - low battery: ``reaction battery_low_return``, the vehicle flies home and lands, the mission ends failed
   with the reason (CI);
 - position lost: the sim descends by itself (PX4's Descend), ``reaction position_lost_land``, landed;
-- telemetry stale for 3 s: ``reaction telemetry_stale_hold`` (the vehicle holds), then the mission goes on
+- telemetry stale for 5 s: ``reaction telemetry_stale_hold`` (the vehicle holds), then the mission goes on
   and succeeds;
 - telemetry stale for good: hold, then ``reaction telemetry_lost_land`` after 10 s;
 - a weak motor and a gust during the mission: the companion's track and whatever reaction they caused.
@@ -170,7 +170,9 @@ def test_stale_telemetry_holds_then_the_mission_goes_on(tmp_path):
     try:
         f.wait(_out_leg)
         time.sleep(1.0)
-        f.inject(105, 1, 0, 0.0, 3.0)        # MAVLink signal OFF for 3 s: the streams stop, heartbeats go on
+        # MAVLink signal OFF for 20 s of sim time (5 s wall: past the 1.5 s stale timeout, short of the 10 s
+        # after which the companion lands): the streams stop, heartbeats go on
+        f.inject(105, 1, 0, 0.0, 5.0 * SPEED)
         r = f.wait(lambda e: e["kind"] == "reaction")
         assert r["reaction"] == "telemetry_stale_hold" and r["mission_policy"] == "suspend"
         f.wait(lambda e: e["kind"] == "goal_resumed")

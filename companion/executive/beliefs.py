@@ -43,7 +43,8 @@ BELIEFS: dict[str, str] = {
     "home_ned_m": "[north, east, down] of the autopilot's home, local NED metres",
     "position_valid": "the autopilot has a valid position estimate: fresh LOCAL_POSITION_NED and GPS healthy",
     "telemetry_fresh": "heartbeat, attitude and status streams of the autopilot are all younger than the timeout",
-    "telemetry_age_s": "age of the oldest of those streams, seconds (rounded to 0.5 s)",
+    "telemetry_age_s": "age of the oldest of those streams, seconds (0 while fresh, else rounded to 0.5 s; "
+                       "above --speed 1 divided by the speed, as the timeout is)",
     "battery_low": "the battery is below the low threshold (charge fraction, or pack voltage under load)",
     "tracking_failures": "motion primitives that failed for tracking (the vehicle left its e_max tube) this run",
     "tracking_ok": "fewer than the allowed tracking failures (a weak motor, a gust the vehicle cannot hold)",
@@ -56,7 +57,7 @@ class HealthLimits:
 
     telemetry_timeout_s: float = 1.5       # vehicle seconds without a stream before it counts as stale
     battery_low_fraction: float = 0.2      # charge fraction below which the battery is low
-    battery_low_v: float = 14.0            # pack voltage below which it is low (4S: 3.5 V a cell under load)
+    battery_low_cell_v: float = 3.5        # cell voltage (under load) below which it is low (0: not used)
     max_tracking_failures: int = 2         # tracking failures tolerated before tracking_ok is false
 
 
@@ -79,7 +80,7 @@ def _r(x: Any, nd: int = 2) -> float:
 
 
 def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float | None = None,
-                       limits: HealthLimits = HealthLimits(), speed: float = 1.0) -> dict:
+                       limits: HealthLimits = HealthLimits(), speed: float = 1.0, cells: int = 0) -> dict:
     """Belief changes from a bridge state snapshot (``VehicleStateView`` or anything alike).
 
     Positions are rounded to 0.1 m so that hovering does not flood the engine with belief events.  With
@@ -87,7 +88,7 @@ def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float 
     """
     out: dict = {}
     if now_s is not None:
-        out.update(health_beliefs(state, now_s, limits, speed))
+        out.update(health_beliefs(state, now_s, limits, speed, cells))
     pos = getattr(state, "position_ned_m", None)
     if pos is not None:
         p = [_r(pos[0], 1), _r(pos[1], 1), _r(pos[2], 1)]
@@ -132,12 +133,19 @@ def _age(now_s: float, t: Any) -> float:
         return math.inf
 
 
-def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits(), speed: float = 1.0) -> dict:
+def cells_of(max_voltage_v: float) -> int:
+    """The LiPo cell count of a pack whose highest voltage seen is ``max_voltage_v`` (a full cell is 4.2 V)."""
+    return max(1, math.ceil(max_voltage_v / 4.25)) if math.isfinite(max_voltage_v) and max_voltage_v > 0 else 0
+
+
+def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits(), speed: float = 1.0,
+                   cells: int = 0) -> dict:
     """position_valid, telemetry_fresh / telemetry_age_s, battery_low and home_ned_m from a state snapshot.
 
     Freshness is that of the attitude and status streams on a live link (heartbeats are the link's own
     watch, ``link_ok``).  ``speed``: vehicle seconds per wall second; ``asv sim`` keeps its stream rates in
-    wall time, so above 1 the timeout is that many times longer in vehicle time."""
+    wall time, so above 1 the timeout is that many times longer in vehicle time.  ``cells``: the pack's cell
+    count (``cells_of`` the highest voltage seen; 0: unknown, the voltage is not used)."""
     out: dict = {}
     timeout = limits.telemetry_timeout_s * max(1.0, float(speed) if math.isfinite(speed) else 1.0)
     # a source without these fields (a test double, a replay) says nothing about freshness: no belief
@@ -146,9 +154,11 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
         ages = [_age(now_s, getattr(state, name)) for name in stamps]
         oldest = max(ages)
         out["telemetry_fresh"] = bool(getattr(state, "link_ok", True)) and oldest <= timeout
-        # 0 while fresh (no belief churn), then in steps of 0.5 s
+        # 0 while fresh (no belief churn), then in steps of 0.5 s, in the timeout's own scale (divided by
+        # the speed above 1), so that the plan library's thresholds mean the same at any --speed
+        age = oldest / max(1.0, timeout / limits.telemetry_timeout_s)
         out["telemetry_age_s"] = 0.0 if out["telemetry_fresh"] else (
-            1e6 if not math.isfinite(oldest) else round(min(oldest, 1e6) * 2.0) / 2.0)
+            1e6 if not math.isfinite(age) else round(min(age, 1e6) * 2.0) / 2.0)
         if hasattr(state, "position_time_s"):
             health = getattr(state, "health", None)
             gps_ok = bool(getattr(health, "gps_ok", True)) if health is not None else True
@@ -162,7 +172,7 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
     low = False
     if rem is not None and math.isfinite(rem) and rem < limits.battery_low_fraction:
         low = True
-    if volt is not None and math.isfinite(volt) and 0.5 < volt < limits.battery_low_v:
+    if cells and volt is not None and math.isfinite(volt) and 0.5 < volt < limits.battery_low_cell_v * cells:
         low = True
     out["battery_low"] = low
     home = getattr(state, "home", None)
@@ -180,4 +190,4 @@ def summary(beliefs: Beliefs) -> dict:
     return {"version": beliefs.version, **{k: beliefs.get(k) for k in keys}}
 
 
-__all__ = ["BELIEFS", "HealthLimits", "from_vehicle_state", "health_beliefs", "initial_beliefs", "summary"]
+__all__ = ["BELIEFS", "HealthLimits", "cells_of", "from_vehicle_state", "health_beliefs", "initial_beliefs", "summary"]

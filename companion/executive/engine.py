@@ -124,9 +124,11 @@ class Engine:
     def _fire(self, w: _Work, r: Reaction) -> None:
         b = w.base
         seen = {n: w.beliefs.get(n) for n in sorted(r.when.names) if n in w.beliefs.values}
-        if b.control == "operator":
-            w.note("reaction_deferred", reaction=r.name, reason=r.reason, beliefs=seen,
-                   detail="the operator has control: the reaction is left to the operator")
+        if b.control == "operator" or b.mission_status != "running":
+            # the operator flies (a takeover, or verbs without a mission): the executive does not take the
+            # vehicle from them; the event tells them what it would have done
+            w.note("reaction_deferred", reaction=r.name, reason=r.reason, beliefs=seen, task=r.task,
+                   detail="the operator has control" if b.control == "operator" else "no mission is running")
             return
         try:
             lookup = self._lookup(w, Frame(0, r.task, {}, {}))
@@ -134,18 +136,15 @@ class Engine:
         except ExprError as exc:
             w.note("reaction_failed", reaction=r.name, reason=f"{r.reason}: arguments: {exc}")
             return
-        running = b.mission_status == "running"
-        policy = r.mission if running else "end"
+        policy = r.mission
         w.note("reaction", reaction=r.name, reason=r.reason, task=r.task, mission_policy=policy, beliefs=seen,
                preempted=b.active)
         nid = w.base.next_id
         why = f"reaction {r.name}: {r.reason}"
         if policy == "end":
-            if running:
-                self._fail_mission(w, why, policy="reaction")
+            self._fail_mission(w, why, policy="reaction")
             it = Intention(nid, r.task, args, {}, f"reaction {r.name}: {r.task}", required=False, reaction=r.name)
             w.base = replace(w.base, intentions=w.base.intentions + (it,), next_id=nid + 1, paused=False,
-                             mission_status="running", mission=w.base.mission or f"reaction {r.name}",
                              mission_reason=w.base.mission_reason or why)
             return
         resumes: tuple[int, ...] = ()

@@ -93,6 +93,7 @@ class ExecutiveRuntime:
         self._tg = None
         self._done: asyncio.Event | None = None
         self.notes: list[Notify] = []
+        self._max_voltage_v = 0.0       # the highest pack voltage seen: its cell count (beliefs.cells_of)
         self.resumed = False
         # supervised autonomy: ``approve(kind, reason, detail) -> bool`` is asked before a plan repair (an
         # alternative plan after a failure); None = autonomous (companion.compose.OperatorMotion sets it)
@@ -191,8 +192,12 @@ class ExecutiveRuntime:
             if self.state_source is not None:
                 st = self.state_source()
                 if st is not None:
+                    v = getattr(getattr(st, "battery", None), "voltage_v", None)
+                    if isinstance(v, (int, float)) and v > self._max_voltage_v and v < 100:
+                        self._max_voltage_v = float(v)
                     changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health,
-                                                        speed=getattr(self.clock, "speed", 1.0)))
+                                                        speed=getattr(self.clock, "speed", 1.0),
+                                                        cells=B.cells_of(self._max_voltage_v)))
             if self.extra_beliefs is not None:
                 changes.update(self.extra_beliefs() or {})
         except Exception as exc:  # a broken source must not stop the executive
