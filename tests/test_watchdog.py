@@ -113,6 +113,7 @@ def test_the_stream_halted_from_a_thread_sends_nothing_until_started_again():
 
 
 @pytest.mark.scenario
+@pytest.mark.slow      # ~35 s of wall time; detection and halting are tested in-process above
 def test_a_stuck_companion_loop_halts_the_stream_and_the_sim_fails_safe(tmp_path, monkeypatch):
     from pymavlink import mavutil
 
