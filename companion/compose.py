@@ -353,7 +353,7 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
         app, world, library=library, supervisor=supervisor, flight=flight, executor=executor,
         occupancy=occupancy if mapping is not None else None, mission=mission, mission_base_dir=mission_base_dir,
         settings=RuntimeSettings(tick_s=ex.tick_s, belief_poll_s=ex.belief_poll_s,
-                                 publish_period_s=ex.publish_period_s,
+                                 publish_period_s=ex.publish_period_s, speed=float(cfg.companion.speed),
                                  health=HealthLimits(ex.telemetry_timeout_s, ex.battery_low_fraction,
                                                      ex.battery_low_cell_v, ex.max_tracking_failures)),
         on_notify=on_notify, resume=resume, on_mission_end=ex.on_mission_end)

@@ -93,6 +93,13 @@ class Flight:
     def wait(self, pred, timeout_s: float = 90.0) -> dict:
         return _wait(self.ev, pred, timeout_s, self.proc)
 
+    def on_the_out_leg(self) -> None:
+        """The out leg is flying: its task started and the sim is in OFFBOARD (streaming), then 1 s more.
+        (A fault while the leg's primitive is still starting is another case than the one tested here.)"""
+        self.wait(_out_leg)
+        self.gcs.wait_mode("OFFBOARD", timeout_s=60)
+        time.sleep(1.0)
+
     def inject(self, unit, ftype, instance=0, p4=0.0, p5=0.0) -> None:
         assert self.gcs.command(INJECT, unit, ftype, instance, p4, p5) == 0
 
@@ -113,8 +120,12 @@ class Flight:
         return [e for e in _events(self.ev) if e["kind"] == "reaction"]
 
     def landed(self) -> bool:
-        self.gcs.pump(0.2)
-        return self.gcs.latest("EXTENDED_SYS_STATE").landed_state == 1
+        """On the ground now (fresh messages only: the client's socket buffer holds old ones)."""
+        try:
+            self.gcs.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 1, timeout_s=15, fresh=True)
+        except AssertionError:
+            return False
+        return True
 
 
 def _out_leg(e) -> bool:
@@ -124,8 +135,7 @@ def _out_leg(e) -> bool:
 def test_low_battery_returns_home_and_lands(tmp_path):
     f = Flight(tmp_path)
     try:
-        f.wait(_out_leg)
-        time.sleep(1.0)
+        f.on_the_out_leg()
         f.inject(100, 4, 0, 0.12)           # battery WRONG: 12 % left (below the companion's 20 %)
         r = f.wait(lambda e: e["kind"] == "reaction")
         assert r["reaction"] == "battery_low_return" and r["reason"] == "battery low"
@@ -139,7 +149,7 @@ def test_low_battery_returns_home_and_lands(tmp_path):
         prims = [e["primitive"] for e in ev if e["kind"] == "action_done"]
         assert prims[-2:] == ["FlyLinearTo", "Land"]        # home, then down
         assert f.landed()
-        p = f.gcs.latest("LOCAL_POSITION_NED")
+        p = f.gcs.wait("LOCAL_POSITION_NED", timeout_s=10, fresh=True)
         assert math.hypot(p.x, p.y) < 1.5                   # landed at home
     finally:
         f.close()
@@ -149,8 +159,7 @@ def test_low_battery_returns_home_and_lands(tmp_path):
 def test_gps_loss_the_sim_descends_and_the_companion_lands_without_resuming(tmp_path):
     f = Flight(tmp_path)
     try:
-        f.wait(_out_leg)
-        time.sleep(1.0)
+        f.on_the_out_leg()
         f.inject(4, 1)                       # GPS off
         f.gcs.wait_mode("AUTO.LAND", timeout_s=10)          # PX4's Descend without a position
         r = f.wait(lambda e: e["kind"] == "reaction")
@@ -168,8 +177,7 @@ def test_gps_loss_the_sim_descends_and_the_companion_lands_without_resuming(tmp_
 def test_stale_telemetry_holds_then_the_mission_goes_on(tmp_path):
     f = Flight(tmp_path)
     try:
-        f.wait(_out_leg)
-        time.sleep(1.0)
+        f.on_the_out_leg()
         # MAVLink signal OFF for 20 s of sim time (5 s wall: past the 1.5 s stale timeout, short of the 10 s
         # after which the companion lands): the streams stop, heartbeats go on
         f.inject(105, 1, 0, 0.0, 5.0 * SPEED)
@@ -189,8 +197,7 @@ def test_stale_telemetry_holds_then_the_mission_goes_on(tmp_path):
 def test_telemetry_stale_for_good_holds_then_lands(tmp_path):
     f = Flight(tmp_path)
     try:
-        f.wait(_out_leg)
-        time.sleep(1.0)
+        f.on_the_out_leg()
         f.inject(105, 1)                     # until OK
         f.wait(lambda e: e["kind"] == "reaction" and e["reaction"] == "telemetry_stale_hold")
         r = f.wait(lambda e: e["kind"] == "reaction" and e["reaction"] == "telemetry_lost_land", 60)
@@ -205,13 +212,16 @@ def test_telemetry_stale_for_good_holds_then_lands(tmp_path):
 
 @pytest.mark.slow
 def test_weak_motor_and_gust_during_the_mission(tmp_path):
-    """A rotor at 55 % and a 7 m/s cross gust on the out leg: the vehicle stays up and the companion either
-    finishes (tracking held) or reacts with tracking_degraded_return; either way it lands and says so."""
+    """A rotor at 75 % (injected on the out leg) and a 7 m/s cross gust (from a script, while flying): the
+    vehicle stays up and the companion either finishes (tracking held) or reacts with
+    tracking_degraded_return; either way it lands and says so.  (At 55 % this airframe cannot take off.)"""
     script = tmp_path / "faults.yaml"
-    script.write_text("faults:\n  - {at_s: 20, fault: weak_motor, motor: 2, thrust_factor: 0.55}\n"
-                      "  - {at_s: 24, fault: gust, speed_m_s: 7, direction_deg: 90, duration_s: 8, ramp_s: 1}\n")
+    script.write_text("faults:\n  - {at_s: 60, fault: gust, speed_m_s: 7, direction_deg: 90, duration_s: 16, "
+                      "ramp_s: 2}\n")
     f = Flight(tmp_path, sim_args=["--faults", str(script)])
     try:
+        f.on_the_out_leg()
+        f.inject(101, 4, 2, 0.75)           # motor 2 WRONG: 75 % of its thrust
         f.finish(300)
         ev = _events(f.ev)
         ended = [e for e in ev if e["kind"] in ("mission_succeeded", "mission_failed")]

@@ -66,6 +66,7 @@ class RuntimeSettings:
     publish_period_s: float = 1.0  # vehicle seconds between periodic beliefs publications
     health: B.HealthLimits = B.HealthLimits()   # thresholds of the vehicle-health beliefs
     max_notes: int = 2000          # progress events kept in memory (``notes``; all are in the run folder)
+    speed: float = 0.0             # the configured --speed (telemetry timeouts); 0: the clock's own rate
 
 
 class ExecutiveRuntime:
@@ -196,7 +197,7 @@ class ExecutiveRuntime:
                     if isinstance(v, (int, float)) and v > self._max_voltage_v and v < 100:
                         self._max_voltage_v = float(v)
                     changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health,
-                                                        speed=getattr(self.clock, "speed", 1.0),
+                                                        speed=self.settings.speed or getattr(self.clock, "speed", 1.0),
                                                         cells=B.cells_of(self._max_voltage_v)))
             if self.extra_beliefs is not None:
                 changes.update(self.extra_beliefs() or {})
