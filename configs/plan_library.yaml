@@ -260,6 +260,12 @@ plans:
       - wait: telemetry_fresh or not airborne
 
 reactions:
+  - name: autopilot_rebooted_end
+    doc: the autopilot restarted under the mission - its modes, home and parameters may be new; nothing resumes
+    when: autopilot_rebooted
+    reason: autopilot rebooted
+    task: Land
+    mission: end
   - name: telemetry_lost_land
     doc: the telemetry stayed stale for 10 s - the autopilot cannot be watched; land where it is
     when: airborne and not telemetry_fresh and telemetry_age_s >= 10

@@ -95,6 +95,9 @@ class Telemetry:
         now = time.monotonic()
         if self._boot_last is not None and time_boot_ms + 1000 < self._boot_last[1]:
             self._boot_ref = None                     # the autopilot rebooted: start again
+            self._set(autopilot_boots=self.state.autopilot_boots + 1, reboot_time_s=self.conn.clock.now_s())
+            self.conn.emit(EventKind.AUTOPILOT_REBOOTED, time_boot_ms=int(time_boot_ms),
+                           before_ms=int(self._boot_last[1]), boots=self.state.autopilot_boots)
         if self._boot_ref is None:
             self._boot_ref = (now, time_boot_ms)
             self._boot_first_wall = now

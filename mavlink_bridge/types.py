@@ -140,6 +140,8 @@ class VehicleStateView:
     link_ok: bool = False
     autopilot_sysid: int = 0
     autopilot_compid: int = 0
+    autopilot_boots: int = 0                    # restarts of the autopilot seen (its time_boot_ms went back)
+    reboot_time_s: float | None = None          # when the last one was noticed (bridge clock)
 
     @property
     def yaw_rad(self) -> float | None:
@@ -201,6 +203,7 @@ class EventKind(enum.Enum):
     SIGNATURE_REJECTED = "signature_rejected"
     FOREIGN_PACKET = "foreign_packet"    # from a sender that is not our autopilot (rate-limited, with a count)
     AUTOPILOT_MOVED = "autopilot_moved"  # the lost autopilot's heartbeat came from a new address: lock moved
+    AUTOPILOT_REBOOTED = "autopilot_rebooted"  # its time since boot went back: it restarted
 
 
 @dataclass(frozen=True, slots=True)

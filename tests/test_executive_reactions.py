@@ -148,3 +148,19 @@ def test_bad_reactions_are_load_errors(reactions, where):
     with pytest.raises(ConfigError) as e:
         load_plan_library_text(LIB_HEAD + "reactions:\n" + reactions, "lib.yaml")
     assert where in str(e.value) and "lib.yaml:" in str(e.value)
+
+
+def test_an_autopilot_reboot_ends_the_mission_even_while_holding_for_telemetry():
+    d, _ = _airborne_in_mission()
+    d.send(BeliefUpdate({"telemetry_fresh": False, "telemetry_age_s": 2.0, "link_ok": False}))
+    assert d.notes("reaction")[-1].data["reaction"] == "telemetry_stale_hold"
+    # the link is back and the autopilot's clock went back in the same poll: it restarted, nothing resumes
+    acts = d.send(BeliefUpdate({"telemetry_fresh": True, "telemetry_age_s": 0.0, "link_ok": True,
+                                "autopilot_rebooted": True, "airborne": False, "landed": True}))
+    assert d.notes("reaction")[-1].data["reaction"] == "autopilot_rebooted_end"
+    assert not d.notes("goal_resumed")
+    assert [a.primitive for a in d.executes(acts)] == []          # on the ground: Land is a check
+    assert d.base.mission_status == "failed" and "autopilot rebooted" in d.base.mission_reason
+    st = SimpleNamespace(attitude_time_s=9.9, sys_status_time_s=9.9, reboot_time_s=5.0)
+    assert health_beliefs(st, 10.0)["autopilot_rebooted"] is True
+    assert health_beliefs(st, 40.0)["autopilot_rebooted"] is False

@@ -234,3 +234,33 @@ def test_weak_motor_and_gust_during_the_mission(tmp_path):
         assert "Fault injected: weak_motor" in f.sim.stderr_text()
     finally:
         f.close()
+
+
+@pytest.mark.slow
+def test_a_sim_reboot_under_the_flying_companion_is_noticed_and_nothing_resumes(tmp_path):
+    """The autopilot goes away mid-leg and a new one starts on the same port (a reboot: on the ground, its
+    clock from zero): the bridge reports autopilot_rebooted, the executive ends the mission
+    (autopilot_rebooted_end) instead of resuming the held leg, and the new autopilot is never armed."""
+    f = Flight(tmp_path)
+    try:
+        f.on_the_out_leg()
+        api = f.sim.api_port
+        f.gcs.close()
+        f.sim_cm.__exit__(None, None, None)
+        time.sleep(1.0)
+        f.sim_cm = start_sim(tmp_path / "sim2", speed=SPEED, extra_args=["--api-port", str(api)])
+        f.sim = f.sim_cm.__enter__()
+        f.gcs = MavClient(f.sim.gcs_port)
+        r = f.wait(lambda e: e["kind"] == "reaction" and e["reaction"] == "autopilot_rebooted_end", 120)
+        assert r["reason"] == "autopilot rebooted"
+        f.finish(120)
+        ev = _events(f.ev)
+        assert not [e for e in ev if e["kind"] == "goal_resumed"]
+        assert not [e for e in ev if e["kind"] == "task_started" and e.get("label") == "back"]
+        assert any(e["kind"] == "mission_failed" and "autopilot rebooted" in e["reason"] for e in ev)
+        bridge = _events(f.run / "events.jsonl")
+        assert any(e["kind"] == "autopilot_rebooted" for e in bridge)
+        f.gcs.pump(1.0)
+        assert not [hb for _, hb in f.gcs.hb_log if hb.base_mode & 128]        # never armed again
+    finally:
+        f.close()

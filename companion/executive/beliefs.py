@@ -48,7 +48,11 @@ BELIEFS: dict[str, str] = {
     "battery_low": "the battery is below the low threshold (charge fraction, or pack voltage under load)",
     "tracking_failures": "motion primitives that failed for tracking (the vehicle left its e_max tube) this run",
     "tracking_ok": "fewer than the allowed tracking failures (a weak motor, a gust the vehicle cannot hold)",
+    "autopilot_rebooted": "the autopilot restarted in the last 30 s (its time since boot went back)",
 }
+
+
+REBOOT_MEMORY_S = 30.0     # how long autopilot_rebooted stays true after a restart was noticed
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,7 +72,8 @@ def initial_beliefs() -> Beliefs:
                     "map_unknown_fraction": 1.0, "operator_control": False, "paused": False,
                     "last_failure": "", "approached": "", "inspected": "", "scanned": "", "circled": "",
                     "home_ned_m": [0.0, 0.0, 0.0], "position_valid": True, "telemetry_fresh": True,
-                    "telemetry_age_s": 0.0, "battery_low": False, "tracking_failures": 0, "tracking_ok": True})
+                    "telemetry_age_s": 0.0, "battery_low": False, "tracking_failures": 0, "tracking_ok": True,
+                    "autopilot_rebooted": False})
 
 
 def _r(x: Any, nd: int = 2) -> float:
@@ -175,6 +180,10 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
     if cells and volt is not None and math.isfinite(volt) and 0.5 < volt < limits.battery_low_cell_v * cells:
         low = True
     out["battery_low"] = low
+    if hasattr(state, "reboot_time_s"):
+        rt = state.reboot_time_s
+        out["autopilot_rebooted"] = rt is not None and _age(now_s, rt) <= REBOOT_MEMORY_S * (
+            timeout / limits.telemetry_timeout_s)
     home = getattr(state, "home", None)
     hp = getattr(home, "position_ned_m", None) if home is not None else None
     if hp is not None:

@@ -26,7 +26,7 @@ FORMAT = 1
 # beliefs that telemetry refreshes at once: never restored from a checkpoint
 VOLATILE = ("armed", "airborne", "landed", "mode", "link_ok", "position_ned_m", "altitude_m", "yaw_rad",
             "battery_remaining", "map_version", "map_unknown_fraction", "home_ned_m", "position_valid",
-            "telemetry_fresh", "telemetry_age_s", "battery_low")
+            "telemetry_fresh", "telemetry_age_s", "battery_low", "autopilot_rebooted")
 
 
 def save(path: str | Path, beliefs: Beliefs, base: IntentionBase, *, mission: dict | None, now_s: float) -> None:
