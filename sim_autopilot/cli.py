@@ -336,6 +336,10 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     if fault_script:
         from sim_autopilot.faults import FaultInjector
         commander.faults = FaultInjector(list(fault_script))
+        if not hasattr(vehicle, "apply_faults") and any(f.fault in ("battery_sag", "battery_low", "weak_motor", "gust")
+                                                        for f in fault_script):
+            log.warning("the %s vehicle does not simulate battery, motor or gust faults: only gps_loss and "
+                        "telemetry_stale act", args.vehicle)
         log.info("fault script %s: %s", args.faults, "; ".join(f"{f.describe()} at {f.at_s:g} s" for f in fault_script))
     server = MavlinkServer(world, params, commander, links, hooks=ServerHooks(on_param_set, range_fn), log=log)
 

@@ -540,7 +540,7 @@ class MavlinkServer:
             if mode_changed or now_wall_s >= lk.next_heartbeat_s:
                 lk.send(build("HEARTBEAT", s, lk.mav))
                 lk.next_heartbeat_s = now_wall_s + 1.0
-                if mode_changed:
+                if mode_changed and "EXTENDED_SYS_STATE" not in c.fault_effects.stale_streams:
                     lk.send(build("EXTENDED_SYS_STATE", s, lk.mav))
             for seq in reached:
                 lk.send(lk.mav.mission_item_reached_encode(seq))

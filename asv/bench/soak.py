@@ -3,9 +3,10 @@
 What it measures: ``asv sim`` (the JSBSim vehicle; the stereo camera unless ``--no-camera``) and ``asv
 companion`` (the whole service: bridge, executive, planner, supervisor, monitor, mapper, telemetry, zenoh)
 as processes, for ``--minutes`` of wall time at ``--speed``.  The companion flies a patrol: a lap is a
-mission (up to 3 m, four legs round the open yard, a circle round the tank) uploaded over zenoh as an
-operator would (``cmd/mission``), the next lap as soon as one ends, so the executive, the planner and the
-supervisor keep starting and ending work.  Every ``--sample-s`` it records, per process: resident memory
+mission (TakeOff - on the ground after a safe ending it takes off again, in the air it only goes to 3 m -,
+four legs round the open yard, a short hover) uploaded over zenoh as an operator would (``cmd/mission``),
+the next lap as soon as one ends, so the executive, the planner and the supervisor keep starting and ending
+work.  Every ``--sample-s`` it records, per process: resident memory
 (RSS, /proc/PID/status), open files (/proc/PID/fd), threads; the companion's event-loop lag (its watchdog's
 ``loop_health`` events: p99 and max per period); the size of the companion's run folder and logs.
 
@@ -34,11 +35,12 @@ from asv.bench.report import Figure, progress
 LAP = """name: patrol_lap_{n}
 on_failure: hold
 tasks:
-{takeoff}  - {{task: MoveTo, label: leg1, pos: [6, 0, -3]}}
-  - {{task: MoveTo, label: leg2, pos: [6, 6, -3]}}
-  - {{task: MoveCircular, label: tank, center: tank, radius_interval_m: [5.5, 6.5], turns: 0.5}}
+  - {{task: TakeOff, alt_m: 3}}
+  - {{task: MoveTo, label: leg1, pos: [6, 0, -3]}}
+  - {{task: MoveTo, label: leg2, pos: [6, 6, -3.5]}}
   - {{task: MoveTo, label: leg3, pos: [0, 6, -3]}}
-  - {{task: MoveTo, label: leg4, pos: [0, 0, -3]}}
+  - {{task: MoveTo, label: leg4, pos: [0, 0, -3.5]}}
+  - {{task: Hover, label: watch, duration_s: 2}}
 """
 
 
@@ -154,7 +156,7 @@ def run(args) -> list[Figure]:
                 time.sleep(1.0)
 
                 def upload(n: int) -> bool:
-                    text = LAP.format(n=n, takeoff="  - {task: TakeOff, alt_m: 3}\n" if n == 1 else "")
+                    text = LAP.format(n=n)
                     rep = query_json(session, f"asv/{cp.vehicle_id}/cmd/mission", {"yaml": text}, timeout_s=30)
                     return bool(rep.get("accepted"))
 
