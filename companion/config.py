@@ -207,7 +207,7 @@ class ExecutiveSettings:
                                             "battery_low; the cell count is inferred from the highest pack voltage "
                                             "seen, 4.2 V a full cell; 0: voltage not used)")
     max_tracking_failures: int = setting(2, min=1, max=100,
-                                         doc="primitives failed for tracking before tracking_ok is false")
+                                         doc="primitives failed for tracking in a row before tracking_ok is false")
     on_mission_end: str = setting("stay", choices=("stay", "exit"),
                                   doc="after a mission ends: keep serving (stay) or stop the companion (exit; "
                                       "exit code 0 only if the mission succeeded)")

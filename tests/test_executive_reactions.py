@@ -164,3 +164,12 @@ def test_an_autopilot_reboot_ends_the_mission_even_while_holding_for_telemetry()
     st = SimpleNamespace(attitude_time_s=9.9, sys_status_time_s=9.9, reboot_time_s=5.0)
     assert health_beliefs(st, 10.0)["autopilot_rebooted"] is True
     assert health_beliefs(st, 40.0)["autopilot_rebooted"] is False
+
+
+def test_tracking_failures_count_only_in_a_row():
+    d, running = _airborne_in_mission()
+    acts = d.send(PrimitiveResult(running.action_id, False, "tracking_error: once"))
+    (alt,) = d.executes(acts)
+    d.send(PrimitiveResult(alt.action_id, True))                 # the alternative flew: the count starts again
+    assert d.beliefs.get("tracking_failures") == 0 and d.beliefs.get("tracking_ok") is True
+    assert not d.notes("reaction")

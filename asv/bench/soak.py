@@ -15,7 +15,8 @@ first three samples after it) and at the end (median of the last three), and the
 percent (target <= 5 %, in the context); the loop lag's p99 (median and worst window) and max; the logs'
 growth rate (MB per wall minute: the run folder grows by design, with the flight's records); laps flown,
 laps failed, whether both processes were alive at the end.  The samples go to ``soak.json`` and
-``soak.csv`` in ``--out`` (default: a new folder under the system's temporary folder, kept).
+``soak.csv`` in ``--out`` (default: a new folder under the system's temporary folder, kept).  The sim's
+pack is made to last the run (``capacity_mah`` 1e6): the soak measures growth, not endurance.
 """
 
 from __future__ import annotations
@@ -123,6 +124,23 @@ def growth(samples: list[dict], key: str, t_warm_s: float) -> tuple[float, float
     return base, end, (end - base) / base * 100.0 if base else math.nan
 
 
+def _sim_config(work: Path) -> Path:
+    """The shipped sim config with a pack that lasts the run (the soak is about what the processes grow by,
+    not endurance: an empty battery would end the patrol with the battery reactions, tested elsewhere)."""
+    from asv_common.resources import config_path
+    d = work / "soak_configs"
+    d.mkdir(parents=True, exist_ok=True)
+    veh = config_path("vehicle.yaml").read_text()
+    if "capacity_mah: 5000.0" in veh:
+        veh = veh.replace("capacity_mah: 5000.0", "capacity_mah: 1000000.0")
+    (d / "vehicle.yaml").write_text(veh)
+    sim = config_path("sim.yaml").read_text()
+    sim = sim.replace("world: worlds/plant.yaml", f"world: {config_path('worlds', 'plant.yaml')}")
+    sim = sim.replace("profiles: profiles.yaml", f"profiles: {config_path('profiles.yaml')}")
+    (d / "sim.yaml").write_text(sim)
+    return d / "sim.yaml"
+
+
 def run(args) -> list[Figure]:
     from asv.launchers.companion import start_companion
     from asv.launchers.sim import start_sim
@@ -146,7 +164,8 @@ def run(args) -> list[Figure]:
     extra = ["--set", f"watchdog.report_period_s={max(1.0, args.sample_s):g}"]
     if not args.camera:
         extra += ["--set", "mapping.enabled=false"]
-    with start_sim(work / "sim", speed=args.speed, camera=args.camera) as sim:
+    with start_sim(work / "sim", speed=args.speed, camera=args.camera,
+                   extra_args=["--config", str(_sim_config(work))]) as sim:
         extra += ["--zenoh-connect", sim.zenoh_endpoint]
         with start_companion(work, autopilot_url=sim.api_url, speed=args.speed, extra=extra) as cp:
             session = zenoh.open(zenoh_config("peer", connect=(cp.zenoh_endpoint,)))

@@ -46,7 +46,7 @@ BELIEFS: dict[str, str] = {
     "telemetry_age_s": "age of the oldest of those streams, seconds (0 while fresh, else rounded to 0.5 s; "
                        "above --speed 1 divided by the speed, as the timeout is)",
     "battery_low": "the battery is below the low threshold (charge fraction, or pack voltage under load)",
-    "tracking_failures": "motion primitives that failed for tracking (the vehicle left its e_max tube) this run",
+    "tracking_failures": "motion primitives in a row that failed for tracking (the vehicle left its e_max tube)",
     "tracking_ok": "fewer than the allowed tracking failures (a weak motor, a gust the vehicle cannot hold)",
     "autopilot_rebooted": "the autopilot restarted in the last 30 s (its time since boot went back)",
 }

@@ -215,6 +215,8 @@ class Engine:
         step = self._plans[fr.plan].body[fr.pc]
         it = I.with_top(it, waiting_action=None)
         if ev.ok:
+            if w.beliefs.get("tracking_failures"):     # tracking failures count only in a row
+                w.beliefs = w.beliefs.updated({"tracking_failures": 0, "tracking_ok": True})
             w.note("action_done", goal=it.id, action=ev.action_id, primitive=step.name, data=dict(ev.data))
             w.put(I.with_top(it, pc=fr.pc + 1))
             return
