@@ -159,6 +159,7 @@ def run(args) -> list[Figure]:
     samples: list[dict] = []
     lags: list[dict] = []
     laps = failed = 0
+    reasons: dict[str, int] = {}
     alive = {"sim": False, "companion": False}
     duration_s = args.minutes * 60.0
     extra = ["--set", f"watchdog.report_period_s={max(1.0, args.sample_s):g}"]
@@ -189,7 +190,10 @@ def run(args) -> list[Figure]:
                         for e in ex_tail.read():
                             if e.get("kind") in ("mission_succeeded", "mission_failed"):
                                 laps += 1
-                                failed += e["kind"] == "mission_failed"
+                                if e["kind"] == "mission_failed":
+                                    failed += 1
+                                    why = str(e.get("reason", ""))[:80]
+                                    reasons[why] = reasons.get(why, 0) + 1
                                 running = False
                         for e in ev_tail.read():
                             if e.get("kind") == "loop_health":
@@ -242,7 +246,8 @@ def run(args) -> list[Figure]:
     figs.append(Figure("logs growth after warm-up", rate, "MB/min", ctx))
     figs.append(Figure("logs at end", samples[-1]["logs_mb"] if samples else math.nan, "MB", ctx))
     figs.append(Figure("laps flown", laps, "laps", ctx))
-    figs.append(Figure("laps failed", failed, "laps", ctx))
+    top = max(reasons.items(), key=lambda kv: kv[1])[0] if reasons else ""
+    figs.append(Figure("laps failed", failed, "laps", {**ctx, "most_common_reason": top}))
     figs.append(Figure("processes alive at end", int(alive["sim"]) + int(alive["companion"]), "of 2", ctx))
     return figs
 
