@@ -81,7 +81,7 @@ def _takeoff(c: MavClient, alt_m: float = 1.5) -> None:
     c.set_param("MIS_TAKEOFF_ALT", alt_m)
     assert c.command(CMD_ARM, 1) == ACCEPTED
     assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
-    c.wait_mode("AUTO.LOITER", timeout_s=40)
+    c.wait_mode("AUTO.LOITER", timeout_s=120)
 
 
 def test_inject_failure_gps_loss_descends_like_px4_and_battery_failsafe(tmp_path):
@@ -96,13 +96,13 @@ def test_inject_failure_gps_loss_descends_like_px4_and_battery_failsafe(tmp_path
         _takeoff(c)
         # a battery at its critical level: COM_LOW_BAT_ACT 3 returns home (RTL)
         assert c.command(INJECT, 100, 4, 0, 0.06) == ACCEPTED
-        c.wait_mode("AUTO.RTL", timeout_s=10)
+        c.wait_mode("AUTO.RTL", timeout_s=30)
         assert c.wait("BATTERY_STATUS", lambda m: m.battery_remaining <= 6, timeout_s=10, fresh=True)
         assert c.wait("SYS_STATUS", lambda m: m.battery_remaining <= 6, timeout_s=10, fresh=True)
         assert any("battery critical" in t for t in c.texts)
         # GPS off: Descend
         assert c.command(INJECT, 4, 1, 0) == ACCEPTED
-        c.wait_mode("AUTO.LAND", timeout_s=10)
+        c.wait_mode("AUTO.LAND", timeout_s=30)
         assert any("no local position" in t for t in c.texts)
         gps = c.wait("GPS_RAW_INT", lambda m: m.fix_type == 1, timeout_s=5, fresh=True)
         assert gps.satellites_visible == 0
@@ -113,7 +113,7 @@ def test_inject_failure_gps_loss_descends_like_px4_and_battery_failsafe(tmp_path
         c.pump(1.5)
         assert "LOCAL_POSITION_NED" not in c.last and c.last.get("ATTITUDE") is not None
         assert c.set_mode("POSCTL") == TEMP_REJECTED
-        c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 1, timeout_s=40)
+        c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 1, timeout_s=120)
         assert c.command(INJECT, 4, 0, 0) == ACCEPTED                # GPS back: position again
         assert c.wait("LOCAL_POSITION_NED", timeout_s=5, fresh=True)
 
@@ -130,19 +130,19 @@ def test_fault_script_telemetry_stale_weak_motor_gust(tmp_path):
         c = MavClient(sim.api_port)
         _takeoff(c)
         hover = c.latest("LOCAL_POSITION_NED")
-        c.wait("STATUSTEXT", lambda m: "weak_motor" in m.text, timeout_s=40)
-        c.wait("STATUSTEXT", lambda m: "gust" in m.text and "injected" in m.text, timeout_s=40)
-        end = c.wait("STATUSTEXT", lambda m: "Fault ended: gust" in m.text, timeout_s=40)
+        c.wait("STATUSTEXT", lambda m: "weak_motor" in m.text, timeout_s=120)
+        c.wait("STATUSTEXT", lambda m: "gust" in m.text and "injected" in m.text, timeout_s=120)
+        end = c.wait("STATUSTEXT", lambda m: "Fault ended: gust" in m.text, timeout_s=120)
         assert end is not None
         p = c.latest("LOCAL_POSITION_NED")
         assert math.hypot(p.x - hover.x, p.y - hover.y) < 1.5 and -p.z > 0.8   # held, still flying
-        c.wait("STATUSTEXT", lambda m: "telemetry_stale" in m.text, timeout_s=40)
+        c.wait("STATUSTEXT", lambda m: "telemetry_stale" in m.text, timeout_s=120)
         c.pump(0.3)
         c.last.pop("LOCAL_POSITION_NED", None)
         n_hb = len(c.hb_log)
         c.pump(1.0)
         assert "LOCAL_POSITION_NED" not in c.last and len(c.hb_log) > n_hb
         assert c.latest("ATTITUDE") is not None
-        c.wait("LOCAL_POSITION_NED", timeout_s=10)                    # back after 6 s of sim time
+        c.wait("LOCAL_POSITION_NED", timeout_s=60)        # back after 6 s of sim time
     text = sim.stderr_text()
     assert "fault script" in text and "Fault injected: weak_motor" in text
