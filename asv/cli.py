@@ -10,6 +10,8 @@ never loads the companion and vice versa:
     asv op         operator commands over zenoh         (companion.cli)
     asv log        flight logs: .tlog, MCAP, PX4 ULog   (asv.logs; .tlog figures from mavlink_bridge.tlog_cli)
     asv bench      benchmarks: asv bench <area> [--json] (asv.bench.<area>)
+    asv router     a zenoh router for a fleet           (asv.router: zenoh's router mode)
+    asv fleet      N sims + N companions via a router   (asv.fleet: a launcher, as asv demo)
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ COMMANDS = {
     "log": ("asv.logs", "main", "flight logs (.tlog, .mcap, PX4 .ulg): info, convert to MCAP"),
     "bench": ("asv.bench", "main", "benchmarks: asv bench <area> [--json]"),
     "keys": ("asv.keys", "main", "MAVLink 2 signing keys: new, rotate, show"),
+    "router": ("asv.router", "main", "a zenoh router for a fleet (zenoh router mode)"),
+    "fleet": ("asv.fleet", "main", "N sims and N companions through a router: a fleet on one machine"),
 }
 
 

@@ -9,7 +9,9 @@ the safe ending and exits 0.
 
 ``asv op [--connect EP] [--vehicle-id ID] VERB ...``: ``status [--once]`` (a live view; ``--once``
 prints one JSON snapshot), ``arm``, ``disarm``, ``takeoff [ALT]``, ``goto N E D [YAW]``, ``hold``,
-``land``, ``rtl``, ``help``, and ``call VERB [JSON]`` for any verb another component registered.
+``land``, ``rtl``, ``help``, ``fleet [--json] [--expect N]`` (every vehicle on the network, found by its
+``asv/<id>/alive`` token, with mode, armed, position, battery and current task), and ``call VERB [JSON]``
+for any verb another component registered.
 Exit code 0 when accepted, 1 when rejected, 2 on usage errors.  ``asv report RUN_DIR`` writes the report of
 a run folder.
 """
@@ -344,6 +346,10 @@ def _op_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("status", help="live status view (--once: one JSON snapshot)")
     st.add_argument("--once", action="store_true")
     st.add_argument("--text", action="store_true", help="with --once: text instead of JSON")
+    fl = sub.add_parser("fleet", help="every vehicle on the zenoh network (found by asv/<id>/alive) with its state")
+    fl.add_argument("--json", action="store_true", help="one JSON list instead of the table")
+    fl.add_argument("--expect", type=int, default=0, metavar="N",
+                    help="wait (up to --timeout) until at least N vehicles answer; exit 1 if fewer do")
     for v in ("arm", "disarm", "hold", "land", "rtl", "help", "who"):
         sub.add_parser(v)
     t = sub.add_parser("takeoff")
@@ -445,6 +451,8 @@ def op_main(argv: list[str]) -> int:
     try:
         if verb == "teleop":
             return _teleop(client, args)
+        if verb == "fleet":
+            return _fleet(client, args, timeout)
         if verb == "status":
             if args.once:
                 rep = client.status()
@@ -456,6 +464,24 @@ def op_main(argv: list[str]) -> int:
         return 0 if rep.get("accepted") else 1
     finally:
         client.close()
+
+
+def _fleet(client, args, timeout_s: float) -> int:
+    """``asv op fleet``: the vehicles whose ``asv/<id>/alive`` token is seen, each with its status."""
+    from companion.fleet import discover, fleet_rows, fleet_status, fleet_table
+    deadline = time.monotonic() + timeout_s
+    while True:
+        ids = discover(client.session, timeout_s=min(2.0, timeout_s))
+        rows = fleet_rows(fleet_status(client.session, ids, timeout_s=min(3.0, timeout_s)))
+        answered = sum(1 for r in rows if r["reachable"])
+        if answered >= args.expect or time.monotonic() >= deadline:
+            break
+        time.sleep(0.5)
+    print(json.dumps(rows, indent=1) if args.json else fleet_table(rows))
+    if args.expect and answered < args.expect:
+        print(f"asv op fleet: {answered} vehicle(s) answered, {args.expect} expected", file=sys.stderr)
+        return 1
+    return 0 if rows or args.expect == 0 else 1
 
 
 def _status_text(rep: dict) -> str:

@@ -383,6 +383,11 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
                     "stream_holder": system.offboard.holder}
         app.telemetry.add_topic("control", control_state, cfg.telemetry.mode_hz)
         app.telemetry.add_topic("autonomy", lambda: motion.authority.as_dict(), 1.0)
+        from companion.fleet import mission_summary
+        app.telemetry.add_topic("mission", lambda: mission_summary(executive.runtime), 1.0)
+    if app.session is not None:             # found by asv op fleet through any router: asv/<id>/alive
+        from companion.fleet import FleetPresence
+        app.add(FleetPresence(app.session, app.vehicle_id))
     recorder = app.add(RunRecorder(app, world=world, occupancy=occupancy if mapping is not None else None,
                                    mapping=mapping, executor=executor, flight=flight, supervisor=supervisor,
                                    executive=executive))

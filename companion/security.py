@@ -35,7 +35,9 @@ from asv_common.yamlio import ConfigError, Fields, load_yaml
 
 ROLES = ("viewer", "operator", "admin")
 SENSOR_ROLE = "sensor"
-RANK = {"none": -1, "sensor": -1, "viewer": 0, "operator": 1, "admin": 2}
+#: a companion logging into a router (``asv router``): it may publish and offer only its own ``asv/<name>/**``
+VEHICLE_ROLE = "vehicle"
+RANK = {"none": -1, "sensor": -1, "vehicle": -1, "viewer": 0, "operator": 1, "admin": 2}
 
 #: the lowest role that may use a verb; verbs not listed need "operator"
 VERB_ROLE = {
@@ -128,14 +130,15 @@ def load_credentials(path: Path) -> tuple[str, str]:
 
 
 def load_roles(path: Path) -> dict[str, str]:
-    """``users: {alice: operator, bob: viewer, camera: sensor}`` (TLS: certificate common names as the keys)."""
+    """``users: {alice: operator, bob: viewer, camera: sensor, asv1: vehicle}`` (TLS: certificate common names as
+    the keys; ``vehicle``: a companion's login to a router, named as its vehicle id)."""
     top = Fields(load_yaml(path), str(path))
     users = top.sub("users")
     roles: dict[str, str] = {}
     for name in list(users.data):
         if not isinstance(name, str) or not _plain_name(name):
             raise users.error(str(name)[:40], "a user name is letters, digits, _ - . (at most 64)")
-        roles[name] = users.str(name, choices=ROLES + (SENSOR_ROLE,))
+        roles[name] = users.str(name, choices=ROLES + (SENSOR_ROLE, VEHICLE_ROLE))
     users.done()
     top.done()
     if not roles:
@@ -187,7 +190,15 @@ def resolve_access(settings, *, listen: tuple[str, ...], connect: tuple[str, ...
         roles = load_roles(path(settings.roles_file))
     if settings.credentials_file:
         own = load_credentials(path(settings.credentials_file))
-    authenticated = bool(users) or tls_mtls
+    # behind an authenticating router (asv router): the companion logs in with its own credentials and the router's
+    # access control keeps each user to her own ``@name`` keys; the companion then must not listen itself, or a
+    # local peer could reach it past the router and claim any name
+    routed = own is not None and bool(roles) and not users and not tls_mtls
+    authenticated = bool(users) or tls_mtls or routed
+    if routed and listen:
+        raise SecurityError(f"commands authenticated by a router (credentials_file and roles_file, no users_file) "
+                            f"need a companion that does not listen itself: zenoh.listen is {list(listen)}; set "
+                            "zenoh.listen: [] and zenoh.mode: client", field="zenoh.listen")
     if authenticated and not roles:
         raise SecurityError("authentication without a roles file: nobody would be allowed anything",
                             field="security.roles_file")
@@ -237,7 +248,7 @@ def zenoh_config_entries(access: Access, settings, vehicle_id: str, *, base_dir:
             "connect_certificate": path(settings.tls_certificate),
             "connect_private_key": path(settings.tls_private_key),
             "enable_mtls": bool(settings.tls_mtls)}
-    if access.authenticated:
+    if access.users or settings.tls_mtls:      # it authenticates its own peers (behind a router: the router does)
         out["access_control"] = access_control(access, vehicle_id, tls=bool(settings.tls_mtls))
     return out
 
@@ -254,6 +265,8 @@ def access_control(access: Access, vehicle_id: str, *, tls: bool = False) -> dic
          "messages": ["put", "declare_subscriber"], "key_exprs": views},
         {"id": "view_queries", "permission": "allow", "flows": ["ingress", "egress"],
          "messages": ["query", "reply"], "key_exprs": [f"{p}/status", f"{p}/map/snapshot", f"{p}/map/planes"]},
+        {"id": "presence", "permission": "allow", "flows": ["ingress", "egress"],
+         "messages": ["liveliness_query", "declare_liveliness_subscriber"], "key_exprs": [f"{p}/alive"]},
         {"id": "sensors", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
          "key_exprs": [f"{p}/sensors/**"]},
         {"id": "sensor_subscriptions", "permission": "allow", "flows": ["egress"],
@@ -269,17 +282,99 @@ def access_control(access: Access, vehicle_id: str, *, tls: bool = False) -> dic
         if role == SENSOR_ROLE:
             policies.append({"rules": ["declarations", "sensors", "sensor_subscriptions"], "subjects": [sid]})
             continue
+        if role == VEHICLE_ROLE:          # another vehicle of the fleet: it watches, it never commands
+            policies.append({"rules": ["declarations", "view", "view_queries", "presence"], "subjects": [sid]})
+            continue
         # ``**`` never covers a verbatim ``@user`` chunk: each user's own keys are declared and allowed here
         own = f"cmd_{user}"
         rules.append({"id": own, "permission": "allow", "flows": ["ingress", "egress"],
                       "messages": ["query", "reply", "declare_queryable"], "key_exprs": [f"{p}/cmd/*/@{user}"]})
-        mine = ["declarations", "view", "view_queries", own]
+        mine = ["declarations", "view", "view_queries", "presence", own]
         if RANK[role] >= RANK["operator"]:
             tele = f"teleop_{user}"
             rules.append({"id": tele, "permission": "allow", "flows": ["ingress", "egress"],
                           "messages": ["put", "declare_subscriber"], "key_exprs": [f"{p}/teleop/@{user}"]})
             mine.append(tele)
         policies.append({"rules": mine, "subjects": [sid]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+#: what every vehicle of a fleet reads of the others (companion/fleet.py): committed trajectories and fleet news
+FLEET_SHARED = ("executive/trajectory", "fleet/**")
+#: what a viewer reads of every vehicle
+FLEET_VIEWS = ("telemetry/**", "events", "executive/**", "map/summary", "fleet/**", "alive")
+FLEET_QUERIES = ("status", "map/snapshot", "map/planes")
+
+
+def fleet_access_control(access: Access, *, tls: bool = False) -> dict:
+    """The router's zenoh ACL for a fleet (``asv router``): deny by default; a ``vehicle`` (a companion's login,
+    named as its vehicle id) publishes, offers and declares only under its own ``asv/<name>/**`` and reads the
+    others' shared keys (``FLEET_SHARED``); viewers read every vehicle's views and status; operators and admins
+    also command, each only through the keys that end in her own ``@name`` (``**`` never matches such a verbatim
+    chunk, so nobody can send as somebody else); the companion still checks the verb against the role."""
+    users = sorted(u for u, r in access.roles.items() if r not in (VEHICLE_ROLE, SENSOR_ROLE))
+    commanders = [u for u in users if RANK[access.roles[u]] >= RANK["viewer"]]
+    both = ["ingress", "egress"]
+    rules: list[dict] = [
+        # the router tells everyone what is declared (a declaration alone grants nothing)
+        {"id": "declarations_out", "permission": "allow", "flows": ["egress"],
+         "messages": ["declare_subscriber", "declare_queryable", "liveliness_token",
+                      "declare_liveliness_subscriber"], "key_exprs": ["asv/**"]},
+        {"id": "views", "permission": "allow", "flows": both,
+         "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+         "key_exprs": [f"asv/*/{k}" for k in FLEET_VIEWS]},
+        {"id": "views_in", "permission": "allow", "flows": ["egress"], "messages": ["put", "liveliness_token"],
+         "key_exprs": [f"asv/*/{k}" for k in FLEET_VIEWS]},
+        {"id": "view_queries", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+         "key_exprs": [f"asv/*/{k}" for k in FLEET_QUERIES]},
+        {"id": "view_replies", "permission": "allow", "flows": ["egress"], "messages": ["reply"],
+         "key_exprs": [f"asv/*/{k}" for k in FLEET_QUERIES]},
+    ]
+    subjects: list[dict] = []
+    policies: list[dict] = []
+    for user in users:
+        rules.append({"id": f"cmd_{user}", "permission": "allow", "flows": both, "messages": ["query", "reply"],
+                      "key_exprs": [f"asv/*/cmd/*/@{user}"]})
+        if RANK[access.roles[user]] >= RANK["operator"]:
+            rules.append({"id": f"teleop_{user}", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+                          "key_exprs": [f"asv/*/teleop/@{user}"]})
+    for name, role in sorted(access.roles.items()):
+        sid = f"user_{name}"
+        subj: dict[str, Any] = {"id": sid}
+        subj["cert_common_names" if tls and name not in access.users else "usernames"] = [name]
+        subjects.append(subj)
+        if role == VEHICLE_ROLE:
+            own = f"asv/{name}"
+            rules.append({"id": f"vehicle_{name}", "permission": "allow", "flows": ["ingress"],
+                          "messages": ["put", "delete", "declare_subscriber", "declare_queryable", "reply",
+                                       "liveliness_token", "declare_liveliness_subscriber", "liveliness_query",
+                                       "query"], "key_exprs": [f"{own}/**"]})
+            rules.append({"id": f"vehicle_{name}_out", "permission": "allow", "flows": ["egress"],
+                          "messages": ["put", "query", "reply"], "key_exprs": [f"{own}/**"]
+                          + [f"{own}/cmd/*/@{u}" for u in commanders] + [f"{own}/teleop/@{u}" for u in commanders]})
+            # it reads the others' shared keys (puts reach it) but publishes only its own (the rule above)
+            rules.append({"id": f"vehicle_{name}_fleet", "permission": "allow", "flows": both,
+                          "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+                          "key_exprs": [f"asv/*/{k}" for k in FLEET_SHARED] + ["asv/*/alive"]})
+            rules.append({"id": f"vehicle_{name}_fleet_in", "permission": "allow", "flows": ["egress"],
+                          "messages": ["put", "liveliness_token"],
+                          "key_exprs": [f"asv/*/{k}" for k in FLEET_SHARED] + ["asv/*/alive"]})
+            rules.append({"id": f"vehicle_{name}_own_cmds", "permission": "allow", "flows": ["ingress"],
+                          "messages": ["declare_queryable", "reply"],
+                          "key_exprs": [f"{own}/cmd/*/@{u}" for u in commanders] or [f"{own}/cmd/*"]})
+            policies.append({"rules": ["declarations_out", f"vehicle_{name}", f"vehicle_{name}_out",
+                                       f"vehicle_{name}_fleet", f"vehicle_{name}_fleet_in",
+                                       f"vehicle_{name}_own_cmds"], "subjects": [sid]})
+        elif role == SENSOR_ROLE:
+            rules.append({"id": f"sensor_{name}", "permission": "allow", "flows": ["ingress"], "messages": ["put"],
+                          "key_exprs": ["asv/*/sensors/**"]})
+            policies.append({"rules": ["declarations_out", f"sensor_{name}"], "subjects": [sid]})
+        else:
+            mine = ["declarations_out", "views", "views_in", "view_queries", "view_replies", f"cmd_{name}"]
+            if RANK[role] >= RANK["operator"]:
+                mine.append(f"teleop_{name}")
+            policies.append({"rules": mine, "subjects": [sid]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
@@ -380,5 +475,6 @@ def file_mode_ok(path: str) -> bool:
 
 
 __all__ = ["Access", "CommandKeyError", "Identity", "PayloadError", "ROLES", "SecurityError", "VERB_ROLE",
-           "access_control", "allowed", "check_private", "excerpt", "identify", "is_loopback", "load_credentials",
+           "access_control", "allowed", "fleet_access_control",
+           "VEHICLE_ROLE", "check_private", "excerpt", "identify", "is_loopback", "load_credentials",
            "load_roles", "load_users", "parse_payload", "resolve_access", "zenoh_config_entries"]

@@ -1,0 +1,143 @@
+"""The fleet (issue 17): ``asv router`` (zenoh's router mode), companions as its clients, ``asv op fleet``.
+
+- the router's access control for a fleet, over real zenoh sessions: an unauthenticated or wrongly authenticated
+  session cannot join; a vehicle cannot publish under another vehicle's keys; an operator reaches a vehicle's
+  command only through her own ``@name`` key; a viewer reads status and presence;
+- ``asv router`` refuses a non-loopback endpoint without authentication (exit 2, the reason);
+- a router, companions each with its own ``asv sim`` (the kinematic stand-in, no camera) as the router's clients:
+  ``asv op fleet`` lists every vehicle with its state.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT, free_tcp_port
+
+
+def _client(ep: str, user: str | None = None, password: str | None = None):
+    import zenoh
+
+    from companion.zenoh_iface import zenoh_config
+    c = zenoh_config("client", connect=(ep,))
+    if user is not None:
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
+    return zenoh.open(c)
+
+
+def _replies(session, key: str) -> list[bytes]:
+    return [r.ok.payload.to_bytes() for r in session.get(key, timeout=2.0) if r.ok is not None]
+
+
+def test_router_access_control_keeps_each_vehicle_and_user_to_its_own_keys(tmp_path):
+    from asv.router import load_router_config, open_router, router_zenoh_entries
+    from companion.fleet import discover
+    (tmp_path / "users.txt").write_text("alice:pw-a\nbob:pw-b\nasv1:pw-1\nasv2:pw-2\n")
+    (tmp_path / "users.txt").chmod(0o600)
+    (tmp_path / "roles.yaml").write_text("users: {alice: operator, bob: viewer, asv1: vehicle, asv2: vehicle}\n")
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    (tmp_path / "router.yaml").write_text(f"router:\n  listen: [\"{ep}\"]\nsecurity:\n  users_file: users.txt\n"
+                                          "  roles_file: roles.yaml\n")
+    cfg = load_router_config(tmp_path / "router.yaml")
+    entries = router_zenoh_entries(cfg, listen=cfg.router.listen, connect=())
+    assert entries["access_control"]["default_permission"] == "deny"
+    router = open_router(entries)
+    sessions = []
+    try:
+        v1 = _client(ep, "asv1", "pw-1")
+        v2 = _client(ep, "asv2", "pw-2")
+        alice = _client(ep, "alice", "pw-a")
+        bob = _client(ep, "bob", "pw-b")
+        sessions += [v1, v2, alice, bob]
+        token = v1.liveliness().declare_token("asv/asv1/alive")
+        v1.declare_queryable("asv/asv1/cmd/land/@alice", lambda q: q.reply(q.key_expr, b"landing for alice"))
+        v1.declare_queryable("asv/asv1/cmd/land/@bob", lambda q: q.reply(q.key_expr, b"landing for bob"))
+        v1.declare_queryable("asv/asv1/status", lambda q: q.reply(q.key_expr, b"asv1 status"))
+        seen: list[str] = []
+        traj: list[str] = []
+        bob.declare_subscriber("asv/*/telemetry/**", lambda s: seen.append(str(s.key_expr)))
+        v2.declare_subscriber("asv/*/executive/trajectory", lambda s: traj.append(str(s.key_expr)))
+        time.sleep(1.0)
+        for _ in range(3):
+            v1.put("asv/asv1/telemetry/pose", b"{}")
+            v1.put("asv/asv2/telemetry/pose", b"{}")            # asv1 pretending to be asv2
+            v1.put("asv/asv1/executive/trajectory", b"{}")
+            v1.put("asv/asv2/executive/trajectory", b"{}")
+        time.sleep(0.5)
+        assert seen and set(seen) == {"asv/asv1/telemetry/pose"}
+        assert traj and set(traj) == {"asv/asv1/executive/trajectory"}     # vehicles share trajectories
+        assert _replies(alice, "asv/asv1/cmd/land/@alice") == [b"landing for alice"]
+        assert _replies(alice, "asv/asv1/cmd/land/@bob") == []             # nobody sends as somebody else
+        assert _replies(bob, "asv/asv1/status") == [b"asv1 status"]
+        assert discover(bob) == ["asv1"]
+        import zenoh
+        for user, pw in ((None, None), ("alice", "wrong")):
+            with pytest.raises(zenoh.ZError, match="Unable to connect"):
+                sessions.append(_client(ep, user, pw))
+        token.undeclare()
+    finally:
+        for s in sessions:
+            s.close()
+        router.close()
+
+
+def test_asv_router_refuses_the_network_without_authentication(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "asv", "router", "--listen", "tcp/0.0.0.0:7446"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "not loopback" in r.stderr and "authentication" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "asv", "router", "--print-config"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    cfg = json.loads(r.stdout)
+    assert cfg["mode"] == "router" and cfg["listen/endpoints"] == ["tcp/127.0.0.1:7446"]
+    bad = tmp_path / "router.yaml"
+    bad.write_text("router:\n  listen: [\"tcp/127.0.0.1\"]\n")
+    r = subprocess.run([sys.executable, "-m", "asv", "router", "--config", str(bad)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "router.listen" in r.stderr and "Traceback" not in r.stderr
+
+
+def _op_fleet(ep: str, expect: int) -> list[dict]:
+    r = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", ep, "--timeout", "60", "fleet", "--json",
+                        "--expect", str(expect)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout)
+
+
+def _fleet(tmp_path: Path, n: int):
+    from asv.fleet import Fleet, VehicleSpec, start_positions
+    world = str(ROOT / "configs" / "worlds" / "open_field.yaml")
+    specs = [VehicleSpec(f"asv{i + 1}", None, p) for i, p in enumerate(start_positions(n, 3.0))]
+    return Fleet(tmp_path / "fleet", specs, world_path=world, speed=2.0)
+
+
+def test_op_fleet_lists_a_vehicle_behind_the_router(tmp_path):
+    with _fleet(tmp_path, 1) as fleet:
+        fleet.wait_ready()
+        rows = _op_fleet(fleet.router_endpoint, 1)
+    assert [r["vehicle_id"] for r in rows] == ["asv1"]
+    r = rows[0]
+    assert r["reachable"] and r["armed"] is False and r["landed_state"] == "ON_GROUND"
+    assert r["position_ned_m"][0] == pytest.approx(0.0, abs=0.2)
+    assert r["mission_status"] == "idle" and r["battery_remaining"] is not None
+
+
+@pytest.mark.slow
+def test_op_fleet_lists_three_vehicles_behind_the_router(tmp_path):
+    with _fleet(tmp_path, 3) as fleet:
+        fleet.wait_ready()
+        rows = _op_fleet(fleet.router_endpoint, 3)
+        r = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", fleet.router_endpoint, "fleet"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert [x["vehicle_id"] for x in rows] == ["asv1", "asv2", "asv3"]
+    assert all(x["reachable"] and x["mode"] for x in rows)
+    # each at its own start position: a row along east, 3 m apart
+    assert [round(x["position_ned_m"][1]) for x in rows] == [-3, 0, 3]
+    assert "asv1" in r.stdout and "asv3" in r.stdout and "3 vehicles" in r.stdout
