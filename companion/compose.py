@@ -388,6 +388,14 @@ def compose(app, cfg: CompanionConfig, *, world: World, library: PlanLibrary, mi
     if app.session is not None:             # found by asv op fleet through any router: asv/<id>/alive
         from companion.fleet import FleetPresence
         app.add(FleetPresence(app.session, app.vehicle_id))
+    if app.session is not None and zen is not None and cfg.fleet.deconflict:
+        import time as _time
+
+        from companion.fleet import FleetDeconfliction
+        app.add(FleetDeconfliction(app.session, app.vehicle_id, clock=clock, wall_s=_time.time,
+                                   speed=cfg.companion.speed, supervisor=supervisor, runtime=executive.runtime,
+                                   settings=cfg.fleet, radius_m=cfg.planner.body_radius_m,
+                                   publish=lambda k, o: zen.publish(k, o), event=app.event))
     recorder = app.add(RunRecorder(app, world=world, occupancy=occupancy if mapping is not None else None,
                                    mapping=mapping, executor=executor, flight=flight, supervisor=supervisor,
                                    executive=executive))

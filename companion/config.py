@@ -287,6 +287,29 @@ class FoxgloveSettings:
                                  doc="the reference trajectory shown: the setpoints of the last this-many seconds")
 
 
+@dataclass(frozen=True, slots=True)
+class FleetSettings:
+    """Deconfliction with the other vehicles on the zenoh network (companion/deconflict.py, companion/fleet.py):
+    this vehicle's committed trajectory on ``asv/<id>/executive/trajectory``, the others' as time-varying
+    obstacles; the vehicle whose id sorts first has the right of way, the other holds its mission."""
+
+    deconflict: bool = setting(True, doc="publish the committed trajectory and hold for vehicles with the right "
+                               "of way (alone on the network: one small message per period)")
+    min_separation_m: float = setting(2.0, unit="m", min=0.3, max=100,
+                                      doc="no two vehicles' centres closer than this")
+    margin_m: float = setting(0.5, unit="m", min=0.0, max=20,
+                              doc="added to min_separation_m in the predictions (tracking error, latency)")
+    horizon_s: float = setting(20.0, unit="s", min=1.0, max=300, doc="how far ahead trajectories are published "
+                               "and checked (vehicle time)")
+    step_s: float = setting(0.25, unit="s", min=0.02, max=5, doc="sampling of the trajectories (vehicle time)")
+    period_s: float = setting(0.5, unit="s", min=0.05, max=10, doc="publish and check this often (vehicle time)")
+    slack_s: float = setting(1.5, unit="s", min=0.0, max=30, doc="timing uncertainty: positions are compared "
+                             "this long before and after each instant (vehicle time)")
+    stale_s: float = setting(3.0, unit="s", min=0.2, max=60, doc="forget another vehicle's trajectory not renewed "
+                             "for this long (wall time)")
+    clear_checks: int = setting(3, min=1, max=100, doc="checks in a row without conflict before a hold is lifted")
+
+
 # name -> class or "module:Class".  Add a section: one line here.
 SECTIONS: dict[str, Any] = {
     "companion": CompanionSettings,
@@ -304,6 +327,7 @@ SECTIONS: dict[str, Any] = {
     "teleop": TeleopSettings,
     "mapping": MapperSettings,
     "foxglove": FoxgloveSettings,
+    "fleet": FleetSettings,
     "mapper": "companion.config:MapperSection",
     "planner": "companion.config:PlannerSection",
 }

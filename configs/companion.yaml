@@ -117,6 +117,16 @@ foxglove:                      # companion/foxglove_view.py: live Foxglove view 
   map_block_cells: 20
   track_chunk: 100
   reference_s: 10.0
+fleet:                         # companion/fleet.py: deconfliction with the other vehicles on the network
+  deconflict: true             # publish asv/<id>/executive/trajectory; hold for vehicles with the right of way
+  min_separation_m: 2.0        # no two vehicles' centres closer than this
+  margin_m: 0.5                # added in the predictions (tracking error, latency)
+  horizon_s: 20.0              # trajectories published and checked this far ahead (vehicle s)
+  step_s: 0.25
+  period_s: 0.5
+  slack_s: 1.5                 # timing uncertainty: compared this long before and after each instant
+  stale_s: 3.0                 # wall s: a vehicle gone quiet is forgotten
+  clear_checks: 3
 mapping:
   enabled: true
   sensor_key: sensors/stereo

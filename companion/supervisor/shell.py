@@ -524,6 +524,27 @@ class PrimitiveSupervisor:
         """The reference state last handed to the autopilot (None before the first)."""
         return self._ref
 
+    def predicted_path(self, horizon_s: float, step_s: float) -> tuple[list[tuple[float, float, float]], bool]:
+        """The reference committed ahead: positions every ``step_s`` (vehicle seconds) over ``horizon_s`` from
+        now, and whether the vehicle is moving along it.  Holding, hovering or on the ground: the one position
+        where it stays.  (A velocity-commanded flight, teleop or contact, is not committed ahead: its
+        reference now, and moving.)"""
+        r = self._running
+        if r is not None:
+            gen = r.execution.gen
+            if hasattr(gen, "sample_at") and hasattr(gen, "time_s"):
+                t0 = gen.time_s
+                n = max(1, int(horizon_s / step_s) + 1)
+                path = [tuple(float(x) for x in gen.sample_at(t0 + k * step_s).pos_ned_m) for k in range(n)]
+                return path, not gen.done
+            st = gen.state if hasattr(gen, "state") else self._ref
+            if st is not None:
+                return [tuple(float(x) for x in st.pos_ned_m)], True
+        ref = self._hold.pos_ned_m if self._hold is not None else (self._ref.pos_ned_m if self._ref else None)
+        if ref is None:
+            ref = self.system.state.position_ned_m
+        return ([tuple(float(x) for x in ref)] if ref is not None else []), False
+
     @property
     def running(self) -> str | None:
         return None if self._running is None else self._running.execution.name
