@@ -93,6 +93,11 @@ class Observer:
                     self.min_pair = tuple(sorted((vid, other)))
                     self.min_at_wall_s = now
 
+    def positions(self) -> dict[str, tuple[float, float, float]]:
+        """Each vehicle's last pose (NED m)."""
+        with self.lock:
+            return {vid: pos for vid, (_, pos) in self.latest.items()}
+
     def rate_hz(self) -> float:
         with self.lock:
             if self.first_wall_s is None or self.last_wall_s is None or self.last_wall_s <= self.first_wall_s:
@@ -355,8 +360,12 @@ def _parser() -> argparse.ArgumentParser:
                                 "one zenoh router on this machine, each flying a mission")
     p.add_argument("--vehicles", type=int, required=True, help="how many vehicles (1 .. 30)")
     p.add_argument("--world", help="world file (default: the first mission's)")
-    p.add_argument("--missions", required=True, metavar="DIR",
-                   help="folder of mission files (*.yaml, name order): vehicle i flies file i mod count")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--missions", metavar="DIR",
+                      help="folder of mission files (*.yaml, name order): vehicle i flies file i mod count")
+    what.add_argument("--fleet-mission", metavar="FILE",
+                      help="one set of tasks for the whole fleet (configs/fleet_missions/): auctioned among the "
+                           "vehicles, a lost vehicle's tasks auctioned again among the others (asv/coordinator.py)")
     p.add_argument("--speed", type=float, default=4.0, help="simulation speed, x real time (default 4)")
     p.add_argument("--out", help="report folder (default: runs/fleet-<time>)")
     p.add_argument("--spacing-m", type=float, default=3.0, help="start positions: a row along east this far apart")
@@ -405,28 +414,37 @@ def main(argv: list[str]) -> int:
     if not (0 < args.speed <= 50) or not (0.5 <= args.spacing_m <= 50):
         print("asv fleet: --speed must be in (0, 50] and --spacing-m in [0.5, 50]", file=sys.stderr)
         return 2
-    missions_dir = Path(args.missions)
-    if not missions_dir.is_dir():
-        print(f"asv fleet: --missions {args.missions}: not a folder", file=sys.stderr)
-        return 2
+    fleet_mission = None
     try:
-        specs, world_path = plan_fleet(args.vehicles, missions_dir, args.world, args.spacing_m)
+        if args.fleet_mission:
+            from asv.coordinator import load_fleet_mission
+            if not Path(args.fleet_mission).is_file():
+                raise ValueError(f"--fleet-mission {args.fleet_mission}: no such file")
+            fleet_mission, world_path = load_fleet_mission(args.fleet_mission, args.world)
+            specs = plan_vehicles(args.vehicles, world_path, args.spacing_m)
+        else:
+            missions_dir = Path(args.missions)
+            if not missions_dir.is_dir():
+                raise ValueError(f"--missions {args.missions}: not a folder")
+            specs, world_path = plan_fleet(args.vehicles, missions_dir, args.world, args.spacing_m)
     except (ConfigError, ValueError) as exc:
         print(f"asv fleet: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else Path("runs") / time.strftime("fleet-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     out = out.resolve()
-    if not args.quiet:
-        print(f"asv fleet: {args.vehicles} vehicles in {Path(world_path).name} at {args.speed:g}x; report in {out}",
-              flush=True)
+    say = (lambda text: None) if args.quiet else (lambda text: print(f"asv fleet: {text}", flush=True))
+    say(f"{args.vehicles} vehicles in {Path(world_path).name} at {args.speed:g}x; report in {out}")
     fleet = Fleet(out, specs, world_path=world_path, speed=args.speed, camera=args.camera, vehicle=args.vehicle,
                   force_sensor=args.force_sensor, companion_set=tuple(args.set))
+    coordination = None
     try:
         with fleet:
-            if not args.quiet:
-                print(f"asv fleet: operators: asv op --connect {fleet.router_endpoint} fleet", flush=True)
-            fleet.wait(args.timeout)
+            say(f"operators: asv op --connect {fleet.router_endpoint} fleet")
+            if fleet_mission is None:
+                fleet.wait(args.timeout)
+            else:
+                coordination = run_coordinated(fleet, fleet_mission, args.timeout, say)
     except LaunchError as exc:
         print(f"asv fleet: {exc}", file=sys.stderr)
         return 1
@@ -434,12 +452,42 @@ def main(argv: list[str]) -> int:
         print("asv fleet: interrupted", file=sys.stderr)
         return 130
     s = fleet.summary()
+    if coordination is not None:
+        s["fleet_mission"] = coordination.as_dict()
     write_summary(out, s)
-    if not args.quiet:
-        print(f"asv fleet: {s['missions_completed']}/{s['missions_total']} missions completed, minimum separation "
-              f"{s.get('min_separation_m')} m; summary: {out / 'summary.md'}", flush=True)
+    if coordination is not None:
+        say(f"fleet mission: {len(coordination.done_by)}/{len(fleet_mission.tasks)} tasks done; lost "
+            f"{coordination.lost or 'none'}; minimum separation {s.get('min_separation_m')} m; "
+            f"summary: {out / 'summary.md'}")
+        return 0 if coordination.all_done else 1
+    say(f"{s['missions_completed']}/{s['missions_total']} missions completed, minimum separation "
+        f"{s.get('min_separation_m')} m; summary: {out / 'summary.md'}")
     return 0 if s["missions_completed"] == s["missions_total"] else 1
 
 
-__all__ = ["Fleet", "Observer", "VehicleSpec", "main", "plan_fleet", "start_positions", "start_router",
-           "write_summary"]
+def plan_vehicles(n: int, world_path: str, spacing_m: float) -> list[VehicleSpec]:
+    """Vehicles without missions of their own (a fleet mission gives them theirs), in a row in the world."""
+    from asv_common.world import load_world
+    w = load_world(world_path)
+    starts = start_positions(n, spacing_m)
+    for i, pos in enumerate(starts):
+        if not all(lo <= x <= hi for lo, x, hi in zip(w.bounds_min_ned_m, pos, w.bounds_max_ned_m)):
+            raise ValueError(f"vehicle {i + 1}'s start position {list(pos)} is outside the world's bounds: fewer "
+                             "vehicles or a smaller --spacing-m")
+    return [VehicleSpec(f"asv{i + 1}", None, starts[i]) for i in range(n)]
+
+
+def run_coordinated(fleet: "Fleet", mission, timeout_s: float, say=None, *, on_start=None):
+    """A fleet mission over a started fleet: wait until every companion is up, auction, upload, watch (the
+    coordinator runs in this thread; ``on_start(coordinator)`` lets a test act while it runs)."""
+    from asv.coordinator import Coordinator
+    fleet.wait_ready()
+    coord = Coordinator(fleet.session, mission, {m.spec.vehicle_id: m.spec.start_ned_m for m in fleet.members},
+                        positions=fleet.observer.positions, log=say)
+    if on_start is not None:
+        on_start(coord)
+    return coord.run(timeout_s)
+
+
+__all__ = ["Fleet", "Observer", "VehicleSpec", "main", "plan_fleet", "plan_vehicles", "run_coordinated",
+           "start_positions", "start_router", "write_summary"]

@@ -141,3 +141,68 @@ def test_op_fleet_lists_three_vehicles_behind_the_router(tmp_path):
     # each at its own start position: a row along east, 3 m apart
     assert [round(x["position_ned_m"][1]) for x in rows] == [-3, 0, 3]
     assert "asv1" in r.stdout and "asv3" in r.stdout and "3 vehicles" in r.stdout
+
+
+def _events(run_dir: Path) -> list[dict]:
+    p = run_dir / "events.jsonl"
+    return [json.loads(x) for x in p.read_text().splitlines()] if p.is_file() else []
+
+
+@pytest.mark.slow
+def test_three_vehicles_crossing_paths_keep_their_separation_and_finish(tmp_path):
+    """Three crossing legs (configs/missions/fleet: they meet near (4, 0, -3) if nobody yields): with the fleet's
+    deconfliction every mission succeeds and no pair comes closer than fleet.min_separation_m (2 m), measured by
+    an observer of every pose through the router."""
+    from asv.fleet import Fleet, plan_fleet
+    specs, world = plan_fleet(3, ROOT / "configs" / "missions" / "fleet", None, 3.0)
+    with Fleet(tmp_path / "fleet", specs, world_path=world, speed=2.0) as fleet:
+        codes = fleet.wait(400)
+    s = fleet.summary()
+    assert codes == {"asv1": 0, "asv2": 0, "asv3": 0}, s
+    assert s["missions_completed"] == 3
+    assert s["separation_samples"] > 100
+    assert s["min_separation_m"] >= 2.0, s
+    holds = {m.spec.vehicle_id: [e for e in _events(m.folder / "run") if e["kind"] == "deconfliction_hold"]
+             for m in fleet.members}
+    assert holds["asv1"] == []                     # it has the right of way over everyone
+    assert holds["asv2"] or holds["asv3"]          # the legs do cross: somebody had to wait
+
+
+@pytest.mark.slow
+def test_a_vehicle_killed_mid_mission_has_its_task_done_by_another(tmp_path):
+    """The field survey (six points) auctioned among three vehicles; asv2 is killed (SIGKILL: no safe ending) once
+    it has done its first point: its token disappears, its point not done is auctioned again and flown by another
+    vehicle, and every point of the fleet mission is done."""
+    import threading
+
+    from asv.coordinator import load_fleet_mission
+    from asv.fleet import Fleet, plan_vehicles, run_coordinated
+    fm, world = load_fleet_mission(ROOT / "configs" / "fleet_missions" / "field_survey.yaml")
+    fleet = Fleet(tmp_path / "fleet", plan_vehicles(3, world, 3.0), world_path=world, speed=3.0)
+    killed = threading.Event()
+
+    def killer(coord) -> None:
+        def watch() -> None:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 300:
+                with coord.lock:
+                    asv2_done = [i for i, vs in coord.done.items() if "asv2" in vs]
+                if asv2_done:
+                    fleet.kill("asv2")
+                    killed.set()
+                    return
+                time.sleep(0.2)
+        threading.Thread(target=watch, daemon=True).start()
+
+    with fleet:
+        rep = run_coordinated(fleet, fm, 500, on_start=killer)
+    assert killed.is_set()
+    assert rep.assignment["asv2"] == ["point centre near", "point centre far"]
+    assert rep.lost == ["asv2"]
+    assert rep.reassigned["asv2"] == {"point centre far": rep.reassigned["asv2"]["point centre far"]}
+    taker = rep.reassigned["asv2"]["point centre far"]
+    assert taker in ("asv1", "asv3")
+    assert rep.all_done, rep.as_dict()
+    assert rep.done_by["point centre near"] == ["asv2"]
+    assert rep.done_by["point centre far"] == [taker]           # done once, by the vehicle it went to
+    assert all(len(vs) == 1 for vs in rep.done_by.values())     # every task done once
