@@ -8,5 +8,5 @@ on_failure: land
 constraints: {min_clearance_m: 1.0, timeout_s: 300}
 tasks:
   - {task: TakeOff, label: takeoff, alt_m: 3}
-  - {task: MoveTo, label: north, pos: [8, 0, -3]}
+  - {task: MoveTo, label: north, pos: [6, 0, -3]}
   - {task: Land, label: land}
