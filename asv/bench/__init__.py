@@ -26,6 +26,7 @@ AREAS = {
     "viz": "asv.bench.viz",
     "fuzz": "asv.bench.fuzz",
     "contact": "asv.bench.contact",
+    "fleet": "asv.bench.fleet",
 }
 
 
