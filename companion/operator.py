@@ -185,7 +185,7 @@ class Operator:
         prefix = self.zenoh.prefix if self.zenoh is not None else "asv/<id>"
         if not self.access.authenticated:
             return [f"{prefix}/cmd/*"]
-        return [f"{prefix}/cmd/*/@{u}" for u, r in sorted(self.access.roles.items()) if r != "sensor"]
+        return [f"{prefix}/cmd/*/@{u}" for u, r in sorted(self.access.roles.items()) if r not in ("sensor", "vehicle")]
 
     async def handle_key(self, key: str, raw: bytes) -> Reply:
         """One command from zenoh: identity from the key, the role's right to the verb, the payload parsed

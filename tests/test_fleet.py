@@ -206,3 +206,68 @@ def test_a_vehicle_killed_mid_mission_has_its_task_done_by_another(tmp_path):
     assert rep.done_by["point centre near"] == ["asv2"]
     assert rep.done_by["point centre far"] == [taker]           # done once, by the vehicle it went to
     assert all(len(vs) == 1 for vs in rep.done_by.values())     # every task done once
+
+
+@pytest.mark.slow
+def test_a_companion_behind_an_authenticating_router_takes_each_users_role_from_the_router(tmp_path):
+    """The deployment of configs/deploy/router.yaml + companion-fleet.yaml on loopback: the router authenticates
+    everyone and keeps each user to her own keys; the companion (a client that logs in as its vehicle id and does
+    not listen) reads the sender from the key and refuses a verb above her role; ``asv op fleet`` with a
+    viewer's credentials lists it; a session without credentials cannot join."""
+    from asv.fleet import start_router
+    from asv.launchers.companion import READY_MARK
+    from asv.launchers.sim import child_env, start_sim
+    from companion.op_client import OpClient
+    for name, text in (("users.txt", "alice:pw-a\nbob:pw-b\nasv1:pw-1\n"), ("asv1.cred", "asv1:pw-1\n"),
+                       ("bob.cred", "bob:pw-b\n")):
+        (tmp_path / name).write_text(text)
+        (tmp_path / name).chmod(0o600)
+    (tmp_path / "roles.yaml").write_text("users: {alice: operator, bob: viewer, asv1: vehicle}\n")
+    (tmp_path / "router.yaml").write_text("security: {users_file: users.txt, roles_file: roles.yaml}\n")
+    router, ep = start_router(tmp_path, config=str(tmp_path / "router.yaml"))
+    comp = None
+    try:
+        (tmp_path / "companion.yaml").write_text(
+            f"zenoh: {{mode: client, listen: [], connect: [\"{ep}\"]}}\n"
+            "security: {credentials_file: asv1.cred, roles_file: roles.yaml}\nmapping: {enabled: false}\n")
+        with start_sim(tmp_path / "sim", speed=2.0, extra_args=["--vehicle", "kinematic", "--no-force-sensor"]) as sim:
+            log = tmp_path / "companion.log"
+            with open(log, "wb") as f:
+                comp = subprocess.Popen([sys.executable, "-m", "asv", "companion", "--config",
+                                         str(tmp_path / "companion.yaml"), "--autopilot",
+                                         f"udpin://127.0.0.1:{sim.api_port}", "--speed", "2", "--run-dir",
+                                         str(tmp_path / "run"), "--vehicle-id", "asv1"],
+                                        cwd=ROOT, stdout=f, stderr=f, env=child_env())
+            t0 = time.monotonic()
+            while READY_MARK not in log.read_text(errors="replace"):
+                assert comp.poll() is None and time.monotonic() - t0 < 90, log.read_text()[-2000:]
+                time.sleep(0.1)
+            alice = OpClient.open((ep,), "asv1", ("alice", "pw-a"), timeout_s=20)
+            bob = OpClient.open((ep,), "asv1", ("bob", "pw-b"), timeout_s=20)
+            try:
+                who = alice.call("who")
+                assert who["accepted"] and who["user"] == "alice" and who["role"] == "operator", who
+                assert bob.call("who")["role"] == "viewer"
+                refused = bob.call("arm")
+                assert not refused["accepted"] and "needs the operator role" in refused["reason"]
+            finally:
+                alice.close()
+                bob.close()
+            r = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", ep, "--credentials",
+                                str(tmp_path / "bob.cred"), "--timeout", "30", "fleet", "--json", "--expect", "1"],
+                               cwd=ROOT, capture_output=True, text=True, timeout=90)
+            assert r.returncode == 0, r.stdout + r.stderr
+            assert [x["vehicle_id"] for x in json.loads(r.stdout)] == ["asv1"]
+            r = subprocess.run([sys.executable, "-m", "asv", "op", "--connect", ep, "--timeout", "3", "who"],
+                               cwd=ROOT, capture_output=True, text=True, timeout=60)
+            assert r.returncode != 0
+            comp.terminate()
+            comp.wait(timeout=30)
+        audit = [json.loads(x) for x in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+        cmds = [(e["sender"], e["verb"], e["accepted"]) for e in audit if e["kind"] == "operator_command"]
+        assert ("alice", "who", True) in cmds and ("bob", "arm", False) in cmds
+    finally:
+        if comp is not None and comp.poll() is None:
+            comp.kill()
+        router.terminate()
+        router.wait(timeout=20)
