@@ -271,3 +271,10 @@ def test_a_companion_behind_an_authenticating_router_takes_each_users_role_from_
             comp.kill()
         router.terminate()
         router.wait(timeout=20)
+
+
+def test_the_ports_a_launcher_hands_out_never_repeat():
+    from asv.launchers.ports import free_tcp_port, free_udp_port, free_udp_ports
+    tcp = [free_tcp_port() for _ in range(150)]
+    udp = [free_udp_port() for _ in range(150)] + free_udp_ports(20)
+    assert len(set(tcp)) == len(tcp) and len(set(udp)) == len(udp)
