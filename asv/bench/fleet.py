@@ -1,15 +1,18 @@
 """``asv bench fleet``: a fleet on this machine through one router, N = 1, 5, 10 (``--sizes``; 20 if it runs).
 
 Per size: ``asv fleet``'s launcher (asv/fleet.py: ``asv router``, N kinematic sims without cameras, N companions
-as the router's clients), each vehicle flying its own lane (take off, 8 m north, land; lanes ``--spacing-m``
-apart), and measured while it flies:
+as the router's clients), each vehicle flying its own lane (take off, 6 m north, land; lanes ``--spacing-m``
+apart in rows of ten; a second row starts 8 m further south and flies 3 m higher (its lanes end 2 m short of the
+first row's starts, 6 m above them), and measured while it flies:
 
 - messages per second through the router: every sample under ``asv/**`` that reaches a client of the router;
 - latency through the router: a put from one client session to another, both behind the router (one way, the
   same clock), p50 / p95 over ``--pings`` puts while the fleet flies;
 - companion CPU per vehicle: user + system time of each companion process (``/proc``) over the flight, divided
   by the wall time (100 % = one core);
-- the minimum separation between any two vehicles (poses through the router) and the missions completed.
+- the minimum separation between any two vehicles (poses through the router) and the missions completed;
+- and once (``--no-crossing`` skips it): the three crossing legs of ``configs/missions/fleet`` with the fleet's
+  deconfliction and without it (``fleet.deconflict=false``): minimum separation, missions completed, holds.
 """
 
 from __future__ import annotations
@@ -23,12 +26,12 @@ from pathlib import Path
 from asv.bench.report import Figure, percentile
 
 MISSION = """name: lane_{vid}
-geofence: {{min_ned_m: [-10, -40, -8], max_ned_m: [20, 40, 0]}}
+geofence: {{min_ned_m: [-19, -19, -11], max_ned_m: [20, 19, 0]}}
 on_failure: land
 constraints: {{min_clearance_m: 1.0, timeout_s: 300}}
 tasks:
   - {{task: TakeOff, label: takeoff, alt_m: 3}}
-  - {{task: MoveTo, label: lane, pos: [8, {east}, -3]}}
+  - {{task: MoveTo, label: lane, pos: [{north}, {east}, {down}]}}
   - {{task: Land, label: land}}
 """
 
@@ -39,6 +42,7 @@ def add_arguments(p) -> None:
     p.add_argument("--spacing-m", type=float, default=3.0, help="lanes this far apart (default 3)")
     p.add_argument("--pings", type=int, default=200, help="latency samples per size (default 200)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall seconds allowed per size")
+    p.add_argument("--no-crossing", action="store_true", help="skip the crossing legs with and without deconfliction")
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -82,10 +86,14 @@ def _one_size(n: int, args, work: Path) -> list[Figure]:
     from companion.zenoh_iface import zenoh_config
     world = str(Path(config_path("worlds/open_field.yaml")).resolve())
     specs = []
-    for i, pos in enumerate(start_positions(n, args.spacing_m)):
+    per_row = 10
+    for i in range(n):
+        row, col = divmod(i, per_row)
+        east = start_positions(min(per_row, n - row * per_row), args.spacing_m)[col][1]
+        pos = (-8.0 * row, east, 0.0)
         vid = f"asv{i + 1}"
         m = work / f"lane_{vid}.yaml"
-        m.write_text(MISSION.format(vid=vid, east=pos[1]))
+        m.write_text(MISSION.format(vid=vid, north=pos[0] + 6.0, east=east, down=-3.0 - 3.0 * row))
         specs.append(VehicleSpec(vid, m, pos))
     ctx = {"vehicles": n, "speed": args.speed}
     fleet = Fleet(work / "fleet", specs, world_path=world, speed=args.speed)
@@ -131,17 +139,47 @@ def _one_size(n: int, args, work: Path) -> list[Figure]:
     return out
 
 
+def _crossing(args, work: Path) -> list[Figure]:
+    import json
+
+    from asv.fleet import Fleet, plan_fleet
+    from asv_common.resources import config_path
+    specs, world = plan_fleet(3, Path(config_path("missions/fleet")), None, 3.0)
+    out: list[Figure] = []
+    for on in (True, False):
+        ctx = {"vehicles": 3, "speed": args.speed, "scenario": "crossing legs",
+               "deconfliction": "on" if on else "off"}
+        fleet = Fleet(work / f"crossing-{'on' if on else 'off'}", specs, world_path=world, speed=args.speed,
+                      companion_set=() if on else ("fleet.deconflict=false",))
+        with fleet:
+            fleet.wait(args.timeout)
+        s = fleet.summary()
+        holds = 0
+        for m in fleet.members:
+            ev = m.folder / "run" / "events.jsonl"
+            if ev.is_file():
+                holds += sum(1 for line in ev.read_text().splitlines()
+                             if json.loads(line).get("kind") == "deconfliction_hold")
+        out += [Figure("minimum separation", s["min_separation_m"] if s["min_separation_m"] is not None
+                       else float("nan"), "m", ctx),
+                Figure("missions completed", float(s["missions_completed"]), "of 3", ctx),
+                Figure("holds for the right of way", float(holds), "count", ctx)]
+    return out
+
+
 def run(args) -> list[Figure]:
     try:
         sizes = [int(x) for x in str(args.sizes).split(",") if x.strip()]
     except ValueError:
         raise SystemExit(f"asv bench fleet: --sizes must be integers, got {args.sizes!r}") from None
-    if not sizes or any(not 1 <= n <= 30 for n in sizes):
-        raise SystemExit("asv bench fleet: --sizes: each within 1 .. 30")
+    if not sizes or any(not 1 <= n <= 20 for n in sizes):
+        raise SystemExit("asv bench fleet: --sizes: each within 1 .. 20 (two rows of ten in the open field)")
     out: list[Figure] = []
     with tempfile.TemporaryDirectory(prefix="asv-bench-fleet-") as d:
         for n in sizes:
             w = Path(d) / f"n{n}"
             w.mkdir()
             out += _one_size(n, args, w)
+        if not args.no_crossing:
+            out += _crossing(args, Path(d))
     return out
