@@ -64,8 +64,9 @@ def load_fleet_mission(path: str | Path, world_path: str | None = None) -> tuple
     wp = top.str("world", "")
     plain = json.loads(json.dumps(data))          # the loader's line-tracking mappings, as plain data
     header = {k: plain[k] for k in ("geofence", "on_failure", "constraints") if k in plain}
-    for k in ("geofence", "on_failure", "constraints", "tasks"):
-        top.raw(k) if top.has(k) else None
+    for k in ("geofence", "on_failure", "constraints"):     # checked below, as each vehicle's mission
+        if top.has(k):
+            top.raw(k)
     if not top.has("tasks"):
         raise top.error("tasks", "missing required field")
     tasks = top.list("tasks")

@@ -230,7 +230,7 @@ class Fleet:
                     "--param", f"COM_OF_LOSS_T={max(1.0, 1.25 * self.speed):g}"]
             args += [] if self.force_sensor else ["--no-force-sensor"]
             m.sim = start_sim(folder, speed=self.speed, world=self.world_path, camera=self.camera, extra_args=args,
-                              stderr_name="sim.stderr", check_exit=False)
+                              stderr_name="sim.stderr", check_exit=False, ready_timeout_s=180.0)
         for m in self.members:
             m.companion = self._start_companion(m)
 
@@ -395,14 +395,16 @@ def plan_fleet(n: int, missions_dir: Path, world: str | None, spacing_m: float):
     w = load_world(world) if world else None
     missions = [load_mission(f, library, w, profiles=profiles) for f in files]
     world_path = str(Path(world).resolve()) if world else str(Path(missions[0].world_path).resolve())
-    w = w or load_world(world_path)
-    starts = start_positions(n, spacing_m)
-    for i, pos in enumerate(starts):
-        inside = all(lo <= x <= hi for lo, x, hi in zip(w.bounds_min_ned_m, pos, w.bounds_max_ned_m))
-        if not inside:
-            raise ValueError(f"vehicle {i + 1}'s start position {list(pos)} is outside the world's bounds: fewer "
-                             "vehicles or a smaller --spacing-m")
-    return [VehicleSpec(f"asv{i + 1}", files[i % len(files)], starts[i]) for i in range(n)], world_path
+    specs = [VehicleSpec(v.vehicle_id, files[i % len(files)], v.start_ned_m)
+             for i, v in enumerate(plan_vehicles(n, world_path, spacing_m))]
+    for i, spec in enumerate(specs):
+        m = missions[i % len(files)]
+        if not all(lo <= x <= hi for lo, x, hi in zip(m.geofence_min_ned_m[:2], spec.start_ned_m[:2],
+                                                        m.geofence_max_ned_m[:2])):
+            raise ValueError(f"{spec.vehicle_id} would start at {list(spec.start_ned_m)}, outside the geofence of its "
+                             f"mission {spec.mission_path.name}: fewer vehicles, a smaller --spacing-m or missions "
+                             "of their own")
+    return specs, world_path
 
 
 def main(argv: list[str]) -> int:

@@ -83,12 +83,11 @@ def load_router_config(path: str | Path | None) -> RouterConfig:
 
 def router_zenoh_entries(cfg: RouterConfig, *, listen: tuple[str, ...], connect: tuple[str, ...]) -> dict:
     """Every zenoh config key (json5 path -> value) of the router session; ``SecurityError`` when unsafe."""
-    from companion.security import fleet_access_control, resolve_access
+    from companion.security import fleet_access_control, resolve_access, zenoh_config_entries
     base = Path(cfg.source).resolve().parent if not cfg.source.startswith("<") else None
     access = resolve_access(cfg.security, listen=listen, connect=connect, base_dir=base)
     out: dict = {"mode": "router", "scouting/multicast/enabled": bool(cfg.router.multicast_scouting),
                  "listen/endpoints": list(listen), "connect/endpoints": list(connect)}
-    from companion.security import zenoh_config_entries
     # authentication and TLS as the companion's (the vehicle id only names the companion's own ACL, replaced here)
     entries = zenoh_config_entries(access, cfg.security, "router", base_dir=base)
     entries.pop("access_control", None)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from typing import Any
 
 log = logging.getLogger("asv.companion")
@@ -97,7 +96,6 @@ class FleetDeconfliction:
         self.holding: Any = None                              # the interrupted trajectory while held
         self._clear = 0
         self.holds = 0
-        self.min_predicted_m: float | None = None
         self.rejected = 0
         self._sub = None
         self._task = None
@@ -156,16 +154,11 @@ class FleetDeconfliction:
         return b.mission_status == "running" and b.control == "autonomous" and not b.paused
 
     def check(self, mine, others: dict, now_wall_s: float) -> list:
-        from companion.deconflict import conflicts_with_right_of_way, first_conflict
+        from companion.deconflict import conflicts_with_right_of_way
         req = self.s.min_separation_m + self.s.margin_m
         horizon = self.s.horizon_s / self.speed
         step = self.s.step_s / self.speed
         slack = self.s.slack_s / self.speed
-        for traj in others.values():        # the closest predicted approach, for the figures
-            c = first_conflict(mine, traj, required_m=math.inf, start_s=now_wall_s, horizon_s=horizon,
-                               step_s=step)
-            if c is not None and (self.min_predicted_m is None or c.separation_m < self.min_predicted_m):
-                self.min_predicted_m = c.separation_m
         return conflicts_with_right_of_way(self.vehicle_id, mine, others, required_m=req, start_s=now_wall_s,
                                            horizon_s=horizon, step_s=step, slack_s=slack)
 
