@@ -43,6 +43,7 @@ def add_arguments(p) -> None:
     p.add_argument("--pings", type=int, default=200, help="latency samples per size (default 200)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall seconds allowed per size")
     p.add_argument("--no-crossing", action="store_true", help="skip the crossing legs with and without deconfliction")
+    p.add_argument("--out", help="keep the fleets' report folders here (default: a temporary folder)")
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -95,7 +96,7 @@ def _one_size(n: int, args, work: Path) -> list[Figure]:
         m = work / f"lane_{vid}.yaml"
         m.write_text(MISSION.format(vid=vid, north=pos[0] + 6.0, east=east, down=-3.0 - 3.0 * row))
         specs.append(VehicleSpec(vid, m, pos))
-    ctx = {"vehicles": n, "speed": args.speed}
+    ctx = {"vehicles": n, "speed": args.speed, "load_1min": round(os.getloadavg()[0], 1)}
     fleet = Fleet(work / "fleet", specs, world_path=world, speed=args.speed)
     count = [0]
 
@@ -175,11 +176,13 @@ def run(args) -> list[Figure]:
     if not sizes or any(not 1 <= n <= 20 for n in sizes):
         raise SystemExit("asv bench fleet: --sizes: each within 1 .. 20 (two rows of ten in the open field)")
     out: list[Figure] = []
-    with tempfile.TemporaryDirectory(prefix="asv-bench-fleet-") as d:
+    with tempfile.TemporaryDirectory(prefix="asv-bench-fleet-") as tmp:
+        d = Path(args.out).resolve() if args.out else Path(tmp)
+        d.mkdir(parents=True, exist_ok=True)
         for n in sizes:
-            w = Path(d) / f"n{n}"
-            w.mkdir()
+            w = d / f"n{n}"
+            w.mkdir(exist_ok=True)
             out += _one_size(n, args, w)
         if not args.no_crossing:
-            out += _crossing(args, Path(d))
+            out += _crossing(args, d)
     return out
