@@ -121,7 +121,13 @@ def _fleet(tmp_path: Path, n: int):
 def test_op_fleet_lists_a_vehicle_behind_the_router(tmp_path):
     with _fleet(tmp_path, 1) as fleet:
         fleet.wait_ready()
-        rows = _op_fleet(fleet.router_endpoint, 1)
+        t0 = time.monotonic()
+        while True:      # the first status may come before the autopilot's landed state and battery have
+            rows = _op_fleet(fleet.router_endpoint, 1)
+            if (rows[0].get("landed_state") == "ON_GROUND" and rows[0].get("battery_remaining") is not None) \
+                    or time.monotonic() - t0 > 30:
+                break
+            time.sleep(1.0)
     assert [r["vehicle_id"] for r in rows] == ["asv1"]
     r = rows[0]
     assert r["reachable"] and r["armed"] is False and r["landed_state"] == "ON_GROUND"
