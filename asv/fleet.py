@@ -239,7 +239,10 @@ class Fleet:
         cmd = [sys.executable, "-m", "asv", "companion", "--autopilot", f"udpin://127.0.0.1:{m.sim.api_port}",
                "--speed", repr(float(self.speed)), "--run-dir", str(run_dir), "--vehicle-id", m.spec.vehicle_id,
                "--zenoh-connect", self.router_endpoint, "--set", "zenoh.mode=client", "--set", "zenoh.listen=[]",
-               "--world", self.world_path, "--set", "bridge.deadman_min_wall_s=1.0"]
+               "--world", self.world_path, "--set", "bridge.deadman_min_wall_s=1.0",
+               # N sims and N companions starting at once on one machine: a sim may take more than the default
+               # 0.5 s to acknowledge (10 vehicles: half the arm commands had no answer after 4 tries of 0.5 s)
+               "--set", "bridge.command_timeout_s=1.5"]
         if m.spec.mission_path is not None:
             cmd += ["--mission", str(m.spec.mission_path.resolve()), "--on-mission-end", "exit"]
         if not self.camera:
