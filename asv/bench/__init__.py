@@ -28,6 +28,7 @@ AREAS = {
     "contact": "asv.bench.contact",
     "soak": "asv.bench.soak",
     "safety": "asv.bench.safety",
+    "fleet": "asv.bench.fleet",
 }
 
 
