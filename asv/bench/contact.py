@@ -13,6 +13,11 @@ from the sensor's readings (bias tared in free flight, as the companion does): d
 Figures per controller: force RMS error over a 10 s dwell at 5 N (from 2 s after contact), share of the
 dwell within +-1 N, speed at first contact (along the normal, measured), peak force, undock clearance
 (probe tip to the wall at the end), collisions counted by the vehicle.
+
+WallSlide (``--slide``, default 2 m): after the dwell the contact loop slides the tip along the wall (east)
+at its slide speed, the force still regulated; figures: slide distance done, share of the slide's distance
+with the true normal force within +-1 N, force RMS error during the slide.  The naive baseline slides its
+position setpoint (still pushed into the wall) along the same line.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", type=float, default=5.0, help="force setpoint, N (default 5)")
     p.add_argument("--dwell", type=float, default=10.0, help="dwell in contact, s (default 10)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--slide", type=float, default=2.0, help="WallSlide distance after the dwell, m (0: none)")
 
 
 class _Rig:
@@ -99,7 +105,26 @@ def _metrics(rig: _Rig, t_contact, speed, force_sp, dwell_s, name) -> list[Figur
             Figure("collisions", float(rig.v.collisions), "", ctx)]
 
 
-def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
+SLIDE_DIR = (0.0, 1.0, 0.0)
+
+
+def _slide_figures(rig: _Rig, t0: float, t1: float, start_e: float, end_e: float, force_sp: float,
+                   name: str) -> list[Figure]:
+    log = np.asarray([(t, ft) for t, _, ft, _ in rig.log])
+    ctx = {"controller": name, "setpoint_n": force_sp, "profile": "cont3"}
+    sel = (log[:, 0] >= t0) & (log[:, 0] <= t1)
+    err = log[sel, 1] - force_sp
+    e_track = np.asarray(rig.slide_e)
+    moved = np.abs(np.diff(e_track[:, 1])) if len(e_track) > 1 else np.zeros(0)
+    in_band = np.abs(e_track[1:, 2] - force_sp) <= 1.0 if len(e_track) > 1 else np.zeros(0, bool)
+    dist = float(moved.sum())
+    return [Figure("slide distance", abs(end_e - start_e), "m", ctx),
+            Figure("slide distance within +-1 N", 100.0 * float(moved[in_band].sum()) / dist if dist > 0 else 0.0,
+                   "%", ctx),
+            Figure("force RMS error in slide", float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan, "N", ctx)]
+
+
+def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, list[Figure]]:
     from asv_common.profiles import load_profiles
     from companion.control_manager import ControlManager
     from companion.supervisor.contact import ContactFollower, ContactOutcome, ContactPhase
@@ -110,26 +135,44 @@ def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figur
                           normal_ned=NORMAL, force_n=force_sp, dwell_s=dwell_s + 2.0,
                           position_fn=lambda: rig.v.state.pos_ned_m, force_fn=lambda: rig.force_n)
     t_contact = speed = None
-    for _ in range(int((dwell_s + 40) / DT)):
+    rig.slide_e = []
+    slide_window = None
+    slid = slide_m <= 0
+    for _ in range(int((dwell_s + 40 + slide_m / rig.cc.slide_speed_m_s) / DT)):
         s = fol.update()
         st = rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, -float(np.asarray(st.vel_ned_m_s) @ np.asarray(NORMAL))
+        if fol.sliding:
+            rig.slide_e.append((rig.t, float(st.pos_ned_m[1]), rig.v.probe_contact.normal_force_n))
         if fol.outcome is ContactOutcome.DOCKED and fol.mode == "dock":
-            fol.undock()
+            if not slid:
+                slide_window = [rig.t, None, float(st.pos_ned_m[1]), None]
+                fol.slide(SLIDE_DIR, slide_m)
+                slid = True
+            else:
+                if slide_window is not None and slide_window[1] is None:
+                    slide_window[1], slide_window[3] = rig.t, float(st.pos_ned_m[1])
+                fol.undock()
         if fol.phase is ContactPhase.DONE:
             break
     for _ in range(50):
         s = fol.update()
         rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
     figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, "admittance")
+    if slide_window is not None and slide_window[1] is not None:
+        figs += _slide_figures(rig, slide_window[0], slide_window[1], slide_window[2], slide_window[3], force_sp,
+                               "admittance")
     figs.append(Figure("outcome", 1.0 if fol.outcome is ContactOutcome.UNDOCKED else 0.0, "ok",
                        {"controller": "admittance", "outcome": fol.outcome.value}))
     return rig, figs
 
 
-def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
+def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, list[Figure]]:
     rig = _Rig(seed)
+    rig.slide_e = []
+    slide_t = slide_m / rig.cc.slide_speed_m_s
+    window = None
     u = -np.asarray(NORMAL)
     depth = force_sp / rig.vcfg.probe.stiffness_n_m
     goal = rig.cg_at_contact + u * depth
@@ -149,10 +192,25 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
             t_contact, speed = rig.t, float(np.asarray(st.vel_ned_m_s) @ u)
             t_end = None
         if t_contact is not None and t_end is None and rig.t > t_contact + dwell_s + 4.0:
+            if slide_m > 0 and window is None:
+                window = [rig.t, None, float(st.pos_ned_m[1]), None]
+            if window is not None and window[1] is None:
+                k = min(1.0, (rig.t - window[0]) / slide_t)
+                goal = rig.cg_at_contact + u * depth + np.asarray(SLIDE_DIR) * slide_m * k
+                p = goal
+                rig.slide_e.append((rig.t, float(st.pos_ned_m[1]), rig.v.probe_contact.normal_force_n))
+                if k >= 1.0 and rig.t > window[0] + slide_t + 3.0:
+                    window[1], window[3] = rig.t, float(st.pos_ned_m[1])
+                continue
             t_end = rig.t
+            rig.standoff = rig.standoff + np.asarray(SLIDE_DIR) * (slide_m if window is not None else 0.0)
         if t_end is not None and rig.t > t_end + 8.0:
             break
-    return rig, _metrics(rig, t_contact, speed, force_sp, dwell_s, "naive (position into the wall)")
+    name = "naive (position into the wall)"
+    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, name)
+    if window is not None and window[1] is not None:
+        figs += _slide_figures(rig, window[0], window[1], window[2], window[3], force_sp, name)
+    return rig, figs
 
 
 def run(args) -> list[Figure]:
@@ -160,6 +218,7 @@ def run(args) -> list[Figure]:
     dwell = getattr(args, "dwell", 10.0)
     seed = getattr(args, "seed", 0)
     out = []
-    out += fly_admittance(f, dwell, seed)[1]
-    out += fly_naive(f, dwell, seed)[1]
+    slide = getattr(args, "slide", 2.0)
+    out += fly_admittance(f, dwell, seed, slide)[1]
+    out += fly_naive(f, dwell, seed, slide)[1]
     return out

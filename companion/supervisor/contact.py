@@ -18,6 +18,10 @@ starts, until the force exceeds ``contact_threshold_n``) -> RAMP_UP (the force s
 ``force_ramp_n_s``) -> HOLD (regulated; Docking is done after ``dwell_s``, and the follower keeps
 regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint ramps to zero) ->
 RETREAT (back along the normal to the standoff at ``retreat_speed_m_s``) -> DONE.
+WallSlide (``slide()``, only while docked): in HOLD the reference also moves along a tangent of the surface
+at ``slide_speed`` (bounded by ``max_slide_speed_m_s``) while the normal force stays regulated, with a
+Coulomb friction feed-forward (``slide_friction_ff`` x the measured normal force) along the slide; the slide
+is done when the reference has travelled its distance and stopped, and the vehicle stays docked after it.
 Force law: acceleration feed-forward (F_sp + k_i * integral of the force error) / mass along the wall's
 inward normal, and an admittance on the position reference (d s_ref / dt = (F_sp - F) / D, bounded speed,
 kept within ``max_ref_offset_m`` of the measured position), so a stiff wall is pressed with the force set.
@@ -79,12 +83,20 @@ class ContactConfig:
     accel_m_s2: float = 0.3                # speed changes of the approach / retreat reference
     max_tracking_error_m: float = 0.3      # position error tolerated in contact (the tip pinned by friction,
                                            # the vehicle pivots about it as it tilts to push: ~0.1 m of sag)
+    slide_speed_m_s: float = 0.05          # WallSlide's default speed along the surface
+    max_slide_speed_m_s: float = 0.15      # the most a WallSlide may ask for
+    slide_friction_ff: float = 0.5         # estimated friction coefficient tip/surface (feed-forward)
+    max_slide_m: float = 20.0              # the longest single slide
+    max_slide_lead_m: float = 0.05         # the slide's reference stays this close ahead of the vehicle
 
     def __post_init__(self) -> None:
         for k in ContactConfig.__slots__:
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"contact.{k}: must be a finite number > 0, got {v!r}")
+        if self.slide_speed_m_s > self.max_slide_speed_m_s:
+            raise ValueError(f"contact.slide_speed_m_s: {self.slide_speed_m_s} exceeds "
+                             f"max_slide_speed_m_s {self.max_slide_speed_m_s}")
         if self.contact_speed_m_s > self.max_contact_speed_m_s:
             raise ValueError(f"contact.contact_speed_m_s: {self.contact_speed_m_s} exceeds "
                              f"max_contact_speed_m_s {self.max_contact_speed_m_s}")
@@ -146,13 +158,26 @@ class ContactFollower:
         self.peak_force_n = 0.0
         self._last_pos: np.ndarray | None = None
         self._est = 0.0
+        # WallSlide: the tangent, the reference's offset along it, its speed and the goal
+        self.t_dir = np.zeros(3)
+        self.l_ref = 0.0
+        self.v_lat = 0.0
+        self._slide_goal = 0.0
+        self._slide_speed = cfg.slide_speed_m_s
+        self.slide_stats: dict | None = None            # the last (or running) slide's figures
 
     # --------------------------------------------------------------------------------- interface
     @property
     def state(self) -> TrajectoryState:
-        p = self.cg_at_contact + self.u * self.s_ref
-        return TrajectoryState(tuple(float(x) for x in p), tuple(float(x) for x in self.u * self.v_ref),
+        p = self._ref_pos()
+        return TrajectoryState(tuple(float(x) for x in p), tuple(float(x) for x in self._ref_vel()),
                                (0.0, 0.0, 0.0), self.yaw_rad)
+
+    def _ref_pos(self) -> np.ndarray:
+        return self.cg_at_contact + self.u * self.s_ref + self.t_dir * self.l_ref
+
+    def _ref_vel(self) -> np.ndarray:
+        return self.u * self.v_ref + self.t_dir * self.v_lat
 
     @property
     def done(self) -> bool:
@@ -161,11 +186,17 @@ class ContactFollower:
         return self.mode == "dock" and self.outcome is ContactOutcome.DOCKED
 
     @property
+    def sliding(self) -> bool:
+        return self.mode == "slide"
+
+    @property
     def remaining_s(self) -> float:
         c = self.cfg
         approach = max(0.0, -self.s_ref) / c.contact_speed_m_s + 2.0
         ramps = 2 * self.force_sp_n / c.force_ramp_n_s + 2.0
         retreat = c.standoff_m / c.retreat_speed_m_s + 2.0
+        if self.mode == "slide":
+            return abs(self._slide_goal - self.l_ref) / self._slide_speed + 3.0
         return approach + ramps + self.dwell_s + retreat
 
     def sample_at(self, t_s: float) -> TrajectorySample:
@@ -181,8 +212,41 @@ class ContactFollower:
     def append(self, items) -> None:
         raise MotionError("a contact primitive cannot be extended")
 
+    def slide(self, tangent_ned, distance_m: float, speed_m_s: float | None = None) -> float:
+        """WallSlide: move ``distance_m`` along ``tangent_ned`` (projected onto the surface) at ``speed_m_s``,
+        holding the normal force; only while docked.  Returns the unit tangent's length before projection
+        was applied (1.0 for a tangent already on the surface)."""
+        c = self.cfg
+        if self.outcome is not ContactOutcome.DOCKED or self.phase is not ContactPhase.HOLD or self.mode != "dock":
+            raise MotionError("WallSlide: the vehicle is not docked (Dock first)")
+        t = np.asarray(tangent_ned, float)
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise MotionError("WallSlide: the direction must be three finite numbers")
+        t_on = t - float(t @ self.u) * self.u
+        norm = float(np.linalg.norm(t_on))
+        if norm < 1e-6 or norm < 0.2 * float(np.linalg.norm(t)):
+            raise MotionError("WallSlide: the direction must lie along the surface, not into or out of it")
+        if not (isinstance(distance_m, (int, float)) and math.isfinite(distance_m) and 0 < distance_m <= c.max_slide_m):
+            raise MotionError(f"WallSlide.distance_m: must be in (0, {c.max_slide_m:g}] m, got {distance_m!r}")
+        speed = c.slide_speed_m_s if speed_m_s is None else speed_m_s
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and 0 < speed <= c.max_slide_speed_m_s):
+            raise MotionError(f"WallSlide.speed_m_s: must be in (0, {c.max_slide_speed_m_s:g}] m/s, got {speed!r}")
+        # a new tangent: fold the offset travelled so far into the contact point, then slide from there
+        self.cg_at_contact = self.cg_at_contact + self.t_dir * self.l_ref
+        self.t_dir = t_on / norm
+        self.l_ref, self.v_lat = 0.0, 0.0
+        self._slide_goal = float(distance_m)
+        self._slide_speed = float(speed)
+        self.mode = "slide"
+        self.slide_stats = {"distance_m": 0.0, "in_band_m": 0.0, "samples": 0, "in_band": 0,
+                            "max_err_n": 0.0, "setpoint_n": self.force_sp_n}
+        self._event("slide", distance_m=round(float(distance_m), 3), speed_m_s=round(float(speed), 3),
+                    tangent=[round(float(x), 3) for x in self.t_dir])
+        return norm
+
     def undock(self, why: str = "undock") -> None:
         self.mode = "undock"
+        self.v_lat = 0.0
         if self.phase in (ContactPhase.APPROACH,):
             self.phase = ContactPhase.RETREAT
         elif self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD):
@@ -231,6 +295,8 @@ class ContactFollower:
                 self._move_toward(c.max_overtravel_m + 1.0, c.contact_speed_m_s)
         if self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD, ContactPhase.RAMP_DOWN):
             self._regulate(F, s_meas)
+        if self.mode == "slide" and self.phase is ContactPhase.HOLD:
+            self._slide_step(F, pos)
         if self.phase is ContactPhase.RETREAT:
             self.f_cmd_n = 0.0
             self.f_int_n = 0.0
@@ -279,6 +345,41 @@ class ContactFollower:
                 self.outcome = ContactOutcome.DOCKED
                 self._event("docked", force_n=round(F, 2))
 
+    def _slide_step(self, F: float, pos) -> None:
+        c, dt = self.cfg, self.dt_s
+        before = self.l_ref
+        l_meas = None if pos is None else float((np.asarray(pos, float) - self.cg_at_contact) @ self.t_dir)
+        d = self._slide_goal - self.l_ref
+        if abs(d) < 1e-4 and abs(self.v_lat) < 1e-3:
+            self.v_lat = 0.0
+            self.mode = "dock"
+            st = self.slide_stats or {}
+            self._event("slid", distance_m=round(st.get("distance_m", 0.0), 3),
+                        in_band_m=round(st.get("in_band_m", 0.0), 3), max_err_n=round(st.get("max_err_n", 0.0), 2))
+            return
+        v_stop = math.sqrt(2 * c.accel_m_s2 * abs(d))
+        v_des = math.copysign(min(self._slide_speed, v_stop), d)
+        self.v_lat += float(np.clip(v_des - self.v_lat, -c.accel_m_s2 * dt, c.accel_m_s2 * dt))
+        step = self.v_lat * dt
+        if abs(step) >= abs(d):
+            self.l_ref, self.v_lat = self._slide_goal, 0.0
+        else:
+            self.l_ref += step
+        if l_meas is not None and abs(self.l_ref - l_meas) > c.max_slide_lead_m:
+            # the tip sticks (friction): the reference waits for the vehicle rather than running away
+            self.l_ref = l_meas + math.copysign(c.max_slide_lead_m, self.l_ref - l_meas)
+            self.v_lat = float(np.clip(self.v_lat, -self._slide_speed, self._slide_speed))
+        st = self.slide_stats
+        if st is not None:
+            moved = abs(self.l_ref - before)
+            err = abs(F - self.force_sp_n)
+            st["distance_m"] += moved
+            st["samples"] += 1
+            st["max_err_n"] = max(st["max_err_n"], err)
+            if err <= 1.0:
+                st["in_band_m"] += moved
+                st["in_band"] += 1
+
     def _move_toward(self, s_goal: float, speed: float) -> bool:
         """Move the reference along the normal toward ``s_goal`` with bounded speed and acceleration; True
         when there."""
@@ -304,6 +405,7 @@ class ContactFollower:
             return
         self.outcome = outcome
         self.mode = "undock"
+        self.v_lat = 0.0
         self._event("abort", reason=outcome.value, **detail)
         self.phase = ContactPhase.RAMP_DOWN if self.phase in (ContactPhase.RAMP_UP, ContactPhase.HOLD) \
             else ContactPhase.RETREAT
@@ -314,11 +416,15 @@ class ContactFollower:
         self.events.append((self.time_s, kind, detail))
 
     def _sample(self) -> TrajectorySample:
-        p = self.cg_at_contact + self.u * self.s_ref
+        p = self._ref_pos()
         push = 0.0 if self.phase in (ContactPhase.APPROACH, ContactPhase.RETREAT, ContactPhase.DONE) else \
             max(0.0, self.f_cmd_n + self.f_int_n)
         acc = self.u * (push / self.cfg.mass_kg)
-        return TrajectorySample(self.time_s, tuple(float(x) for x in p), tuple(float(x) for x in self.u * self.v_ref),
+        if self.mode == "slide" and abs(self.v_lat) > 1e-3:
+            # the tip's Coulomb friction opposes the slide: push through it
+            acc = acc + self.t_dir * math.copysign(self.cfg.slide_friction_ff * max(0.0, self.f_meas_n)
+                                                   / self.cfg.mass_kg, self.v_lat)
+        return TrajectorySample(self.time_s, tuple(float(x) for x in p), tuple(float(x) for x in self._ref_vel()),
                                 tuple(float(x) for x in acc), self.yaw_rad, 0.0, done=self.done)
 
 
