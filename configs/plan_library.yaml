@@ -69,6 +69,22 @@ tasks:
   UnDock:
     doc: ramp the contact force down and retreat to the stand-off
     params: {}
+  WallSlide:
+    doc: while docked, slide the probe along the surface at the force held by the contact loop (it stays docked)
+    params:
+      distance_m: {type: number, doc: "length of the slide along the surface, metres (within the surface's face)"}
+      direction: {type: string, default: right, doc: "right | left | up | down, as the vehicle faces the surface"}
+      speed_m_s: {type: number, default: 0.05, doc: "speed along the surface (at most the contact loop's bound)"}
+  ContactScan:
+    doc: contact-scan a surface, rows of WallSlides (dock, slide a row, undock, move to the next row, dock, ...)
+    params:
+      surface: {type: surface}
+      rows: {type: number, default: 2, doc: number of horizontal rows}
+      spacing_m: {type: number, default: 1.0, doc: "vertical distance between rows, metres"}
+      length_m: {type: number, default: 2.0, doc: "length of each row along the surface, metres"}
+      force_n: {type: number, default: 5.0, doc: normal force held in contact (N)}
+      dwell_s: {type: number, default: 2.0, doc: time at the force before each row's slide}
+      speed_m_s: {type: number, default: 0.05, doc: speed along the surface}
   Manipulate:
     doc: manipulate an object in contact (contact issue; not implemented yet)
     params:
@@ -222,6 +238,24 @@ plans:
     task: UnDock
     body:
       - do: UnDocking
+  - name: slide_docked
+    doc: the vehicle must be docked (a Dock before it); the supervisor refuses a slide otherwise
+    task: WallSlide
+    context: airborne
+    body:
+      - do: WallSlide
+        args: {distance_m: distance_m, direction: direction, speed_m_s: speed_m_s}
+  - name: contact_scan_rows
+    doc: approach to one metre, then row by row - to the row's start at the stand-off, dock, slide, undock
+    task: ContactScan
+    context: airborne
+    body:
+      - achieve: Approach
+        args: {target: surface, standoff_m: 1.0}
+      - do: ContactScanPass
+        args: {surface: surface, rows: rows, spacing_m: spacing_m, length_m: length_m, force_n: force_n,
+               dwell_s: dwell_s, speed_m_s: speed_m_s}
+      - believe: {scanned: surface}
   - name: manipulate_docked
     task: Manipulate
     context: airborne

@@ -37,10 +37,22 @@ probe:
   # cannot hold at 5 N (the vehicle pitched over to 0.9 rad and its guards hit the wall)
   tip_offset_frd_m: [0.30, 0.0, -0.11]
   base_offset_frd_m: [0.2, 0.0, 0.0]   # the force/torque sensor's origin (probe base), body FRD
-  tip_radius_m: 0.02                   # rubber tip
-  stiffness_n_m: 800.0                 # probe + tip compliance along the normal (5 N = 6 mm)
+  tip_radius_m: 0.02                   # the wheels' radius
+  stiffness_n_m: 800.0                 # probe + tyres compliance along the normal, both wheels (5 N = 6 mm)
   damping_n_s_m: 15.0
-  friction_coeff: 0.5                  # rubber tip on concrete
+  friction_coeff: 0.5                  # rubber tyre on concrete, sliding (across the wheels: vertically)
+  # the tip is a foot of two rubber-tyred wheels side by side (body y), axles along body z: they roll along
+  # the wall's horizontal tangent and grip vertically.  Why (measured offline, asv bench contact, 5 N):
+  # a single rubber tip sliding sideways has a friction moment mu F x 0.30 m = 0.75 N m about the CG, 2.6x
+  # this airframe's whole yaw authority (rotor drag, ~0.28 N m at the push's thrust): the slide yawed the
+  # vehicle by 0.6 rad and lost the force.  One wheel rolls, but a point contact pushed from 0.30 m is
+  # unstable in yaw (the normal force's moment F x 0.30 m x yaw, 1.5 N m/rad, beats the yaw loop's 0.6):
+  # two wheels 0.16 m apart hold the yaw by their difference in normal force.  The vertical grip keeps
+  # the pitch pinned while the vehicle tilts to push (with a low friction everywhere, 0.1, it pitched over).
+  wheels:
+    axle_frd: [0.0, 0.0, 1.0]
+    track_m: 0.16                      # between the two wheels' centres, along body y
+    rolling_friction_coeff: 0.03       # small polyurethane/rubber wheels on concrete
   collision_speed_m_s: 0.35            # a tip contact faster than this (normal speed) is a collision
 # The force/torque sensor at the probe base: published on asv/<id>/sensors/wrench (docs/contracts.md)
 force_sensor:

@@ -12,7 +12,7 @@ Primitives (the seed, AIRobots "Task Decomposition", motion primitives): TakeOff
 FlyLinearTo(ps), FlyCircular(p1, p2, p3) (the circle through the three points, in that order, back to
 p1), FlyArc(p1, p2, p3) (the arc from p1 to p2 through p3), Brake, Escape(ps), ReplanFlyLinearTo(ps),
 Approach(p, d) (towards the wall point p, hover at distance d), Docking (to contact, along the normal),
-UnDocking (back off along the normal).
+UnDocking (back off along the normal), WallSlide (while docked: along the surface, the force held).
 """
 
 from __future__ import annotations
@@ -207,8 +207,60 @@ class UnDocking:
         object.__setattr__(self, "distance_m", _pos("UnDocking.distance_m", self.distance_m))
 
 
+#: WallSlide directions, relative to the wall as the vehicle faces it
+SLIDE_DIRECTIONS = ("right", "left", "up", "down")
+
+
+@dataclass(frozen=True, slots=True)
+class WallSlide:
+    """While docked: slide the probe's tip ``distance_m`` along the surface, in ``direction`` (``right``,
+    ``left``, ``up``, ``down`` as the vehicle faces the wall, or a NED vector projected onto the surface), at
+    ``speed_m_s`` (None: the contact controller's default), the normal force still regulated; the vehicle
+    stays docked after it."""
+    direction: Union[str, Vec3]
+    distance_m: float
+    speed_m_s: float | None = None
+
+    def __post_init__(self):
+        d = self.direction
+        if isinstance(d, str):
+            if d not in SLIDE_DIRECTIONS:
+                raise MotionError(f"WallSlide.direction: {d!r} is not one of {list(SLIDE_DIRECTIONS)}")
+        else:
+            v = _p("WallSlide.direction", d)
+            if np.linalg.norm(v) < 1e-9:
+                raise MotionError("WallSlide.direction: must not be the zero vector")
+            object.__setattr__(self, "direction", tuple(float(x) for x in v / np.linalg.norm(v)))
+        object.__setattr__(self, "distance_m", _pos("WallSlide.distance_m", self.distance_m))
+        if self.speed_m_s is not None:
+            object.__setattr__(self, "speed_m_s", _pos("WallSlide.speed_m_s", self.speed_m_s))
+
+    def tangent_ned(self, normal_ned) -> tuple[float, float, float]:
+        """The slide's direction in NED for a surface with outward normal ``normal_ned`` (the vehicle faces
+        ``-normal``): right = down x facing, up = -down, both projected onto the surface."""
+        n = _p("normal", normal_ned)
+        n = n / np.linalg.norm(n)
+        if not isinstance(self.direction, str):
+            t = np.asarray(self.direction, float)
+        else:
+            down = np.array([0.0, 0.0, 1.0])
+            facing = -n
+            if self.direction in ("right", "left"):
+                t = np.cross(down, facing)
+                if np.linalg.norm(t) < 1e-6:
+                    raise MotionError("WallSlide: right / left are undefined on a horizontal surface")
+                t = t if self.direction == "right" else -t
+            else:
+                t = -down if self.direction == "up" else down
+        t = t - float(t @ n) * n
+        nt = float(np.linalg.norm(t))
+        if nt < 1e-6:
+            raise MotionError(f"WallSlide: {self.direction!r} does not lie along this surface")
+        return tuple(float(x) for x in t / nt)
+
+
 MotionPrimitive = Union[TakeOff, Land, FlyLinearTo, ReplanFlyLinearTo, Escape, Brake, FlyCircular, FlyArc,
-                        Approach, Docking, UnDocking]
+                        Approach, Docking, UnDocking, WallSlide]
 
 
 # -------------------------------------------------------------------------------------------- geometry
@@ -308,6 +360,6 @@ def plan_items(prim: MotionPrimitive, state: TrajectoryState) -> list:
         return [Waypoint(tuple(tgt), _face(tgt + np.asarray(prim.normal_ned), tgt, yaw))]
     if isinstance(prim, UnDocking):
         return [Waypoint(tuple(here + prim.distance_m * np.asarray(prim.normal_ned)), yaw)]
-    if isinstance(prim, (Brake, Land)):
+    if isinstance(prim, (Brake, Land, WallSlide)):
         return []
     raise MotionError(f"unknown motion primitive {type(prim).__name__}")

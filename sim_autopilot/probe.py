@@ -47,13 +47,18 @@ class ProbeConfig:
     stiffness_n_m: float = 800.0      # probe + tip compliance along the normal
     damping_n_s_m: float = 15.0
     friction_coeff: float = 0.5
+    # a wheel at the tip (None: a plain tip): its axle in body FRD; the tip rolls perpendicular to the axle
+    # with ``rolling_friction_coeff`` and slides along the axle with ``friction_coeff``
+    wheel_axle_frd: tuple[float, float, float] | None = None
+    wheel_track_m: float = 0.0        # two wheels this far apart along body y (0: one wheel at the tip)
+    rolling_friction_coeff: float = 0.03
     stiction_speed_m_s: float = 0.02
     collision_speed_m_s: float = 0.35
     release_margin_m: float = 0.002
 
     def __post_init__(self) -> None:
-        for name in ("tip_radius_m", "stiffness_n_m", "damping_n_s_m", "friction_coeff",
-                     "stiction_speed_m_s", "collision_speed_m_s", "release_margin_m"):
+        for name in ("tip_radius_m", "stiffness_n_m", "damping_n_s_m", "friction_coeff", "rolling_friction_coeff",
+                     "wheel_track_m", "stiction_speed_m_s", "collision_speed_m_s", "release_margin_m"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"probe config: {name} must be a finite number >= 0, got {v!r}")
@@ -63,6 +68,9 @@ class ProbeConfig:
             v = getattr(self, name)
             if len(v) != 3 or not all(math.isfinite(x) for x in v):
                 raise ValueError(f"probe config: {name} must be 3 finite numbers, got {v!r}")
+        a = self.wheel_axle_frd
+        if a is not None and (len(a) != 3 or not all(math.isfinite(x) for x in a) or math.hypot(*a) < 1e-6):
+            raise ValueError(f"probe config: wheel_axle_frd must be 3 finite numbers, not all zero, got {a!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +127,16 @@ class ProbeModel:
     def tip_ned_m(self, pos_ned_m, q_wxyz) -> np.ndarray:
         return np.asarray(pos_ned_m, float) + quat_to_rotmat(q_wxyz) @ np.asarray(self.cfg.tip_offset_frd_m)
 
+    def contact_offsets_frd_m(self) -> list[np.ndarray]:
+        """The centres of the tip's contact spheres from the CG, body FRD: the tip itself, or the two wheels
+        of a wheeled foot, ``wheel_track_m`` apart along body y."""
+        c = self.cfg
+        tip = np.asarray(c.tip_offset_frd_m, float)
+        if c.wheel_axle_frd is None or c.wheel_track_m <= 0:
+            return [tip]
+        half = np.array([0.0, 0.5 * c.wheel_track_m, 0.0])
+        return [tip - half, tip + half]
+
     def update(self, pos_ned_m, vel_ned_m_s, q_wxyz, rates_frd_rad_s) -> ProbeContact:
         c = self.cfg
         if not c.enabled or not self._objects:
@@ -126,44 +144,81 @@ class ProbeModel:
             self.last = NO_CONTACT
             return NO_CONTACT
         R = quat_to_rotmat(q_wxyz)                       # body FRD -> NED
-        r_tip = R @ np.asarray(c.tip_offset_frd_m, float)
-        tip = np.asarray(pos_ned_m, float) + r_tip
-        near = [o for o, (lo, hi) in zip(self._objects, self._boxes)
-                if np.all(tip >= lo) and np.all(tip <= hi)]
-        best, dist = None, math.inf
-        for o in near:
-            d = float(o.signed_distance_m(tip.reshape(1, 3))[0])
-            if d < dist:
-                best, dist = o, d
-        depth = c.tip_radius_m - dist
-        touching = best is not None and (depth > 0 or (self.in_contact and depth > -c.release_margin_m))
-        if not touching:
-            self.in_contact = False
-            self.last = ProbeContact((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, False,
-                                     tip_distance_m=-depth if best is not None else math.inf)
-            return self.last
-        n = _normal(best, tip)
-        r_c = r_tip - c.tip_radius_m * n                 # contact point from the CG (NED axes)
+        pos = np.asarray(pos_ned_m, float)
+        offsets = self.contact_offsets_frd_m()
+        k_pt, c_pt = c.stiffness_n_m / len(offsets), c.damping_n_s_m / len(offsets)
         omega_ned = R @ np.asarray(rates_frd_rad_s, float)
-        v = np.asarray(vel_ned_m_s, float) + np.cross(omega_ned, r_c)
-        v_n = float(v @ n)
-        f_n = max(0.0, c.stiffness_n_m * max(depth, 0.0) - c.damping_n_s_m * v_n)
-        v_t = v - v_n * n
-        s_t = float(np.linalg.norm(v_t))
-        f_t = (-c.friction_coeff * f_n * v_t / max(s_t, c.stiction_speed_m_s)
-               if s_t > 1e-9 and f_n > 0 else np.zeros(3))
-        force = f_n * n + f_t
-        torque_frd = R.T @ np.cross(r_c, force)
-        new_collision, approach = False, 0.0
+        force = np.zeros(3)
+        torque = np.zeros(3)
+        f_n_sum, min_gap, approach, name = 0.0, math.inf, 0.0, ""
+        p_w, w_sum = np.zeros(3), 0.0
+        touching_any = False
+        for off in offsets:
+            r_tip = R @ off
+            tip = pos + r_tip
+            best, dist = None, math.inf
+            for o, (lo, hi) in zip(self._objects, self._boxes):
+                if np.all(tip >= lo) and np.all(tip <= hi):
+                    d = float(o.signed_distance_m(tip.reshape(1, 3))[0])
+                    if d < dist:
+                        best, dist = o, d
+            depth = c.tip_radius_m - dist
+            min_gap = min(min_gap, -depth)
+            touching = best is not None and (depth > 0 or (self.in_contact and depth > -c.release_margin_m))
+            if not touching:
+                continue
+            touching_any = True
+            n = _normal(best, tip)
+            r_c = r_tip - c.tip_radius_m * n                 # contact point from the CG (NED axes)
+            v = np.asarray(vel_ned_m_s, float) + np.cross(omega_ned, r_c)
+            v_n = float(v @ n)
+            f_n = max(0.0, k_pt * max(depth, 0.0) - c_pt * v_n)
+            v_t = v - v_n * n
+            s_t = float(np.linalg.norm(v_t))
+            if s_t > 1e-9 and f_n > 0:
+                f_t = -f_n * self._friction_matrix(R, n) @ v_t / max(s_t, c.stiction_speed_m_s)
+            else:
+                f_t = np.zeros(3)
+            f = f_n * n + f_t
+            force += f
+            torque += np.cross(r_c, f)
+            f_n_sum += f_n
+            p_w += (f_n + 1e-9) * r_c
+            w_sum += f_n + 1e-9
+            approach = max(approach, -v_n)
+            name = name or best.name
+        if not touching_any:
+            self.in_contact = False
+            self.last = ProbeContact((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, False, tip_distance_m=min_gap)
+            return self.last
+        r_c = p_w / w_sum                                # the force-weighted contact point from the CG
+        torque_frd = R.T @ torque
+        new_collision = False
         if not self.in_contact:
-            approach = max(0.0, -v_n)
             new_collision = approach > c.collision_speed_m_s
+        else:
+            approach = 0.0
         self.in_contact = True
-        p_c = np.asarray(pos_ned_m, float) + r_c
-        self.last = ProbeContact(tuple(float(x) for x in force), tuple(float(x) for x in torque_frd), f_n,
-                                 True, new_collision, approach, best.name, tuple(float(x) for x in p_c),
-                                 -depth, tuple(float(x) for x in R.T @ r_c))
+        p_c = pos + r_c
+        self.last = ProbeContact(tuple(float(x) for x in force), tuple(float(x) for x in torque_frd), f_n_sum,
+                                 True, new_collision, approach, name, tuple(float(x) for x in p_c),
+                                 min_gap, tuple(float(x) for x in R.T @ r_c))
         return self.last
+
+    def _friction_matrix(self, R: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """The friction coefficients as a matrix on the tangent plane: ``friction_coeff`` in every direction
+        for a plain tip; for a wheel, ``rolling_friction_coeff`` along its rolling direction (perpendicular
+        to the axle and the normal) and ``friction_coeff`` across it."""
+        c = self.cfg
+        if c.wheel_axle_frd is None:
+            return c.friction_coeff * np.eye(3)
+        roll = np.cross(R @ np.asarray(c.wheel_axle_frd, float), n)
+        nr = float(np.linalg.norm(roll))
+        if nr < 1e-6:                       # the axle along the normal: the wheel cannot roll on it
+            return c.friction_coeff * np.eye(3)
+        roll /= nr
+        side = np.cross(n, roll)
+        return c.rolling_friction_coeff * np.outer(roll, roll) + c.friction_coeff * np.outer(side, side)
 
     def sensor_wrench(self, contact: ProbeContact, q_wxyz) -> tuple[np.ndarray, np.ndarray]:
         """True wrench at the sensor (body FRD axes at the probe base): the force the world exerts on the
@@ -171,8 +226,8 @@ class ProbeModel:
         if not contact.in_contact:
             return np.zeros(3), np.zeros(3)
         f_b = quat_to_rotmat(q_wxyz).T @ np.asarray(contact.force_ned_n)
-        lever = np.asarray(contact.lever_frd_m) - np.asarray(self.cfg.base_offset_frd_m)
-        return f_b, np.cross(lever, f_b)
+        # about the sensor origin b: sum of (r_i - b) x f_i = (torque about the CG) - b x f
+        return f_b, np.asarray(contact.torque_frd_n_m) - np.cross(np.asarray(self.cfg.base_offset_frd_m), f_b)
 
 
 class ForceTorqueSensor:

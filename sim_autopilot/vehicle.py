@@ -106,7 +106,8 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
         stiffness_n_m=p.float("stiffness_n_m", d.stiffness_n_m, min=1.0, max=1e5),
         damping_n_s_m=p.float("damping_n_s_m", d.damping_n_s_m, min=0.0, max=1e4),
         friction_coeff=p.float("friction_coeff", d.friction_coeff, min=0.0, max=2.0),
-        collision_speed_m_s=p.float("collision_speed_m_s", d.collision_speed_m_s, min=0.0, max=20.0))
+        collision_speed_m_s=p.float("collision_speed_m_s", d.collision_speed_m_s, min=0.0, max=20.0),
+        **_wheels(p))
     p.done()
     s = f.sub("force_sensor", {})
     ds = ForceSensorConfig()
@@ -119,6 +120,21 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
     s.done()
     f.done()
     return VehicleConfig(rate, land, impact, contact, battery, wind, probe, sensor)
+
+
+def _wheels(p: Fields) -> dict:
+    """``probe.wheels`` (optional): the tip as a foot of two wheels (see ``ProbeConfig``)."""
+    if not p.has("wheels") or p.raw("wheels") is None:
+        return {}
+    w = p.sub("wheels")
+    axle = w.vec("axle_frd", 3, (0.0, 0.0, 1.0))
+    if math.hypot(*axle) < 1e-6:
+        raise w.error("axle_frd", "must not be the zero vector")
+    out = {"wheel_axle_frd": tuple(axle),
+           "wheel_track_m": w.float("track_m", 0.16, min=0.0, max=1.0),
+           "rolling_friction_coeff": w.float("rolling_friction_coeff", 0.03, min=0.0, max=2.0)}
+    w.done()
+    return out
 
 
 def load_vehicle_config(path: str | Path | None = None) -> VehicleConfig:

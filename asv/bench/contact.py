@@ -14,10 +14,11 @@ Figures per controller: force RMS error over a 10 s dwell at 5 N (from 2 s after
 dwell within +-1 N, speed at first contact (along the normal, measured), peak force, undock clearance
 (probe tip to the wall at the end), collisions counted by the vehicle.
 
-WallSlide (``--slide``, default 2 m): after the dwell the contact loop slides the tip along the wall (east)
-at its slide speed, the force still regulated; figures: slide distance done, share of the slide's distance
-with the true normal force within +-1 N, force RMS error during the slide.  The naive baseline slides its
-position setpoint (still pushed into the wall) along the same line.
+WallSlide (``--slide``, default 2 m; ``--slide-dir right|left|up|down`` as the vehicle faces the wall,
+default right = east): after the dwell the contact loop slides the tip along the wall at its slide speed,
+the force still regulated; figures, measured along the slide's tangent: slide distance done, share of the
+slide's distance travelled with the true normal force within +-1 N, force RMS error during the slide.  The
+naive baseline slides its position setpoint (still pushed into the wall) along the same line.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dwell", type=float, default=10.0, help="dwell in contact, s (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--slide", type=float, default=2.0, help="WallSlide distance after the dwell, m (0: none)")
+    p.add_argument("--slide-dir", choices=sorted(SLIDE_DIRS), default="right",
+                   help="WallSlide direction as the vehicle faces wall_a (default right)")
 
 
 class _Rig:
@@ -105,26 +108,32 @@ def _metrics(rig: _Rig, t_contact, speed, force_sp, dwell_s, name) -> list[Figur
             Figure("collisions", float(rig.v.collisions), "", ctx)]
 
 
-SLIDE_DIR = (0.0, 1.0, 0.0)
+#: WallSlide directions as the vehicle faces wall_a (yaw 0, facing north): NED unit tangents
+SLIDE_DIRS = {"right": (0.0, 1.0, 0.0), "left": (0.0, -1.0, 0.0), "up": (0.0, 0.0, -1.0), "down": (0.0, 0.0, 1.0)}
 
 
-def _slide_figures(rig: _Rig, t0: float, t1: float, start_e: float, end_e: float, force_sp: float,
-                   name: str) -> list[Figure]:
-    log = np.asarray([(t, ft) for t, _, ft, _ in rig.log])
-    ctx = {"controller": name, "setpoint_n": force_sp, "profile": "cont3"}
-    sel = (log[:, 0] >= t0) & (log[:, 0] <= t1)
-    err = log[sel, 1] - force_sp
-    e_track = np.asarray(rig.slide_e)
-    moved = np.abs(np.diff(e_track[:, 1])) if len(e_track) > 1 else np.zeros(0)
-    in_band = np.abs(e_track[1:, 2] - force_sp) <= 1.0 if len(e_track) > 1 else np.zeros(0, bool)
+def _slide_figures(track, force_sp: float, name: str, direction: str) -> list[Figure]:
+    """``track``: (time, CG position along the slide's tangent, true normal force) over the slide."""
+    ctx = {"controller": name, "setpoint_n": force_sp, "profile": "cont3", "direction": direction}
+    tr = np.asarray(track, float).reshape(-1, 3)
+    if len(tr) < 2:
+        return [Figure("slide distance", 0.0, "m", ctx)]
+    err = tr[:, 2] - force_sp
+    moved = np.abs(np.diff(tr[:, 1]))
+    in_band = np.abs(err[1:]) <= 1.0
     dist = float(moved.sum())
-    return [Figure("slide distance", abs(end_e - start_e), "m", ctx),
+    return [Figure("slide distance", float(tr[-1, 1] - tr[0, 1]), "m", ctx),
             Figure("slide distance within +-1 N", 100.0 * float(moved[in_band].sum()) / dist if dist > 0 else 0.0,
                    "%", ctx),
-            Figure("force RMS error in slide", float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan, "N", ctx)]
+            Figure("force RMS error in slide", float(np.sqrt(np.mean(err ** 2))), "N", ctx),
+            Figure("slide collisions", float(track.collisions), "", ctx)]
 
 
-def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, list[Figure]]:
+class _Track(list):
+    collisions = 0
+
+
+def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right") -> tuple[_Rig, list[Figure]]:
     from asv_common.profiles import load_profiles
     from companion.control_manager import ControlManager
     from companion.supervisor.contact import ContactFollower, ContactOutcome, ContactPhase
@@ -134,25 +143,25 @@ def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Ri
     fol = ContactFollower(rig.cc, limits, DT, start=TrajectoryState(tuple(rig.standoff)), target_ned_m=TARGET,
                           normal_ned=NORMAL, force_n=force_sp, dwell_s=dwell_s + 2.0,
                           position_fn=lambda: rig.v.state.pos_ned_m, force_fn=lambda: rig.force_n)
+    tangent = np.asarray(SLIDE_DIRS[slide_dir], float)
     t_contact = speed = None
-    rig.slide_e = []
-    slide_window = None
+    track = _Track()
     slid = slide_m <= 0
-    for _ in range(int((dwell_s + 40 + slide_m / rig.cc.slide_speed_m_s) / DT)):
+    c0 = 0
+    for _ in range(int((dwell_s + 60 + 1.5 * slide_m / rig.cc.slide_speed_m_s) / DT)):
         s = fol.update()
         st = rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, -float(np.asarray(st.vel_ned_m_s) @ np.asarray(NORMAL))
         if fol.sliding:
-            rig.slide_e.append((rig.t, float(st.pos_ned_m[1]), rig.v.probe_contact.normal_force_n))
+            track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n))
+            track.collisions = rig.v.collisions - c0
         if fol.outcome is ContactOutcome.DOCKED and fol.mode == "dock":
             if not slid:
-                slide_window = [rig.t, None, float(st.pos_ned_m[1]), None]
-                fol.slide(SLIDE_DIR, slide_m)
+                c0 = rig.v.collisions
+                fol.slide(tuple(tangent), slide_m)
                 slid = True
             else:
-                if slide_window is not None and slide_window[1] is None:
-                    slide_window[1], slide_window[3] = rig.t, float(st.pos_ned_m[1])
                 fol.undock()
         if fol.phase is ContactPhase.DONE:
             break
@@ -160,19 +169,19 @@ def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Ri
         s = fol.update()
         rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
     figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, "admittance")
-    if slide_window is not None and slide_window[1] is not None:
-        figs += _slide_figures(rig, slide_window[0], slide_window[1], slide_window[2], slide_window[3], force_sp,
-                               "admittance")
+    if slide_m > 0:
+        figs += _slide_figures(track, force_sp, "admittance", slide_dir)
     figs.append(Figure("outcome", 1.0 if fol.outcome is ContactOutcome.UNDOCKED else 0.0, "ok",
                        {"controller": "admittance", "outcome": fol.outcome.value}))
     return rig, figs
 
 
-def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, list[Figure]]:
+def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right") -> tuple[_Rig, list[Figure]]:
     rig = _Rig(seed)
-    rig.slide_e = []
+    tangent = np.asarray(SLIDE_DIRS[slide_dir], float)
+    track = _Track()
     slide_t = slide_m / rig.cc.slide_speed_m_s
-    window = None
+    t_slide = None
     u = -np.asarray(NORMAL)
     depth = force_sp / rig.vcfg.probe.stiffness_n_m
     goal = rig.cg_at_contact + u * depth
@@ -180,7 +189,8 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, li
     t_contact = speed = None
     v = rig.cc.contact_speed_m_s
     t_end = None
-    while rig.t < dwell_s + 60:
+    c0 = 0
+    while rig.t < dwell_s + 60 + slide_t:
         if t_end is None:
             d = goal - p
             step = min(float(np.linalg.norm(d)), v * DT)
@@ -190,26 +200,25 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0) -> tuple[_Rig, li
             st = rig.step(rig.standoff)
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, float(np.asarray(st.vel_ned_m_s) @ u)
-            t_end = None
         if t_contact is not None and t_end is None and rig.t > t_contact + dwell_s + 4.0:
-            if slide_m > 0 and window is None:
-                window = [rig.t, None, float(st.pos_ned_m[1]), None]
-            if window is not None and window[1] is None:
-                k = min(1.0, (rig.t - window[0]) / slide_t)
-                goal = rig.cg_at_contact + u * depth + np.asarray(SLIDE_DIR) * slide_m * k
+            if slide_m > 0 and t_slide is None:
+                t_slide, c0 = rig.t, rig.v.collisions
+            if t_slide is not None and rig.t <= t_slide + slide_t + 3.0:
+                # the position setpoint (still the push's depth into the wall) moves along the tangent
+                k = min(1.0, (rig.t - t_slide) / slide_t)
+                goal = rig.cg_at_contact + u * depth + tangent * slide_m * k
                 p = goal
-                rig.slide_e.append((rig.t, float(st.pos_ned_m[1]), rig.v.probe_contact.normal_force_n))
-                if k >= 1.0 and rig.t > window[0] + slide_t + 3.0:
-                    window[1], window[3] = rig.t, float(st.pos_ned_m[1])
+                track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n))
+                track.collisions = rig.v.collisions - c0
                 continue
             t_end = rig.t
-            rig.standoff = rig.standoff + np.asarray(SLIDE_DIR) * (slide_m if window is not None else 0.0)
+            rig.standoff = rig.standoff + tangent * (slide_m if t_slide is not None else 0.0)
         if t_end is not None and rig.t > t_end + 8.0:
             break
     name = "naive (position into the wall)"
     figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, name)
-    if window is not None and window[1] is not None:
-        figs += _slide_figures(rig, window[0], window[1], window[2], window[3], force_sp, name)
+    if slide_m > 0:
+        figs += _slide_figures(track, force_sp, name, slide_dir)
     return rig, figs
 
 
@@ -219,6 +228,7 @@ def run(args) -> list[Figure]:
     seed = getattr(args, "seed", 0)
     out = []
     slide = getattr(args, "slide", 2.0)
-    out += fly_admittance(f, dwell, seed, slide)[1]
-    out += fly_naive(f, dwell, seed, slide)[1]
+    direction = getattr(args, "slide_dir", "right")
+    out += fly_admittance(f, dwell, seed, slide, direction)[1]
+    out += fly_naive(f, dwell, seed, slide, direction)[1]
     return out

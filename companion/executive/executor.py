@@ -145,6 +145,7 @@ class MotionExecutor:
         self.on_event = on_event or (lambda kind, **detail: None)
         self.replans = 0
         self.escapes = 0
+        self.docked_surface: str | None = None   # the surface the last Docking docked to (WallSlide's checks)
         self.monitor_decisions: list[dict] = []
         self._planner = None                     # one Refine_RRT for the executor's life (planner.rrt)
         # the mapper's never-observed space: legs through it are flown facing the way (lookahead.py)
@@ -498,12 +499,148 @@ class MotionExecutor:
         p, _ = self._pose()
         above = self.flight.sup.contact_config.probe_above_cg_m
         tip = np.asarray(p, dtype=float) - np.array([0.0, 0.0, above])
-        wall_pt, n = G.surface_point(self.world, args["target"], tip)
-        return await self.flight.dock(tuple(wall_pt), tuple(n), float(args.get("force_n") or 5.0),
-                                      float(args.get("dwell_s") or 0.0), cons)
+        wp, n = G.surface_point(self.world, args["target"], tip)
+        out = await self.flight.dock(tuple(wp), tuple(n), float(args.get("force_n") or 5.0),
+                                     float(args.get("dwell_s") or 0.0), cons)
+        self.docked_surface = args["target"] if out.ok else None
+        return out
 
     async def _do_UnDocking(self, args, cons) -> Outcome:
-        return await self.flight.undock(cons)
+        out = await self.flight.undock(cons)
+        self.docked_surface = None
+        return out
+
+    def _slide_clear(self, surface: str, start, tangent, distance_m: float) -> str | None:
+        """Why a slide from the surface point ``start`` along ``tangent`` cannot be flown (None: it can): the
+        tip's wheels must stay on the face, and neither the tip nor the airframe (the guards' sphere about the
+        CG, ``probe_reach_m`` off the face) may meet another object on the way (a valve panel on the wall)."""
+        cc = self.flight.sup.contact_config
+        o = self.world.object(surface)
+        start, t = np.asarray(start, float), np.asarray(tangent, float)
+        _, n = G.surface_point(self.world, surface, start)
+        edge = 0.12                                # the wheels' half track and radius, and a margin
+        body_r = 0.3                               # the guards' sphere (configs/vehicle.yaml contact.body_radius_m)
+        ks = np.linspace(0.0, distance_m + edge, max(2, int((distance_m + edge) / 0.05) + 1))
+        pts = start[None, :] + ks[:, None] * t[None, :]
+        on_face = np.asarray(o.signed_distance_m(pts + 0.03 * n[None, :]))
+        off = (on_face > 0.04) | (on_face < 0.02)
+        if np.any(off):
+            k = float(ks[int(np.argmax(off))])
+            return f"the slide leaves {surface!r}'s face {max(0.0, k - edge):.2f} m along (asked {distance_m:g} m)"
+        cg = pts + n[None, :] * cc.probe_reach_m + np.array([0.0, 0.0, cc.probe_above_cg_m])
+        for other in self.world.objects:
+            if other.name == surface:
+                continue
+            d_tip = np.asarray(other.signed_distance_m(pts + 0.02 * n[None, :]))
+            d_cg = np.asarray(other.signed_distance_m(cg))
+            if np.any(d_tip < 0.05) or np.any(d_cg < body_r + 0.05):
+                return f"{other.name!r} is in the way of the slide"
+        return None
+
+    async def _do_WallSlide(self, args, cons) -> Outcome:
+        """Slide the docked tip along the surface (the supervisor refuses it when not docked)."""
+        from planner.motion_types import MotionError
+        from planner.primitives import WallSlide
+        direction = args.get("direction") or "right"
+        distance = float(args["distance_m"])
+        speed = args.get("speed_m_s")
+        fol = getattr(self.flight.sup, "contact", None)
+        surface = self.docked_surface
+        if fol is not None and surface is not None:
+            try:
+                t = WallSlide(direction, distance, speed).tangent_ned(fol.n)
+            except MotionError as exc:
+                return Outcome(False, f"bad_args: {exc}")
+            why = self._slide_clear(surface, fol.surface_point_ned_m, t, distance)
+            if why is not None:
+                return Outcome(False, f"slide_blocked: {why}")
+        return await self.flight.wallslide(direction, distance, speed, cons)
+
+    def contact_rows(self, surface: str, from_ned_m, rows: int, spacing_m: float, length_m: float):
+        """The rows of a contact scan of box ``surface`` seen from ``from_ned_m`` (the CG): row 0 at the tip's
+        height, centred on it along the face; the next rows ``spacing_m`` lower (higher when there is no room
+        below), alternating direction, so each row starts straight below (above) the end of the last one.
+        Returns (surface normal, [(start point on the face, direction, tangent), ...]); ``GeometryError`` when
+        they do not fit on the face."""
+        from planner.primitives import WallSlide
+        if rows < 1 or not (spacing_m > 0 and length_m > 0):
+            raise G.GeometryError("a contact scan needs rows >= 1, spacing_m > 0 and length_m > 0")
+        o = self.world.object(surface)
+        if o.type != "box":
+            raise G.GeometryError(f"a contact scan is defined for box surfaces; {surface!r} is a {o.type}")
+        cc = self.flight.sup.contact_config
+        tip = np.asarray(from_ned_m, float)[:3] - np.array([0.0, 0.0, cc.probe_above_cg_m])
+        wp, n = G.surface_point(self.world, surface, tip)
+        right = np.asarray(WallSlide("right", 1.0).tangent_ned(n))
+        lo, hi = o.aabb_ned_m()
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        edge = 0.15
+        s_lo = float(np.min((corners - wp) @ right)) + edge
+        s_hi = float(np.max((corners - wp) @ right)) - edge
+        top = float(lo[2]) + edge
+        bottom = min(float(hi[2]) - edge, -1.5)               # the lowest row 1.5 m above the ground
+        if s_hi - s_lo < length_m:
+            raise G.GeometryError(f"rows of {length_m:g} m do not fit on {surface!r}'s face ({s_hi - s_lo:.2f} m)")
+        a = float(np.clip(-0.5 * length_m, s_lo, s_hi - length_m))
+        step = spacing_m if wp[2] + spacing_m * (rows - 1) <= bottom else -spacing_m
+        downs = [float(wp[2] + step * k) for k in range(rows)]
+        if min(downs) < top or max(downs) > bottom:
+            raise G.GeometryError(f"{rows} rows {spacing_m:g} m apart do not fit on {surface!r}'s face")
+        out = []
+        for k, d in enumerate(downs):
+            s0 = a if k % 2 == 0 else a + length_m
+            start = wp + right * s0 + np.array([0.0, 0.0, d - wp[2]])
+            out.append((start, "right" if k % 2 == 0 else "left", right if k % 2 == 0 else -right))
+        return n, out
+
+    async def _do_ContactScanPass(self, args, cons) -> Outcome:
+        """A contact scan: each row docked (``force_n``, ``dwell_s``), slid (WallSlide, ``speed_m_s``) and undocked;
+        between rows the vehicle moves at the stand-off (tip ``standoff_m`` off the face), along the face."""
+        surface = args["surface"]
+        length = float(args["length_m"])
+        force = float(args.get("force_n") or 5.0)
+        dwell = float(args.get("dwell_s") or 2.0)
+        speed = args.get("speed_m_s")
+        cc = self.flight.sup.contact_config
+        p, _ = self._pose()
+        n, rows = self.contact_rows(surface, p, int(args.get("rows") or 2), float(args.get("spacing_m") or 1.0),
+                                    length)
+        for k, (start, _direction, tangent) in enumerate(rows):
+            why = self._slide_clear(surface, start, tangent, length)
+            if why is not None:
+                return Outcome(False, f"slide_blocked: row {k}: {why}")
+        yaw = G.yaw_facing(p, rows[0][0])
+        off = n * (cc.probe_reach_m + cc.standoff_m) + np.array([0.0, 0.0, cc.probe_above_cg_m])
+        self.planned_paths.append((f"ContactScan {surface}", [list(r[0]) for r in rows]))
+        slid = []
+        for k, (start, direction, _t) in enumerate(rows):
+            hover = start + off
+            here, _ = self._pose()
+            leg = np.linspace(np.asarray(here, float), hover, 12)
+            clear = await asyncio.to_thread(lambda pts=leg: self._map().clearance_m(pts))
+            if float(np.min(clear)) < 0.35:
+                return Outcome(False, f"scan_blocked: the move to row {k} comes within {float(np.min(clear)):.2f} m "
+                                      f"of an obstacle")
+            self.on_event("contact_scan_row", surface=surface, row=k, direction=direction, length_m=length,
+                          start_ned_m=[round(float(x), 3) for x in start])
+            out = await self.flight.fly_path([(*hover, yaw)], cons, (_Seg(None, 0.35, None),))
+            if not out.ok:
+                return out
+            out = await self._do_Docking({"target": surface, "force_n": force, "dwell_s": dwell}, cons)
+            if not out.ok:
+                await self._do_UnDocking({}, cons)
+                return out
+            out = await self._do_WallSlide({"direction": direction, "distance_m": length, "speed_m_s": speed}, cons)
+            stats = getattr(getattr(self.flight.sup, "contact", None), "slide_stats", None)
+            undone = await self._do_UnDocking({}, cons)
+            if not out.ok:
+                return out
+            if not undone.ok:
+                return undone
+            if stats:
+                slid.append({"row": k, "distance_m": round(stats["distance_m"], 3),
+                             "in_band_m": round(stats["in_band_m"], 3), "max_err_n": round(stats["max_err_n"], 2)})
+        return Outcome(True, data={"rows": slid})
 
     async def _do_ScanPass(self, args, cons) -> Outcome:
         p, _ = self._pose()

@@ -132,6 +132,18 @@ class SupervisorFlight:
         c.pop("profile", None)
         return await self._exec(UnDocking(n, sup.contact_config.standoff_m), c, mode=OperativeMode.CONTACT)
 
+    async def wallslide(self, direction, distance_m: float, speed_m_s, cons: dict) -> Outcome:
+        from companion.control_manager import OperativeMode
+        from planner.motion_types import MotionError
+        from planner.primitives import WallSlide
+        try:
+            prim = WallSlide(direction, float(distance_m), None if speed_m_s is None else float(speed_m_s))
+        except MotionError as exc:
+            return Outcome(False, f"bad_args: {exc}")
+        c = dict(cons)
+        c.pop("profile", None)
+        return await self._exec(prim, c, mode=OperativeMode.CONTACT)
+
     async def hover(self, duration_s: float, yaw_rad, cons: dict) -> Outcome:
         from planner.motion_types import Waypoint
         from planner.primitives import FlyLinearTo

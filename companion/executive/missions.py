@@ -191,12 +191,79 @@ def _check_task_geometry(f: Fields, task: str, args: dict, ctx: _Ctx) -> None:
         if not 0 < args["force_n"] <= most:
             raise f.error("force_n", f"force setpoint {args['force_n']:g} N: the vehicle may push at most "
                                      f"{most:g} N (and more than 0)")
+    if task in ("WallSlide", "ContactScan"):
+        _check_contact_motion(f, task, args, ctx)
     for k in ("standoff_m", "dwell_s", "duration_s", "spacing_m", "turns"):
         if k in args and args[k] is not None and args[k] <= 0:
             raise f.error(k, f"must be positive, got {args[k]:g}")
         if k in args and args[k] is not None and args[k] > UPPER_BOUNDS[k]:
             raise f.error(k, f"{args[k]:.6g} is more than the largest accepted, {UPPER_BOUNDS[k]:g} "
                              f"{UNITS[k]}")
+
+
+#: the tip's wheels (half track and radius) and a margin: how near a slide may come to a face's edge, m
+SLIDE_EDGE_M = 0.15
+SLIDE_DIRECTIONS = ("right", "left", "up", "down")
+
+
+def _face_extent(o, horizontal: bool) -> float:
+    """The longest straight slide a surface offers: a box's longest horizontal side or its height, a
+    cylinder's height (a horizontal slide leaves a curved surface at once: 0)."""
+    if o.type == "box":
+        return float(max(o.size_m[0], o.size_m[1]) if horizontal else o.size_m[2])
+    if o.type == "cylinder":
+        return 0.0 if horizontal else float(o.height_m)
+    return 0.0
+
+
+def _check_contact_motion(f: Fields, task: str, args: dict, ctx: _Ctx) -> None:
+    """WallSlide (the surface is the one docked to: ``args['_surface']``, set by the mission's sequence)
+    and ContactScan: speeds, forces and distances the contact loop and the surface allow."""
+    from companion.supervisor.contact import ContactConfig
+    cc = ContactConfig()
+    speed = args.get("speed_m_s")
+    if speed is not None and not 0 < speed <= cc.max_slide_speed_m_s:
+        raise f.error("speed_m_s", f"slide speed {speed:g} m/s: the contact loop slides at most "
+                                   f"{cc.max_slide_speed_m_s:g} m/s (and more than 0)")
+    if task == "WallSlide":
+        direction = args.get("direction") or "right"
+        if direction not in SLIDE_DIRECTIONS:
+            raise f.error("direction", f"{direction!r} is not one of {list(SLIDE_DIRECTIONS)}")
+        dist = args["distance_m"]
+        surface = args.get("_surface")
+        if surface is None:
+            raise f.error("task", "WallSlide needs the vehicle docked: put a Dock task before it (and no UnDock "
+                                  "between)")
+        o = ctx.world.object(surface)
+        horizontal = direction in ("right", "left")
+        most = min(cc.max_slide_m, _face_extent(o, horizontal) - 2 * SLIDE_EDGE_M)
+        if horizontal and o.type != "box":
+            raise f.error("direction", f"a {direction} slide on {surface!r} ({o.type}) would leave its curved "
+                                       f"surface at once: only up / down")
+        if not 0 < dist <= most:
+            raise f.error("distance_m", f"a slide {direction} of {dist:g} m on {surface!r}: the face allows at most "
+                                        f"{max(most, 0.0):.2f} m (and more than 0)")
+        return
+    o = ctx.world.object(args["surface"])
+    if o.type != "box":
+        raise f.error("surface", f"a contact scan needs a flat (box) surface; {args['surface']!r} is a {o.type}")
+    rows = args.get("rows")
+    if rows is not None and (rows != int(rows) or not 1 <= rows <= 50):
+        raise f.error("rows", f"expected a whole number of rows 1..50, got {rows:g}")
+    force = args.get("force_n")
+    if force is not None and not 0 < force <= cc.max_force_n:
+        raise f.error("force_n", f"force setpoint {force:g} N: the vehicle may push at most {cc.max_force_n:g} N "
+                                 f"(and more than 0)")
+    length = args.get("length_m")
+    most = min(cc.max_slide_m, _face_extent(o, True) - 2 * SLIDE_EDGE_M)
+    if length is not None and not 0 < length <= most:
+        raise f.error("length_m", f"rows of {length:g} m on {args['surface']!r}: the face allows at most "
+                                  f"{most:.2f} m (and more than 0)")
+    spacing = args.get("spacing_m") or 1.0
+    height = _face_extent(o, False) - 2 * SLIDE_EDGE_M
+    if rows is not None and spacing > 0 and (rows - 1) * spacing > height:
+        raise f.error("rows", f"{rows:g} rows {spacing:g} m apart span {(rows - 1) * spacing:g} m: "
+                              f"the face of {args['surface']!r} is {height:.2f} m high")
 
 
 #: Largest values a mission may ask for (a task's dwell or hover is minutes, a circle a few turns).
@@ -244,6 +311,7 @@ def parse_mission(data, source: str, library: PlanLibrary, world: World | None =
     if not items:
         raise top.error("tasks", "a mission needs at least one task")
     labels: set[str] = set()
+    docked: str | None = None
     for i, item in enumerate(items):
         tf = Fields(item, source, f"tasks[{i}]")
         tname = tf.str("task")
@@ -274,7 +342,15 @@ def parse_mission(data, source: str, library: PlanLibrary, world: World | None =
         if extra:
             raise tf.error(extra[0], f"{tname} has no argument {extra[0]!r} "
                                      f"(arguments: {sorted(p.name for p in spec.params)})")
+        if tname == "WallSlide":
+            args["_surface"] = docked
         _check_task_geometry(tf, tname, args, ctx)
+        args.pop("_surface", None)
+        # the vehicle's contact state along the sequence: docked to a surface after Dock, free after UnDock
+        if tname == "Dock":
+            docked = args.get("target")
+        elif tname != "WallSlide":
+            docked = None
         tasks.append(MissionTask(tname, args, cons, label, required, getattr(item, "line", None)))
     top.done()
     return Mission(name, tuple(tasks), tuple(float(x) for x in fmin), tuple(float(x) for x in fmax),

@@ -52,6 +52,11 @@ PRIMITIVES: dict[str, PrimitiveSpec] = {p.name: p for p in (
                       "contact from the force sensor and regulate the normal force force_n for dwell_s (it stays "
                       "docked, regulating, until UnDocking)"),
     PrimitiveSpec("UnDocking", (), (), doc="ramp the contact force down and retreat to the stand-off"),
+    PrimitiveSpec("WallSlide", ("distance_m",), ("direction", "speed_m_s"),
+                  doc="while docked: slide the probe's tip distance_m along the surface (right, left, up or down "
+                      "as the vehicle faces it) at speed_m_s, the normal force still regulated; it stays docked"),
+    PrimitiveSpec("ContactScanPass", ("surface", "length_m"), ("rows", "spacing_m", "force_n", "dwell_s", "speed_m_s"),
+                  doc="contact-scan a box surface: rows of length_m, spacing_m apart, each docked, slid and undocked"),
     PrimitiveSpec("Manipulate", ("object",), ("action",), available=False,
                   doc="manipulate an object in contact (contact issue)"),
 )}

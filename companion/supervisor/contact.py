@@ -20,7 +20,8 @@ regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint
 RETREAT (back along the normal to the standoff at ``retreat_speed_m_s``) -> DONE.
 WallSlide (``slide()``, only while docked): in HOLD the reference also moves along a tangent of the surface
 at ``slide_speed`` (bounded by ``max_slide_speed_m_s``) while the normal force stays regulated, with a
-Coulomb friction feed-forward (``slide_friction_ff`` x the measured normal force) along the slide; the slide
+friction feed-forward along the slide (the measured normal force x ``slide_rolling_ff`` on the horizontal,
+where the tip's two wheels roll, x ``slide_friction_ff`` on the vertical, where their tyres slide); the slide
 is done when the reference has travelled its distance and stopped, and the vehicle stays docked after it.
 Force law: acceleration feed-forward (F_sp + k_i * integral of the force error) / mass along the wall's
 inward normal, and an admittance on the position reference (d s_ref / dt = (F_sp - F) / D, bounded speed,
@@ -85,7 +86,9 @@ class ContactConfig:
                                            # the vehicle pivots about it as it tilts to push: ~0.1 m of sag)
     slide_speed_m_s: float = 0.05          # WallSlide's default speed along the surface
     max_slide_speed_m_s: float = 0.15      # the most a WallSlide may ask for
-    slide_friction_ff: float = 0.5         # estimated friction coefficient tip/surface (feed-forward)
+    slide_rolling_ff: float = 0.03         # friction feed-forward along the wheels' rolling direction (the
+                                           # wall's horizontal tangent: the tip is a foot of two wheels)
+    slide_friction_ff: float = 0.5         # across the wheels (vertical): the tyres slide (feed-forward)
     max_slide_m: float = 20.0              # the longest single slide
     max_slide_lead_m: float = 0.05         # the slide's reference stays this close ahead of the vehicle
 
@@ -180,6 +183,13 @@ class ContactFollower:
         return self.u * self.v_ref + self.t_dir * self.v_lat
 
     @property
+    def surface_point_ned_m(self) -> np.ndarray:
+        """Where the tip's reference meets the surface now (the docking point, moved by the slides)."""
+        c = self.cfg
+        return (self.cg_at_contact + self.t_dir * self.l_ref - self.n * c.probe_reach_m
+                - np.array([0.0, 0.0, c.probe_above_cg_m]))
+
+    @property
     def done(self) -> bool:
         if self.phase is ContactPhase.DONE:
             return True
@@ -243,6 +253,13 @@ class ContactFollower:
         self._event("slide", distance_m=round(float(distance_m), 3), speed_m_s=round(float(speed), 3),
                     tangent=[round(float(x), 3) for x in self.t_dir])
         return norm
+
+    def friction_ff_vector(self) -> np.ndarray:
+        """Friction per newton of normal force met by a slide along ``t_dir`` (the wheels' model): the rolling
+        coefficient on the horizontal part of the tangent, the sliding one on its vertical part."""
+        t = self.t_dir
+        t_v = np.array([0.0, 0.0, float(t[2])])
+        return self.cfg.slide_rolling_ff * (t - t_v) + self.cfg.slide_friction_ff * t_v
 
     def undock(self, why: str = "undock") -> None:
         self.mode = "undock"
@@ -421,9 +438,10 @@ class ContactFollower:
             max(0.0, self.f_cmd_n + self.f_int_n)
         acc = self.u * (push / self.cfg.mass_kg)
         if self.mode == "slide" and abs(self.v_lat) > 1e-3:
-            # the tip's Coulomb friction opposes the slide: push through it
-            acc = acc + self.t_dir * math.copysign(self.cfg.slide_friction_ff * max(0.0, self.f_meas_n)
-                                                   / self.cfg.mass_kg, self.v_lat)
+            # the tip's friction opposes the slide: push through it (rolling along the horizontal, sliding
+            # the tyres across the wheels along the vertical)
+            acc = acc + self.friction_ff_vector() * math.copysign(max(0.0, self.f_meas_n) / self.cfg.mass_kg,
+                                                                  self.v_lat)
         return TrajectorySample(self.time_s, tuple(float(x) for x in p), tuple(float(x) for x in self._ref_vel()),
                                 tuple(float(x) for x in acc), self.yaw_rad, 0.0, done=self.done)
 

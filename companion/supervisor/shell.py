@@ -40,7 +40,7 @@ from companion.supervisor.core import Execution, setpoint_of
 from companion.supervisor.types import PrimitiveResult, PrimitiveStatus, Preemption, Progress, SupervisorConfig
 from planner.motion_types import MotionError, TrajectorySample, TrajectoryState
 from planner.primitives import (Brake, Docking, Escape, Land, MotionPrimitive, ReplanFlyLinearTo, TakeOff, UnDocking,
-                                plan_items)
+                                WallSlide, plan_items)
 from companion.supervisor.contact import ContactConfig, ContactFollower, ContactOutcome, ContactPhase
 from planner.trajectory import TrajectoryGenerator
 from mavlink_bridge.aio import cancel_and_wait
@@ -260,6 +260,8 @@ class PrimitiveSupervisor:
             return await self._docking(prim, demand, profile, on_progress)
         if isinstance(prim, UnDocking) and self.contact is not None:
             return await self._undocking(prim, demand, profile, on_progress)
+        if isinstance(prim, WallSlide):
+            return await self._wallslide(prim, demand, profile, on_progress)
         # ---- validation: nothing is sent before all of this passes
         try:
             choice = self.control.select(demand, mode, profile=profile)
@@ -405,6 +407,22 @@ class PrimitiveSupervisor:
         choice = self.control.select(demand, OperativeMode.CONTACT, profile=profile)
         return await self._run_contact(Execution("UnDocking", fol, choice, self.cfg, self.clock.now_s()), fol,
                                        on_progress)
+
+    async def _wallslide(self, prim: WallSlide, demand, profile, on_progress) -> PrimitiveResult:
+        """Slide along the surface while docked (the follower's ``slide``); the vehicle stays docked after it.
+        BAD_INPUT, before anything moves, when not docked or for a direction off the surface."""
+        name = "WallSlide"
+        fol = self.contact
+        if fol is None or fol.outcome is not ContactOutcome.DOCKED or fol.phase is not ContactPhase.HOLD \
+                or fol.mode != "dock":
+            return PrimitiveResult(PrimitiveStatus.BAD_INPUT, name, "the vehicle is not docked (Dock first)")
+        try:
+            choice = self.control.select(demand, OperativeMode.CONTACT, profile=profile)
+            fol.slide(prim.tangent_ned(fol.n), prim.distance_m, prim.speed_m_s)
+        except (MotionError, ControlError) as exc:
+            return PrimitiveResult(PrimitiveStatus.BAD_INPUT, name, str(exc))
+        self.contact = None
+        return await self._run_contact(Execution(name, fol, choice, self.cfg, self.clock.now_s()), fol, on_progress)
 
     async def _run_contact(self, ex: Execution, fol: ContactFollower, on_progress) -> PrimitiveResult:
         from dataclasses import replace
