@@ -53,6 +53,25 @@ def test_the_default_mission_is_valid_and_round_trips():
     ("  - {task: Dock, target: wall_a, force_n: 40}\n", 3, "tasks[0].force_n", "may push at most 10 N"),
     ("  - {task: Dock, target: wall_a, force_n: -2}\n", 3, "tasks[0].force_n", "may push"),
     ("  - {task: Dock, target: rack_leg_w}\n", 3, "tasks[0].target", "not a surface"),
+    ("  - {task: WallSlide, distance_m: 1}\n", 3, "tasks[0].task", "put a Dock task before it"),
+    ("  - {task: Dock, target: wall_a}\n  - {task: UnDock}\n  - {task: WallSlide, distance_m: 1}\n", 5,
+     "tasks[2].task", "needs the vehicle docked"),
+    ("  - {task: Dock, target: wall_a}\n  - {task: WallSlide, distance_m: 20}\n", 4, "tasks[1].distance_m",
+     "the face allows at most 15.70 m"),
+    ("  - {task: Dock, target: wall_a}\n  - {task: WallSlide, distance_m: 8, direction: down}\n", 4,
+     "tasks[1].distance_m", "at most 7.70 m"),
+    ("  - {task: Dock, target: wall_a}\n  - {task: WallSlide, distance_m: 1, speed_m_s: 0.3}\n", 4,
+     "tasks[1].speed_m_s", "slides at most 0.15 m/s"),
+    ("  - {task: Dock, target: wall_a}\n  - {task: WallSlide, distance_m: 1, direction: sideways}\n", 4,
+     "tasks[1].direction", "not one of"),
+    ("  - {task: Dock, target: tank}\n  - {task: WallSlide, distance_m: 1}\n", 4, "tasks[1].direction",
+     "only up / down"),
+    ("  - {task: ContactScan, surface: tank}\n", 3, "tasks[0].surface", "flat (box) surface"),
+    ("  - {task: ContactScan, surface: wall_a, length_m: 17}\n", 3, "tasks[0].length_m", "at most 15.70 m"),
+    ("  - {task: ContactScan, surface: wall_a, rows: 9}\n", 3, "tasks[0].rows", "7.70 m high"),
+    ("  - {task: ContactScan, surface: wall_a, rows: 1.5}\n", 3, "tasks[0].rows", "whole number"),
+    ("  - {task: ContactScan, surface: wall_a, speed_m_s: 1}\n", 3, "tasks[0].speed_m_s", "at most 0.15"),
+    ("  - {task: ContactScan, surface: wall_a, force_n: 12}\n", 3, "tasks[0].force_n", "may push at most 10 N"),
     ("  - {task: MoveCircular, center: tank, radius_interval_m: [1, 5]}\n", 3, "tasks[0].radius_interval_m",
      "does not clear"),
     ("  - {task: MoveCircular, center: tank, radius_interval_m: [5, 4]}\n", 3, "tasks[0].radius_interval_m",
@@ -173,3 +192,17 @@ def test_expression_language_evaluates_what_plans_need():
     assert parse_expr("'a' in inspected").evaluate(look) is True
     with pytest.raises(ExprError):
         parse_expr("pos[7]").evaluate(look)
+
+
+def test_the_contact_mission_docks_then_contact_scans_wall_a_and_slides_are_allowed_while_docked():
+    m = load_mission(CONFIGS / "missions" / "contact_inspection.yaml", LIB)
+    assert [t.task for t in m.tasks] == ["TakeOff", "Approach", "Dock", "UnDock", "ContactScan", "MoveTo", "Land"]
+    scan = m.tasks[4].args
+    assert scan["surface"] == "wall_a" and scan["rows"] == 2 and scan["length_m"] == 1.0
+    ok = load_mission_text("name: m\ntasks:\n  - {task: Dock, target: wall_a}\n"
+                           "  - {task: WallSlide, distance_m: 1.5, direction: left, speed_m_s: 0.1}\n"
+                           "  - {task: WallSlide, distance_m: 1, direction: up}\n  - {task: UnDock}\n",
+                           LIB, WORLD, source="m.yaml")
+    assert [(t.task, t.args.get("direction")) for t in ok.tasks] == [("Dock", None), ("WallSlide", "left"),
+                                                                   ("WallSlide", "up"), ("UnDock", None)]
+    assert "_surface" not in ok.tasks[1].args
