@@ -14,7 +14,13 @@ velocity, local NED; attitude quaternion; body rates FRD), ``ProbeConfig`` / ``F
 Produces: ``ProbeContact`` (force on the airframe in NED at the contact point, torque about the CG in
 body FRD = r x F, normal force, contact edge, collision) and ``WrenchSample`` readings.
 
-Model: the tip is a sphere of ``tip_radius_m`` centred at ``tip_offset_frd_m`` from the CG (body FRD).
+Model: the tip is a sphere of ``tip_radius_m`` centred at ``tip_offset_frd_m`` from the CG (body FRD), or,
+with ``wheel_axle_frd``, a foot of two wheels of that radius ``wheel_track_m`` apart along body y about it,
+each with half the probe's stiffness and damping; each wheel rolls (``rolling_friction_coeff``) in the
+direction perpendicular to its axle and the surface normal and slides across it (``friction_coeff``).  Why
+the foot (configs/vehicle.yaml): a single rubber tip dragged sideways has a friction moment about the CG
+beyond the airframe's yaw authority, and a single rolling point pushed from ahead of the CG is unstable in
+yaw; two wheels side by side hold the yaw by the difference of their normal forces.
 Penetration delta = tip_radius - distance(tip centre, nearest object); the probe's compliance is a
 spring-damper along the outward normal n: F_n = max(0, k delta - c v_n) with v_n the tip velocity
 (v_cg + w x r) along n; friction -mu F_n v_t / max(|v_t|, stiction speed) (regularized Coulomb).

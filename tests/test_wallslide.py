@@ -227,3 +227,85 @@ def test_the_wheel_pair_turns_a_yawed_vehicle_back_a_single_point_turns_it_furth
         t_point = _pressed(point, yaw).torque_frd_n_m[2]
         assert np.sign(t_foot) == -np.sign(yaw), (yaw, t_foot)
         assert np.sign(t_point) == np.sign(yaw), (yaw, t_point)
+
+
+class _Flight:
+    """Records the executor's calls; docking, sliding and moves succeed and move the vehicle as they would."""
+
+    def __init__(self, pos):
+        from companion.executive.runtime import Outcome
+        self.Outcome = Outcome
+        self.pos = np.asarray(pos, float)
+        self.calls = []
+        self.sup = SimpleNamespace(contact_config=CFG, contact=None)
+
+    async def fly_path(self, poses, cons, segments=None):
+        self.calls.append(("fly", [round(float(x), 2) for x in poses[-1][:3]]))
+        self.pos = np.asarray(poses[-1][:3], float)
+        return self.Outcome(True)
+
+    async def dock(self, wall_point, normal, force_n, dwell_s, cons):
+        self.calls.append(("dock", [round(float(x), 2) for x in wall_point], force_n))
+        fol, _ = docked()
+        fol.cg_at_contact = np.asarray(wall_point) + np.asarray(normal) * CFG.probe_reach_m + \
+            np.array([0.0, 0.0, CFG.probe_above_cg_m])
+        self.sup.contact = fol
+        return self.Outcome(True)
+
+    async def wallslide(self, direction, distance_m, speed_m_s, cons):
+        self.calls.append(("slide", direction, distance_m))
+        self.pos = self.pos + np.asarray(WallSlide(direction, distance_m).tangent_ned(NORMAL)) * distance_m
+        return self.Outcome(True)
+
+    async def undock(self, cons):
+        self.calls.append(("undock",))
+        self.sup.contact = None
+        return self.Outcome(True)
+
+
+def _executor(pos):
+    from companion.executive.executor import MotionExecutor
+    flight = _Flight(pos)
+    ex = MotionExecutor(flight, WORLD, state_source=lambda: SimpleNamespace(position_ned_m=tuple(flight.pos),
+                                                                             yaw_rad=0.0))
+    return ex, flight
+
+
+def test_a_contact_scan_docks_slides_and_undocks_row_by_row_lawnmower_fashion():
+    hover = (19.8 - 1.0, 0.0, -3.0)                # after the approach to 1 m, facing wall_a
+    ex, flight = _executor(hover)
+    out = asyncio.run(ex.execute(SimpleNamespace(primitive="ContactScanPass", args={
+        "surface": "wall_a", "rows": 2, "spacing_m": 0.6, "length_m": 1.0, "force_n": 5.0, "dwell_s": 2.0,
+        "speed_m_s": 0.05}, constraints={}), None))
+    assert out.ok, out
+    kinds = [c[0] for c in flight.calls]
+    assert kinds == ["fly", "dock", "slide", "undock"] * 2
+    (_, fly0), (_, dock0, _), slide0, _, (_, fly1), (_, dock1, _), slide1, _ = flight.calls
+    assert slide0[1:] == ("right", 1.0) and slide1[1:] == ("left", 1.0)
+    # row 0 at the tip's height (0.11 m above the CG), from 0.5 m left of the vehicle; row 1 0.6 m lower,
+    # starting below where row 0 ended
+    assert dock0 == pytest.approx([19.8, -0.5, -3.11], abs=0.01)
+    assert dock1 == pytest.approx([19.8, 0.5, -2.51], abs=0.01)
+    # between rows at the stand-off: the tip 0.3 m off the face
+    assert fly0[0] == pytest.approx(19.8 - CFG.probe_reach_m - CFG.standoff_m, abs=0.01)
+    assert fly1[1] == pytest.approx(0.5, abs=0.01)
+
+
+def test_slides_into_an_object_on_the_wall_or_off_its_face_are_refused_before_moving():
+    # the valve panel sits on wall_a's face at east 3.5..4.5: a row through it is blocked
+    ex, flight = _executor((19.8 - 1.0, 4.0, -2.0))
+    out = asyncio.run(ex.execute(SimpleNamespace(primitive="ContactScanPass", args={
+        "surface": "wall_a", "rows": 1, "length_m": 1.0}, constraints={}), None))
+    assert not out.ok and out.reason.startswith("slide_blocked") and "valve_panel" in out.reason, out
+    assert flight.calls == []
+    # docked near the face's east edge (8 m): a slide right of 1 m leaves the face
+    ex, flight = _executor((19.8 - 1.0, 7.5, -5.0))
+    asyncio.run(flight.dock((19.8, 7.5, -5.11), NORMAL, 5.0, 2.0, {}))
+    ex.docked_surface = "wall_a"
+    out = asyncio.run(ex.execute(SimpleNamespace(primitive="WallSlide", args={"distance_m": 1.0, "direction": "right"},
+                                                 constraints={}), None))
+    assert not out.ok and "leaves 'wall_a'" in out.reason, out
+    out = asyncio.run(ex.execute(SimpleNamespace(primitive="WallSlide", args={"distance_m": 1.0, "direction": "left"},
+                                                 constraints={}), None))
+    assert out.ok, out
+    assert [c[0] for c in flight.calls] == ["dock", "slide"]

@@ -15,7 +15,8 @@ dwell within +-1 N, speed at first contact (along the normal, measured), peak fo
 (probe tip to the wall at the end), collisions counted by the vehicle.
 
 WallSlide (``--slide``, default 2 m; ``--slide-dir right|left|up|down`` as the vehicle faces the wall,
-default right = east): after the dwell the contact loop slides the tip along the wall at its slide speed,
+default right = east; ``--point-tip``: also with a single rubber tip in place of the probe's two-wheel foot,
+to show why the foot): after the dwell the contact loop slides the tip along the wall at its slide speed,
 the force still regulated; figures, measured along the slide's tangent: slide distance done, share of the
 slide's distance travelled with the true normal force within +-1 N, force RMS error during the slide.  The
 naive baseline slides its position setpoint (still pushed into the wall) along the same line.
@@ -41,6 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dwell", type=float, default=10.0, help="dwell in contact, s (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--slide", type=float, default=2.0, help="WallSlide distance after the dwell, m (0: none)")
+    p.add_argument("--point-tip", action="store_true",
+                   help="also fly the contact loop with a single rubber tip instead of the two-wheel foot")
     p.add_argument("--slide-dir", choices=sorted(SLIDE_DIRS), default="right",
                    help="WallSlide direction as the vehicle faces wall_a (default right)")
 
@@ -49,7 +52,7 @@ class _Rig:
     """The vehicle hovering at the standoff, facing wall_a, and the sensor's readings as the companion sees
     them (normal force, tared)."""
 
-    def __init__(self, seed: int, offset_ned_m=(0.0, 0.0, 0.0)):
+    def __init__(self, seed: int, offset_ned_m=(0.0, 0.0, 0.0), tip: str = "foot"):
         from asv_common.profiles import load_profiles
         from asv_common.resources import config_path
         from asv_common.world import load_world
@@ -59,6 +62,11 @@ class _Rig:
         self.CK, self.FC = CommandKind, FlightCommand
         self.vcfg = load_vehicle_config()
         self.cc = ContactConfig()
+        if tip == "point":
+            # the single rubber tip (no wheels): friction mu in every direction, and the feed-forward knows it
+            import dataclasses
+            self.vcfg = dataclasses.replace(self.vcfg, probe=dataclasses.replace(self.vcfg.probe, wheel_axle_frd=None))
+            self.cc = dataclasses.replace(self.cc, slide_rolling_ff=self.vcfg.probe.friction_coeff)
         world = load_world(config_path("worlds", "plant.yaml"))
         self.cg_at_contact = (np.asarray(TARGET) + np.asarray(NORMAL) * self.cc.probe_reach_m
                               + np.array([0.0, 0.0, self.cc.probe_above_cg_m]))
@@ -113,9 +121,9 @@ SLIDE_DIRS = {"right": (0.0, 1.0, 0.0), "left": (0.0, -1.0, 0.0), "up": (0.0, 0.
 
 
 def _slide_figures(track, force_sp: float, name: str, direction: str) -> list[Figure]:
-    """``track``: (time, CG position along the slide's tangent, true normal force) over the slide."""
+    """``track``: (time, CG position along the slide's tangent, true normal force, yaw) over the slide."""
     ctx = {"controller": name, "setpoint_n": force_sp, "profile": "cont3", "direction": direction}
-    tr = np.asarray(track, float).reshape(-1, 3)
+    tr = np.asarray(track, float).reshape(-1, 4)
     if len(tr) < 2:
         return [Figure("slide distance", 0.0, "m", ctx)]
     err = tr[:, 2] - force_sp
@@ -126,6 +134,7 @@ def _slide_figures(track, force_sp: float, name: str, direction: str) -> list[Fi
             Figure("slide distance within +-1 N", 100.0 * float(moved[in_band].sum()) / dist if dist > 0 else 0.0,
                    "%", ctx),
             Figure("force RMS error in slide", float(np.sqrt(np.mean(err ** 2))), "N", ctx),
+            Figure("yaw excursion in slide", float(np.max(np.abs(tr[:, 3]))), "rad", ctx),
             Figure("slide collisions", float(track.collisions), "", ctx)]
 
 
@@ -133,12 +142,14 @@ class _Track(list):
     collisions = 0
 
 
-def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right") -> tuple[_Rig, list[Figure]]:
+def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right",
+                   tip="foot") -> tuple[_Rig, list[Figure]]:
     from asv_common.profiles import load_profiles
     from companion.control_manager import ControlManager
     from companion.supervisor.contact import ContactFollower, ContactOutcome, ContactPhase
     from planner.motion_types import TrajectoryState
-    rig = _Rig(seed)
+    rig = _Rig(seed, tip=tip)
+    name = "admittance" if tip == "foot" else "admittance, rubber point tip"
     limits = ControlManager(load_profiles()).select(None, profile="cont3").limits
     fol = ContactFollower(rig.cc, limits, DT, start=TrajectoryState(tuple(rig.standoff)), target_ned_m=TARGET,
                           normal_ned=NORMAL, force_n=force_sp, dwell_s=dwell_s + 2.0,
@@ -154,7 +165,8 @@ def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="r
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, -float(np.asarray(st.vel_ned_m_s) @ np.asarray(NORMAL))
         if fol.sliding:
-            track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n))
+            track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n,
+                          float(st.yaw_rad)))
             track.collisions = rig.v.collisions - c0
         if fol.outcome is ContactOutcome.DOCKED and fol.mode == "dock":
             if not slid:
@@ -168,11 +180,11 @@ def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="r
     for _ in range(50):
         s = fol.update()
         rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
-    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, "admittance")
+    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, name)
     if slide_m > 0:
-        figs += _slide_figures(track, force_sp, "admittance", slide_dir)
+        figs += _slide_figures(track, force_sp, name, slide_dir)
     figs.append(Figure("outcome", 1.0 if fol.outcome is ContactOutcome.UNDOCKED else 0.0, "ok",
-                       {"controller": "admittance", "outcome": fol.outcome.value}))
+                       {"controller": name, "outcome": fol.outcome.value}))
     return rig, figs
 
 
@@ -208,7 +220,8 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right"
                 k = min(1.0, (rig.t - t_slide) / slide_t)
                 goal = rig.cg_at_contact + u * depth + tangent * slide_m * k
                 p = goal
-                track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n))
+                track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n,
+                          float(st.yaw_rad)))
                 track.collisions = rig.v.collisions - c0
                 continue
             t_end = rig.t
@@ -231,4 +244,6 @@ def run(args) -> list[Figure]:
     direction = getattr(args, "slide_dir", "right")
     out += fly_admittance(f, dwell, seed, slide, direction)[1]
     out += fly_naive(f, dwell, seed, slide, direction)[1]
+    if getattr(args, "point_tip", False):
+        out += fly_admittance(f, dwell, seed, slide, direction, tip="point")[1]
     return out
