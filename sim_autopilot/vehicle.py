@@ -415,17 +415,17 @@ class SimVehicle:
         pos_sp, vel_sp, acc_sp = cmd.pos_ned_m, cmd.vel_ned_m_s, cmd.acc_ned_m_s2
         if kind is CommandKind.TRAJECTORY and pos_sp is not None and vel_sp is not None:
             # a position set-point with a velocity is a moving target: between set-points (a client
-            # streams at 10-50 Hz) move it on with its velocity (and acceleration), for at most
-            # MAX_EXTRAPOLATION_S, so the shaper never chases a target that stands still
+            # streams at 10-50 Hz) move its position on with its velocity, for at most
+            # MAX_EXTRAPOLATION_S, so the shaper never chases a target that stands still.  The velocity
+            # set-point is not moved on with the acceleration (nor the position): the acceleration may be
+            # a force feed-forward, not the target's motion (a contact controller pushing on a wall, 3.6
+            # m/s^2 for 5 N), and extrapolating it fed the velocity loop 0.03 m/s into the wall on average,
+            # winding its integrator up over a long contact; PX4 itself extrapolates neither
             t = min(self._cmd_age_s, MAX_EXTRAPOLATION_S)
             if t > 0.0:
-                acc = acc_sp if acc_sp is not None else (0.0, 0.0, 0.0)
-                pos_sp = tuple(pos_sp[i] + vel_sp[i] * t + 0.5 * (acc[i] if math.isfinite(acc[i]) else 0.0) * t * t
+                pos_sp = tuple(pos_sp[i] + vel_sp[i] * t
                                if math.isfinite(pos_sp[i]) and math.isfinite(vel_sp[i]) else pos_sp[i]
                                for i in range(3))
-                if acc_sp is not None:
-                    vel_sp = tuple(vel_sp[i] + (acc_sp[i] * t if math.isfinite(acc_sp[i]) else 0.0)
-                                   for i in range(3))
         yaw_sp, yaw_rate_sp = cmd.yaw_rad, cmd.yaw_rate_rad_s
         extra_vz = 0.0
         if kind is CommandKind.LAND:

@@ -16,8 +16,10 @@ feed-forward, yaw facing the wall), the ``phase``, ``events`` (contact, abort, .
 Phases: APPROACH (along the normal at ``contact_speed_m_s`` <= ``max_contact_speed_m_s``, from where it
 starts, until the force exceeds ``contact_threshold_n``) -> RAMP_UP (the force setpoint ramps up at
 ``force_ramp_n_s``) -> HOLD (regulated; Docking is done after ``dwell_s``, and the follower keeps
-regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint ramps to zero) ->
-RETREAT (back along the normal to the standoff at ``retreat_speed_m_s``) -> DONE.
+regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint ramps to zero and the loop
+goes on until the force has gone, pulling back if need be: after a long contact the autopilot's velocity
+integrator has wound up toward the wall) -> RETREAT (back along the normal to the standoff at
+``retreat_speed_m_s``, the pull-back fading out) -> DONE (the vehicle at the standoff).
 WallSlide (``slide()``, only while docked): in HOLD the reference also moves along a tangent of the surface
 at ``slide_speed`` (bounded by ``max_slide_speed_m_s``) while the normal force stays regulated, with a
 friction feed-forward along the slide (the measured normal force x ``slide_rolling_ff`` on the horizontal,
@@ -91,6 +93,9 @@ class ContactConfig:
     slide_friction_ff: float = 0.5         # across the wheels (vertical): the tyres slide (feed-forward)
     max_slide_m: float = 20.0              # the longest single slide
     max_slide_lead_m: float = 0.05         # the slide's reference stays this close ahead of the vehicle
+    release_wait_s: float = 3.0            # ramped down: wait this long at most for the force to go
+    release_pull_tau_s: float = 2.0        # the pull-back carried into the retreat fades with this time constant
+    retreat_wait_s: float = 5.0            # at the standoff: wait this long at most for the vehicle
 
     def __post_init__(self) -> None:
         for k in ContactConfig.__slots__:
@@ -157,6 +162,9 @@ class ContactFollower:
         self.f_meas_n = 0.0
         self._hold_s = 0.0
         self._low_s = 0.0
+        self._ramp_end_s = 0.0                          # ramped down to zero, waiting for the force to go
+        self._pull_n = 0.0                              # the pull-back carried into the retreat (<= 0)
+        self._wait_s = 0.0                              # at the standoff, waiting for the vehicle
         self.contact_speed_m_s: float | None = None     # measured speed along the normal at first contact
         self.peak_force_n = 0.0
         self._last_pos: np.ndarray | None = None
@@ -317,11 +325,16 @@ class ContactFollower:
         if self.phase is ContactPhase.RETREAT:
             self.f_cmd_n = 0.0
             self.f_int_n = 0.0
+            self._pull_n *= math.exp(-dt / c.release_pull_tau_s)
             if self._move_toward(self.s_standoff, c.retreat_speed_m_s):
-                self.phase = ContactPhase.DONE
-                if self.outcome in (ContactOutcome.RUNNING, ContactOutcome.DOCKED):
-                    self.outcome = ContactOutcome.UNDOCKED
-                self._event("standoff")
+                # the reference is at the standoff: done when the vehicle is too (or after a while)
+                self._wait_s += dt
+                if s_meas is None or s_meas <= self.s_standoff + 0.05 or self._wait_s >= c.retreat_wait_s:
+                    self.phase = ContactPhase.DONE
+                    self._pull_n = 0.0
+                    if self.outcome in (ContactOutcome.RUNNING, ContactOutcome.DOCKED):
+                        self.outcome = ContactOutcome.UNDOCKED
+                    self._event("standoff", s_m=None if s_meas is None else round(s_meas - self.s_standoff, 3))
         return self._sample()
 
     def _regulate(self, F: float, s_meas: float | None) -> None:
@@ -329,10 +342,15 @@ class ContactFollower:
         if self.phase is ContactPhase.RAMP_DOWN:
             self.f_cmd_n = max(0.0, self.f_cmd_n - c.force_ramp_n_s * dt)
             if self.f_cmd_n <= 0.0:
+                self._ramp_end_s += dt
+            # released when the force is gone (the loop pulls back against whatever still pushes: after a long
+            # contact the autopilot's velocity integrator has wound up toward the wall), or after a while
+            if self.f_cmd_n <= 0.0 and (F <= 0.5 * c.contact_threshold_n or self._ramp_end_s >= c.release_wait_s):
+                self._pull_n = min(0.0, self.f_int_n)
                 self.f_int_n = 0.0
                 self.phase = ContactPhase.RETREAT
                 self.v_ref = 0.0
-                self._event("released", force_n=round(F, 2))
+                self._event("released", force_n=round(F, 2), pull_n=round(self._pull_n, 2))
                 return
         else:
             self.f_cmd_n = min(self.force_sp_n, self.f_cmd_n + c.force_ramp_n_s * dt)
@@ -340,7 +358,8 @@ class ContactFollower:
                 self.phase = ContactPhase.HOLD
                 self._event("holding", force_n=round(F, 2))
         err = self.f_cmd_n - F
-        if self.phase is not ContactPhase.RAMP_DOWN:
+        if self.phase is not ContactPhase.RAMP_DOWN or err < 0:
+            # (ramping down, the integral only lets go: it never pushes harder than it did)
             self.f_int_n = float(np.clip(self.f_int_n + c.force_ki_1_s * err * dt, -0.5 * c.max_force_n,
                                          0.5 * c.max_force_n))
         # admittance on the reference along the normal
@@ -428,14 +447,21 @@ class ContactFollower:
             else ContactPhase.RETREAT
         if outcome is ContactOutcome.ABORTED_SPIKE:
             self.f_cmd_n = 0.0            # a spike: stop pushing at once
+            self.f_int_n = min(0.0, self.f_int_n)
 
     def _event(self, kind: str, **detail) -> None:
         self.events.append((self.time_s, kind, detail))
 
     def _sample(self) -> TrajectorySample:
         p = self._ref_pos()
-        push = 0.0 if self.phase in (ContactPhase.APPROACH, ContactPhase.RETREAT, ContactPhase.DONE) else \
-            max(0.0, self.f_cmd_n + self.f_int_n)
+        if self.phase in (ContactPhase.APPROACH, ContactPhase.DONE):
+            push = 0.0
+        elif self.phase is ContactPhase.RETREAT:
+            push = self._pull_n                       # <= 0: fading out as the autopilot's integrator unwinds
+        elif self.phase is ContactPhase.RAMP_DOWN:
+            push = max(-0.5 * self.cfg.max_force_n, self.f_cmd_n + self.f_int_n)   # may pull back
+        else:
+            push = max(0.0, self.f_cmd_n + self.f_int_n)
         acc = self.u * (push / self.cfg.mass_kg)
         if self.mode == "slide" and abs(self.v_lat) > 1e-3:
             # the tip's friction opposes the slide: push through it (rolling along the horizontal, sliding
