@@ -134,6 +134,8 @@ def test_dock_hold_5n_and_undock_on_wall_a(tmp_path):
 SLIDE_M = 1.0
 
 
+@pytest.mark.slow      # ~25 s unloaded, 57 s on a loaded machine; the slide's logic is tested fast in test_wallslide
+@pytest.mark.scenario
 def test_dock_slide_1m_right_and_undock_on_wall_a(tmp_path):
     async def main(sim):
         s, cm, sup, force, zs, clock = await connect(sim)
@@ -189,8 +191,7 @@ def test_dock_slide_1m_right_and_undock_on_wall_a(tmp_path):
     rms = float(np.sqrt(np.mean(err ** 2)))
     print(f"slide {e1 - e0:.3f} m in {t_slid - t_slide:.1f} s: force RMS error {rms:.2f} N, "
           f"{share * 100:.0f} % of the distance within +-1 N (sensor readings); events {kinds}")
-    import os as _os
-    if _os.environ.get("ASV_DEBUG_SLIDE"):
+    if os.environ.get("ASV_DEBUG_SLIDE"):         # the force second by second along the slide
         ts = np.asarray([t for t, f, e in samples if t_slide <= t <= t_slid])
         for k in range(int((t_slid - t_slide) / 1.0) + 1):
             sel = (ts >= t_slide + k) & (ts < t_slide + k + 1)
