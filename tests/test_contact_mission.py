@@ -1,6 +1,7 @@
 """The shipped contact mission (configs/missions/contact_inspection.yaml) flown by ``asv companion`` against
 ``asv sim`` (both processes; the force sensor's readings reach the companion over zenoh): take off, approach
-wall_a, dock and hold 5 N for 10 s, undock, return and land, with no collision counted."""
+wall_a, dock and hold 5 N for 10 s, undock, contact-scan wall_a (two rows of 1 m: dock, slide, undock each),
+return and land, with no collision counted."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ def _events(run_dir):
     return out
 
 
-@pytest.mark.slow      # 75-140 s; the docking itself runs in CI (test_contact_sim)
+@pytest.mark.slow      # 140-300 s; the docking itself runs in CI (test_contact_sim), the slide in test_wallslide
 @pytest.mark.scenario
 def test_contact_inspection_mission_docks_holds_undocks_and_lands(tmp_path):
     mission = CONFIGS / "missions" / "contact_inspection.yaml"
@@ -36,7 +37,7 @@ def test_contact_inspection_mission_docks_holds_undocks_and_lands(tmp_path):
                              vehicle_id="asv1") as cp:
             t0 = time.monotonic()
             done = None
-            while time.monotonic() - t0 < 300:
+            while time.monotonic() - t0 < 600:
                 ev = _events(cp.run_dir)
                 done = next((e for e in ev if e.get("kind") in ("mission_succeeded", "mission_failed")), None)
                 if done is not None:
@@ -53,4 +54,7 @@ def test_contact_inspection_mission_docks_holds_undocks_and_lands(tmp_path):
     for kind in ("contact", "holding", "docked", "released", "standoff"):
         assert f"contact: {kind}" in log, log[-3000:]
     started = [e.get("primitive") for e in ev if e.get("kind") == "action_started"]
-    assert "Docking" in started and "UnDocking" in started
+    assert "Docking" in started and "UnDocking" in started and "ContactScanPass" in started
+    # the contact scan: two rows, each docked, slid 1 m and undocked
+    assert log.count("contact: slid") == 2, log[-3000:]
+    assert log.count("contact: docked") == 3 and log.count("contact: standoff") == 3, log[-3000:]

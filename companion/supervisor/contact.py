@@ -17,9 +17,8 @@ Phases: APPROACH (along the normal at ``contact_speed_m_s`` <= ``max_contact_spe
 starts, until the force exceeds ``contact_threshold_n``) -> RAMP_UP (the force setpoint ramps up at
 ``force_ramp_n_s``) -> HOLD (regulated; Docking is done after ``dwell_s``, and the follower keeps
 regulating while the vehicle stays docked) -> RAMP_DOWN (UnDocking: the setpoint ramps to zero and the loop
-goes on until the force has gone, pulling back if need be: after a long contact the autopilot's velocity
-integrator has wound up toward the wall) -> RETREAT (back along the normal to the standoff at
-``retreat_speed_m_s``, the pull-back fading out) -> DONE (the vehicle at the standoff).
+goes on until the force has gone, pulling back a little if need be) -> RETREAT (back along the normal to the
+standoff at ``retreat_speed_m_s``) -> DONE (when the vehicle is there too, or after ``retreat_wait_s``).
 WallSlide (``slide()``, only while docked): in HOLD the reference also moves along a tangent of the surface
 at ``slide_speed`` (bounded by ``max_slide_speed_m_s``) while the normal force stays regulated, with a
 friction feed-forward along the slide (the measured normal force x ``slide_rolling_ff`` on the horizontal,
@@ -94,7 +93,7 @@ class ContactConfig:
     max_slide_m: float = 20.0              # the longest single slide
     max_slide_lead_m: float = 0.05         # the slide's reference stays this close ahead of the vehicle
     release_wait_s: float = 3.0            # ramped down: wait this long at most for the force to go
-    release_pull_tau_s: float = 2.0        # the pull-back carried into the retreat fades with this time constant
+    release_pull_max_n: float = 1.0        # ramping down, the loop may pull back this much (N) to let go
     retreat_wait_s: float = 5.0            # at the standoff: wait this long at most for the vehicle
 
     def __post_init__(self) -> None:
@@ -163,7 +162,6 @@ class ContactFollower:
         self._hold_s = 0.0
         self._low_s = 0.0
         self._ramp_end_s = 0.0                          # ramped down to zero, waiting for the force to go
-        self._pull_n = 0.0                              # the pull-back carried into the retreat (<= 0)
         self._wait_s = 0.0                              # at the standoff, waiting for the vehicle
         self.contact_speed_m_s: float | None = None     # measured speed along the normal at first contact
         self.peak_force_n = 0.0
@@ -325,13 +323,11 @@ class ContactFollower:
         if self.phase is ContactPhase.RETREAT:
             self.f_cmd_n = 0.0
             self.f_int_n = 0.0
-            self._pull_n *= math.exp(-dt / c.release_pull_tau_s)
             if self._move_toward(self.s_standoff, c.retreat_speed_m_s):
                 # the reference is at the standoff: done when the vehicle is too (or after a while)
                 self._wait_s += dt
                 if s_meas is None or s_meas <= self.s_standoff + 0.05 or self._wait_s >= c.retreat_wait_s:
                     self.phase = ContactPhase.DONE
-                    self._pull_n = 0.0
                     if self.outcome in (ContactOutcome.RUNNING, ContactOutcome.DOCKED):
                         self.outcome = ContactOutcome.UNDOCKED
                     self._event("standoff", s_m=None if s_meas is None else round(s_meas - self.s_standoff, 3))
@@ -346,11 +342,10 @@ class ContactFollower:
             # released when the force is gone (the loop pulls back against whatever still pushes: after a long
             # contact the autopilot's velocity integrator has wound up toward the wall), or after a while
             if self.f_cmd_n <= 0.0 and (F <= 0.5 * c.contact_threshold_n or self._ramp_end_s >= c.release_wait_s):
-                self._pull_n = min(0.0, self.f_int_n)
                 self.f_int_n = 0.0
                 self.phase = ContactPhase.RETREAT
                 self.v_ref = 0.0
-                self._event("released", force_n=round(F, 2), pull_n=round(self._pull_n, 2))
+                self._event("released", force_n=round(F, 2))
                 return
         else:
             self.f_cmd_n = min(self.force_sp_n, self.f_cmd_n + c.force_ramp_n_s * dt)
@@ -457,9 +452,9 @@ class ContactFollower:
         if self.phase in (ContactPhase.APPROACH, ContactPhase.DONE):
             push = 0.0
         elif self.phase is ContactPhase.RETREAT:
-            push = self._pull_n                       # <= 0: fading out as the autopilot's integrator unwinds
+            push = 0.0
         elif self.phase is ContactPhase.RAMP_DOWN:
-            push = max(-0.5 * self.cfg.max_force_n, self.f_cmd_n + self.f_int_n)   # may pull back
+            push = max(-self.cfg.release_pull_max_n, self.f_cmd_n + self.f_int_n)   # may pull back, a little
         else:
             push = max(0.0, self.f_cmd_n + self.f_int_n)
         acc = self.u * (push / self.cfg.mass_kg)
