@@ -309,3 +309,29 @@ def test_slides_into_an_object_on_the_wall_or_off_its_face_are_refused_before_mo
                                                  constraints={}), None))
     assert out.ok, out
     assert [c[0] for c in flight.calls] == ["dock", "slide"]
+
+
+def test_a_gentle_touch_below_the_threshold_is_still_a_contact_when_the_vehicle_stalls_at_the_wall():
+    """The autopilot pushes a reference that runs ahead only through its velocity loop: a vehicle that reaches
+    the wall slowly may stop against it pressing less than the contact threshold.  Stopped at the expected
+    surface, its reference ahead and some force on the probe: that is a contact, not a missing wall."""
+    wall = 19.8 - CFG.probe_reach_m
+    state = {"pos": None}
+
+    def force():
+        return min(0.8, max(0.0, 800.0 * (state["pos"][0] - wall)))      # presses 0.8 N at most
+
+    start = np.array(TARGET) + np.array([-(CFG.probe_reach_m + CFG.standoff_m), 0.0, CFG.probe_above_cg_m])
+    state["pos"] = tuple(start)
+    fol = ContactFollower(CFG, LIM, DT, start=TrajectoryState(tuple(start)), target_ned_m=TARGET, normal_ned=NORMAL,
+                          force_n=5.0, dwell_s=1.0, position_fn=lambda: state["pos"], force_fn=force)
+    for _ in range(int(30 / DT)):
+        s = fol.update()
+        p = list(s.pos_ned_m)
+        p[0] = min(p[0], wall + 0.001)                                  # the wall stops the vehicle
+        state["pos"] = tuple(p)
+        if fol.phase is not ContactPhase.APPROACH:
+            break
+    assert fol.phase is ContactPhase.RAMP_UP and fol.outcome is ContactOutcome.RUNNING, fol.events
+    kind, detail = fol.events[0][1], fol.events[0][2]
+    assert kind == "contact" and detail["stalled"] and detail["force_n"] < CFG.contact_threshold_n

@@ -161,6 +161,7 @@ class ContactFollower:
         self.f_meas_n = 0.0
         self._hold_s = 0.0
         self._low_s = 0.0
+        self._stall_s = 0.0                             # stopped at the surface with some force (approach)
         self._ramp_end_s = 0.0                          # ramped down to zero, waiting for the force to go
         self._wait_s = 0.0                              # at the standoff, waiting for the vehicle
         self.contact_speed_m_s: float | None = None     # measured speed along the normal at first contact
@@ -304,9 +305,16 @@ class ContactFollower:
             self._abort(ContactOutcome.ABORTED_SPIKE, force_n=round(F, 2))
         ph = self.phase
         if ph is ContactPhase.APPROACH:
-            if F > c.contact_threshold_n:
+            # a gentle touch may never reach the threshold: the autopilot pushes the reference's lead only with
+            # its velocity loop (bounded by the profile's speed); a vehicle stopped at the expected surface, its
+            # reference running ahead and some force on the probe, has touched
+            stalled = (s_meas is not None and s_meas > -0.05 and self.s_ref - s_meas > 0.03
+                       and abs(self._est) < 0.2 * c.contact_speed_m_s and F > 0.5 * c.contact_threshold_n)
+            self._stall_s = self._stall_s + dt if stalled else 0.0
+            if F > c.contact_threshold_n or self._stall_s >= 0.5:
                 self.contact_speed_m_s = self._est
-                self._event("contact", force_n=round(F, 2), speed_m_s=round(self._est, 3))
+                self._event("contact", force_n=round(F, 2), speed_m_s=round(self._est, 3),
+                            stalled=bool(F <= c.contact_threshold_n))
                 self.phase = ContactPhase.RAMP_UP
                 self.f_cmd_n = min(F, self.force_sp_n)
                 if s_meas is not None:
