@@ -237,10 +237,12 @@ class _Flight:
         self.Outcome = Outcome
         self.pos = np.asarray(pos, float)
         self.calls = []
+        self.yaws = []
         self.sup = SimpleNamespace(contact_config=CFG, contact=None)
 
     async def fly_path(self, poses, cons, segments=None):
         self.calls.append(("fly", [round(float(x), 2) for x in poses[-1][:3]]))
+        self.yaws.append(poses[-1][3])
         self.pos = np.asarray(poses[-1][:3], float)
         return self.Outcome(True)
 
@@ -289,6 +291,7 @@ def test_a_contact_scan_docks_slides_and_undocks_row_by_row_lawnmower_fashion():
     # between rows at the stand-off: the tip 0.3 m off the face
     assert fly0[0] == pytest.approx(19.8 - CFG.probe_reach_m - CFG.standoff_m, abs=0.01)
     assert fly1[1] == pytest.approx(0.5, abs=0.01)
+    assert flight.yaws == pytest.approx([0.0, 0.0], abs=1e-9)          # facing the wall (north), not the row
 
 
 def test_slides_into_an_object_on_the_wall_or_off_its_face_are_refused_before_moving():

@@ -609,7 +609,7 @@ class MotionExecutor:
             why = self._slide_clear(surface, start, tangent, length)
             if why is not None:
                 return Outcome(False, f"slide_blocked: row {k}: {why}")
-        yaw = G.yaw_facing(p, rows[0][0])
+        yaw = math.atan2(-n[1], -n[0])                 # facing the surface (along its inward normal)
         off = n * (cc.probe_reach_m + cc.standoff_m) + np.array([0.0, 0.0, cc.probe_above_cg_m])
         self.planned_paths.append((f"ContactScan {surface}", [list(r[0]) for r in rows]))
         slid = []
