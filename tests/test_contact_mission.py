@@ -56,5 +56,5 @@ def test_contact_inspection_mission_docks_holds_undocks_and_lands(tmp_path):
     started = [e.get("primitive") for e in ev if e.get("kind") == "action_started"]
     assert "Docking" in started and "UnDocking" in started and "ContactScanPass" in started
     # the contact scan: two rows, each docked, slid 1 m and undocked
-    assert log.count("contact: slid") == 2, log[-3000:]
+    assert log.count("contact: slide {") == 2 and log.count("contact: slid {") == 2, log[-3000:]
     assert log.count("contact: docked") == 3 and log.count("contact: standoff") == 3, log[-3000:]
