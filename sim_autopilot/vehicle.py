@@ -107,7 +107,8 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
         stiffness_n_m=p.float("stiffness_n_m", d.stiffness_n_m, min=1.0, max=1e5),
         damping_n_s_m=p.float("damping_n_s_m", d.damping_n_s_m, min=0.0, max=1e4),
         friction_coeff=p.float("friction_coeff", d.friction_coeff, min=0.0, max=2.0),
-        collision_speed_m_s=p.float("collision_speed_m_s", d.collision_speed_m_s, min=0.0, max=20.0))
+        collision_speed_m_s=p.float("collision_speed_m_s", d.collision_speed_m_s, min=0.0, max=20.0),
+        **_wheels(p))
     p.done()
     s = f.sub("force_sensor", {})
     ds = ForceSensorConfig()
@@ -120,6 +121,21 @@ def parse_vehicle_config(data, source: str = "<vehicle>") -> VehicleConfig:
     s.done()
     f.done()
     return VehicleConfig(rate, land, impact, contact, battery, wind, probe, sensor)
+
+
+def _wheels(p: Fields) -> dict:
+    """``probe.wheels`` (optional): the tip as a foot of two wheels (see ``ProbeConfig``)."""
+    if not p.has("wheels") or p.raw("wheels") is None:
+        return {}
+    w = p.sub("wheels")
+    axle = w.vec("axle_frd", 3, (0.0, 0.0, 1.0))
+    if math.hypot(*axle) < 1e-6:
+        raise w.error("axle_frd", "must not be the zero vector")
+    out = {"wheel_axle_frd": tuple(axle),
+           "wheel_track_m": w.float("track_m", 0.16, min=0.0, max=1.0),
+           "rolling_friction_coeff": w.float("rolling_friction_coeff", 0.03, min=0.0, max=2.0)}
+    w.done()
+    return out
 
 
 def load_vehicle_config(path: str | Path | None = None) -> VehicleConfig:
@@ -424,17 +440,17 @@ class SimVehicle:
         pos_sp, vel_sp, acc_sp = cmd.pos_ned_m, cmd.vel_ned_m_s, cmd.acc_ned_m_s2
         if kind is CommandKind.TRAJECTORY and pos_sp is not None and vel_sp is not None:
             # a position set-point with a velocity is a moving target: between set-points (a client
-            # streams at 10-50 Hz) move it on with its velocity (and acceleration), for at most
-            # MAX_EXTRAPOLATION_S, so the shaper never chases a target that stands still
+            # streams at 10-50 Hz) move its position on with its velocity, for at most
+            # MAX_EXTRAPOLATION_S, so the shaper never chases a target that stands still.  The velocity
+            # set-point is not moved on with the acceleration (nor the position): the acceleration may be
+            # a force feed-forward, not the target's motion (a contact controller pushing on a wall, 3.6
+            # m/s^2 for 5 N), and extrapolating it fed the velocity loop 0.03 m/s into the wall on average,
+            # winding its integrator up over a long contact; PX4 itself extrapolates neither
             t = min(self._cmd_age_s, MAX_EXTRAPOLATION_S)
             if t > 0.0:
-                acc = acc_sp if acc_sp is not None else (0.0, 0.0, 0.0)
-                pos_sp = tuple(pos_sp[i] + vel_sp[i] * t + 0.5 * (acc[i] if math.isfinite(acc[i]) else 0.0) * t * t
+                pos_sp = tuple(pos_sp[i] + vel_sp[i] * t
                                if math.isfinite(pos_sp[i]) and math.isfinite(vel_sp[i]) else pos_sp[i]
                                for i in range(3))
-                if acc_sp is not None:
-                    vel_sp = tuple(vel_sp[i] + (acc_sp[i] * t if math.isfinite(acc_sp[i]) else 0.0)
-                                   for i in range(3))
         yaw_sp, yaw_rate_sp = cmd.yaw_rad, cmd.yaw_rate_rad_s
         extra_vz = 0.0
         if kind is CommandKind.LAND:

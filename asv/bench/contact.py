@@ -13,6 +13,13 @@ from the sensor's readings (bias tared in free flight, as the companion does): d
 Figures per controller: force RMS error over a 10 s dwell at 5 N (from 2 s after contact), share of the
 dwell within +-1 N, speed at first contact (along the normal, measured), peak force, undock clearance
 (probe tip to the wall at the end), collisions counted by the vehicle.
+
+WallSlide (``--slide``, default 2 m; ``--slide-dir right|left|up|down`` as the vehicle faces the wall,
+default right = east; ``--point-tip``: also with a single rubber tip in place of the probe's two-wheel foot,
+to show why the foot): after the dwell the contact loop slides the tip along the wall at its slide speed,
+the force still regulated; figures, measured along the slide's tangent: slide distance done, share of the
+slide's distance travelled with the true normal force within +-1 N, force RMS error during the slide.  The
+naive baseline slides its position setpoint (still pushed into the wall) along the same line.
 """
 
 from __future__ import annotations
@@ -34,13 +41,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", type=float, default=5.0, help="force setpoint, N (default 5)")
     p.add_argument("--dwell", type=float, default=10.0, help="dwell in contact, s (default 10)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--slide", type=float, default=2.0, help="WallSlide distance after the dwell, m (0: none)")
+    p.add_argument("--point-tip", action="store_true",
+                   help="also fly the contact loop with a single rubber tip instead of the two-wheel foot")
+    p.add_argument("--slide-dir", choices=sorted(SLIDE_DIRS), default="right",
+                   help="WallSlide direction as the vehicle faces wall_a (default right)")
 
 
 class _Rig:
     """The vehicle hovering at the standoff, facing wall_a, and the sensor's readings as the companion sees
     them (normal force, tared)."""
 
-    def __init__(self, seed: int, offset_ned_m=(0.0, 0.0, 0.0)):
+    def __init__(self, seed: int, offset_ned_m=(0.0, 0.0, 0.0), tip: str = "foot"):
         from asv_common.profiles import load_profiles
         from asv_common.resources import config_path
         from asv_common.world import load_world
@@ -50,6 +62,11 @@ class _Rig:
         self.CK, self.FC = CommandKind, FlightCommand
         self.vcfg = load_vehicle_config()
         self.cc = ContactConfig()
+        if tip == "point":
+            # the single rubber tip (no wheels): friction mu in every direction, and the feed-forward knows it
+            import dataclasses
+            self.vcfg = dataclasses.replace(self.vcfg, probe=dataclasses.replace(self.vcfg.probe, wheel_axle_frd=None))
+            self.cc = dataclasses.replace(self.cc, slide_rolling_ff=self.vcfg.probe.friction_coeff)
         world = load_world(config_path("worlds", "plant.yaml"))
         self.cg_at_contact = (np.asarray(TARGET) + np.asarray(NORMAL) * self.cc.probe_reach_m
                               + np.array([0.0, 0.0, self.cc.probe_above_cg_m]))
@@ -99,37 +116,84 @@ def _metrics(rig: _Rig, t_contact, speed, force_sp, dwell_s, name) -> list[Figur
             Figure("collisions", float(rig.v.collisions), "", ctx)]
 
 
-def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
+#: WallSlide directions as the vehicle faces wall_a (yaw 0, facing north): NED unit tangents
+SLIDE_DIRS = {"right": (0.0, 1.0, 0.0), "left": (0.0, -1.0, 0.0), "up": (0.0, 0.0, -1.0), "down": (0.0, 0.0, 1.0)}
+
+
+def _slide_figures(track, force_sp: float, name: str, direction: str) -> list[Figure]:
+    """``track``: (time, CG position along the slide's tangent, true normal force, yaw) over the slide."""
+    ctx = {"controller": name, "setpoint_n": force_sp, "profile": "cont3", "direction": direction}
+    tr = np.asarray(track, float).reshape(-1, 4)
+    if len(tr) < 2:
+        return [Figure("slide distance", 0.0, "m", ctx)]
+    err = tr[:, 2] - force_sp
+    moved = np.abs(np.diff(tr[:, 1]))
+    in_band = np.abs(err[1:]) <= 1.0
+    dist = float(moved.sum())
+    return [Figure("slide distance", float(tr[-1, 1] - tr[0, 1]), "m", ctx),
+            Figure("slide distance within +-1 N", 100.0 * float(moved[in_band].sum()) / dist if dist > 0 else 0.0,
+                   "%", ctx),
+            Figure("force RMS error in slide", float(np.sqrt(np.mean(err ** 2))), "N", ctx),
+            Figure("yaw excursion in slide", float(np.max(np.abs(tr[:, 3]))), "rad", ctx),
+            Figure("slide collisions", float(track.collisions), "", ctx)]
+
+
+class _Track(list):
+    collisions = 0
+
+
+def fly_admittance(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right",
+                   tip="foot") -> tuple[_Rig, list[Figure]]:
     from asv_common.profiles import load_profiles
     from companion.control_manager import ControlManager
     from companion.supervisor.contact import ContactFollower, ContactOutcome, ContactPhase
     from planner.motion_types import TrajectoryState
-    rig = _Rig(seed)
+    rig = _Rig(seed, tip=tip)
+    name = "admittance" if tip == "foot" else "admittance, rubber point tip"
     limits = ControlManager(load_profiles()).select(None, profile="cont3").limits
     fol = ContactFollower(rig.cc, limits, DT, start=TrajectoryState(tuple(rig.standoff)), target_ned_m=TARGET,
                           normal_ned=NORMAL, force_n=force_sp, dwell_s=dwell_s + 2.0,
                           position_fn=lambda: rig.v.state.pos_ned_m, force_fn=lambda: rig.force_n)
+    tangent = np.asarray(SLIDE_DIRS[slide_dir], float)
     t_contact = speed = None
-    for _ in range(int((dwell_s + 40) / DT)):
+    track = _Track()
+    slid = slide_m <= 0
+    c0 = 0
+    for _ in range(int((dwell_s + 60 + 1.5 * slide_m / rig.cc.slide_speed_m_s) / DT)):
         s = fol.update()
         st = rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, -float(np.asarray(st.vel_ned_m_s) @ np.asarray(NORMAL))
+        if fol.sliding:
+            track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n,
+                          float(st.yaw_rad)))
+            track.collisions = rig.v.collisions - c0
         if fol.outcome is ContactOutcome.DOCKED and fol.mode == "dock":
-            fol.undock()
+            if not slid:
+                c0 = rig.v.collisions
+                fol.slide(tuple(tangent), slide_m)
+                slid = True
+            else:
+                fol.undock()
         if fol.phase is ContactPhase.DONE:
             break
     for _ in range(50):
         s = fol.update()
         rig.step(s.pos_ned_m, s.vel_ned_m_s, s.acc_ned_m_s2, s.yaw_rad)
-    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, "admittance")
+    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, name)
+    if slide_m > 0:
+        figs += _slide_figures(track, force_sp, name, slide_dir)
     figs.append(Figure("outcome", 1.0 if fol.outcome is ContactOutcome.UNDOCKED else 0.0, "ok",
-                       {"controller": "admittance", "outcome": fol.outcome.value}))
+                       {"controller": name, "outcome": fol.outcome.value}))
     return rig, figs
 
 
-def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
+def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0, slide_m=0.0, slide_dir="right") -> tuple[_Rig, list[Figure]]:
     rig = _Rig(seed)
+    tangent = np.asarray(SLIDE_DIRS[slide_dir], float)
+    track = _Track()
+    slide_t = slide_m / rig.cc.slide_speed_m_s
+    t_slide = None
     u = -np.asarray(NORMAL)
     depth = force_sp / rig.vcfg.probe.stiffness_n_m
     goal = rig.cg_at_contact + u * depth
@@ -137,7 +201,8 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
     t_contact = speed = None
     v = rig.cc.contact_speed_m_s
     t_end = None
-    while rig.t < dwell_s + 60:
+    c0 = 0
+    while rig.t < dwell_s + 60 + slide_t:
         if t_end is None:
             d = goal - p
             step = min(float(np.linalg.norm(d)), v * DT)
@@ -147,12 +212,27 @@ def fly_naive(force_sp=5.0, dwell_s=10.0, seed=0) -> tuple[_Rig, list[Figure]]:
             st = rig.step(rig.standoff)
         if t_contact is None and rig.v.probe_contact.in_contact:
             t_contact, speed = rig.t, float(np.asarray(st.vel_ned_m_s) @ u)
-            t_end = None
         if t_contact is not None and t_end is None and rig.t > t_contact + dwell_s + 4.0:
+            if slide_m > 0 and t_slide is None:
+                t_slide, c0 = rig.t, rig.v.collisions
+            if t_slide is not None and rig.t <= t_slide + slide_t + 3.0:
+                # the position setpoint (still the push's depth into the wall) moves along the tangent
+                k = min(1.0, (rig.t - t_slide) / slide_t)
+                goal = rig.cg_at_contact + u * depth + tangent * slide_m * k
+                p = goal
+                track.append((rig.t, float(np.asarray(st.pos_ned_m) @ tangent), rig.v.probe_contact.normal_force_n,
+                          float(st.yaw_rad)))
+                track.collisions = rig.v.collisions - c0
+                continue
             t_end = rig.t
+            rig.standoff = rig.standoff + tangent * (slide_m if t_slide is not None else 0.0)
         if t_end is not None and rig.t > t_end + 8.0:
             break
-    return rig, _metrics(rig, t_contact, speed, force_sp, dwell_s, "naive (position into the wall)")
+    name = "naive (position into the wall)"
+    figs = _metrics(rig, t_contact, speed, force_sp, dwell_s, name)
+    if slide_m > 0:
+        figs += _slide_figures(track, force_sp, name, slide_dir)
+    return rig, figs
 
 
 def run(args) -> list[Figure]:
@@ -160,6 +240,10 @@ def run(args) -> list[Figure]:
     dwell = getattr(args, "dwell", 10.0)
     seed = getattr(args, "seed", 0)
     out = []
-    out += fly_admittance(f, dwell, seed)[1]
-    out += fly_naive(f, dwell, seed)[1]
+    slide = getattr(args, "slide", 2.0)
+    direction = getattr(args, "slide_dir", "right")
+    out += fly_admittance(f, dwell, seed, slide, direction)[1]
+    out += fly_naive(f, dwell, seed, slide, direction)[1]
+    if getattr(args, "point_tip", False):
+        out += fly_admittance(f, dwell, seed, slide, direction, tip="point")[1]
     return out
