@@ -19,8 +19,10 @@ with any client that handles the value as a float.)
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
+from dataclasses import dataclass
 
 from asv_common.mavlink import mavlink
 
@@ -205,19 +207,54 @@ def decode_hash_check(value: float) -> int:
 SELF_REWRITTEN_PARAMS = ("MPC_XY_CRUISE", "MPC_VEL_MANUAL", "MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN")
 
 
+@dataclass(frozen=True, slots=True)
+class Px4Param:
+    """One parameter as a factory-fresh PX4 SITL (SIH quadrotor) boots it: value, type ("INT32" / "REAL32"),
+    PX4's own min/max (None = PX4 gives none), unit and PX4's one-line description."""
+
+    name: str
+    value: float
+    type: str
+    min: float | None = None
+    max: float | None = None
+    unit: str = ""
+    doc: str = ""
+
+
+def px4_param_table(path=None) -> dict[str, Px4Param]:
+    """PX4's parameters that matter to a companion (``configs/px4_defaults.yaml``, read from the SITL and its
+    metadata by ``python -m asv.launchers.px4_defaults``), by name.  The one table of PX4's defaults: the
+    simulated autopilot boots with these values, the Control Manager keeps within these ranges."""
+    if path is None:
+        return dict(_default_table())
+    return _load_table(path)
+
+
+@functools.lru_cache(maxsize=1)
+def _default_table() -> tuple[tuple[str, Px4Param], ...]:
+    from asv_common.resources import config_path
+    return tuple(_load_table(config_path("px4_defaults.yaml")).items())
+
+
+def _load_table(path) -> dict[str, Px4Param]:
+    from asv_common.yamlio import load_yaml
+    data = load_yaml(path) or {}
+    out: dict[str, Px4Param] = {}
+    for name, meta in (data.get("params") or {}).items():
+        if not isinstance(meta, dict) or not isinstance(meta.get("value"), (int, float)):
+            continue
+        lo, hi = meta.get("min"), meta.get("max")
+        out[str(name)] = Px4Param(str(name), float(meta["value"]), "INT32" if meta.get("type") == "INT32" else "REAL32",
+                                  float(lo) if isinstance(lo, (int, float)) else None,
+                                  float(hi) if isinstance(hi, (int, float)) else None,
+                                  str(meta.get("unit", "")), str(meta.get("doc", "")))
+    return out
+
+
 def param_ranges(path=None) -> dict[str, tuple[float | None, float | None]]:
     """PX4's (min, max) per parameter from its own metadata (``configs/px4_defaults.yaml``; None = no bound).
     PX4 does not check bounds on PARAM_SET, so a companion keeps them."""
-    from asv_common.resources import config_path
-    from asv_common.yamlio import load_yaml
-    data = load_yaml(path if path is not None else config_path("px4_defaults.yaml")) or {}
-    out: dict[str, tuple[float | None, float | None]] = {}
-    for name, meta in (data.get("params") or {}).items():
-        if isinstance(meta, dict):
-            lo, hi = meta.get("min"), meta.get("max")
-            out[str(name)] = (float(lo) if isinstance(lo, (int, float)) else None,
-                              float(hi) if isinstance(hi, (int, float)) else None)
-    return out
+    return {name: (p.min, p.max) for name, p in px4_param_table(path).items()}
 
 
 def clamp_param(name: str, value: float, ranges: dict) -> tuple[float, bool]:
@@ -235,4 +272,5 @@ __all__ = ["ARM_DISARM_FORCE_MAGIC", "HASH_CHECK_INDEX", "HASH_CHECK_PARAM", "IN
            "ParamCodecError", "base_mode", "custom_mode", "custom_mode_of", "decode_hash_check", "decode_param_value",
            "encode_hash_check", "encode_param_value", "is_armed", "is_int_type", "main_sub", "mode_from_custom",
            "mode_from_main_sub", "mode_name", "set_mode_params", "SELF_REWRITTEN_PARAMS", "param_ranges",
+           "Px4Param", "px4_param_table",
            "clamp_param"]

@@ -231,8 +231,9 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     from sim_autopilot.mav_commander import Commander
     from sim_autopilot.mavlink_server import Link, MavlinkServer, ServerHooks
     from sim_autopilot.mav_telemetry import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
-    from asv_common.profiles import PX4_PROFILE_PARAMS, UnknownProfileError, load_profiles, params_to_profile
-    from sim_autopilot.params import BASE_PARAMS, PROFILE_PARAM, ParamError, ParamStore, profile_params
+    from asv_common.profiles import UnknownProfileError, load_profiles, px4_params
+    from sim_autopilot.params import (BASE_PARAMS, LIMIT_PARAMS, NO_PROFILE, PROFILE_PARAM, ParamError, ParamStore,
+                                      limits_profile)
     from sim_autopilot.runner import Runner
     import time
 
@@ -241,15 +242,13 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     cfg = load_sim_config(args.config)
     world = load_world(args.world if args.world else cfg.world)
     table = load_profiles(cfg.profiles)
-    default_prof = table.default
 
-    # parameters: profile-derived defaults, then the persisted values
-    overrides = {k: float(v) for k, v in profile_params(default_prof).items() if k in {d.name for d in BASE_PARAMS}}
+    # parameters: PX4's defaults (sim_autopilot.params), then the persisted values; no profile is imposed
     defs = list(BASE_PARAMS)
     params_path = Path(args.params_file) if args.params_file else \
         (Path(args.state_dir) if args.state_dir else _default_state_dir()) / "params.json"
     try:
-        params = ParamStore(defs, path=params_path, overrides=overrides)
+        params = ParamStore(defs, path=params_path)
     except ParamError as exc:
         raise _StartError(str(exc)) from None
     for w in params.load_warnings:
@@ -276,37 +275,42 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
                   f"{'(read-only) ' if d.readonly else ''}{d.description}")
         return 0
 
-    # the active profile: ASV_CTRL_PROF, with any persisted MPC_* limits on top
-    try:
-        profile = table.by_index(params.get_int(PROFILE_PARAM))
-    except UnknownProfileError:
-        log.warning("%s %d names no profile; using %s", PROFILE_PARAM, params.get_int(PROFILE_PARAM),
-                    default_prof.name)
-        profile = default_prof
-        params.set_internal(PROFILE_PARAM, profile.index)
-
-    def limits_from_params(base):
-        return params_to_profile({n: params.get(n) for n in PX4_PROFILE_PARAMS if n in params}, base)
-
-    vehicle = _make_vehicle(args, cfg, world, limits_from_params(profile), log)
+    # the vehicle's limits: its MPC_* parameters (PX4's defaults unless written, here or persisted)
+    if params.get_int(PROFILE_PARAM) != NO_PROFILE:
+        try:
+            table.by_index(params.get_int(PROFILE_PARAM))
+        except UnknownProfileError:
+            log.warning("%s %d names no profile; none applied", PROFILE_PARAM, params.get_int(PROFILE_PARAM))
+            params.set_internal(PROFILE_PARAM, NO_PROFILE)
+    vehicle = _make_vehicle(args, cfg, world, limits_profile(params), log)
 
     def on_param_set(name: str, value: float) -> str | None:
         if name == PROFILE_PARAM:
+            # the simulator's optional extra: a profile index writes that profile's MPC_* values
+            if int(value) == NO_PROFILE:
+                return None
             try:
                 prof = table.by_index(int(value))
             except UnknownProfileError as exc:
                 return str(exc)[:40]
-            for k, v in profile_params(prof).items():
-                if k in params and k != PROFILE_PARAM:
+            for k, v in px4_params(prof).items():
+                if k in params:
                     params.set_internal(k, float(v))
-            vehicle.set_profile(prof)
-            log.info("controller profile %s (%d)", prof.name, prof.index)
+            params.set_internal(PROFILE_PARAM, float(value))
+            params.save()
+            vehicle.set_profile(limits_profile(params))
+            log.info("controller profile %s (%d) written to MPC_*", prof.name, prof.index)
             return None
-        if name in PX4_PROFILE_PARAMS:
+        if name in LIMIT_PARAMS:
+            if not params.in_range(name, value):
+                # PX4 stores it too; the vehicle flies the value clamped into PX4's range
+                d = params.definition(name)
+                log.warning("%s = %g is outside PX4's range [%g, %g]: stored (as PX4 does), flown clamped",
+                            name, value, d.min, d.max)
             old = params.get(name)
             params.set_internal(name, value)
             try:
-                vehicle.set_limits(limits_from_params(vehicle.profile))
+                vehicle.set_profile(limits_profile(params))
             except ValueError as exc:
                 params.set_internal(name, old)
                 return str(exc)[:40]

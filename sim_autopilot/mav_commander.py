@@ -194,12 +194,18 @@ class Commander:
         return min(v, self.params["MPC_LAND_SPEED"]) if landing else v
 
     def acc(self) -> float:
-        return min(self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"])
+        return max(0.1, min(self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"]))
 
     def _leg_to(self, target, *, takeoff: bool = False, landing: bool = False) -> Leg:
         start = self._setpoint_origin()
         vz = self.v_up(takeoff) if target[2] < start[2] else self.v_down(landing)
-        return Leg(start, target, self.v_xy(), vz, self.acc())
+        acc = self.acc()
+        if takeoff:
+            # PX4's smooth take-off: the climb speed ramps up to MPC_TKO_SPEED over MPC_TKO_RAMP_T
+            ramp = self.params["MPC_TKO_RAMP_T"]
+            if ramp > 0:
+                acc = min(acc, max(vz, 0.1) / ramp)
+        return Leg(start, target, self.v_xy(), vz, acc)
 
     def _setpoint_origin(self) -> tuple:
         """Start new legs from the current position (braking is the controller's job)."""
@@ -405,9 +411,26 @@ class Commander:
         self._enter_mode("AUTO.RTL")
         return ACCEPTED
 
+    def _rtl_return_alt(self) -> float:
+        """Return altitude above home, as PX4's RTL computes it (rtl.cpp, calculate_return_alt_from_cone_half_angle):
+        RTL_RETURN_ALT, lowered within RTL_MIN_DIST of home to the RTL_CONE_ANG cone, at least twice
+        NAV_ACC_RAD (or twice the distance inside NAV_ACC_RAD), never below the current height."""
+        p, h = self._pos(), self.home_ned_m
+        dist = math.hypot(p[0] - h[0], p[1] - h[1])
+        acc_rad = self.params["NAV_ACC_RAD"]
+        alt = self.params["RTL_RETURN_ALT"]
+        if dist <= acc_rad:
+            alt = 2.0 * dist
+        else:
+            cone = self.params["RTL_CONE_ANG"]
+            if cone > 0 and dist <= self.params["RTL_MIN_DIST"]:
+                alt = min(dist / math.tan(math.radians(min(max(cone, 1.0), 89.0))), alt)
+            alt = max(alt, 2.0 * acc_rad)
+        return max(alt, h[2] - p[2])
+
     def _start_rtl(self) -> None:
         p = self._pos()
-        z_ret = max(min(p[2], self.home_ned_m[2] - self.params["RTL_RETURN_ALT"]), self._fence_top_z())
+        z_ret = max(min(p[2], self.home_ned_m[2] - self._rtl_return_alt()), self._fence_top_z())
         if self._landed:
             self._phase = "land"
             return
@@ -682,6 +705,9 @@ class Commander:
         if m == "AUTO.TAKEOFF":
             if self._leg is None:
                 self._start_takeoff(None)
+            if self._landed and self.t_s - self._arm_time_s < self.params["COM_SPOOLUP_TIME"]:
+                # PX4 spools the motors up for COM_SPOOLUP_TIME after arming before a take-off climbs
+                return self._traj(self._leg.start, (0.0, 0.0, 0.0), self._hold_yaw)
             pos, vel = self._leg.step(self.dt_s)
             if self._leg.done and abs(self._pos()[2] - self._leg.target[2]) < 0.2:
                 self._say("Takeoff complete")
@@ -733,7 +759,7 @@ class Commander:
         fwd, right, up, yr = shape(pitch), shape(roll), shape(2.0 * thr - 1.0), shape(yaw)
         if self._landed and up <= 0.3:
             return FlightCommand(CommandKind.IDLE)
-        vxy = self.params["MPC_XY_VEL_MAX"]
+        vxy = max(0.0, min(self.params["MPC_VEL_MANUAL"], self.params["MPC_XY_VEL_MAX"]))
         c, sn = math.cos(self._yaw()), math.sin(self._yaw())
         vn, ve = (c * fwd - sn * right) * vxy, (sn * fwd + c * right) * vxy
         vd = -up * (self.v_up() if up > 0 else self.v_down())
@@ -844,10 +870,18 @@ class Commander:
             pos, vel = self._leg.step(self.dt_s)
             if self._leg.done and self._near(self._leg.target, 0.0):
                 self._hold_pos = self._leg.target
-                delay = self.params["RTL_LAND_DELAY"]
-                self._phase = "delay"
-                self._phase_until_s = self.t_s + (math.inf if delay < 0 else delay)
-                self._leg = None
+                z_desc = h[2] - self.params["RTL_DESCEND_ALT"]
+                if z_desc > self._leg.target[2] + 0.1:     # above RTL_DESCEND_ALT: descend to it first (PX4)
+                    self._phase = "descend"
+                    self._leg = self._leg_to((h[0], h[1], z_desc))
+                    return self._traj(pos, vel, self._hold_yaw)
+                self._rtl_delay()
+            return self._traj(pos, vel, self._hold_yaw)
+        if self._phase == "descend":
+            pos, vel = self._leg.step(self.dt_s)
+            if self._leg.done and self._near(self._leg.target, 0.0):
+                self._hold_pos = self._leg.target
+                self._rtl_delay()
             return self._traj(pos, vel, self._hold_yaw)
         if self._phase == "delay":
             if self.t_s >= self._phase_until_s:
@@ -858,6 +892,12 @@ class Commander:
             return self._land_cmd()
         self._start_rtl()
         return self._hold_cmd()
+
+    def _rtl_delay(self) -> None:
+        delay = self.params["RTL_LAND_DELAY"]
+        self._phase = "delay"
+        self._phase_until_s = self.t_s + (math.inf if delay < 0 else delay)
+        self._leg = None
 
     def _offboard_update(self) -> FlightCommand:
         sp = self._offboard_sp

@@ -50,6 +50,20 @@ SYSID = 1
 COMPID = 1
 UNSIGNED_OK = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})   # radios cannot sign
 RANGE_PERIOD_S = 0.05      # forward range finder sample period (sim seconds), 20 Hz
+# Commands are answered as PX4 answers them: not in the receive path, but by the part of the autopilot that
+# owns them - the commander, in its next cycle (here: the next control tick), for everything that acts on the
+# vehicle; the MAVLink module itself, in its next send pass, for message requests and intervals - and never
+# sooner than COMMAND_MIN_LATENCY_S / SERVICE_MIN_LATENCY_S after the command arrived.  Measured on the PX4
+# SITL: DO_SET_MODE / arm / take-off answered 4-18 ms after sending, REQUEST_MESSAGE ~2 ms.  An answer within
+# microseconds is what lost ACKs: a client that had not read its socket for a while (a plain pymavlink script
+# streaming setpoints, then DO_SET_MODE) has a receive buffer full of telemetry, and an ACK that arrives before
+# it has begun reading again is dropped by its kernel (issue 11; tests/test_sim_ack.py).
+COMMAND_MIN_LATENCY_S = 0.005
+SERVICE_MIN_LATENCY_S = 0.002
+#: Commands the MAVLink module answers itself (PX4: mavlink_receiver / MavlinkStream), not the commander
+SERVICE_COMMANDS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                              mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                              mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION, mavlink.MAV_CMD_GET_HOME_POSITION})
 
 
 @dataclass(slots=True)
@@ -131,6 +145,17 @@ class Link:
 
 
 @dataclass(slots=True)
+class PendingCommand:
+    """A command received and not yet answered (``MavlinkServer.process_commands``)."""
+
+    link: "Link"
+    request: CommandRequest | None     # None: a SET_MODE message (answered as DO_SET_MODE, as PX4 does)
+    peer: tuple[int, int]
+    received_wall_s: float
+    mode_name: str | None = None
+
+
+@dataclass(slots=True)
 class ServerHooks:
     """How a parameter change reaches the vehicle, and the forward range sensor."""
 
@@ -167,6 +192,8 @@ class MavlinkServer:
         self._now_wall_s = 0.0
         self._warn_times: dict[str, float] = {}
         self._last_reached_sent: list[int] = []
+        self._pending: list[PendingCommand] = []
+        self.commands_answered = 0
 
     # ---- links ------------------------------------------------------------------------------------------
     def fileno_list(self) -> list[int]:
@@ -245,14 +272,7 @@ class MavlinkServer:
             else:
                 req = CommandRequest(int(m.command), (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y),
                                                       m.z), peer, True, frame=int(m.frame), x=int(m.x), y=int(m.y))
-            self._now_wall_s = now_wall_s
-            reply = self.commands.handle(req, now_wall_s)
-            lk.send(lk.mav.command_ack_encode(req.command, reply.result, 0, 0, peer[0], peer[1]))
-            after, self._after_ack = self._after_ack, []
-            for msg in after:          # replies that follow their ACK (MESSAGE_INTERVAL, requested messages)
-                lk.send(msg)
-            if reply.text and not reply.ok:
-                self.log.info("command %d from %s: result %d: %s", req.command, peer, reply.result, reply.text)
+            self._pending.append(PendingCommand(lk, req, peer, now_wall_s))
             return
         if t == "SET_POSITION_TARGET_LOCAL_NED":
             if not self._for_us(m):
@@ -288,10 +308,8 @@ class MavlinkServer:
         if t == "SET_MODE":
             if m.target_system not in (0, SYSID):
                 return
-            name = mode_from_custom(m.custom_mode)
-            reply = self.commander.request_mode(name) if name else Reply(mavlink.MAV_RESULT_UNSUPPORTED)
-            # PX4 answers SET_MODE with the ACK of DO_SET_MODE
-            lk.send(lk.mav.command_ack_encode(mavlink.MAV_CMD_DO_SET_MODE, reply.result, 0, 0, peer[0], peer[1]))
+            # PX4 turns SET_MODE into DO_SET_MODE for its commander and answers with DO_SET_MODE's ACK
+            self._pending.append(PendingCommand(lk, None, peer, now_wall_s, mode_from_custom(m.custom_mode) or ""))
             return
         if t == "MANUAL_CONTROL":
             if m.target in (0, SYSID) and self.params.get_int("COM_RC_IN_MODE") != 4:
@@ -326,6 +344,57 @@ class MavlinkServer:
             self._handle_mission(lk, m, t, peer, now_wall_s)
             return
         # anything else (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, PING, vendor messages …) is ignored
+
+    # ---- commands: answered by their owner in its own cycle (see COMMAND_MIN_LATENCY_S) ----------------------
+    def pending_commands(self) -> int:
+        return len(self._pending)
+
+    def process_commands(self, now_wall_s: float | None = None, *, service_only: bool = False) -> int:
+        """Act on and answer the commands received at least their minimum latency before ``now_wall_s`` (all of
+        them when None), in order of arrival; ``service_only``: only those the MAVLink module answers itself.
+        Every command gets exactly one COMMAND_ACK, whatever happens while acting on it."""
+        if not self._pending:
+            return 0
+        keep: list[PendingCommand] = []
+        done = 0
+        for pc in self._pending:
+            service = pc.request is not None and pc.request.command in SERVICE_COMMANDS
+            floor = SERVICE_MIN_LATENCY_S if service else COMMAND_MIN_LATENCY_S
+            due = now_wall_s is None or now_wall_s - pc.received_wall_s >= floor
+            if not due or (service_only and not service):
+                keep.append(pc)
+                continue
+            self._answer(pc, now_wall_s if now_wall_s is not None else pc.received_wall_s)
+            done += 1
+        self._pending = keep
+        return done
+
+    def _answer(self, pc: PendingCommand, now_wall_s: float) -> None:
+        lk, req, peer = pc.link, pc.request, pc.peer
+        command = req.command if req is not None else mavlink.MAV_CMD_DO_SET_MODE
+        self._current_link = lk
+        self._now_wall_s = now_wall_s
+        self._after_ack = []
+        try:
+            if req is None:
+                reply = self.commander.request_mode(pc.mode_name) if pc.mode_name else \
+                    Reply(mavlink.MAV_RESULT_UNSUPPORTED, "not a PX4 mode")
+            else:
+                reply = self.commands.handle(req, pc.received_wall_s)
+        except Exception as exc:   # noqa: BLE001 - a bug while acting on it: the command still gets its ACK
+            kind = f"command {command}:{type(exc).__name__}"
+            if kind not in self._logged_errors:
+                self._logged_errors.add(kind)
+                self.log.exception("error acting on command %d from %s", command, peer)
+            reply = Reply(mavlink.MAV_RESULT_FAILED, f"internal error: {exc!r}"[:80])
+            self._after_ack = []
+        lk.send(lk.mav.command_ack_encode(command, reply.result, 0, 0, peer[0], peer[1]))
+        self.commands_answered += 1
+        after, self._after_ack = self._after_ack, []
+        for msg in after:          # replies that follow their ACK (MESSAGE_INTERVAL, requested messages)
+            lk.send(msg)
+        if reply.text and not reply.ok:
+            self.log.info("command %d from %s: result %d: %s", command, peer, reply.result, reply.text)
 
     def _handle_mission(self, lk: Link, m, t: str, peer, now_wall_s: float) -> None:
         if not self._for_us(m):
@@ -465,9 +534,11 @@ class MavlinkServer:
         return mavlink.MAV_MISSION_UNSUPPORTED, f"command {it.command} unsupported"
 
     # ---- control tick ---------------------------------------------------------------------------------------
-    def control(self, t_s: float, state: VehicleState) -> FlightCommand:
+    def control(self, t_s: float, state: VehicleState, now_wall_s: float | None = None) -> FlightCommand:
+        """The commander's cycle: act on the commands that arrived (``process_commands``), then the tick."""
         self.sim_time_s = t_s
         self.state = state
+        self.process_commands(now_wall_s)
         if state.collisions > self._collisions_seen:
             self._collisions_seen = state.collisions
             self.params.set_internal("ASV_COLLISIONS", state.collisions)
@@ -521,6 +592,7 @@ class MavlinkServer:
         s = self.snapshot()
         if s is None:
             return
+        self.process_commands(now_wall_s, service_only=True)
         if self.log.isEnabledFor(logging.DEBUG) and now_wall_s >= self._next_debug_s:
             self._next_debug_s = now_wall_s + 1.0
             self.log.debug("sim %.2f s, rx %s, links %s", self.sim_time_s, self.rx_counts,
@@ -561,6 +633,9 @@ class MavlinkServer:
         t = math.inf
         for lk in self.links:
             t = min(t, lk.streams.next_time_s(), lk.next_heartbeat_s)
+        for pc in self._pending:       # message requests are answered in a send pass: wake for them
+            if pc.request is not None and pc.request.command in SERVICE_COMMANDS:
+                t = min(t, pc.received_wall_s + SERVICE_MIN_LATENCY_S)
         return t
 
 

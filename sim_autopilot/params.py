@@ -1,16 +1,25 @@
-"""The simulated autopilot's parameters: PX4 names, types, defaults, bounds, persistence.
+"""The simulated autopilot's parameters: PX4's names, types, defaults and ranges; persistence.
 
 For: ``asv sim``'s parameter protocol (``sim_autopilot.mav_params``) and the commander, which read
-values from here.  Consumes: the table below, the controller profile table (``configs/profiles.yaml``,
-whose limits become the ``MPC_*`` parameters), and a JSON params file (``--params-file`` or
-``<state dir>/params.json``) holding the values set over MAVLink, so they survive restarts like PX4's
-parameter storage.  Produces: typed values (the wire encoding, PX4's bytewise INT32, is
-``asv_common.px4``'s codec, applied by ``sim_autopilot.mav_params``).
+values from here.  Consumes: PX4's own parameter table (``asv_common.px4.px4_param_table``, i.e.
+``configs/px4_defaults.yaml``: what a factory-fresh PX4 SITL reports over MAVLink, with PX4's min/max from
+its metadata), and a JSON params file (``--params-file`` or ``<state dir>/params.json``) holding the
+values set over MAVLink, so they survive restarts like PX4's parameter storage.  Produces: typed values
+(the wire encoding, PX4's bytewise INT32, is ``asv_common.px4``'s codec, applied by
+``sim_autopilot.mav_params``) and ``limits_profile(params)``, the limits the vehicle flies with.
 
-PX4 reference: the parameter reference of PX4 v1.14 (names, units and meanings kept; defaults chosen
-for a small inspection vehicle in the plant world).  ``ASV_*`` parameters are this project's own:
-``ASV_CTRL_PROF`` selects the controller profile (the seed's Cont.1/2/3 table), ``ASV_COLLISIONS`` is
-a read-only counter of collisions with world geometry (tests and operators read it).
+The vehicle boots as PX4 does (MPC_XY_VEL_MAX 12 m/s, MPC_ACC_HOR 3 m/s^2, MPC_JERK_MAX 8 m/s^3, ...): no
+controller profile is imposed; the seed's profiles are the companion's to set, through the same MPC_*
+parameters it writes on a real PX4.  Every parameter of PX4's table is served (a companion reading one
+gets PX4's value); those the simulation does not act on say so in their description.
+
+As PX4 (measured on the SITL, docs/px4.md): PARAM_SET does NOT check PX4's min/max: a value outside them
+is stored and echoed (the vehicle flies its limits clamped into PX4's range, ``limits_profile``); a
+PARAM_SET whose type is not the parameter's (REAL32 for an INT32 one or the other way) is ignored.  The
+simulator's own ``ASV_*`` parameters do check their bounds: ``ASV_CTRL_PROF`` (default -1, none: an
+optional extra; writing a profile index of ``configs/profiles.yaml`` writes that profile's MPC_* values,
+``asv_common.profiles.px4_params``), and ``ASV_COLLISIONS``, a read-only counter of collisions with world
+geometry (tests and operators read it).  Non-finite values are refused (PX4 would store a NaN).
 """
 
 from __future__ import annotations
@@ -25,17 +34,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Iterable, Mapping
 
 from asv_common.mavlink import mavlink
-from asv_common.profiles import px4_params
+from asv_common.profiles import ControllerProfile, px4_params
+from asv_common.px4 import px4_param_table
 
 if TYPE_CHECKING:
-    from asv_common.profiles import ControllerProfile
+    pass
 
 INT32 = "INT32"
 REAL32 = "REAL32"
+INF = math.inf
 
 
 class ParamError(ValueError):
-    """A parameter set that is refused (unknown, read-only, wrong type, non-finite, out of range)."""
+    """A parameter set that is refused (unknown, read-only, wrong type, non-finite, out of an ASV_* range)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,69 +59,140 @@ class ParamDef:
     unit: str = ""
     description: str = ""
     readonly: bool = False
+    enforce_bounds: bool = False     # PX4 stores out-of-range values; only the sim's own ASV_* refuse them
 
     @property
     def wire_type(self) -> int:
         return mavlink.MAV_PARAM_TYPE_INT32 if self.type == INT32 else mavlink.MAV_PARAM_TYPE_REAL32
 
 
-def _p(name, typ, default, lo, hi, unit="", desc="", readonly=False) -> ParamDef:
-    return ParamDef(name, typ, float(default), float(lo), float(hi), unit, desc, readonly)
+def _p(name, typ, default, lo, hi, unit="", desc="", readonly=False, enforce=False) -> ParamDef:
+    return ParamDef(name, typ, float(default), float(lo), float(hi), unit, desc, readonly, enforce)
 
 
-# Profile-derived defaults below are overwritten from configs/profiles.yaml at start (the default profile).
-BASE_PARAMS: tuple[ParamDef, ...] = (
-    _p("SYS_AUTOSTART", INT32, 4001, 0, 9999999, "", "airframe (4001: generic quadrotor x)", readonly=True),
+#: The parameters the simulation acts on, with what it does with them.  Defaults, types and ranges come
+#: from PX4's table (``px4_param_table``) where PX4 has the parameter; the values below are used only for
+#: those PX4's table does not hold (PX4's own defaults, from PX4's parameter reference).
+USED_PARAMS: tuple[ParamDef, ...] = (
+    _p("SYS_AUTOSTART", INT32, 10040, 0, 9999999, "", "airframe (10040: SIH quadrotor, as the PX4 SITL)",
+       readonly=True),
     _p("MAV_SYS_ID", INT32, 1, 1, 250, "", "MAVLink system id (this sim always answers as 1)", readonly=True),
     _p("MAV_COMP_ID", INT32, 1, 1, 250, "", "MAVLink component id", readonly=True),
     _p("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0, "s", "offboard setpoint loss time before the failsafe"),
-    _p("COM_OBL_RC_ACT", INT32, 0, 0, 5, "",
+    _p("COM_OBL_RC_ACT", INT32, 0, 0, 7, "",
        "offboard loss action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 4 Land, 5 Hold"),
     _p("COM_DISARM_LAND", REAL32, 2.0, -1.0, 20.0, "s", "auto-disarm this long after landing (<0: never)"),
     _p("COM_DISARM_PRFLT", REAL32, 10.0, -1.0, 60.0, "s", "auto-disarm if no takeoff within this time (<0: never)"),
     _p("COM_RC_IN_MODE", INT32, 1, 0, 4, "", "manual input: 1 MANUAL_CONTROL from a GCS joystick, 4 none "
        "(ignored); the sim has no RC receiver"),
-    _p("COM_ARM_WO_GPS", INT32, 0, 0, 1, "", "allow arming without GPS"),
-    _p("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.5, 50.0, "m", "takeoff altitude above home"),
-    _p("NAV_ACC_RAD", REAL32, 0.5, 0.05, 200.0, "m", "default waypoint acceptance radius"),
-    _p("NAV_MC_ALT_RAD", REAL32, 0.3, 0.05, 200.0, "m", "waypoint altitude acceptance radius"),
-    _p("RTL_RETURN_ALT", REAL32, 12.0, 0.5, 150.0, "m",
-       "return altitude above home (plant world: clears the 10 m vent stack)"),
-    _p("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0, "s", "hover over home before landing (<0: stay)"),
-    _p("MPC_TKO_SPEED", REAL32, 1.5, 0.1, 5.0, "m/s", "takeoff climb speed (capped by MPC_Z_VEL_MAX_UP)"),
-    _p("MPC_LAND_SPEED", REAL32, 0.7, 0.1, 3.0, "m/s", "landing descent speed (capped by MPC_Z_VEL_MAX_DN)"),
-    _p("MPC_XY_CRUISE", REAL32, 5.0, 0.1, 20.0, "m/s", "auto-mode cruise speed (capped by MPC_XY_VEL_MAX)"),
-    _p("MPC_XY_VEL_MAX", REAL32, 0.5, 0.01, 20.0, "m/s", "max horizontal speed"),
-    _p("MPC_Z_VEL_MAX_UP", REAL32, 0.3, 0.01, 8.0, "m/s", "max climb speed"),
-    _p("MPC_Z_VEL_MAX_DN", REAL32, 0.3, 0.01, 4.0, "m/s", "max descent speed"),
-    _p("MPC_ACC_HOR", REAL32, 1.96133, 0.05, 15.0, "m/s^2", "max horizontal acceleration"),
-    _p("MPC_ACC_HOR_MAX", REAL32, 1.96133, 0.05, 15.0, "m/s^2", "max horizontal acceleration (manual)"),
-    _p("MPC_ACC_UP_MAX", REAL32, 1.96133, 0.05, 15.0, "m/s^2", "max upward acceleration"),
-    _p("MPC_ACC_DOWN_MAX", REAL32, 1.96133, 0.05, 15.0, "m/s^2", "max downward acceleration"),
-    _p("MPC_JERK_MAX", REAL32, 2000.0, 0.1, 5000.0, "m/s^3", "max jerk"),
-    _p("MPC_JERK_AUTO", REAL32, 2000.0, 0.1, 5000.0, "m/s^3", "max jerk in auto modes"),
-    _p("MPC_YAWRAUTO_MAX", REAL32, 11.459, 0.1, 360.0, "deg/s", "max yaw rate in auto modes"),
-    _p("MPC_YAWRAUTO_ACC", REAL32, 112.4, 0.1, 1000.0, "deg/s^2", "max yaw acceleration in auto modes"),
-    _p("MPC_XY_ERR_MAX", REAL32, 0.25, 0.01, 10.0, "m", "max horizontal tracking error (the profile's e_max)"),
+    _p("COM_ARM_WO_GPS", INT32, 1, 0, 2, "", "allow arming without GPS (the sim always has a position)"),
+    _p("COM_SPOOLUP_TIME", REAL32, 1.0, 0.0, 5.0, "s", "motor spool-up time after arming before a take-off climbs"),
+    _p("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, INF, "m", "takeoff altitude above home"),
+    _p("NAV_ACC_RAD", REAL32, 2.0, 0.05, 200.0, "m", "default waypoint acceptance radius"),
+    _p("NAV_MC_ALT_RAD", REAL32, 0.8, 0.05, 200.0, "m", "waypoint altitude acceptance radius"),
+    _p("RTL_RETURN_ALT", REAL32, 30.0, 0.0, INF, "m", "return altitude above home (capped at the world's ceiling)"),
+    _p("RTL_DESCEND_ALT", REAL32, 10.0, 0.0, INF, "m", "return: loiter/descend altitude above home before landing"),
+    _p("RTL_CONE_ANG", INT32, 45, 0, 90, "deg", "return: half-angle of the return altitude cone"),
+    _p("RTL_MIN_DIST", REAL32, 10.0, 0.5, INF, "m", "return: within this distance of home the cone applies"),
+    _p("RTL_LAND_DELAY", REAL32, 0.0, -1.0, INF, "s", "hover over home before landing (<0: stay)"),
+    _p("MPC_TKO_SPEED", REAL32, 1.5, 1.0, 5.0, "m/s", "takeoff climb speed (capped by MPC_Z_VEL_MAX_UP)"),
+    _p("MPC_TKO_RAMP_T", REAL32, 3.0, 0.0, 5.0, "s", "take-off: time to ramp the climb speed up to MPC_TKO_SPEED"),
+    _p("MPC_LAND_SPEED", REAL32, 0.7, 0.6, INF, "m/s", "landing descent speed (capped by MPC_Z_VEL_MAX_DN)"),
+    _p("MPC_XY_CRUISE", REAL32, 5.0, 3.0, 20.0, "m/s", "auto-mode cruise speed (capped by MPC_XY_VEL_MAX)"),
+    _p("MPC_VEL_MANUAL", REAL32, 10.0, 3.0, 20.0, "m/s", "POSCTL full-stick speed (capped by MPC_XY_VEL_MAX)"),
+    _p("MPC_XY_VEL_MAX", REAL32, 12.0, 0.0, 20.0, "m/s", "max horizontal speed"),
+    _p("MPC_Z_VEL_MAX_UP", REAL32, 3.0, 0.5, 8.0, "m/s", "max climb speed"),
+    _p("MPC_Z_VEL_MAX_DN", REAL32, 1.5, 0.5, 4.0, "m/s", "max descent speed"),
+    _p("MPC_ACC_HOR", REAL32, 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of auto modes and set-point shaping"),
+    _p("MPC_ACC_HOR_MAX", REAL32, 5.0, 2.0, 15.0, "m/s^2", "max horizontal acceleration (manual)"),
+    _p("MPC_ACC_UP_MAX", REAL32, 4.0, 2.0, 15.0, "m/s^2", "max upward acceleration"),
+    _p("MPC_ACC_DOWN_MAX", REAL32, 3.0, 2.0, 15.0, "m/s^2", "max downward acceleration"),
+    _p("MPC_JERK_MAX", REAL32, 8.0, 0.5, 500.0, "m/s^3", "max jerk of set-point shaping"),
+    _p("MPC_JERK_AUTO", REAL32, 4.0, 1.0, 80.0, "m/s^3", "jerk in auto modes"),
+    _p("MPC_YAWRAUTO_MAX", REAL32, 45.0, 5.0, 360.0, "deg/s", "max yaw rate in auto modes"),
+    _p("MPC_YAWRAUTO_ACC", REAL32, 60.0, 5.0, 360.0, "deg/s^2", "max yaw acceleration in auto modes"),
+    _p("MPC_XY_ERR_MAX", REAL32, 2.0, 0.1, 10.0, "m", "max horizontal tracking error of PX4's trajectory "
+       "generator (the companion writes its profile's e_max here)"),
     _p("GF_ACTION", INT32, 2, 0, 5, "", "geofence breach action: 0/1 warn, 2 Hold, 3 Return, 4/5 Land "
        "(setpoints and targets beyond the fence are always rejected)"),
     _p("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max horizontal distance from home (0: off)"),
     _p("GF_MAX_VER_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max height above home (0: off)"),
-    _p("BAT_LOW_THR", REAL32, 0.15, 0.05, 0.5, "", "battery low threshold (fraction)"),
-    _p("BAT_CRIT_THR", REAL32, 0.07, 0.02, 0.5, "", "battery critical threshold (fraction)"),
-    _p("ASV_CTRL_PROF", INT32, 1, 0, 99, "", "controller profile index (configs/profiles.yaml)"),
-    _p("ASV_COLLISIONS", INT32, 0, 0, 2 ** 31 - 1, "", "collisions with world geometry since start",
-       readonly=True),
+    _p("BAT_LOW_THR", REAL32, 0.15, 0.12, 0.5, "", "battery low threshold (fraction)"),
+    _p("BAT_CRIT_THR", REAL32, 0.07, 0.05, 0.5, "", "battery critical threshold (fraction)"),
 )
 
-#: The simulator's own parameter selecting the controller profile by index (a stock PX4 has none).
+#: The simulator's own parameters (a stock PX4 has none of these): they check their bounds.
+SIM_PARAMS: tuple[ParamDef, ...] = (
+    _p("ASV_CTRL_PROF", INT32, -1, -1, 99, "", "optional: writing a profile index of configs/profiles.yaml "
+       "writes its MPC_* values (-1: none, the default; the companion writes MPC_* itself)", enforce=True),
+    _p("ASV_COLLISIONS", INT32, 0, 0, 2 ** 31 - 1, "", "collisions with world geometry since start",
+       readonly=True, enforce=True),
+)
+
+#: The simulator's own parameter selecting a controller profile by index (a stock PX4 has none).
 PROFILE_PARAM = "ASV_CTRL_PROF"
+NO_PROFILE = -1
 
 
-def profile_params(profile: "ControllerProfile") -> dict[str, float | int]:
+def _px4_defs() -> tuple[ParamDef, ...]:
+    """``USED_PARAMS`` with PX4's defaults, types and ranges, then every other parameter of PX4's table."""
+    table = px4_param_table()
+    out: list[ParamDef] = []
+    seen = set()
+    for d in USED_PARAMS:
+        px = table.get(d.name)
+        if px is not None:
+            d = ParamDef(d.name, px.type, px.value, -INF if px.min is None else px.min,
+                         INF if px.max is None else px.max, px.unit or d.unit, d.description, d.readonly)
+        out.append(d)
+        seen.add(d.name)
+    for name in sorted(table):
+        if name in seen:
+            continue
+        px = table[name]
+        out.append(ParamDef(name, px.type, px.value, -INF if px.min is None else px.min,
+                            INF if px.max is None else px.max, px.unit,
+                            f"{px.doc} (PX4's; not simulated by asv sim)"))
+    return tuple(out)
+
+
+BASE_PARAMS: tuple[ParamDef, ...] = _px4_defs() + SIM_PARAMS
+
+#: The parameters the vehicle's limits are made of (``limits_profile``): a set of any of them re-limits it.
+LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_UP_MAX",
+                "MPC_ACC_DOWN_MAX", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_YAWRAUTO_ACC", "MPC_XY_ERR_MAX")
+#: The yaw jerk of set-point shaping (PX4 has no parameter for it): in effect unlimited
+YAW_JERK_RAD_S3 = 2000.0
+
+
+def profile_params(profile: ControllerProfile) -> dict[str, float | int]:
     """The parameter values that express a profile on this autopilot: PX4's map
     (``asv_common.profiles.px4_params``) plus ``ASV_CTRL_PROF``, the profile's index."""
     return {**px4_params(profile), PROFILE_PARAM: int(profile.index)}
+
+
+def _in_range(params: "ParamStore", name: str) -> float:
+    """A parameter's value clamped into PX4's range for it (PX4 stores values beyond it), and > 0."""
+    d = params.definition(name)
+    v = min(max(params.get(name), d.min), d.max)
+    return max(v, 1e-3)
+
+
+def limits_profile(params: "ParamStore") -> ControllerProfile:
+    """The limits the vehicle flies with, from its MPC_* parameters (PX4's defaults unless someone wrote
+    them): horizontal speed / acceleration as norms (MPC_XY_VEL_MAX, MPC_ACC_HOR), one vertical limit per
+    axis (the smaller of up and down), MPC_JERK_MAX, the auto yaw rate and acceleration, MPC_XY_ERR_MAX."""
+    g = lambda n: _in_range(params, n)   # noqa: E731
+    vxy, vz = g("MPC_XY_VEL_MAX"), min(g("MPC_Z_VEL_MAX_UP"), g("MPC_Z_VEL_MAX_DN"))
+    axy, az = g("MPC_ACC_HOR"), min(g("MPC_ACC_UP_MAX"), g("MPC_ACC_DOWN_MAX"))
+    j = g("MPC_JERK_MAX")
+    prof = params.get_int(PROFILE_PARAM) if PROFILE_PARAM in params else NO_PROFILE
+    return ControllerProfile(name="px4-params" if prof == NO_PROFILE else f"px4-params (ASV_CTRL_PROF {prof})",
+                             index=prof, e_max_m=g("MPC_XY_ERR_MAX"), max_vel_m_s=(vxy, vxy, vz),
+                             max_acc_m_s2=(axy, axy, az), max_jerk_m_s3=(j, j, j), yaw_max_step_rad=0.1,
+                             yaw_max_rate_rad_s=math.radians(g("MPC_YAWRAUTO_MAX")),
+                             yaw_max_acc_rad_s2=math.radians(g("MPC_YAWRAUTO_ACC")),
+                             yaw_max_jerk_rad_s3=YAW_JERK_RAD_S3, description="the vehicle's MPC_* parameters")
 
 
 class ParamStore:
@@ -129,7 +211,7 @@ class ParamStore:
             for name, v in overrides.items():
                 d = self._defs[name]
                 self._defs[name] = ParamDef(d.name, d.type, float(v), d.min, d.max, d.unit, d.description,
-                                            d.readonly)
+                                            d.readonly, d.enforce_bounds)
         self._names = list(self._defs)
         self._values: dict[str, float] = {n: d.default for n, d in self._defs.items()}
         self.path = Path(path) if path is not None else None
@@ -180,9 +262,15 @@ class ParamStore:
             if v != int(v):
                 raise ParamError(f"parameter {name} is an integer, got {v!r}")
             v = float(int(v))
-        if v < d.min or v > d.max:
+        if d.enforce_bounds and (v < d.min or v > d.max):
             raise ParamError(f"parameter {name}: {v:g} outside [{d.min:g}, {d.max:g}]")
         return v
+
+    def in_range(self, name: str, value: float | None = None) -> bool:
+        """Whether a value (the current one by default) is inside PX4's range for the parameter."""
+        d = self._defs[name]
+        v = self._values[name] if value is None else float(value)
+        return d.min <= v <= d.max
 
     def set(self, name: str, value: float, *, save: bool = True) -> float:
         v = self.check(name, value)
@@ -198,7 +286,8 @@ class ParamStore:
     def set_default(self, name: str, value: float) -> None:
         """Change a default at start-up (e.g. from the controller profile table) before loading values."""
         d = self._defs[name]
-        self._defs[name] = ParamDef(d.name, d.type, float(value), d.min, d.max, d.unit, d.description, d.readonly)
+        self._defs[name] = ParamDef(d.name, d.type, float(value), d.min, d.max, d.unit, d.description, d.readonly,
+                                    d.enforce_bounds)
 
     # ---- hash ---------------------------------------------------------------------------------------
     def hash_value(self) -> int:

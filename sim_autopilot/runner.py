@@ -67,12 +67,13 @@ class Runner:
         self._logged_vehicle_error = False
         self.wait = wait or _select_wait
 
-    def tick(self) -> None:
-        """One control tick: commander → vehicle step → state to the server and the camera."""
+    def tick(self, now_wall_s: float | None = None) -> None:
+        """One control tick: commander (with the commands received before ``now_wall_s``; all when None) →
+        vehicle step → state to the server and the camera."""
         srv = self.server
         state = self.vehicle.state
         try:
-            cmd = srv.control(self.sim_t_s, state)
+            cmd = srv.control(self.sim_t_s, state, now_wall_s)
             self._cmd = cmd
         except Exception:   # noqa: BLE001 - a bug in the commander must not drop the vehicle out of the sky
             self.stats.server_errors += 1
@@ -132,7 +133,7 @@ class Runner:
                 target_sim = (now - wall0) * self.speed
             batch = 0
             while self.sim_t_s + self.tick_s <= target_sim + 1e-9:
-                self.tick()
+                self.tick(self.clock())
                 batch += 1
                 if batch % 10 == 0:       # keep the links responsive during a long catch-up
                     self._io(self.clock())
