@@ -232,8 +232,8 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     from sim_autopilot.mavlink_server import Link, MavlinkServer, ServerHooks
     from sim_autopilot.mav_telemetry import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
     from asv_common.profiles import UnknownProfileError, load_profiles, px4_params
-    from sim_autopilot.params import (BASE_PARAMS, LIMIT_PARAMS, NO_PROFILE, PROFILE_PARAM, ParamError, ParamStore,
-                                      limits_profile)
+    from sim_autopilot.params import (BASE_PARAMS, GAIN_PARAMS, LIMIT_PARAMS, NO_PROFILE, PROFILE_PARAM, ParamError,
+                                      ParamStore, limits_profile, position_gains)
     from sim_autopilot.runner import Runner
     import time
 
@@ -283,6 +283,8 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
             log.warning("%s %d names no profile; none applied", PROFILE_PARAM, params.get_int(PROFILE_PARAM))
             params.set_internal(PROFILE_PARAM, NO_PROFILE)
     vehicle = _make_vehicle(args, cfg, world, limits_profile(params), log)
+    if hasattr(vehicle, "set_gains"):
+        vehicle.set_gains(position_gains(params, vehicle.pos_ctl.g))
 
     def on_param_set(name: str, value: float) -> str | None:
         if name == PROFILE_PARAM:
@@ -300,6 +302,12 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
             params.save()
             vehicle.set_profile(limits_profile(params))
             log.info("controller profile %s (%d) written to MPC_*", prof.name, prof.index)
+            return None
+        if name in GAIN_PARAMS and hasattr(vehicle, "set_gains"):
+            old = params.get(name)
+            params.set_internal(name, value)
+            vehicle.set_gains(position_gains(params, vehicle.pos_ctl.g))
+            params.set_internal(name, old)      # ParamProtocol stores it once this returns
             return None
         if name in LIMIT_PARAMS:
             if not params.in_range(name, value):

@@ -425,12 +425,16 @@ class PositionControl:
         vmax[2] = max(vmax[2], extra_vel_limit_z_m_s)
         vel_sp = [0.0, 0.0, 0.0]
         acc_sp = [0.0, 0.0, 0.0]
+        # velocity set-point = feed-forward + position correction; horizontally limited to MPC_XY_VEL_MAX as a
+        # norm with the correction first and the feed-forward only up to the rest (PX4 PositionControl,
+        # ControlMath::constrainXY): a vehicle that is behind is not also slowed by the feed-forward
+        corr = [kp_pos[i] * (ref.pos_ned_m[i] - pos_ned_m[i]) if pos_controlled[i] and vel_controlled[i] else 0.0
+                for i in range(3)]
+        ff = [ref.vel_ned_m_s[i] if vel_controlled[i] else 0.0 for i in range(3)]
+        vxy = constrain_xy((corr[0], corr[1]), (ff[0], ff[1]), vmax[0])
         for i in range(3):
             if vel_controlled[i]:
-                v = ref.vel_ned_m_s[i]
-                if pos_controlled[i]:
-                    v += kp_pos[i] * (ref.pos_ned_m[i] - pos_ned_m[i])
-                v = _clip(v, -vmax[i], vmax[i])
+                v = vxy[i] if i < 2 else _clip(ff[2] + corr[2], -vmax[2], vmax[2])
                 vel_sp[i] = v
                 err = v - vel_ned_m_s[i]
                 a = ref.acc_ned_m_s2[i] + kp_vel[i] * err + self.vel_int[i] - kd_vel[i] * acc_ned_m_s2[i]
@@ -469,6 +473,28 @@ class PositionControl:
         body_z = (-fx / n, -fy / n, -fz / n)          # body z (down) points against the specific force
         q_sp = attitude_from_body_z(body_z, ref.yaw_rad)
         return AttitudeSetpoint(q_sp, thrust_n, ref.yaw_rate_rad_s)
+
+
+def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: float) -> tuple[float, float]:
+    """v0 + v1 limited to ``max_norm``, keeping as much of v0 as fits first (PX4 ``ControlMath::constrainXY``):
+    |v0 + v1| <= max: the sum; |v0| >= max: v0 scaled to max; else v0 + s v1 with the s in [0, 1] that
+    reaches max."""
+    sx, sy = v0[0] + v1[0], v0[1] + v1[1]
+    if math.hypot(sx, sy) <= max_norm:
+        return sx, sy
+    n0 = math.hypot(v0[0], v0[1])
+    if n0 >= max_norm:
+        k = max_norm / n0 if n0 > 0 else 0.0
+        return v0[0] * k, v0[1] * k
+    # |v0 + s v1|^2 = max^2:  a s^2 + b s + c = 0
+    a = v1[0] * v1[0] + v1[1] * v1[1]
+    b = 2.0 * (v0[0] * v1[0] + v0[1] * v1[1])
+    c = n0 * n0 - max_norm * max_norm
+    if a <= 1e-12:
+        return v0
+    s = (-b + math.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)
+    s = _clip(s, 0.0, 1.0)
+    return v0[0] + s * v1[0], v0[1] + s * v1[1]
 
 
 def attitude_from_body_z(body_z: Vec3, yaw_rad: float) -> Quat:
@@ -656,4 +682,4 @@ class Mixer:
 
 __all__ = ["G_M_S2", "ControlLimits", "PositionGains", "AttitudeGains", "RateGains", "Airframe",
            "Reference", "SetpointShaper", "AttitudeSetpoint", "PositionControl", "AttitudeControl",
-           "RateControl", "MotorOutput", "Mixer", "attitude_from_body_z"]
+           "RateControl", "MotorOutput", "Mixer", "attitude_from_body_z", "constrain_xy"]

@@ -152,6 +152,7 @@ class Commander:
         self._phase = ""
         self._phase_until_s = 0.0
         self._cruise_override_m_s: float | None = None
+        self._takeoff_alt_rel_m: float | None = None
         self._last_cmd = FlightCommand(CommandKind.IDLE)
         self._battery_warned = 0
         self._mission_yaw: float | None = None
@@ -299,7 +300,7 @@ class Commander:
         self._hold_yaw = self._yaw()
         self._say("Armed by external command")
         if self.mode == "AUTO.TAKEOFF":
-            self._start_takeoff(None)
+            self._start_takeoff(self._takeoff_alt_rel_m)
         elif self.mode == "AUTO.MISSION":
             self._mission_enter()
         return ACCEPTED
@@ -360,8 +361,10 @@ class Commander:
         self._phase = ""
         self._hold_pos = self._stop_point()
         self._hold_yaw = self._yaw()
-        if name == "AUTO.TAKEOFF" and self.armed:
-            self._start_takeoff(None)
+        if name == "AUTO.TAKEOFF":
+            self._takeoff_alt_rel_m = None
+            if self.armed:
+                self._start_takeoff(None)
         elif name == "AUTO.RTL":
             self._start_rtl()
         elif name == "AUTO.MISSION":
@@ -371,10 +374,8 @@ class Commander:
 
     # ---- actions --------------------------------------------------------------------------------------
     def takeoff(self, alt_rel_m: float | None) -> Reply:
-        """NAV_TAKEOFF: ``alt_rel_m`` above home, None = MIS_TAKEOFF_ALT."""
-        if not self.armed:
-            self._say("Takeoff denied: arm first", mavlink.MAV_SEVERITY_CRITICAL)
-            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "not armed")
+        """NAV_TAKEOFF: ``alt_rel_m`` above home, None = MIS_TAKEOFF_ALT.  Disarmed, as PX4: accepted, the mode
+        becomes AUTO.TAKEOFF and the take-off starts when the vehicle is armed."""
         if alt_rel_m is not None:
             if not math.isfinite(alt_rel_m) or alt_rel_m <= 0.0:
                 return Reply(mavlink.MAV_RESULT_DENIED, f"takeoff altitude {alt_rel_m!r} not above home")
@@ -385,7 +386,11 @@ class Commander:
                 self._say(f"Takeoff denied: {why}", mavlink.MAV_SEVERITY_CRITICAL)
                 return Reply(mavlink.MAV_RESULT_DENIED, why)
         self._set_mode("AUTO.TAKEOFF")
-        self._start_takeoff(alt_rel_m)
+        self._takeoff_alt_rel_m = alt_rel_m
+        if self.armed:
+            self._start_takeoff(alt_rel_m)
+        else:
+            self._leg = None
         return ACCEPTED
 
     def _start_takeoff(self, alt_rel_m: float | None) -> None:
@@ -704,7 +709,7 @@ class Commander:
             return self._offboard_update()
         if m == "AUTO.TAKEOFF":
             if self._leg is None:
-                self._start_takeoff(None)
+                self._start_takeoff(self._takeoff_alt_rel_m)
             if self._landed and self.t_s - self._arm_time_s < self.params["COM_SPOOLUP_TIME"]:
                 # PX4 spools the motors up for COM_SPOOLUP_TIME after arming before a take-off climbs
                 return self._traj(self._leg.start, (0.0, 0.0, 0.0), self._hold_yaw)

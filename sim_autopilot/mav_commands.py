@@ -195,6 +195,8 @@ class CommandHandler:
         if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
             return self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION, req)
         if cmd == mavlink.MAV_CMD_MISSION_START:
+            if not c.mission_valid():      # PX4 answers DENIED (measured on the SITL)
+                return Reply(mavlink.MAV_RESULT_DENIED, "no valid mission")
             if _is_num(p[0]) and p[0] > 0:
                 if not c.set_mission_current(int(p[0])):
                     return Reply(mavlink.MAV_RESULT_DENIED, f"no mission item {int(p[0])}")

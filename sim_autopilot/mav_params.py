@@ -6,9 +6,11 @@ Outputs are ``(name, fields)`` pairs for the server to encode (``param_value``, 
 Spec: https://mavlink.io/en/services/parameter.html with PX4's conventions: INT32 values are
 encoded bytewise in the float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); ``_HASH_CHECK``
 (read by name) returns a UINT32 hash of the whole set so a client can keep a cached list; the list
-is streamed a few values per loop so a burst does not overflow the client's socket.  A refused set
-(unknown name, read-only, NaN/inf, out of range, non-integer for an INT32) is answered with the
-unchanged current value (PX4 does the same) and a STATUSTEXT saying why.
+is streamed a few values per loop so a burst does not overflow the client's socket.  As PX4 (measured on
+the SITL): a value outside PX4's range is stored and echoed; an unknown name or a PARAM_SET of the wrong
+type (REAL32 for an INT32 parameter, or the other way) gets no PARAM_VALUE.  A set the simulator refuses
+(read-only, NaN/inf, an ``ASV_*`` value out of its range) is answered with the unchanged current value and
+a STATUSTEXT saying why.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Callable
 
 from asv_common.mavlink import mavlink
 from asv_common.px4 import (HASH_CHECK_INDEX, HASH_CHECK_PARAM, decode_param_value, encode_hash_check,
-                            encode_param_value, is_int_type)
+                            encode_param_value)
 from sim_autopilot.mav_types import StatusText
 from sim_autopilot.params import INT32, ParamError, ParamStore
 
@@ -31,6 +33,7 @@ class ParamProtocol:
         self.on_set = on_set
         self.burst = burst
         self._queues: dict[object, list[int]] = {}
+        self.mismatched = 0        # PARAM_SETs ignored for a type that is not the parameter's (as PX4)
 
     def value_fields(self, name: str) -> dict:
         d = self.store.definition(name)
@@ -77,16 +80,20 @@ class ParamProtocol:
 
     def on_set_request(self, param_id: str, value: float,
                        wire_type: int) -> tuple[list[tuple[str, dict]], StatusText | None]:
-        """Apply a PARAM_SET; returns the messages to send (always the current value) and a warning."""
+        """Apply a PARAM_SET; returns the messages to send (the stored value) and a warning.
+
+        As PX4 (measured on the SITL): an unknown parameter, or a PARAM_SET whose type is not the parameter's
+        (a REAL32 for an INT32 parameter or the other way round), gets no answer at all; a value outside PX4's
+        range is stored and echoed."""
         if param_id not in self.store:
             return [], StatusText(mavlink.MAV_SEVERITY_WARNING, f"Param set: unknown parameter {param_id}")
         d = self.store.definition(param_id)
+        want = mavlink.MAV_PARAM_TYPE_INT32 if d.type == INT32 else mavlink.MAV_PARAM_TYPE_REAL32
+        if int(wire_type) != want:
+            self.mismatched += 1
+            return [], None
         try:
-            if d.type == INT32 and is_int_type(wire_type):
-                v = float(decode_param_value(value, wire_type))
-            else:
-                # a REAL32 parameter, or a client that sends an integer parameter as a plain float
-                v = float(value)
+            v = float(decode_param_value(value, wire_type)) if d.type == INT32 else float(value)
             if not math.isfinite(v):
                 raise ParamError(f"{param_id}: value is not finite")
             v = self.store.check(param_id, v)

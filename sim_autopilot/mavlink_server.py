@@ -460,8 +460,8 @@ class MavlinkServer:
             return Reply(mavlink.MAV_RESULT_UNSUPPORTED, "PROTOCOL_VERSION is not in this dialect")
         name = NAMES_BY_ID.get(msg_id)
         snap = self.snapshot()
-        if name is None or lk is None or snap is None:
-            return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")
+        if name is None or lk is None or snap is None:      # PX4 answers DENIED (measured on the SITL)
+            return Reply(mavlink.MAV_RESULT_DENIED, f"message {msg_id} cannot be requested")
         msg = build(name, snap, lk.mav)
         if msg is None:
             return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"message {msg_id} cannot be requested")

@@ -113,6 +113,15 @@ USED_PARAMS: tuple[ParamDef, ...] = (
     _p("MPC_YAWRAUTO_ACC", REAL32, 60.0, 5.0, 360.0, "deg/s^2", "max yaw acceleration in auto modes"),
     _p("MPC_XY_ERR_MAX", REAL32, 2.0, 0.1, 10.0, "m", "max horizontal tracking error of PX4's trajectory "
        "generator (the companion writes its profile's e_max here)"),
+    _p("MPC_XY_P", REAL32, 0.95, 0.0, 2.0, "1/s", "horizontal position gain (the position loop)"),
+    _p("MPC_XY_VEL_P_ACC", REAL32, 1.8, 1.2, 5.0, "1/s", "horizontal velocity P gain"),
+    _p("MPC_XY_VEL_I_ACC", REAL32, 0.4, 0.0, 60.0, "1/s^2", "horizontal velocity I gain"),
+    _p("MPC_XY_VEL_D_ACC", REAL32, 0.2, 0.1, 2.0, "", "horizontal velocity D gain"),
+    _p("MPC_Z_P", REAL32, 1.0, 0.1, 1.5, "1/s", "vertical position gain"),
+    _p("MPC_Z_VEL_P_ACC", REAL32, 4.0, 2.0, 15.0, "1/s", "vertical velocity P gain"),
+    _p("MPC_Z_VEL_I_ACC", REAL32, 2.0, 0.2, 3.0, "1/s^2", "vertical velocity I gain"),
+    _p("MPC_Z_VEL_D_ACC", REAL32, 0.0, 0.0, 2.0, "", "vertical velocity D gain"),
+    _p("MPC_TILTMAX_AIR", REAL32, 45.0, 20.0, 89.0, "deg", "max tilt in flight"),
     _p("GF_ACTION", INT32, 2, 0, 5, "", "geofence breach action: 0/1 warn, 2 Hold, 3 Return, 4/5 Land "
        "(setpoints and targets beyond the fence are always rejected)"),
     _p("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "m", "max horizontal distance from home (0: off)"),
@@ -161,6 +170,9 @@ BASE_PARAMS: tuple[ParamDef, ...] = _px4_defs() + SIM_PARAMS
 #: The parameters the vehicle's limits are made of (``limits_profile``): a set of any of them re-limits it.
 LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR", "MPC_ACC_UP_MAX",
                 "MPC_ACC_DOWN_MAX", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "MPC_YAWRAUTO_ACC", "MPC_XY_ERR_MAX")
+#: PX4's position / velocity loop gains and tilt limit (``position_gains``): a set of any of them re-tunes the loop
+GAIN_PARAMS = ("MPC_XY_P", "MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC", "MPC_Z_P", "MPC_Z_VEL_P_ACC",
+               "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC", "MPC_TILTMAX_AIR")
 #: The yaw jerk of set-point shaping (PX4 has no parameter for it): in effect unlimited
 YAW_JERK_RAD_S3 = 2000.0
 
@@ -176,6 +188,22 @@ def _in_range(params: "ParamStore", name: str) -> float:
     d = params.definition(name)
     v = min(max(params.get(name), d.min), d.max)
     return max(v, 1e-3)
+
+
+def position_gains(params: "ParamStore", base=None):
+    """The vehicle's position and velocity loop gains (``sim_autopilot.control.PositionGains``) from PX4's
+    parameters, each clamped into PX4's range; the fields PX4 has no parameter for stay ``base``'s."""
+    from dataclasses import replace
+    from sim_autopilot.control import PositionGains
+    base = base or PositionGains()
+
+    def g(n: str) -> float:
+        d = params.definition(n)
+        return min(max(params.get(n), d.min), d.max)
+    return replace(base, pos_p_xy_1_s=g("MPC_XY_P"), vel_p_xy_1_s=g("MPC_XY_VEL_P_ACC"),
+                   vel_i_xy_1_s2=g("MPC_XY_VEL_I_ACC"), vel_d_xy=g("MPC_XY_VEL_D_ACC"), pos_p_z_1_s=g("MPC_Z_P"),
+                   vel_p_z_1_s=g("MPC_Z_VEL_P_ACC"), vel_i_z_1_s2=g("MPC_Z_VEL_I_ACC"), vel_d_z=g("MPC_Z_VEL_D_ACC"),
+                   tilt_max_rad=math.radians(g("MPC_TILTMAX_AIR")))
 
 
 def limits_profile(params: "ParamStore") -> ControllerProfile:

@@ -43,7 +43,7 @@ from asv_common.yamlio import Fields, load_yaml
 from sim_autopilot.battery import Battery, BatteryConfig
 from sim_autopilot.contact import ContactConfig, ContactModel
 from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
-                                   RateControl, Reference, SetpointShaper)
+                                   PositionGains, RateControl, Reference, SetpointShaper)
 from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
 from sim_autopilot.probe import ForceSensorConfig, ForceTorqueSensor, ProbeConfig, ProbeContact, ProbeModel
 from sim_autopilot.types import CommandKind, FlightCommand, VehicleState
@@ -242,6 +242,10 @@ class SimVehicle:
         """Switch controller profile in flight: integrators kept, limits slewed (bumpless)."""
         self.profile = profile
         self.shaper.set_limits(ControlLimits.from_profile(profile))
+
+    def set_gains(self, gains: PositionGains) -> None:
+        """PX4's position / velocity loop gains (MPC_XY_P, MPC_XY_VEL_*_ACC, ...), from the next step on."""
+        self.pos_ctl.g = gains
 
     def set_limits(self, limits: Mapping[str, float] | ControllerProfile) -> None:
         """Override the active limits from PX4 parameters (MPC_XY_VEL_MAX, ...) or a profile."""

@@ -79,7 +79,7 @@ def test_duration_runs_the_requested_sim_time(tmp_path):
     assert "3.0 s simulated" in r.stderr
 
 
-def test_list_params_shows_px4_names_and_profile_defaults(tmp_path):
+def test_list_params_shows_px4_names_and_px4_defaults(tmp_path):
     r = _run(["--list-params"], tmp_path)
     assert r.returncode == 0, r.stderr
     rows = {line.split()[0]: line.split() for line in r.stdout.splitlines() if line.strip()}
@@ -87,5 +87,9 @@ def test_list_params_shows_px4_names_and_profile_defaults(tmp_path):
                  "MPC_Z_VEL_MAX_UP", "MPC_ACC_HOR", "MPC_JERK_MAX", "MPC_YAWRAUTO_MAX", "ASV_CTRL_PROF",
                  "ASV_COLLISIONS"):
         assert name in rows, name
-    assert rows["MPC_XY_VEL_MAX"][2] == "0.5"          # the default profile (cont1) in configs/profiles.yaml
-    assert rows["ASV_CTRL_PROF"][1:3] == ["INT32", "1"]
+    # PX4's own defaults (configs/px4_defaults.yaml, read from the PX4 SITL), not a profile of the seed's table
+    assert rows["MPC_XY_VEL_MAX"][1:3] == ["REAL32", "12"]
+    assert rows["MPC_JERK_MAX"][2] == "8" and rows["MPC_ACC_HOR"][2] == "3" and rows["MPC_Z_VEL_MAX_DN"][2] == "1.5"
+    assert rows["MPC_XY_CRUISE"][2] == "5" and rows["MIS_TAKEOFF_ALT"][2] == "2.5" and rows["COM_OF_LOSS_T"][2] == "1"
+    assert rows["ASV_CTRL_PROF"][1:3] == ["INT32", "-1"]      # the sim's optional extra: none applied
+    assert "MPC_XY_P" in rows                                 # every parameter of PX4's table is served

@@ -188,13 +188,17 @@ def test_params_bytewise_and_persistence(tmp_path):
         ps.set("COM_OF_LOSS_T", NAN)
     with pytest.raises(ParamError, match="integer"):
         ps.set("COM_OBL_RC_ACT", 1.5)
+    # PX4 does not check its ranges on PARAM_SET (measured on the SITL): stored, and said to be outside
+    assert ps.set("MPC_XY_VEL_MAX", 25.0) == 25.0 and not ps.in_range("MPC_XY_VEL_MAX")
+    ps.set("MPC_XY_VEL_MAX", 12.0)
+    # the simulator's own parameters keep theirs
     with pytest.raises(ParamError, match="outside"):
-        ps.set("MIS_TAKEOFF_ALT", -3)
+        ps.set("ASV_CTRL_PROF", 100)
     h = ps.hash_value()
     again = ParamStore(path=path)
     assert again.get("COM_OBL_RC_ACT") == 4 and again.get("COM_OF_LOSS_T") == 0.5
     assert again.hash_value() == h
-    path.write_text('{"params": {"COM_OBL_RC_ACT": 9}}')
+    path.write_text('{"params": {"COM_OBL_RC_ACT": 1.5}}')
     with pytest.raises(ParamError, match="COM_OBL_RC_ACT"):
         ParamStore(path=path)
 

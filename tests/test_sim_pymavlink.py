@@ -7,6 +7,7 @@ JSBSim vehicle, at --speed > 1 so flights stay short.
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 import pytest
@@ -114,8 +115,11 @@ def test_arm_takeoff_duplicates_land(tmp_path):
         # bad params: denied, nothing happens
         assert c.command(CMD_ARM, NAN) == DENIED
         assert c.command(CMD_ARM, 2) == DENIED
-        assert c.command(CMD_TAKEOFF, *[NAN] * 7) == TEMP_REJECTED     # not armed
-        assert not c.armed()
+        # take-off while disarmed: PX4 accepts it and switches to AUTO.TAKEOFF; nothing moves until armed
+        assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
+        c.wait_mode("AUTO.TAKEOFF", timeout_s=5)
+        assert not c.armed() and c.latest("EXTENDED_SYS_STATE").landed_state == 1
+        assert c.set_mode("AUTO.LOITER") == ACCEPTED
         # not flying: reposition and disarm-in-air make no sense
         assert c.command(CMD_ARM, 1) == ACCEPTED
         hb = c.wait("HEARTBEAT", lambda m: m.base_mode & 128)
@@ -182,9 +186,9 @@ def test_offboard_rules_and_loss_failsafe(tmp_path):
         assert c.set_mode("OFFBOARD") == ACCEPTED
         c.wait_mode("OFFBOARD", timeout_s=2)
         # position + yaw (MAVSDK's 2552), with the horizontal speed limit lowered live through MPC_XY_VEL_MAX
-        # (from the profile's 0.5 m/s, with which this move peaks at about 0.55 m/s)
+        # (from PX4's 12 m/s, with which this 1.1 m move peaks well above 0.5 m/s)
         assert c.set_param("MPC_XY_VEL_MAX", 0.3) == pytest.approx(0.3)
-        _stream(c, 8, x=here.x, y=here.y, z=-1.8)       # the vehicle slews its limits (bumpless), ~0.5 s
+        _stream(c, 40, x=here.x, y=here.y, z=-1.8)      # the vehicle slews its limits (bumpless), tau 0.5 s
         top_speed = 0.0
         t_end = time.monotonic() + 25
         while time.monotonic() < t_end:
@@ -194,7 +198,7 @@ def test_offboard_rules_and_loss_failsafe(tmp_path):
                 top_speed = max(top_speed, math.hypot(p.vx, p.vy))
             if p and math.dist((p.x, p.y, p.z), (1.0, -0.5, -1.8)) < 0.1:
                 break
-        # lower than the 0.55 m/s of the default limit; SimVehicle's shaper lets the reference reach about
+        # far lower than with the default limit; SimVehicle's shaper lets the reference reach about
         # 0.38 m/s after a live change to 0.3 (and 0.33 with 0.3 from the start): reported to its owner
         assert 0.15 < top_speed < 0.48
         p = c.latest("LOCAL_POSITION_NED")
@@ -279,11 +283,13 @@ def test_params_bytewise_hash_and_persistence(tmp_path):
         for name in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MIS_TAKEOFF_ALT", "MPC_XY_VEL_MAX", "ASV_CTRL_PROF",
                      "ASV_COLLISIONS", "RTL_RETURN_ALT", "MPC_Z_VEL_MAX_UP", "MPC_ACC_HOR", "MPC_JERK_MAX"):
             assert name in got, name
-        # INT32 carried bytewise (PX4): value 1 is not the float 1.0
+        # INT32 carried bytewise (PX4): value -1 (no profile) is not the float -1.0
         prof = got["ASV_CTRL_PROF"]
-        assert prof.param_type == 6 and decode_param(prof) == 1
-        assert prof.param_value != 1.0
-        assert got["MPC_XY_VEL_MAX"].param_type == 9 and got["MPC_XY_VEL_MAX"].param_value == pytest.approx(0.5)
+        assert prof.param_type == 6 and decode_param(prof) == -1
+        assert prof.param_value != -1.0
+        # PX4's defaults, as the PX4 SITL reports them (configs/px4_defaults.yaml)
+        assert got["MPC_XY_VEL_MAX"].param_type == 9 and got["MPC_XY_VEL_MAX"].param_value == pytest.approx(12.0)
+        assert got["MPC_JERK_MAX"].param_value == pytest.approx(8.0)
         # _HASH_CHECK changes when a value changes
         c.mav.param_request_read_send(1, 1, b"_HASH_CHECK", -1)
         h0 = decode_param(c.wait("PARAM_VALUE", lambda m: m.param_id == "_HASH_CHECK"))
@@ -299,29 +305,39 @@ def test_params_bytewise_hash_and_persistence(tmp_path):
         # by index
         c.mav.param_request_read_send(1, 1, b"", got["COM_OF_LOSS_T"].param_index)
         assert c.wait("PARAM_VALUE", lambda m: m.param_id == "COM_OF_LOSS_T").param_value == pytest.approx(0.7)
-        # refused sets: answered with the unchanged value and a STATUSTEXT
+        # as PX4 (measured on the SITL): values outside PX4's range are stored and echoed ...
+        assert c.set_param("COM_OF_LOSS_T", 61.0) == pytest.approx(61.0)          # PX4's max is 60
+        assert c.set_param("MPC_XY_VEL_MAX", 25.0) == pytest.approx(25.0)         # PX4's max is 20
+        assert c.set_param("COM_OBL_RC_ACT", 99, int32=True) == 99
+        assert c.set_param("COM_OF_LOSS_T", 0.7) == pytest.approx(0.7)
+        assert c.set_param("COM_OBL_RC_ACT", 3, int32=True) == 3
+        # ... a PARAM_SET of the wrong type is ignored: an INT32 parameter sent as a plain float gets no answer
+        c.pump()
+        c.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", 5.0, 9)
+        c.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", struct.unpack("<f", struct.pack("<i", 2))[0], 6)
+        with pytest.raises(AssertionError, match="PARAM_VALUE"):
+            c.wait("PARAM_VALUE", lambda m: m.param_id in ("COM_OBL_RC_ACT", "COM_OF_LOSS_T"), timeout_s=1.0)
+        assert c.get_param("COM_OBL_RC_ACT") == 3 and c.get_param("COM_OF_LOSS_T") == pytest.approx(0.7)
+        # refused by the simulator (it cannot fly a NaN; its own ASV_* check their bounds): the unchanged
+        # value and a STATUSTEXT
         assert c.set_param("COM_OF_LOSS_T", NAN) == pytest.approx(0.7)
-        assert c.set_param("COM_OF_LOSS_T", 1e9) == pytest.approx(0.7)
         assert c.set_param("ASV_COLLISIONS", 5, int32=True) == 0
-        assert c.set_param("COM_OBL_RC_ACT", 99, int32=True) == 3
+        assert c.set_param("ASV_CTRL_PROF", 100, int32=True) == -1
         c.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, 9)
         c.pump(0.5)
         assert any("unknown parameter" in t for t in c.texts)
-        assert sum("rejected" in t for t in c.texts) >= 4
-        # profile switch sets the PX4 limits it implies
+        assert sum("rejected" in t for t in c.texts) >= 3
+        # the optional ASV_CTRL_PROF writes the PX4 limits of a profile of the seed's table
         assert c.set_param("ASV_CTRL_PROF", 2, int32=True) == 2
         assert c.get_param("MPC_XY_VEL_MAX") == pytest.approx(0.25)
         assert c.set_param("ASV_CTRL_PROF", 42, int32=True) == 2
         assert c.set_param("MPC_XY_VEL_MAX", 0.4) == pytest.approx(0.4)
-        # an integer parameter sent as a plain float (REAL32) by a client that does not encode bytewise
-        c.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", 5.0, 9)
-        assert decode_param(c.wait("PARAM_VALUE", lambda m: m.param_id == "COM_OBL_RC_ACT")) == 5
         c.close()
     # a restart of the sim keeps what was set
     with start_sim(tmp_path, speed=2.0) as sim:
         c = MavClient(sim.api_port)
         assert c.get_param("COM_OF_LOSS_T") == pytest.approx(0.7)
-        assert c.get_param("COM_OBL_RC_ACT") == 5
+        assert c.get_param("COM_OBL_RC_ACT") == 3
         assert c.get_param("ASV_CTRL_PROF") == 2
         assert c.get_param("MPC_XY_VEL_MAX") == pytest.approx(0.4)
         c.close()
@@ -489,7 +505,7 @@ def test_collision_announced_and_counted_and_range_finder_sees_the_wall(tmp_path
         assert ds.orientation == 0
         assert ds.current_distance / 100.0 == pytest.approx(2.8, abs=0.05)
         assert c.get_param("ASV_COLLISIONS") == 0
-        assert c.set_param("ASV_CTRL_PROF", 0, int32=True) == 0          # transit profile: up to 2 m/s
+        assert c.get_param("MPC_XY_VEL_MAX") == pytest.approx(12.0)      # PX4's default: no profile limits it
         assert c.set_param("MIS_TAKEOFF_ALT", 1.5) == pytest.approx(1.5)
         assert c.command(CMD_ARM, 1) == ACCEPTED
         assert c.command(CMD_TAKEOFF, *[NAN] * 7) == ACCEPTED
@@ -585,7 +601,7 @@ def test_gcs_joystick_manual_control_in_posctl(tmp_path):
         sticks(2.0, z=1000)                                   # throttle up: take off
         assert g.latest("LOCAL_POSITION_NED").z < -0.5
         assert g.mode() == "POSCTL" and g.armed()
-        sticks(1.5, x=1000)                                   # forward (the vehicle faces north)
+        sticks(1.5, x=300)                                    # forward at ~2 m/s (full stick: MPC_VEL_MANUAL 10)
         p = g.latest("LOCAL_POSITION_NED")
         assert p.vx > 0.2 and p.x > 0.3
         sticks(1.2)                                           # centred: brakes, holds
