@@ -197,7 +197,7 @@ def test_refusals_params_and_mission_against_sim(tmp_path):
                 await s.action.set_mode("OFFBOARD")
             assert ei.value.result_name in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
             assert s.state.mode != "OFFBOARD" and not s.state.armed
-            assert await s.params.get("SYS_AUTOSTART") == 4001                  # INT32, PX4 bytewise
+            assert await s.params.get("SYS_AUTOSTART") == 10040                 # INT32, PX4 bytewise (SIH airframe)
             assert await s.params.set("COM_OBL_RC_ACT", 1) == 1
             assert await s.params.get("COM_OBL_RC_ACT") == 1
             assert await s.params.set("NAV_ACC_RAD", 0.75) == pytest.approx(0.75)

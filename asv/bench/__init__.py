@@ -51,4 +51,9 @@ def main(argv: list[str]) -> int:
     else:
         figures = mod.run(args)
     print_figures(figures, as_json=known.json, title=f"asv bench {known.area}", stream=sys.stdout)
+    if not known.json and hasattr(mod, "summary"):     # an area that compares things prints them side by side too
+        text = mod.summary(figures)
+        if text:
+            sys.stdout.write("\n" + text)
+            sys.stdout.flush()
     return 0

@@ -8,7 +8,8 @@ process through ``asv.launchers.sim``), flown with ``mavlink_bridge`` exactly as
    height above home is within 0.15 m of the target and the vertical speed below 0.15 m/s;
 3. OFFBOARD entry (a setpoint stream > 2 Hz first, then DO_SET_MODE), holding the take-off point;
 4. per parameter set (``--tunings``: ``table`` = what the Control Manager writes today, ``ControlManager.apply``;
-   ``px4-sih`` = ``px4_sih_params``, PX4 only) and per controller profile of ``configs/profiles.yaml``
+   ``px4-sih`` = ``px4_sih_params``; asv sim flies both, without the EKF2 settings it lacks) and per controller
+   profile of ``configs/profiles.yaml``
    (transit, cont1, cont2, cont3): a hover of ``--hover-s`` on the take-off point (the error floor), then a
    straight leg out and back and a whole circle at ``--speed-fraction`` of the profile's speed, streamed at
    50 Hz as position + velocity + acceleration feed-forward + yaw from
@@ -127,8 +128,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="trajectory speed as a fraction of the profile's max_vel (default: 1.0 for the "
                         "table, PX4_SIH_SPEED_FRACTION for px4-sih)")
     p.add_argument("--tunings", default="table,px4-sih",
-                   help="PX4 parameter sets flown, comma separated: table (the profile's px4_params as the "
-                        "Control Manager writes them), px4-sih (px4_sih_params); asv sim flies the table")
+                   help="parameter sets flown, comma separated: table (the profile's px4_params as the "
+                        "Control Manager writes them), px4-sih (px4_sih_params); both autopilots fly each")
     p.add_argument("--hover-s", type=float, default=10.0, help="hover recorded per profile before the flight")
     p.add_argument("--alt", type=float, default=3.0, help="take-off height, m (default 3)")
     p.add_argument("--sim-speed", type=float, default=1.0, help="asv sim --speed (default 1, like SIH)")
@@ -558,13 +559,16 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
         t_to = await f.takeoff(args.alt)
         figs.append(Figure(f"take-off to {args.alt:g} m", t_to, "s", base))
         center = await f.enter_offboard()
-        tunings = args.tuning_list if name == "px4" else ["table"]
+        # asv sim flies every parameter set too: it takes PX4's gains (MPC_XY_P, MPC_*_VEL_*_ACC) and limits as
+        # PX4 does; the EKF2_* settings of px4-sih it lacks (it has no estimator) are skipped
+        tunings = args.tuning_list
         stopped = ""
         for tuning in tunings:
             if tuning == "px4-sih":
                 # the estimator settings first (a height-reference change resets the EKF's height): settle
-                await _write_params(system, PX4_SIH_ESTIMATOR)
-                await clock.sleep(5.0)
+                if name == "px4":
+                    await _write_params(system, PX4_SIH_ESTIMATOR)
+                    await clock.sleep(5.0)
             for name_p in args.profile_list:
                 prof = table.by_name(name_p)
                 frac = args.speed_fraction
@@ -673,6 +677,53 @@ def _run_sim(args, workdir: Path) -> list[Figure]:
             finally:
                 await s.close()
         return asyncio.run(main())
+
+
+#: The figures ``summary`` puts side by side (in this order), and the context that tells their rows apart
+SIDE_BY_SIDE = ("ready after start", "command round trip p50", "command round trip p95", "take-off to",
+                "hover error p95 (floor)", "tracking error p95", "tracking error max", "velocity lag (best-fit delay)",
+                "speed ratio at cruise", "offboard loss -> left OFFBOARD", "bridge dead-man trips during the profiles")
+
+
+def side_by_side(figures: list[Figure]) -> list[tuple[str, str, dict[str, float]]]:
+    """(figure, where, {autopilot: value}) rows: each figure of ``SIDE_BY_SIDE`` once per profile / tuning
+    (asv sim always flies the table: its row is matched with PX4's table row)."""
+    rows: dict[tuple[str, str], dict[str, float]] = {}
+    order: list[tuple[str, str]] = []
+    for f in figures:
+        key = next((k for k in SIDE_BY_SIDE if f.name == k or (k == "take-off to" and f.name.startswith(k))), None)
+        if key is None:
+            continue
+        ctx = f.context
+        where = ""
+        if "profile" in ctx:
+            where = f"{ctx['profile']} (e_max {ctx.get('e_max_m', '')} m, {ctx.get('speed_m_s', '')} m/s)"
+            if ctx.get("tuning", "table") != "table":
+                where += f" {ctx['tuning']}"
+        k = (f.name, where)
+        if k not in rows:
+            rows[k] = {}
+            order.append(k)
+        rows[k][str(ctx.get("autopilot", "?"))] = f.value
+    return [(name, where, rows[(name, where)]) for name, where in order]
+
+
+def summary(figures: list[Figure]) -> str:
+    """PX4 and asv sim side by side, one line per figure (``asv bench px4`` prints it after the table)."""
+    from asv.bench.report import _fmt
+    rows = side_by_side(figures)
+    if not rows:
+        return ""
+    aps = [a for a in ("px4", "sim") if any(a in r[2] for r in rows)]
+    units = {f.name: f.unit for f in figures}
+    head = ["figure", "where"] + [{"px4": "PX4 SITL", "sim": "asv sim"}[a] for a in aps] + ["unit"]
+    body = [[n, w] + [_fmt(v[a]) if a in v else "-" for a in aps] + [units.get(n, "")] for n, w, v in rows]
+    widths = [max(len(str(c)) for c in col) for col in zip(head, *body)]
+    out = ["PX4 SITL and asv sim, side by side (same scenario, same client)"]
+    out.append("  ".join(h.ljust(wd) for h, wd in zip(head, widths)).rstrip())
+    out.append("  ".join("-" * wd for wd in widths))
+    out += ["  ".join(str(c).ljust(wd) for c, wd in zip(r, widths)).rstrip() for r in body]
+    return "\n".join(out) + "\n"
 
 
 def run(args) -> list[Figure]:
