@@ -5,7 +5,7 @@ Execution for an Aerial Service Vehicle", Control Manager) picks, per motion pri
 whose trajectory limits (max velocity, acceleration, jerk per axis and the yaw row) keep the position
 error within ``e_max``.  The companion's Control Manager chooses a profile and sets it on the autopilot
 as PX4 parameters; the planner turns it into trajectory limits (``planner.motion_types.MotionLimits
-.from_profile``); the simulated autopilot applies it in its setpoint shaping.  This module is the one
+.from_profile``); the simulated autopilot applies the MPC_* values written.  This module is the one
 place all of them read it from.
 
 Consumes: ``configs/profiles.yaml`` (``load_profiles``; errors name file:line:field).  Produces:
@@ -17,8 +17,8 @@ MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX (m/s^2), MPC_JERK_MAX (m/s^3), MPC
 and MPC_XY_ERR_MAX (PX4: the horizontal error beyond which the velocity feed-forward is reduced; here
 the profile's e_max).  PX4 limits horizontal speed and acceleration as norms, so the horizontal value
 is the smaller of the profile's x and y limits; up and down share the profile's z limit.  (``asv sim``
-adds its own ``ASV_CTRL_PROF``, the index of the active profile; a stock PX4 has no such parameter, so
-it is not part of this map.)
+has its own optional ``ASV_CTRL_PROF``, which writes a profile's values when set; a stock PX4 has no such
+parameter, so it is not part of this map.)
 """
 
 from __future__ import annotations

@@ -2,9 +2,11 @@
 # Each profile bounds the trajectory so that the position error stays within e_max_m.
 # g = 9.80665 m/s^2; accelerations below are the table's 0.2 g, 0.1 g, 0.05 g.
 # Yaw row (all profiles): max step 0.1 rad, 0.2 rad/s, 0.2 g rad/s^2, 2000 rad/s^3.
-# PX4 parameters each profile sets (asv_common/profiles.py: px4_params; asv sim adds ASV_CTRL_PROF):
+# PX4 parameters each profile sets (asv_common/profiles.py: px4_params; the companion's Control Manager writes
+# them, within PX4's ranges, on PX4 and on asv sim alike):
 #   MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX,
-#   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), and ASV_CTRL_PROF (the profile index below).
+#   MPC_JERK_MAX, MPC_YAWRAUTO_MAX (deg/s), MPC_XY_ERR_MAX.  asv sim boots with PX4's own defaults, not with a
+#   row of this table; its optional ASV_CTRL_PROF (the index below) writes a row's values when set.
 #
 # Each profile may override the yaw row with yaw_max_step_rad / yaw_max_rate_rad_s / yaw_max_acc_rad_s2 /
 # yaw_max_jerk_rad_s3.  Velocity / acceleration / jerk are per axis [x (north), y (east), z (down)];

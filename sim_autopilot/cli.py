@@ -232,8 +232,8 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     from sim_autopilot.mavlink_server import Link, MavlinkServer, ServerHooks
     from sim_autopilot.mav_telemetry import NORMAL_RATES_HZ, ONBOARD_RATES_HZ
     from asv_common.profiles import UnknownProfileError, load_profiles, px4_params
-    from sim_autopilot.params import (BASE_PARAMS, GAIN_PARAMS, LIMIT_PARAMS, NO_PROFILE, PROFILE_PARAM, ParamError,
-                                      ParamStore, limits_profile, position_gains)
+    from sim_autopilot.params import (BASE_PARAMS, EST_PARAMS, GAIN_PARAMS, LIMIT_PARAMS, NO_PROFILE, PROFILE_PARAM,
+                                      ParamError, ParamStore, limits_profile, position_gains)
     from sim_autopilot.runner import Runner
     import time
 
@@ -285,6 +285,7 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
     vehicle = _make_vehicle(args, cfg, world, limits_profile(params), log)
     if hasattr(vehicle, "set_gains"):
         vehicle.set_gains(position_gains(params, vehicle.pos_ctl.g))
+        vehicle.set_estimator_noise(params.get("ASV_EST_NOISE"), params.get("ASV_EST_TAU"))
 
     def on_param_set(name: str, value: float) -> str | None:
         if name == PROFILE_PARAM:
@@ -302,6 +303,11 @@ def _run(args, log: logging.Logger, stop: _Stop) -> int:
             params.save()
             vehicle.set_profile(limits_profile(params))
             log.info("controller profile %s (%d) written to MPC_*", prof.name, prof.index)
+            return None
+        if name in EST_PARAMS and hasattr(vehicle, "set_estimator_noise"):
+            vals = {n: params.get(n) for n in EST_PARAMS}
+            vals[name] = value
+            vehicle.set_estimator_noise(vals["ASV_EST_NOISE"], vals["ASV_EST_TAU"])
             return None
         if name in GAIN_PARAMS and hasattr(vehicle, "set_gains"):
             old = params.get(name)

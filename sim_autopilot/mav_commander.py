@@ -344,7 +344,9 @@ class Commander:
             return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"mode {name} not supported")
         if name == self.mode:
             return ACCEPTED
-        if name == "OFFBOARD" and not self.offboard_available():
+        if name == "OFFBOARD" and self.armed and not self.offboard_available():
+            # PX4 (measured on the SITL): refused armed without a stream; disarmed it takes the mode (and
+            # then refuses to arm until setpoints stream)
             self._say("Switching to Offboard is currently not possible", mavlink.MAV_SEVERITY_CRITICAL)
             return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "offboard setpoints not streaming")
         if name == "AUTO.MISSION" and not self.mission_valid():

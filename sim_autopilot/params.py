@@ -136,7 +136,13 @@ SIM_PARAMS: tuple[ParamDef, ...] = (
        "writes its MPC_* values (-1: none, the default; the companion writes MPC_* itself)", enforce=True),
     _p("ASV_COLLISIONS", INT32, 0, 0, 2 ** 31 - 1, "", "collisions with world geometry since start",
        readonly=True, enforce=True),
+    _p("ASV_EST_NOISE", REAL32, 0.0, 0.0, 2.0, "m", "optional: the position estimate wanders from the truth "
+       "with this standard deviation per axis, as PX4 SIH's does (0: a perfect estimate, the default)",
+       enforce=True),
+    _p("ASV_EST_TAU", REAL32, 0.5, 0.05, 30.0, "s", "correlation time of that wander", enforce=True),
 )
+#: The simulator's estimator-error parameters (``SimVehicle.set_estimator_noise``)
+EST_PARAMS = ("ASV_EST_NOISE", "ASV_EST_TAU")
 
 #: The simulator's own parameter selecting a controller profile by index (a stock PX4 has none).
 PROFILE_PARAM = "ASV_CTRL_PROF"

@@ -73,7 +73,8 @@ class Runner:
         srv = self.server
         state = self.vehicle.state
         try:
-            cmd = srv.control(self.sim_t_s, state, now_wall_s)
+            # the autopilot knows the estimate (VehicleState.estimated); the camera renders the truth
+            cmd = srv.control(self.sim_t_s, _estimated(state), now_wall_s)
             self._cmd = cmd
         except Exception:   # noqa: BLE001 - a bug in the commander must not drop the vehicle out of the sky
             self.stats.server_errors += 1
@@ -94,7 +95,7 @@ class Runner:
         self.sim_t_s += self.tick_s
         self.stats.ticks += 1
         self.stats.sim_s = self.sim_t_s
-        srv.observe(self.sim_t_s, state)
+        srv.observe(self.sim_t_s, _estimated(state))
         if self.publisher is not None:
             try:
                 self.publisher.offer(state, int(self.sim_t_s * 1e6))
@@ -118,7 +119,7 @@ class Runner:
         srv = self.server
         fds = srv.fileno_list()
         wall0 = start = self.clock()
-        srv.observe(0.0, self.vehicle.state)
+        srv.observe(0.0, _estimated(self.vehicle.state))
         srv.service(wall0)
         if on_ready is not None:
             on_ready()
@@ -150,6 +151,11 @@ class Runner:
                 self._io(self.clock(), send=False)
         self.stats.wall_s = self.clock() - start
         return self.stats
+
+
+def _estimated(state):
+    est = getattr(state, "estimated", None)
+    return est() if est is not None else state
 
 
 def _select_wait(fds: list[int], timeout_s: float) -> bool:

@@ -8,7 +8,7 @@ call the MAVLink server makes per physics step; the camera and range sensor read
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 Vec3 = tuple[float, float, float]
 
@@ -63,3 +63,14 @@ class VehicleState:
     collisions: int                    # collisions with world geometry since start
     in_contact: bool                   # touching world geometry (wall contact model active)
     contact_force_n: float
+    # the simulated position estimate's error (estimate - truth; zeros unless the sim's ASV_EST_NOISE is set):
+    # what the autopilot itself sees and reports (PX4 flies and reports its EKF's estimate)
+    est_error_ned_m: Vec3 = (0.0, 0.0, 0.0)
+
+    def estimated(self) -> "VehicleState":
+        """This state as the autopilot knows it: the position estimate in place of the true position."""
+        e = self.est_error_ned_m
+        if e == (0.0, 0.0, 0.0):
+            return self
+        p = self.pos_ned_m
+        return replace(self, pos_ned_m=(p[0] + e[0], p[1] + e[1], p[2] + e[2]))

@@ -31,7 +31,7 @@ and the event is recorded in ``faults``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping
 
@@ -221,6 +221,9 @@ class SimVehicle:
         self._in_contact = False
         self._was_wow = True
         self._last_good: BodyState | None = None
+        self._est_sigma_m, self._est_tau_s = 0.0, 0.5
+        self._est_err: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._est_rng = np.random.default_rng(seed + 104729)
         self.reset(start_pos_ned_m, start_yaw_rad)
 
     # -- public API -----------------------------------------------------------------------------
@@ -242,6 +245,17 @@ class SimVehicle:
         """Switch controller profile in flight: integrators kept, limits slewed (bumpless)."""
         self.profile = profile
         self.shaper.set_limits(ControlLimits.from_profile(profile))
+
+    def set_estimator_noise(self, sigma_m: float, tau_s: float = 0.5) -> None:
+        """A position estimate that wanders from the truth, as an estimator fusing a noisy GNSS does (PX4 SIH:
+        0.2-0.4 m p95 from the truth, docs/px4.md): per axis a Gauss-Markov process of stationary standard
+        deviation ``sigma_m`` and correlation time ``tau_s``.  The controllers fly the estimate and the state
+        says how far it is off (``VehicleState.est_error_ned_m``); 0 (the default) = a perfect estimate."""
+        if not (math.isfinite(sigma_m) and sigma_m >= 0 and math.isfinite(tau_s) and tau_s > 0):
+            raise ValueError(f"estimator noise needs sigma_m >= 0 and tau_s > 0, got {sigma_m!r}, {tau_s!r}")
+        self._est_sigma_m, self._est_tau_s = float(sigma_m), float(tau_s)
+        if sigma_m == 0:
+            self._est_err = (0.0, 0.0, 0.0)
 
     def set_gains(self, gains: PositionGains) -> None:
         """PX4's position / velocity loop gains (MPC_XY_P, MPC_XY_VEL_*_ACC, ...), from the next step on."""
@@ -306,7 +320,16 @@ class SimVehicle:
         dt = self.dt_phys_s
         body = self.dyn.state
         self._update_mode(cmd, body)
-        motor = self._control(cmd, body)
+        if self._est_sigma_m > 0:
+            a = math.exp(-dt / self._est_tau_s)
+            k = self._est_sigma_m * math.sqrt(1.0 - a * a)
+            w = self._est_rng.standard_normal(3)
+            self._est_err = tuple(a * e + k * float(n) for e, n in zip(self._est_err, w))
+            e = self._est_err
+            p = body.pos_ned_m
+            motor = self._control(cmd, replace(body, pos_ned_m=(p[0] + e[0], p[1] + e[1], p[2] + e[2])))
+        else:
+            motor = self._control(cmd, body)
         self._motor = motor
         self.wind.step(dt)
         drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
@@ -508,7 +531,8 @@ class SimVehicle:
             roll_rad=b.roll_rad, pitch_rad=b.pitch_rad, yaw_rad=b.yaw_rad, on_ground=bool(on_ground),
             thrust=self._motor.collective, battery_voltage_v=self.battery.voltage_v,
             battery_current_a=self.battery.current_a, battery_remaining=self.battery.remaining,
-            collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force)
+            collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force,
+            est_error_ned_m=self._est_err)
 
 
 __all__ = ["SimVehicle", "VehicleConfig", "load_vehicle_config", "parse_vehicle_config",

@@ -8,14 +8,16 @@ speed headroom and the position/velocity gains - ``asv sim`` takes the same MPC_
 leg out and back and a circle (position + velocity + acceleration feed-forward at 50 Hz), then the offboard
 loss (the stream stops) until the autopilot leaves OFFBOARD, and landing.
 
-Asserted, with the tolerances of what remains different (docs/px4.md, "Where PX4 and asv sim differ"):
-- both answer every command, round trip p50 under 100 ms (PX4 2-12 ms, asv sim 5-40 ms on this shared machine);
-- take-off to 3 m: asv sim within 0.5-1.5x PX4's time (PX4 7.5-10.9 s: spool-up, MPC_TKO_RAMP_T, climb);
-- tracking: both keep flying in OFFBOARD; asv sim's p95 no worse than PX4's + 0.1 m and at least a quarter of
-  it (PX4 SIH's estimator wanders 0.2-0.4 m, which asv sim does not model: it is the easier vehicle), its max
-  likewise; the best-fit velocity lag within 0.3 s of PX4's;
+asv sim flies it with ``ASV_EST_NOISE`` = ``SIH_LIKE_EST_NOISE_M`` (a position estimate that wanders as PX4
+SIH's does; asv sim's default is a perfect estimate, with which its tracking error is about a quarter of PX4's:
+0.05 against 0.21 m p95 in one run, docs/px4.md).  Asserted, with the tolerances of what remains different
+(docs/px4.md, "Where PX4 and asv sim differ"):
+- both answer every command, round trip p50 under 100 ms (PX4 2-12 ms, asv sim 3-40 ms on this shared machine);
+- take-off to 3 m: asv sim within 0.5-1.5x PX4's time (PX4 7.5-11.4 s: spool-up, MPC_TKO_RAMP_T, climb);
+- tracking: both keep flying in OFFBOARD; asv sim's hover floor and p95 within 0.5x-1.5x PX4's (+ 0.05 m), its
+  max within 1.5x PX4's + 0.1 m, the best-fit velocity lag within 0.3 s of PX4's;
 - offboard loss: both leave OFFBOARD for POSCTL (COM_OBL_RC_ACT 0) between COM_OF_LOSS_T (1 s) and 2.6 s after
-  the last setpoint (PX4 shows its mode change in its next 1 Hz heartbeat: 1.0-2.0 s).
+  the last setpoint (PX4 shows its mode change in its next 1 Hz heartbeat: 1.0-2.0 s; asv sim at once).
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ pytestmark = pytest.mark.px4
 
 
 def _args() -> argparse.Namespace:
+    from asv.bench.px4 import SIH_LIKE_EST_NOISE_M
     a = argparse.Namespace(profiles="cont1", tunings="px4-sih", speed_fraction=None, hover_s=4.0, alt=3.0,
-                           sim_speed=1.0, rtt_count=10)
+                           sim_speed=1.0, rtt_count=10, sim_est_noise=SIH_LIKE_EST_NOISE_M)
     a.profile_list = ["cont1"]
     a.tuning_list = ["px4-sih"]
     return a
@@ -66,7 +69,7 @@ def test_px4_and_asv_sim_fly_the_same_scenario_alike():
         assert 1.0 <= ap["offboard loss -> left OFFBOARD"] <= 2.6, (name, ap["offboard loss -> left OFFBOARD"])
         assert ap["new_mode"] == "POSCTL", name
     assert 0.5 * px4["take-off to 3 m"] <= sim["take-off to 3 m"] <= 1.5 * px4["take-off to 3 m"]
-    p_px4, p_sim = px4["tracking error p95"], sim["tracking error p95"]
-    assert 0.25 * p_px4 <= p_sim <= p_px4 + 0.1, (p_sim, p_px4)
-    assert sim["tracking error max"] <= px4["tracking error max"] + 0.15
+    for fig in ("hover error p95 (floor)", "tracking error p95"):
+        assert 0.5 * px4[fig] <= sim[fig] <= 1.5 * px4[fig] + 0.05, (fig, sim[fig], px4[fig])
+    assert sim["tracking error max"] <= 1.5 * px4["tracking error max"] + 0.1
     assert abs(sim["velocity lag (best-fit delay)"] - px4["velocity lag (best-fit delay)"]) <= 0.3

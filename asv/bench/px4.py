@@ -75,6 +75,9 @@ PX4_SIH_ESTIMATOR: dict[str, float] = {"EKF2_ACC_NOISE": 1.0, "EKF2_GYR_NOISE": 
 # speed - hovering alone PX4 SIH's error p95 is 0.15-0.20 m, and half speed changed nothing
 PX4_SIH_SPEED_FRACTION: dict[str, float | None] = {"transit": 1.0, "cont1": 1.0, "cont2": None, "cont3": None}
 TUNINGS = ("table", "px4-sih")
+# asv sim's ASV_EST_NOISE (m, per axis, correlation 0.5 s) that gives about PX4 SIH's error floor with the px4-sih
+# EKF2 settings (hover p95 0.12-0.27 m; asv sim in-process: 0.05 -> 0.14 m, 0.08 -> 0.22 m)
+SIH_LIKE_EST_NOISE_M = 0.07
 # parameters PX4 rewrites by itself (and keeps) when a profile lowers MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_*:
 # saved before the profiles and restored before landing, or its own landing and RTL stay at the profile's speed
 PX4_DERIVED = ("MPC_Z_V_AUTO_UP", "MPC_Z_V_AUTO_DN", "MPC_XY_CRUISE", "MPC_VEL_MANUAL", "MPC_LAND_SPEED",
@@ -134,6 +137,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--alt", type=float, default=3.0, help="take-off height, m (default 3)")
     p.add_argument("--sim-speed", type=float, default=1.0, help="asv sim --speed (default 1, like SIH)")
     p.add_argument("--rtt-count", type=int, default=20, help="command round trips measured")
+    p.add_argument("--sim-est-noise", type=float, default=0.0,
+                   help="asv sim's ASV_EST_NOISE, m: a position estimate that wanders as PX4 SIH's does "
+                        f"(default 0: a perfect estimate; {SIH_LIKE_EST_NOISE_M:g} comes close to PX4 SIH with "
+                        "px4-sih's EKF2 settings)")
 
 
 # ----------------------------------------------------------------------------------------------- pure core
@@ -673,7 +680,12 @@ def _run_sim(args, workdir: Path) -> list[Figure]:
             clock = ScaledClock(args.sim_speed)
             s = await System.connect(sim.api_url, clock=clock, timeout_s=30, deadman_s=DEADMAN_S)
             try:
-                return await fly_autopilot(s, clock, "sim", args)
+                noise = float(getattr(args, "sim_est_noise", 0.0) or 0.0)
+                if noise > 0:
+                    await s.params.set("ASV_EST_NOISE", noise)
+                figs = await fly_autopilot(s, clock, "sim", args)
+                return [Figure(f.name, f.value, f.unit, {**f.context, "sim_est_noise_m": noise})
+                        if noise > 0 else f for f in figs]
             finally:
                 await s.close()
         return asyncio.run(main())
