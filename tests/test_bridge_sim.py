@@ -192,18 +192,23 @@ def test_refusals_params_and_mission_against_sim(tmp_path):
         s = await System.connect(sim.api_url, clock=ScaledClock(SPEED), timeout_s=30)
         try:
             await s.wait_for(lambda st: st.position_ned_m is not None, 30)
-            # OFFBOARD without a setpoint stream: PX4 refuses the mode change, typed
+            # OFFBOARD without a setpoint stream, armed: PX4 refuses the mode change, typed (disarmed PX4 takes it)
+            await s.action.arm()
             with pytest.raises(CommandError) as ei:
                 await s.action.set_mode("OFFBOARD")
             assert ei.value.result_name in ("DENIED", "TEMPORARILY_REJECTED", "FAILED")
-            assert s.state.mode != "OFFBOARD" and not s.state.armed
+            assert s.state.mode != "OFFBOARD"
+            await s.action.disarm()
             assert await s.params.get("SYS_AUTOSTART") == 10040                 # INT32, PX4 bytewise (SIH airframe)
             assert await s.params.set("COM_OBL_RC_ACT", 1) == 1
             assert await s.params.get("COM_OBL_RC_ACT") == 1
             assert await s.params.set("NAV_ACC_RAD", 0.75) == pytest.approx(0.75)
+            # PX4 does not check its ranges on PARAM_SET (measured on the SITL): stored and echoed, as there
+            assert await s.params.set("MPC_XY_VEL_MAX", 25.0) == pytest.approx(25.0)       # PX4's max is 20
+            assert await s.params.set("MPC_XY_VEL_MAX", 12.0) == pytest.approx(12.0)
             with pytest.raises(ParamError, match="reports"):
-                await s.params.set("MIS_TAKEOFF_ALT", 400.0)                   # out of the sim's range
-            assert await s.params.get("MIS_TAKEOFF_ALT") <= 50.0
+                await s.params.set("ASV_CTRL_PROF", 100)                       # the sim's own: checked
+            assert await s.params.get("ASV_CTRL_PROF") == -1
             home = await s.wait_for(lambda st: st.home is not None, 20)
             lat, lon = home.home.lat_deg, home.home.lon_deg
             items = [MissionItem.waypoint(i, lat + i * 1e-5, lon, 3.0) for i in range(4)]

@@ -37,7 +37,9 @@ pytestmark = pytest.mark.px4
 def _args() -> argparse.Namespace:
     from asv.bench.px4 import SIH_LIKE_EST_NOISE_M
     a = argparse.Namespace(profiles="cont1", tunings="px4-sih", speed_fraction=None, hover_s=4.0, alt=3.0,
-                           sim_speed=1.0, rtt_count=10, sim_est_noise=SIH_LIKE_EST_NOISE_M)
+                           sim_speed=1.0, rtt_count=10, sim_est_noise=SIH_LIKE_EST_NOISE_M,
+                           takeoff_tol_m=0.3)      # PX4's height estimate (GNSS, 0.5 m noise) settles within 0.15 m
+                                                   # only now and then: one run never did in 60 s
     a.profile_list = ["cont1"]
     a.tuning_list = ["px4-sih"]
     return a

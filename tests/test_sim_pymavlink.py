@@ -598,10 +598,10 @@ def test_gcs_joystick_manual_control_in_posctl(tmp_path):
                 g.mav.manual_control_send(1, x, y, z, r, 0)
                 g.pump()
                 time.sleep(0.05)
-        sticks(2.0, z=1000)                                   # throttle up: take off
+        sticks(1.0, z=750)                                    # throttle up: take off (full: MPC_Z_VEL_MAX_UP 3 m/s)
         assert g.latest("LOCAL_POSITION_NED").z < -0.5
         assert g.mode() == "POSCTL" and g.armed()
-        sticks(1.5, x=300)                                    # forward at ~2 m/s (full stick: MPC_VEL_MANUAL 10)
+        sticks(1.5, x=200)                                    # forward at ~1 m/s (full stick: MPC_VEL_MANUAL 10)
         p = g.latest("LOCAL_POSITION_NED")
         assert p.vx > 0.2 and p.x > 0.3
         sticks(1.2)                                           # centred: brakes, holds

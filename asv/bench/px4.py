@@ -563,7 +563,7 @@ async def fly_autopilot(system, clock, name: str, args, *, truth: SihTruth | Non
                  Figure("command round trip p95", pct(rtt, 95) * 1e3, "ms", base)]
         saved = await _read_params(system, tuple(px4_params(table.default)) + PX4_DERIVED
                                    + tuple(PX4_SIH_GAINS) + tuple(PX4_SIH_ESTIMATOR))
-        t_to = await f.takeoff(args.alt)
+        t_to = await f.takeoff(args.alt, tol_m=float(getattr(args, "takeoff_tol_m", 0.15)))
         figs.append(Figure(f"take-off to {args.alt:g} m", t_to, "s", base))
         center = await f.enter_offboard()
         # asv sim flies every parameter set too: it takes PX4's gains (MPC_XY_P, MPC_*_VEL_*_ACC) and limits as
