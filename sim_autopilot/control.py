@@ -184,19 +184,23 @@ class SetpointShaper:
     motion), or a velocity target.  Horizontal speed is limited as a norm (PX4's MPC_XY_VEL_MAX),
     acceleration and jerk per axis (as PX4's smoothers do).  The reference's jerk is also capped at
     ``airframe_max_jerk_m_s3``: the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's
-    attitude loop cannot follow (they would only turn into velocity overshoot).  Axes given only an
+    attitude loop cannot follow (they would only turn into velocity overshoot); likewise the yaw acceleration at
+    ``airframe_max_yaw_acc_rad_s2`` (0.5: what the F450's yaw torque follows; PX4's MPC_YAWRAUTO_ACC default of
+    1.05 rad/s^2 left its yaw trailing the companion's circles by 0.24 rad).  Axes given only an
     acceleration pass it through (clipped).  Limits follow the profile; a profile change slews the limits
     with time constant ``limit_tau_s`` so the reference never jumps (bumpless switching).
     """
 
     def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5,
-                 transition_jerk_m_s3: float = 5.0, airframe_max_jerk_m_s3: float = 10.0):
+                 transition_jerk_m_s3: float = 5.0, airframe_max_jerk_m_s3: float = 10.0,
+                 airframe_max_yaw_acc_rad_s2: float = 0.5):
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a finite number > 0, got {dt_s!r}")
         self.dt_s = dt_s
         self.limit_tau_s = limit_tau_s
         self.transition_jerk_m_s3 = transition_jerk_m_s3
         self.airframe_max_jerk_m_s3 = airframe_max_jerk_m_s3
+        self.airframe_max_yaw_acc_rad_s2 = airframe_max_yaw_acc_rad_s2
         self._transition_jerk: list[float] | None = None
         self._target_limits = limits
         self._limits = limits.as_list()
@@ -236,7 +240,7 @@ class SetpointShaper:
         inp = self._inp
         inp.current_position = [*pos_ned_m, yaw_rad]
         inp.current_velocity = [*vel_ned_m_s, yaw_rate_rad_s]
-        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        amax = [*lim.max_acc_m_s2, min(lim.yaw_max_acc_rad_s2, self.airframe_max_yaw_acc_rad_s2)]
         a = [*acc_ned_m_s2, 0.0]
         inp.current_acceleration = [_clip(a[i], -0.95 * amax[i], 0.95 * amax[i]) for i in range(4)]
         self._active = True
@@ -288,7 +292,7 @@ class SetpointShaper:
         inp = self._inp
         vmax = [lim.max_vel_m_s[0], lim.max_vel_m_s[1], max(lim.max_vel_m_s[2], min_vel_limit_z_m_s),
                 lim.yaw_max_rate_rad_s]
-        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        amax = [*lim.max_acc_m_s2, min(lim.yaw_max_acc_rad_s2, self.airframe_max_yaw_acc_rad_s2)]
         ja = self.airframe_max_jerk_m_s3
         jmax = [min(j, ja) for j in lim.max_jerk_m_s3] + [lim.yaw_max_jerk_rad_s3]
         cur_p = list(inp.current_position)
