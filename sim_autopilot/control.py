@@ -184,19 +184,23 @@ class SetpointShaper:
     motion), or a velocity target.  Horizontal speed is limited as a norm (PX4's MPC_XY_VEL_MAX),
     acceleration and jerk per axis (as PX4's smoothers do).  The reference's jerk is also capped at
     ``airframe_max_jerk_m_s3``: the seed's table allows 500-2000 m/s^3, steps in acceleration this airframe's
-    attitude loop cannot follow (they would only turn into velocity overshoot).  Axes given only an
+    attitude loop cannot follow (they would only turn into velocity overshoot); likewise the yaw acceleration at
+    ``airframe_max_yaw_acc_rad_s2`` (0.5: what the F450's yaw torque follows; PX4's MPC_YAWRAUTO_ACC default of
+    1.05 rad/s^2 left its yaw trailing the companion's circles by 0.24 rad).  Axes given only an
     acceleration pass it through (clipped).  Limits follow the profile; a profile change slews the limits
     with time constant ``limit_tau_s`` so the reference never jumps (bumpless switching).
     """
 
     def __init__(self, limits: ControlLimits, dt_s: float, limit_tau_s: float = 0.5,
-                 transition_jerk_m_s3: float = 5.0, airframe_max_jerk_m_s3: float = 10.0):
+                 transition_jerk_m_s3: float = 5.0, airframe_max_jerk_m_s3: float = 10.0,
+                 airframe_max_yaw_acc_rad_s2: float = 0.5):
         if not (dt_s > 0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a finite number > 0, got {dt_s!r}")
         self.dt_s = dt_s
         self.limit_tau_s = limit_tau_s
         self.transition_jerk_m_s3 = transition_jerk_m_s3
         self.airframe_max_jerk_m_s3 = airframe_max_jerk_m_s3
+        self.airframe_max_yaw_acc_rad_s2 = airframe_max_yaw_acc_rad_s2
         self._transition_jerk: list[float] | None = None
         self._target_limits = limits
         self._limits = limits.as_list()
@@ -236,7 +240,7 @@ class SetpointShaper:
         inp = self._inp
         inp.current_position = [*pos_ned_m, yaw_rad]
         inp.current_velocity = [*vel_ned_m_s, yaw_rate_rad_s]
-        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        amax = [*lim.max_acc_m_s2, min(lim.yaw_max_acc_rad_s2, self.airframe_max_yaw_acc_rad_s2)]
         a = [*acc_ned_m_s2, 0.0]
         inp.current_acceleration = [_clip(a[i], -0.95 * amax[i], 0.95 * amax[i]) for i in range(4)]
         self._active = True
@@ -288,7 +292,7 @@ class SetpointShaper:
         inp = self._inp
         vmax = [lim.max_vel_m_s[0], lim.max_vel_m_s[1], max(lim.max_vel_m_s[2], min_vel_limit_z_m_s),
                 lim.yaw_max_rate_rad_s]
-        amax = [*lim.max_acc_m_s2, lim.yaw_max_acc_rad_s2]
+        amax = [*lim.max_acc_m_s2, min(lim.yaw_max_acc_rad_s2, self.airframe_max_yaw_acc_rad_s2)]
         ja = self.airframe_max_jerk_m_s3
         jmax = [min(j, ja) for j in lim.max_jerk_m_s3] + [lim.yaw_max_jerk_rad_s3]
         cur_p = list(inp.current_position)
@@ -428,12 +432,16 @@ class PositionControl:
         vmax[2] = max(vmax[2], extra_vel_limit_z_m_s)
         vel_sp = [0.0, 0.0, 0.0]
         acc_sp = [0.0, 0.0, 0.0]
+        # velocity set-point = feed-forward + position correction; horizontally limited to MPC_XY_VEL_MAX as a
+        # norm with the correction first and the feed-forward only up to the rest (PX4 PositionControl,
+        # ControlMath::constrainXY): a vehicle that is behind is not also slowed by the feed-forward
+        corr = [kp_pos[i] * (ref.pos_ned_m[i] - pos_ned_m[i]) if pos_controlled[i] and vel_controlled[i] else 0.0
+                for i in range(3)]
+        ff = [ref.vel_ned_m_s[i] if vel_controlled[i] else 0.0 for i in range(3)]
+        vxy = constrain_xy((corr[0], corr[1]), (ff[0], ff[1]), vmax[0])
         for i in range(3):
             if vel_controlled[i]:
-                v = ref.vel_ned_m_s[i]
-                if pos_controlled[i]:
-                    v += kp_pos[i] * (ref.pos_ned_m[i] - pos_ned_m[i])
-                v = _clip(v, -vmax[i], vmax[i])
+                v = vxy[i] if i < 2 else _clip(ff[2] + corr[2], -vmax[2], vmax[2])
                 vel_sp[i] = v
                 err = v - vel_ned_m_s[i]
                 a = ref.acc_ned_m_s2[i] + kp_vel[i] * err + self.vel_int[i] - kd_vel[i] * acc_ned_m_s2[i]
@@ -472,6 +480,28 @@ class PositionControl:
         body_z = (-fx / n, -fy / n, -fz / n)          # body z (down) points against the specific force
         q_sp = attitude_from_body_z(body_z, ref.yaw_rad)
         return AttitudeSetpoint(q_sp, thrust_n, ref.yaw_rate_rad_s)
+
+
+def constrain_xy(v0: tuple[float, float], v1: tuple[float, float], max_norm: float) -> tuple[float, float]:
+    """v0 + v1 limited to ``max_norm``, keeping as much of v0 as fits first (PX4 ``ControlMath::constrainXY``):
+    |v0 + v1| <= max: the sum; |v0| >= max: v0 scaled to max; else v0 + s v1 with the s in [0, 1] that
+    reaches max."""
+    sx, sy = v0[0] + v1[0], v0[1] + v1[1]
+    if math.hypot(sx, sy) <= max_norm:
+        return sx, sy
+    n0 = math.hypot(v0[0], v0[1])
+    if n0 >= max_norm:
+        k = max_norm / n0 if n0 > 0 else 0.0
+        return v0[0] * k, v0[1] * k
+    # |v0 + s v1|^2 = max^2:  a s^2 + b s + c = 0
+    a = v1[0] * v1[0] + v1[1] * v1[1]
+    b = 2.0 * (v0[0] * v1[0] + v0[1] * v1[1])
+    c = n0 * n0 - max_norm * max_norm
+    if a <= 1e-12:
+        return v0
+    s = (-b + math.sqrt(max(b * b - 4 * a * c, 0.0))) / (2 * a)
+    s = _clip(s, 0.0, 1.0)
+    return v0[0] + s * v1[0], v0[1] + s * v1[1]
 
 
 def attitude_from_body_z(body_z: Vec3, yaw_rad: float) -> Quat:
@@ -659,4 +689,4 @@ class Mixer:
 
 __all__ = ["G_M_S2", "ControlLimits", "PositionGains", "AttitudeGains", "RateGains", "Airframe",
            "Reference", "SetpointShaper", "AttitudeSetpoint", "PositionControl", "AttitudeControl",
-           "RateControl", "MotorOutput", "Mixer", "attitude_from_body_z"]
+           "RateControl", "MotorOutput", "Mixer", "attitude_from_body_z", "constrain_xy"]

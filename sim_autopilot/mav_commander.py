@@ -157,6 +157,7 @@ class Commander:
         self._phase = ""
         self._phase_until_s = 0.0
         self._cruise_override_m_s: float | None = None
+        self._takeoff_alt_rel_m: float | None = None
         self._last_cmd = FlightCommand(CommandKind.IDLE)
         self._battery_warned = 0
         self._mission_yaw: float | None = None
@@ -204,12 +205,18 @@ class Commander:
         return min(v, self.params["MPC_LAND_SPEED"]) if landing else v
 
     def acc(self) -> float:
-        return min(self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"])
+        return max(0.1, min(self.params["MPC_ACC_HOR"], self.params["MPC_ACC_UP_MAX"]))
 
     def _leg_to(self, target, *, takeoff: bool = False, landing: bool = False) -> Leg:
         start = self._setpoint_origin()
         vz = self.v_up(takeoff) if target[2] < start[2] else self.v_down(landing)
-        return Leg(start, target, self.v_xy(), vz, self.acc())
+        acc = self.acc()
+        if takeoff:
+            # PX4's smooth take-off: the climb speed ramps up to MPC_TKO_SPEED over MPC_TKO_RAMP_T
+            ramp = self.params["MPC_TKO_RAMP_T"]
+            if ramp > 0:
+                acc = min(acc, max(vz, 0.1) / ramp)
+        return Leg(start, target, self.v_xy(), vz, acc)
 
     def _setpoint_origin(self) -> tuple:
         """Start new legs from the current position (braking is the controller's job)."""
@@ -303,7 +310,7 @@ class Commander:
         self._hold_yaw = self._yaw()
         self._say("Armed by external command")
         if self.mode == "AUTO.TAKEOFF":
-            self._start_takeoff(None)
+            self._start_takeoff(self._takeoff_alt_rel_m)
         elif self.mode == "AUTO.MISSION":
             self._mission_enter()
         return ACCEPTED
@@ -349,7 +356,9 @@ class Commander:
             return Reply(mavlink.MAV_RESULT_UNSUPPORTED, f"mode {name} not supported")
         if name == self.mode:
             return ACCEPTED
-        if name == "OFFBOARD" and not self.offboard_available():
+        if name == "OFFBOARD" and self.armed and not self.offboard_available():
+            # PX4 (measured on the SITL): refused armed without a stream; disarmed it takes the mode (and
+            # then refuses to arm until setpoints stream)
             self._say("Switching to Offboard is currently not possible", mavlink.MAV_SEVERITY_CRITICAL)
             return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "offboard setpoints not streaming")
         if name == "AUTO.MISSION" and not self.mission_valid():
@@ -371,8 +380,10 @@ class Commander:
         self._phase = ""
         self._hold_pos = self._stop_point()
         self._hold_yaw = self._yaw()
-        if name == "AUTO.TAKEOFF" and self.armed:
-            self._start_takeoff(None)
+        if name == "AUTO.TAKEOFF":
+            self._takeoff_alt_rel_m = None
+            if self.armed:
+                self._start_takeoff(None)
         elif name == "AUTO.RTL":
             self._start_rtl()
         elif name == "AUTO.MISSION":
@@ -382,10 +393,8 @@ class Commander:
 
     # ---- actions --------------------------------------------------------------------------------------
     def takeoff(self, alt_rel_m: float | None) -> Reply:
-        """NAV_TAKEOFF: ``alt_rel_m`` above home, None = MIS_TAKEOFF_ALT."""
-        if not self.armed:
-            self._say("Takeoff denied: arm first", mavlink.MAV_SEVERITY_CRITICAL)
-            return Reply(mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "not armed")
+        """NAV_TAKEOFF: ``alt_rel_m`` above home, None = MIS_TAKEOFF_ALT.  Disarmed, as PX4: accepted, the mode
+        becomes AUTO.TAKEOFF and the take-off starts when the vehicle is armed."""
         if alt_rel_m is not None:
             if not math.isfinite(alt_rel_m) or alt_rel_m <= 0.0:
                 return Reply(mavlink.MAV_RESULT_DENIED, f"takeoff altitude {alt_rel_m!r} not above home")
@@ -396,7 +405,11 @@ class Commander:
                 self._say(f"Takeoff denied: {why}", mavlink.MAV_SEVERITY_CRITICAL)
                 return Reply(mavlink.MAV_RESULT_DENIED, why)
         self._set_mode("AUTO.TAKEOFF")
-        self._start_takeoff(alt_rel_m)
+        self._takeoff_alt_rel_m = alt_rel_m
+        if self.armed:
+            self._start_takeoff(alt_rel_m)
+        else:
+            self._leg = None
         return ACCEPTED
 
     def _start_takeoff(self, alt_rel_m: float | None) -> None:
@@ -422,9 +435,26 @@ class Commander:
         self._enter_mode("AUTO.RTL")
         return ACCEPTED
 
+    def _rtl_return_alt(self) -> float:
+        """Return altitude above home, as PX4's RTL computes it (rtl.cpp, calculate_return_alt_from_cone_half_angle):
+        RTL_RETURN_ALT, lowered within RTL_MIN_DIST of home to the RTL_CONE_ANG cone, at least twice
+        NAV_ACC_RAD (or twice the distance inside NAV_ACC_RAD), never below the current height."""
+        p, h = self._pos(), self.home_ned_m
+        dist = math.hypot(p[0] - h[0], p[1] - h[1])
+        acc_rad = self.params["NAV_ACC_RAD"]
+        alt = self.params["RTL_RETURN_ALT"]
+        if dist <= acc_rad:
+            alt = 2.0 * dist
+        else:
+            cone = self.params["RTL_CONE_ANG"]
+            if cone > 0 and dist <= self.params["RTL_MIN_DIST"]:
+                alt = min(dist / math.tan(math.radians(min(max(cone, 1.0), 89.0))), alt)
+            alt = max(alt, 2.0 * acc_rad)
+        return max(alt, h[2] - p[2])
+
     def _start_rtl(self) -> None:
         p = self._pos()
-        z_ret = max(min(p[2], self.home_ned_m[2] - self.params["RTL_RETURN_ALT"]), self._fence_top_z())
+        z_ret = max(min(p[2], self.home_ned_m[2] - self._rtl_return_alt()), self._fence_top_z())
         if self._landed:
             self._phase = "land"
             return
@@ -746,7 +776,10 @@ class Commander:
             return self._offboard_update()
         if m == "AUTO.TAKEOFF":
             if self._leg is None:
-                self._start_takeoff(None)
+                self._start_takeoff(self._takeoff_alt_rel_m)
+            if self._landed and self.t_s - self._arm_time_s < self.params["COM_SPOOLUP_TIME"]:
+                # PX4 spools the motors up for COM_SPOOLUP_TIME after arming before a take-off climbs
+                return self._traj(self._leg.start, (0.0, 0.0, 0.0), self._hold_yaw)
             pos, vel = self._leg.step(self.dt_s)
             if self._leg.done and abs(self._pos()[2] - self._leg.target[2]) < 0.2:
                 self._say("Takeoff complete")
@@ -800,7 +833,7 @@ class Commander:
         fwd, right, up, yr = shape(pitch), shape(roll), shape(2.0 * thr - 1.0), shape(yaw)
         if self._landed and up <= 0.3:
             return FlightCommand(CommandKind.IDLE)
-        vxy = self.params["MPC_XY_VEL_MAX"]
+        vxy = max(0.0, min(self.params["MPC_VEL_MANUAL"], self.params["MPC_XY_VEL_MAX"]))
         c, sn = math.cos(self._yaw()), math.sin(self._yaw())
         vn, ve = (c * fwd - sn * right) * vxy, (sn * fwd + c * right) * vxy
         vd = -up * (self.v_up() if up > 0 else self.v_down())
@@ -929,10 +962,18 @@ class Commander:
             pos, vel = self._leg.step(self.dt_s)
             if self._leg.done and self._near(self._leg.target, 0.0):
                 self._hold_pos = self._leg.target
-                delay = self.params["RTL_LAND_DELAY"]
-                self._phase = "delay"
-                self._phase_until_s = self.t_s + (math.inf if delay < 0 else delay)
-                self._leg = None
+                z_desc = h[2] - self.params["RTL_DESCEND_ALT"]
+                if z_desc > self._leg.target[2] + 0.1:     # above RTL_DESCEND_ALT: descend to it first (PX4)
+                    self._phase = "descend"
+                    self._leg = self._leg_to((h[0], h[1], z_desc))
+                    return self._traj(pos, vel, self._hold_yaw)
+                self._rtl_delay()
+            return self._traj(pos, vel, self._hold_yaw)
+        if self._phase == "descend":
+            pos, vel = self._leg.step(self.dt_s)
+            if self._leg.done and self._near(self._leg.target, 0.0):
+                self._hold_pos = self._leg.target
+                self._rtl_delay()
             return self._traj(pos, vel, self._hold_yaw)
         if self._phase == "delay":
             if self.t_s >= self._phase_until_s:
@@ -943,6 +984,12 @@ class Commander:
             return self._land_cmd()
         self._start_rtl()
         return self._hold_cmd()
+
+    def _rtl_delay(self) -> None:
+        delay = self.params["RTL_LAND_DELAY"]
+        self._phase = "delay"
+        self._phase_until_s = self.t_s + (math.inf if delay < 0 else delay)
+        self._leg = None
 
     def _offboard_update(self) -> FlightCommand:
         sp = self._offboard_sp

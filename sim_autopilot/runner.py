@@ -67,12 +67,14 @@ class Runner:
         self._logged_vehicle_error = False
         self.wait = wait or _select_wait
 
-    def tick(self) -> None:
-        """One control tick: commander → vehicle step → state to the server and the camera."""
+    def tick(self, now_wall_s: float | None = None) -> None:
+        """One control tick: commander (with the commands received before ``now_wall_s``; all when None) →
+        vehicle step → state to the server and the camera."""
         srv = self.server
         state = self.vehicle.state
         try:
-            cmd = srv.control(self.sim_t_s, state)
+            # the autopilot knows the estimate (VehicleState.estimated); the camera renders the truth
+            cmd = srv.control(self.sim_t_s, _estimated(state), now_wall_s)
             self._cmd = cmd
         except Exception:   # noqa: BLE001 - a bug in the commander must not drop the vehicle out of the sky
             self.stats.server_errors += 1
@@ -97,7 +99,7 @@ class Runner:
         self.sim_t_s += self.tick_s
         self.stats.ticks += 1
         self.stats.sim_s = self.sim_t_s
-        srv.observe(self.sim_t_s, state)
+        srv.observe(self.sim_t_s, _estimated(state))
         if self.publisher is not None:
             try:
                 self.publisher.offer(state, int(self.sim_t_s * 1e6))
@@ -121,7 +123,7 @@ class Runner:
         srv = self.server
         fds = srv.fileno_list()
         wall0 = start = self.clock()
-        srv.observe(0.0, self.vehicle.state)
+        srv.observe(0.0, _estimated(self.vehicle.state))
         srv.service(wall0)
         if on_ready is not None:
             on_ready()
@@ -136,7 +138,7 @@ class Runner:
                 target_sim = (now - wall0) * self.speed
             batch = 0
             while self.sim_t_s + self.tick_s <= target_sim + 1e-9:
-                self.tick()
+                self.tick(self.clock())
                 batch += 1
                 if batch % 10 == 0:       # keep the links responsive during a long catch-up
                     self._io(self.clock())
@@ -153,6 +155,11 @@ class Runner:
                 self._io(self.clock(), send=False)
         self.stats.wall_s = self.clock() - start
         return self.stats
+
+
+def _estimated(state):
+    est = getattr(state, "estimated", None)
+    return est() if est is not None else state
 
 
 def _select_wait(fds: list[int], timeout_s: float) -> bool:

@@ -8,7 +8,7 @@ call the MAVLink server makes per physics step; the camera and range sensor read
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 Vec3 = tuple[float, float, float]
 
@@ -65,3 +65,14 @@ class VehicleState:
     contact_force_n: float
     touches: int = 0                   # body (not probe tip) contacts with world geometry since start, any speed
     script_time_s: float = 0.0         # the world's script clock: s since the first flight command (0 before)
+    # the simulated position estimate's error (estimate - truth; zeros unless the sim's ASV_EST_NOISE is set):
+    # what the autopilot itself sees and reports (PX4 flies and reports its EKF's estimate)
+    est_error_ned_m: Vec3 = (0.0, 0.0, 0.0)
+
+    def estimated(self) -> "VehicleState":
+        """This state as the autopilot knows it: the position estimate in place of the true position."""
+        e = self.est_error_ned_m
+        if e == (0.0, 0.0, 0.0):
+            return self
+        p = self.pos_ned_m
+        return replace(self, pos_ned_m=(p[0] + e[0], p[1] + e[1], p[2] + e[2]))

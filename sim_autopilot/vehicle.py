@@ -31,7 +31,7 @@ and the event is recorded in ``faults``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping
 
@@ -43,7 +43,7 @@ from asv_common.yamlio import Fields, load_yaml
 from sim_autopilot.battery import Battery, BatteryConfig
 from sim_autopilot.contact import ContactConfig, ContactModel
 from sim_autopilot.control import (AttitudeControl, ControlLimits, Mixer, MotorOutput, PositionControl,
-                                   RateControl, Reference, SetpointShaper)
+                                   PositionGains, RateControl, Reference, SetpointShaper)
 from sim_autopilot.dynamics import F450_AIRFRAME, BodyState, JsbsimQuad
 from sim_autopilot.faults import NO_FAULTS, FaultEffects
 from sim_autopilot.probe import ForceSensorConfig, ForceTorqueSensor, ProbeConfig, ProbeContact, ProbeModel
@@ -243,6 +243,9 @@ class SimVehicle:
         self._was_wow = True
         self._last_good: BodyState | None = None
         self.fault_effects: FaultEffects = NO_FAULTS
+        self._est_sigma_m, self._est_tau_s = 0.0, 0.5
+        self._est_err: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._est_rng = np.random.default_rng(seed + 104729)
         self.reset(start_pos_ned_m, start_yaw_rad)
 
     # -- public API -----------------------------------------------------------------------------
@@ -264,6 +267,21 @@ class SimVehicle:
         """Switch controller profile in flight: integrators kept, limits slewed (bumpless)."""
         self.profile = profile
         self.shaper.set_limits(ControlLimits.from_profile(profile))
+
+    def set_estimator_noise(self, sigma_m: float, tau_s: float = 0.5) -> None:
+        """A position estimate that wanders from the truth, as an estimator fusing a noisy GNSS does (PX4 SIH:
+        0.2-0.4 m p95 from the truth, docs/px4.md): per axis a Gauss-Markov process of stationary standard
+        deviation ``sigma_m`` and correlation time ``tau_s``.  The controllers fly the estimate and the state
+        says how far it is off (``VehicleState.est_error_ned_m``); 0 (the default) = a perfect estimate."""
+        if not (math.isfinite(sigma_m) and sigma_m >= 0 and math.isfinite(tau_s) and tau_s > 0):
+            raise ValueError(f"estimator noise needs sigma_m >= 0 and tau_s > 0, got {sigma_m!r}, {tau_s!r}")
+        self._est_sigma_m, self._est_tau_s = float(sigma_m), float(tau_s)
+        if sigma_m == 0:
+            self._est_err = (0.0, 0.0, 0.0)
+
+    def set_gains(self, gains: PositionGains) -> None:
+        """PX4's position / velocity loop gains (MPC_XY_P, MPC_XY_VEL_*_ACC, ...), from the next step on."""
+        self.pos_ctl.g = gains
 
     def set_limits(self, limits: Mapping[str, float] | ControllerProfile) -> None:
         """Override the active limits from PX4 parameters (MPC_XY_VEL_MAX, ...) or a profile."""
@@ -335,7 +353,16 @@ class SimVehicle:
         dt = self.dt_phys_s
         body = self.dyn.state
         self._update_mode(cmd, body)
-        motor = self._control(cmd, body)
+        if self._est_sigma_m > 0:
+            a = math.exp(-dt / self._est_tau_s)
+            k = self._est_sigma_m * math.sqrt(1.0 - a * a)
+            w = self._est_rng.standard_normal(3)
+            self._est_err = tuple(a * e + k * float(n) for e, n in zip(self._est_err, w))
+            e = self._est_err
+            p = body.pos_ned_m
+            motor = self._control(cmd, replace(body, pos_ned_m=(p[0] + e[0], p[1] + e[1], p[2] + e[2])))
+        else:
+            motor = self._control(cmd, body)
         self._motor = motor
         self.wind.step(dt)
         drag = self.wind.drag_force_n(body.vel_ned_m_s) if not body.weight_on_wheels else (0.0, 0.0, 0.0)
@@ -552,7 +579,8 @@ class SimVehicle:
             battery_voltage_v=max(0.0, self.battery.voltage_v - self.fault_effects.battery_sag_v),
             battery_current_a=self.battery.current_a, battery_remaining=self.battery.remaining,
             collisions=self.collisions, in_contact=self._in_contact, contact_force_n=self._contact_force,
-            touches=self.touches, script_time_s=self.script_time_s(b.time_s))
+            touches=self.touches, script_time_s=self.script_time_s(b.time_s),
+            est_error_ned_m=self._est_err)
 
 
 __all__ = ["SimVehicle", "VehicleConfig", "load_vehicle_config", "parse_vehicle_config",
