@@ -147,7 +147,8 @@ class Telemetry:
         old = self.state
         self._set(armed=armed, mode=mode, custom_mode=m.custom_mode, system_status=m.system_status,
                   heartbeat_time_s=now, link_ok=True, autopilot_sysid=m.get_srcSystem(),
-                  autopilot_compid=m.get_srcComponent())
+                  autopilot_compid=m.get_srcComponent(),
+                  link_up_time_s=now if old.link_up_time_s is None else old.link_up_time_s)
         if old.mode != mode:
             self.conn.emit(EventKind.MODE_CHANGED, mode=mode, previous=old.mode)
         if old.armed != armed:

@@ -130,6 +130,7 @@ class VehicleStateView:
     custom_mode: int = 0
     system_status: int = 0
     heartbeat_time_s: float | None = None
+    link_up_time_s: float | None = None         # when this link's first heartbeat from the autopilot arrived
     landed_state: LandedState = LandedState.UNKNOWN
     distance_sensor_m: float | None = None
     distance_sensor_time_s: float | None = None

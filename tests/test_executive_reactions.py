@@ -173,3 +173,19 @@ def test_tracking_failures_count_only_in_a_row():
     d.send(PrimitiveResult(alt.action_id, True))                 # the alternative flew: the count starts again
     assert d.beliefs.get("tracking_failures") == 0 and d.beliefs.get("tracking_ok") is True
     assert not d.notes("reaction")
+
+
+def test_a_stream_not_seen_yet_is_as_old_as_the_link_not_stale_at_once():
+    """A mission may start within milliseconds of the link coming up, before a 1 Hz stream (SYS_STATUS)
+    has sent its first message: that is not stale telemetry (a CI flight once landed at once on it)."""
+    lim = HealthLimits(telemetry_timeout_s=1.5)
+    young = SimpleNamespace(heartbeat_time_s=10.0, attitude_time_s=None, sys_status_time_s=None,
+                            position_time_s=None, link_up_time_s=9.9, link_ok=True,
+                            health=SimpleNamespace(gps_ok=True), battery=None, home=None)
+    b = health_beliefs(young, 10.0, lim)
+    assert b["telemetry_fresh"] is True and b["telemetry_age_s"] == 0.0 and b["position_valid"] is True
+    old = SimpleNamespace(**{**vars(young), "link_up_time_s": 5.0})       # up 5 s, still nothing
+    b = health_beliefs(old, 10.0, lim)
+    assert b["telemetry_fresh"] is False and b["telemetry_age_s"] == 5.0 and b["position_valid"] is False
+    never = SimpleNamespace(**{**vars(young), "link_up_time_s": None})    # no link ever: infinitely old
+    assert health_beliefs(never, 10.0, lim)["telemetry_age_s"] == 1e6

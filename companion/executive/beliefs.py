@@ -156,7 +156,14 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
     # a source without these fields (a test double, a replay) says nothing about freshness: no belief
     stamps = ("attitude_time_s", "sys_status_time_s")
     if all(hasattr(state, name) for name in stamps):
-        ages = [_age(now_s, getattr(state, name)) for name in stamps]
+        # a stream not seen yet is as old as the link (a mission may start before a 1 Hz stream's first
+        # message has arrived: that is not stale telemetry); never seen on a link never up: infinitely old
+        up = getattr(state, "link_up_time_s", None)
+
+        def stamp(name):
+            t = getattr(state, name)
+            return up if t is None else t
+        ages = [_age(now_s, stamp(name)) for name in stamps]
         oldest = max(ages)
         out["telemetry_fresh"] = bool(getattr(state, "link_ok", True)) and oldest <= timeout
         # 0 while fresh (no belief churn), then in steps of 0.5 s, in the timeout's own scale (divided by
@@ -168,7 +175,7 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
             health = getattr(state, "health", None)
             gps_ok = bool(getattr(health, "gps_ok", True)) if health is not None else True
             status_fresh = ages[1] <= timeout
-            pos_fresh = _age(now_s, state.position_time_s) <= timeout
+            pos_fresh = _age(now_s, stamp("position_time_s")) <= timeout
             # the GPS bit is believed only from a fresh SYS_STATUS; a stale stream says nothing either way
             out["position_valid"] = pos_fresh and (gps_ok or not status_fresh)
     batt = getattr(state, "battery", None)
