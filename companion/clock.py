@@ -73,6 +73,9 @@ class VehicleClock:
         self._samples: list[tuple[float, float, float]] = []
         self.synced = False
         self.jumps = 0
+        # the clock's reading right after its last jump (the first sync included): anything stamped before it
+        # is on the old time line, so an age across it means nothing (health beliefs count from here)
+        self.jumped_at_s: float | None = None
         self.fitted_rate: float | None = None
 
     @property
@@ -111,6 +114,7 @@ class VehicleClock:
             self._w0, self._t0 = now_w, t_new
             self._rate = self.fitted_rate or self.nominal_speed
             self.synced = True
+            self.jumped_at_s = t_new
             return
         goal = target_at(now_w + self.slew_wall_s)
         base = self.fitted_rate or self.nominal_speed

@@ -189,3 +189,24 @@ def test_a_stream_not_seen_yet_is_as_old_as_the_link_not_stale_at_once():
     assert b["telemetry_fresh"] is False and b["telemetry_age_s"] == 5.0 and b["position_valid"] is False
     never = SimpleNamespace(**{**vars(young), "link_up_time_s": None})    # no link ever: infinitely old
     assert health_beliefs(never, 10.0, lim)["telemetry_age_s"] == 1e6
+
+
+def test_ages_across_the_clocks_sync_jump_count_from_the_jump():
+    """The companion's clock jumps forward when it first syncs to the vehicle's time (by the time the
+    autopilot has already run: 5.5 s seen at --speed 4); stamps from before it are not old telemetry."""
+    lim = HealthLimits(telemetry_timeout_s=1.5)
+    st = SimpleNamespace(heartbeat_time_s=6.4, attitude_time_s=6.4, sys_status_time_s=6.0, position_time_s=6.4,
+                         link_up_time_s=6.0, link_ok=True, health=SimpleNamespace(gps_ok=True), battery=None,
+                         home=None)
+    assert health_beliefs(st, 12.3, lim)["telemetry_fresh"] is False              # what it looked like
+    b = health_beliefs(st, 12.3, lim, since_s=12.2)                               # the clock jumped to 12.2
+    assert b["telemetry_fresh"] is True and b["position_valid"] is True
+    assert health_beliefs(st, 14.0, lim, since_s=12.2)["telemetry_fresh"] is False  # then nothing for 1.8 s
+
+
+def test_the_vehicle_clock_says_when_it_jumped():
+    from companion.clock import VehicleClock
+    c = VehicleClock(4.0)
+    assert c.jumped_at_s is None
+    c.observe(c._wall(), 100.0)
+    assert c.jumped_at_s is not None and abs(c.jumped_at_s - 100.0) < 0.5

@@ -85,7 +85,8 @@ def _r(x: Any, nd: int = 2) -> float:
 
 
 def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float | None = None,
-                       limits: HealthLimits = HealthLimits(), speed: float = 1.0, cells: int = 0) -> dict:
+                       limits: HealthLimits = HealthLimits(), speed: float = 1.0, cells: int = 0,
+                       since_s: float | None = None) -> dict:
     """Belief changes from a bridge state snapshot (``VehicleStateView`` or anything alike).
 
     Positions are rounded to 0.1 m so that hovering does not flood the engine with belief events.  With
@@ -93,7 +94,7 @@ def from_vehicle_state(state: Any, airborne_alt_m: float = 0.3, *, now_s: float 
     """
     out: dict = {}
     if now_s is not None:
-        out.update(health_beliefs(state, now_s, limits, speed, cells))
+        out.update(health_beliefs(state, now_s, limits, speed, cells, since_s=since_s))
     pos = getattr(state, "position_ned_m", None)
     if pos is not None:
         p = [_r(pos[0], 1), _r(pos[1], 1), _r(pos[2], 1)]
@@ -144,13 +145,15 @@ def cells_of(max_voltage_v: float) -> int:
 
 
 def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits(), speed: float = 1.0,
-                   cells: int = 0) -> dict:
+                   cells: int = 0, *, since_s: float | None = None) -> dict:
     """position_valid, telemetry_fresh / telemetry_age_s, battery_low and home_ned_m from a state snapshot.
 
     Freshness is that of the attitude and status streams on a live link (heartbeats are the link's own
     watch, ``link_ok``).  ``speed``: vehicle seconds per wall second; ``asv sim`` keeps its stream rates in
     wall time, so above 1 the timeout is that many times longer in vehicle time.  ``cells``: the pack's cell
-    count (``cells_of`` the highest voltage seen; 0: unknown, the voltage is not used)."""
+    count (``cells_of`` the highest voltage seen; 0: unknown, the voltage is not used).  ``since_s``: when the
+    clock last jumped (``VehicleClock.jumped_at_s``: its first sync to the vehicle's time jumps it forward by
+    the time the autopilot has run); a stamp before it is on the old time line and counts from there."""
     out: dict = {}
     timeout = limits.telemetry_timeout_s * max(1.0, float(speed) if math.isfinite(speed) else 1.0)
     # a source without these fields (a test double, a replay) says nothing about freshness: no belief
@@ -162,7 +165,13 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
 
         def stamp(name):
             t = getattr(state, name)
-            return up if t is None else t
+            t = up if t is None else t
+            if t is not None and since_s is not None:
+                try:
+                    t = max(float(t), float(since_s))
+                except (TypeError, ValueError):
+                    pass
+            return t
         ages = [_age(now_s, stamp(name)) for name in stamps]
         oldest = max(ages)
         out["telemetry_fresh"] = bool(getattr(state, "link_ok", True)) and oldest <= timeout

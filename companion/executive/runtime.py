@@ -198,7 +198,8 @@ class ExecutiveRuntime:
                         self._max_voltage_v = float(v)
                     changes.update(B.from_vehicle_state(st, now_s=self.clock.now_s(), limits=self.settings.health,
                                                         speed=self.settings.speed or getattr(self.clock, "speed", 1.0),
-                                                        cells=B.cells_of(self._max_voltage_v)))
+                                                        cells=B.cells_of(self._max_voltage_v),
+                                                        since_s=getattr(self.clock, "jumped_at_s", None)))
             if self.extra_beliefs is not None:
                 changes.update(self.extra_beliefs() or {})
         except Exception as exc:  # a broken source must not stop the executive
