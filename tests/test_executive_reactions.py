@@ -184,6 +184,9 @@ def test_a_stream_not_seen_yet_is_as_old_as_the_link_not_stale_at_once():
                             health=SimpleNamespace(gps_ok=True), battery=None, home=None)
     b = health_beliefs(young, 10.0, lim)
     assert b["telemetry_fresh"] is True and b["telemetry_age_s"] == 0.0 and b["position_valid"] is True
+    # position arriving, SYS_STATUS not yet: its default health (gps_ok False) is not a lost position
+    early = SimpleNamespace(**{**vars(young), "position_time_s": 9.95, "health": SimpleNamespace(gps_ok=False)})
+    assert health_beliefs(early, 10.0, lim)["position_valid"] is True
     old = SimpleNamespace(**{**vars(young), "link_up_time_s": 5.0})       # up 5 s, still nothing
     b = health_beliefs(old, 10.0, lim)
     assert b["telemetry_fresh"] is False and b["telemetry_age_s"] == 5.0 and b["position_valid"] is False

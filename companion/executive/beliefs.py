@@ -183,7 +183,8 @@ def health_beliefs(state: Any, now_s: float, limits: HealthLimits = HealthLimits
         if hasattr(state, "position_time_s"):
             health = getattr(state, "health", None)
             gps_ok = bool(getattr(health, "gps_ok", True)) if health is not None else True
-            status_fresh = ages[1] <= timeout
+            # (a SYS_STATUS not received yet has no GPS bit to believe: the default health says nothing)
+            status_fresh = getattr(state, "sys_status_time_s", None) is not None and ages[1] <= timeout
             pos_fresh = _age(now_s, stamp("position_time_s")) <= timeout
             # the GPS bit is believed only from a fresh SYS_STATUS; a stale stream says nothing either way
             out["position_valid"] = pos_fresh and (gps_ok or not status_fresh)
